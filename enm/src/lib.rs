@@ -2,49 +2,302 @@
 //! predict a signed distance (SDF) and a direction-aware projective signed
 //! distance (PSDF) in the `map` frame. Units: metres and radians.
 //!
-//! API STUB: these public signatures are shared with the `mcl` crate. The
-//! bodies are filled in by the ENM work.
+//! - [`train`] fits an ENM to posed 2D scans ([`PosedScan`]) with the paper
+//!   recipe ([`TrainConfig`]), hand-written forward/backward passes and Adam.
+//! - [`Enm::query_batch`] is the batched, SIMD, parallel query kernel;
+//!   [`Enm::query_reference`] is the plain scalar reference it matches.
+//! - [`Enm::save`] / [`Enm::load`] use safetensors (tensor names and layout
+//!   in [`io`]).
+//!
+//! Unknown space: a point is *unknown* when it lies outside the grid, or in a
+//! cell whose four corners all have exactly zero features (never touched by
+//! training). Unknown points predict [`UNKNOWN_DISTANCE`] for both SDF and
+//! PSDF. A cell with at least one non-zero corner is known and evaluated
+//! normally (its interpolated features are then normalized by the layer norm).
+
+// Numeric kernels index several parallel arrays with one loop variable on
+// purpose (explicit, fixed operation order).
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
+pub mod error;
+pub mod io;
+pub mod lane;
+pub mod net;
+pub mod query;
+pub mod train;
+
+pub use error::EnmError;
+pub use train::{LossTerms, PosedScan, TrainConfig, TrainProgress, TrainReport, train};
+
+use net::{GridGeom, NetShape, Network};
+use serde::{Deserialize, Serialize};
 
 /// Value predicted for both SDF and PSDF in unknown space (cells never touched
 /// by training, or outside the grid), metres.
 pub const UNKNOWN_DISTANCE: f32 = 5.0;
 
+/// Model sizes and grid placement. Defaults are the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ModelConfig {
+    /// Grid cell size, metres (paper: 0.1).
+    pub grid_res: f32,
+    /// Features per grid corner, D (paper: 4).
+    pub feature_dim: usize,
+    /// Width of the SDF hidden layers (paper: 4).
+    pub sdf_width: usize,
+    /// Number of SDF hidden layers (paper: 3).
+    pub sdf_layers: usize,
+    /// Width of the PSDF hidden layers (paper: 22 = 4 + 18).
+    pub psdf_width: usize,
+    /// Number of PSDF hidden layers (paper: 3).
+    pub psdf_layers: usize,
+    /// Positional-encoding bands L of the ray direction (paper: 4).
+    pub pe_bands: usize,
+    /// Layer-norm epsilon (PyTorch default 1e-5; any value > 0 keeps zero
+    /// features at a zero output).
+    pub layer_norm_eps: f32,
+    /// Margin added around the data (scan end points and laser positions)
+    /// when the grid bounds come from the data, metres.
+    pub grid_margin: f32,
+    /// Explicit map-frame grid bounds `[min_x, min_y, max_x, max_y]`, metres;
+    /// `None` derives them from the data.
+    pub bounds: Option<[f32; 4]>,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            grid_res: 0.1,
+            feature_dim: 4,
+            sdf_width: 4,
+            sdf_layers: 3,
+            psdf_width: 22,
+            psdf_layers: 3,
+            pe_bands: 4,
+            layer_norm_eps: 1e-5,
+            grid_margin: 1.0,
+            bounds: None,
+        }
+    }
+}
+
+/// Largest grid accepted (corners), to turn absurd bounds into an error.
+pub const MAX_GRID_CORNERS: usize = 200_000_000;
+
+impl ModelConfig {
+    /// Checks the sizes; tells the user which field is wrong.
+    pub fn validate(&self) -> Result<(), EnmError> {
+        let bad = |m: String| Err(EnmError::InvalidConfig(m));
+        if !(self.grid_res.is_finite() && self.grid_res > 0.0) {
+            return bad(format!("grid_res must be > 0 m, got {}", self.grid_res));
+        }
+        let shape = self.shape();
+        if self.feature_dim == 0 || self.feature_dim > net::MAX_WIDTH {
+            return bad(format!(
+                "feature_dim must be in 1..={}, got {}",
+                net::MAX_WIDTH,
+                self.feature_dim
+            ));
+        }
+        if self.sdf_width == 0 || self.sdf_width > net::MAX_WIDTH {
+            return bad(format!(
+                "sdf_width must be in 1..={}, got {}",
+                net::MAX_WIDTH,
+                self.sdf_width
+            ));
+        }
+        if self.sdf_layers == 0 && self.sdf_width != self.feature_dim {
+            return bad("with sdf_layers = 0, sdf_width must equal feature_dim".into());
+        }
+        if self.psdf_width == 0 || self.psdf_width > net::MAX_WIDTH {
+            return bad(format!(
+                "psdf_width must be in 1..={}, got {}",
+                net::MAX_WIDTH,
+                self.psdf_width
+            ));
+        }
+        if shape.psdf_in() > net::MAX_WIDTH {
+            return bad(format!(
+                "PSDF input (sdf_width + 2 + 4 pe_bands = {}) must be <= {}",
+                shape.psdf_in(),
+                net::MAX_WIDTH
+            ));
+        }
+        if !(self.layer_norm_eps.is_finite() && self.layer_norm_eps > 0.0) {
+            return bad(format!(
+                "layer_norm_eps must be > 0, got {}",
+                self.layer_norm_eps
+            ));
+        }
+        if !(self.grid_margin.is_finite() && self.grid_margin >= 0.0) {
+            return bad(format!(
+                "grid_margin must be >= 0 m, got {}",
+                self.grid_margin
+            ));
+        }
+        if let Some(b) = self.bounds
+            && !(b.iter().all(|v| v.is_finite()) && b[2] > b[0] && b[3] > b[1])
+        {
+            return bad(format!(
+                "bounds must be finite [min_x, min_y, max_x, max_y] with max > min, got {b:?}"
+            ));
+        }
+        Ok(())
+    }
+
+    /// Network sizes.
+    pub fn shape(&self) -> NetShape {
+        NetShape {
+            feature_dim: self.feature_dim,
+            sdf_width: if self.sdf_layers == 0 {
+                self.feature_dim
+            } else {
+                self.sdf_width
+            },
+            sdf_layers: self.sdf_layers,
+            psdf_width: self.psdf_width,
+            psdf_layers: self.psdf_layers,
+            pe_bands: self.pe_bands,
+        }
+    }
+
+    /// Grid geometry covering `[min_x, min_y, max_x, max_y]` (metres); the
+    /// origin is snapped down to a multiple of the resolution.
+    pub fn geometry_for(&self, b: [f32; 4]) -> Result<GridGeom, EnmError> {
+        let r = self.grid_res as f64;
+        let ox = (b[0] as f64 / r).floor() * r;
+        let oy = (b[1] as f64 / r).floor() * r;
+        let nx = ((b[2] as f64 - ox) / r).ceil() as usize + 1;
+        let ny = ((b[3] as f64 - oy) / r).ceil() as usize + 1;
+        let nx = nx.max(2);
+        let ny = ny.max(2);
+        if nx.saturating_mul(ny) > MAX_GRID_CORNERS {
+            return Err(EnmError::GridTooLarge {
+                nx,
+                ny,
+                max: MAX_GRID_CORNERS,
+            });
+        }
+        Ok(GridGeom::new([ox as f32, oy as f32], self.grid_res, nx, ny))
+    }
+}
+
 /// A trained (or loaded) ENM.
 #[derive(Clone, Debug)]
-pub struct Enm {}
+pub struct Enm {
+    pub(crate) config: ModelConfig,
+    pub(crate) net: Network<f32>,
+    pub(crate) known: Vec<bool>,
+    pub(crate) recipe_json: String,
+    pub(crate) data_hash: String,
+}
 
 impl Enm {
+    /// Wraps a network (e.g. built by hand or by a test). `recipe_json` and
+    /// `data_hash` are stored in saved files.
+    pub fn from_network(
+        config: ModelConfig,
+        net: Network<f32>,
+        recipe_json: String,
+        data_hash: String,
+    ) -> Self {
+        let known = query::known_cells(&net);
+        Enm {
+            config,
+            net,
+            known,
+            recipe_json,
+            data_hash,
+        }
+    }
+
+    /// The parameters.
+    pub fn network(&self) -> &Network<f32> {
+        &self.net
+    }
+
+    /// Model configuration (sizes, grid resolution).
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// Training recipe as JSON (empty when unknown).
+    pub fn recipe_json(&self) -> &str {
+        &self.recipe_json
+    }
+
+    /// Hash (SHA-256, hex) of the training data.
+    pub fn data_hash(&self) -> &str {
+        &self.data_hash
+    }
+
+    /// Number of parameters (grid features + MLP weights and biases).
+    pub fn param_count(&self) -> usize {
+        self.net.features.len() + self.net.mlp_param_count()
+    }
+
+    /// Fraction of grid cells that are known (trained), 0..1.
+    pub fn known_fraction(&self) -> f64 {
+        let g = &self.net.geom;
+        let cells = (g.nx - 1) * (g.ny - 1);
+        self.known.iter().filter(|k| **k).count() as f64 / cells.max(1) as f64
+    }
+
     /// Signed distance (metres) at map-frame point (x, y).
-    pub fn sdf(&self, _x: f32, _y: f32) -> f32 {
-        unimplemented!("enm stub")
+    pub fn sdf(&self, x: f32, y: f32) -> f32 {
+        let mut s = [0.0];
+        self.sdf_batch(&[x], &[y], &mut s);
+        s[0]
     }
 
     /// Projective signed distance (metres) at (x, y) along the map-frame ray
     /// direction `angle` (radians).
-    pub fn psdf(&self, _x: f32, _y: f32, _angle: f32) -> f32 {
-        unimplemented!("enm stub")
+    pub fn psdf(&self, x: f32, y: f32, angle: f32) -> f32 {
+        let mut s = [0.0];
+        let mut p = [0.0];
+        self.query_batch(&[x], &[y], &[angle], &mut s, &mut p);
+        p[0]
     }
 
-    /// Batched query, structure of arrays. All slices have the same length.
-    /// `angles` are map-frame ray directions in radians.
+    /// Batched query, structure of arrays. All slices have the same length
+    /// (panics otherwise: a programming error). `xs`, `ys` are map-frame
+    /// points (metres), `angles` map-frame ray directions (radians); outputs
+    /// are SDF and PSDF in metres. Unknown points, and queries with a
+    /// non-finite angle, give [`UNKNOWN_DISTANCE`]. Parallel over chunks;
+    /// results do not depend on the thread count.
     pub fn query_batch(
         &self,
-        _xs: &[f32],
-        _ys: &[f32],
-        _angles: &[f32],
-        _sdf: &mut [f32],
-        _psdf: &mut [f32],
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        sdf: &mut [f32],
+        psdf: &mut [f32],
     ) {
-        unimplemented!("enm stub")
+        query::query(
+            &self.net,
+            &self.known,
+            xs,
+            ys,
+            Some(angles),
+            sdf,
+            Some(psdf),
+        );
     }
 
-    /// Batched SDF-only query (used e.g. to sample free space).
-    pub fn sdf_batch(&self, _xs: &[f32], _ys: &[f32], _sdf: &mut [f32]) {
-        unimplemented!("enm stub")
+    /// Batched SDF-only query (used e.g. to sample free space), metres.
+    pub fn sdf_batch(&self, xs: &[f32], ys: &[f32], sdf: &mut [f32]) {
+        query::query(&self.net, &self.known, xs, ys, None, sdf, None);
+    }
+
+    /// Plain scalar reference of one query `(sdf, psdf)` (metres), for tests
+    /// and validation of the fast path (agrees within 1e-5).
+    pub fn query_reference(&self, x: f32, y: f32, angle: f32) -> (f32, f32) {
+        query::reference(&self.net, x, y, angle)
     }
 
     /// Map-frame bounds of the feature grid: (min_x, min_y, max_x, max_y), metres.
     pub fn bounds(&self) -> [f32; 4] {
-        unimplemented!("enm stub")
+        self.net.geom.bounds()
     }
 }

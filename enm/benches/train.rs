@@ -1,0 +1,26 @@
+//! `cargo bench -p enm --bench train -- --measurement-time 10`
+//! 20 iterations of the paper recipe (2048 rays, 6/4/5 samples, Eikonal) on
+//! the analytic box room.
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn bench(c: &mut Criterion) {
+    let scans = common::box_room_scans(40, 7);
+    let cfg = enm::TrainConfig {
+        iterations: 20,
+        frame_step: 1,
+        ..Default::default()
+    };
+    let mut g = c.benchmark_group("train");
+    g.sample_size(10);
+    g.bench_function("paper_recipe_20_iterations", |b| {
+        b.iter(|| enm::train(&scans, &cfg, &mut |_| {}).unwrap())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

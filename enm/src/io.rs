@@ -1,0 +1,261 @@
+//! Model files: safetensors, loadable by PyTorch code.
+//!
+//! Tensors (all `F32`, little endian):
+//! - `grid.features` `[H, W, D]`: row `iy` (y index), column `ix` (x index);
+//!   corner `(ix, iy)` sits at map-frame `origin + res * (ix, iy)`.
+//! - `sdf.{k}.weight` `[out, in]`, `sdf.{k}.bias` `[out]` for the hidden layers
+//!   `k = 0..sdf_layers` (ReLU), `sdf.head.weight` `[1, in]`,
+//!   `sdf.head.bias` `[1]`;
+//! - `psdf.{k}.weight`, `psdf.{k}.bias`, `psdf.head.weight`, `psdf.head.bias`
+//!   likewise. The PSDF input is the last SDF hidden layer ++ the positional
+//!   encoding `[dx, dy, sin(2^k dx), sin(2^k dy), cos(2^k dx), cos(2^k dy)]`
+//!   for `k = 0..pe_bands` with `d = (cos a, sin a)`.
+//!
+//! Metadata (strings): `format = "enm"`, `format_version = "1"`,
+//! `grid.origin_x`, `grid.origin_y`, `grid.resolution` (metres, exact f32
+//! text), `grid.origin` (`[x, y]`), `grid.shape` (`[H, W, D]`),
+//! `grid.layout`, `model_config` (JSON of [`crate::ModelConfig`]),
+//! `layer_sizes` (JSON), `pe_bands`, `pe_layout`, `layer_norm_eps`,
+//! `unknown_distance`, `train_recipe` (JSON of [`crate::TrainConfig`]),
+//! `data_hash` (SHA-256 hex of the training data).
+
+use crate::net::{GridGeom, Linear, Network};
+use crate::{Enm, EnmError, ModelConfig, UNKNOWN_DISTANCE};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// Format version written (and the only one read) by this build.
+pub const FORMAT_VERSION: u32 = 1;
+
+fn bytes_of(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn layer_names(net: &Network<f32>) -> Vec<String> {
+    let mut names: Vec<String> = (0..net.sdf.len()).map(|k| format!("sdf.{k}")).collect();
+    names.push("sdf.head".into());
+    names.extend((0..net.psdf.len()).map(|k| format!("psdf.{k}")));
+    names.push("psdf.head".into());
+    names
+}
+
+impl Enm {
+    /// Writes the model to `path` (safetensors). Writes a temporary file next
+    /// to it, then renames, so a crash never leaves a truncated model.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), EnmError> {
+        let path = path.as_ref();
+        let net = &self.net;
+        let g = &net.geom;
+        let mut meta = HashMap::new();
+        let mut put = |k: &str, v: String| {
+            meta.insert(k.to_string(), v);
+        };
+        put("format", "enm".into());
+        put("format_version", FORMAT_VERSION.to_string());
+        put("grid.origin_x", g.origin[0].to_string());
+        put("grid.origin_y", g.origin[1].to_string());
+        put("grid.resolution", g.res.to_string());
+        put("grid.origin", format!("[{}, {}]", g.origin[0], g.origin[1]));
+        put(
+            "grid.shape",
+            format!("[{}, {}, {}]", g.ny, g.nx, net.shape.feature_dim),
+        );
+        put(
+            "grid.layout",
+            "[H, W, D] row-major; row = y index, column = x index; corner (ix, iy) at \
+             origin + resolution * (ix, iy), metres, map frame; bilinear interpolation"
+                .into(),
+        );
+        put(
+            "model_config",
+            serde_json::to_string(&self.config).unwrap_or_default(),
+        );
+        let sizes = |ls: &[Linear<f32>], head: &Linear<f32>| -> Vec<[usize; 2]> {
+            ls.iter()
+                .chain(std::iter::once(head))
+                .map(|l| [l.n_in, l.n_out])
+                .collect()
+        };
+        put(
+            "layer_sizes",
+            serde_json::json!({
+                "sdf": sizes(&net.sdf, &net.sdf_head),
+                "psdf": sizes(&net.psdf, &net.psdf_head),
+            })
+            .to_string(),
+        );
+        put("pe_bands", net.shape.pe_bands.to_string());
+        put(
+            "pe_layout",
+            "[dx, dy] then for k in 0..pe_bands: [sin(2^k dx), sin(2^k dy), cos(2^k dx), \
+             cos(2^k dy)], d = (cos a, sin a)"
+                .into(),
+        );
+        put("layer_norm_eps", net.ln_eps.to_string());
+        put("unknown_distance", UNKNOWN_DISTANCE.to_string());
+        put("train_recipe", self.recipe_json.clone());
+        put("data_hash", self.data_hash.clone());
+
+        let mut owned: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+        owned.push((
+            "grid.features".into(),
+            vec![g.ny, g.nx, net.shape.feature_dim],
+            bytes_of(&net.features),
+        ));
+        for (name, l) in layer_names(net).into_iter().zip(net.layers()) {
+            owned.push((
+                format!("{name}.weight"),
+                vec![l.n_out, l.n_in],
+                bytes_of(&l.w),
+            ));
+            owned.push((format!("{name}.bias"), vec![l.n_out], bytes_of(&l.b)));
+        }
+        let mut views = Vec::new();
+        for (name, shape, data) in &owned {
+            let v = TensorView::new(Dtype::F32, shape.clone(), data).map_err(|e| EnmError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::other(e.to_string()),
+            })?;
+            views.push((name.clone(), v));
+        }
+        let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| EnmError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(e.to_string()),
+        })?;
+        let file_name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "model".into());
+        let tmp = path.with_file_name(format!(".{file_name}.tmp-{}", std::process::id()));
+        let io_err = |source| EnmError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        std::fs::write(&tmp, &bytes).map_err(io_err)?;
+        if let Err(e) = std::fs::rename(&tmp, path) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(io_err(e));
+        }
+        Ok(())
+    }
+
+    /// Reads a model written by [`Enm::save`]. Never panics on bad files: a
+    /// file that is not safetensors, another format version, missing
+    /// metadata, a missing tensor or a wrong shape give a clear error.
+    pub fn load(path: impl AsRef<Path>) -> Result<Enm, EnmError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| EnmError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// Parses model bytes; `path` is only used in error messages.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Enm, EnmError> {
+        let p = || path.to_path_buf();
+        let not_st = |e: safetensors::SafeTensorError| EnmError::NotSafetensors {
+            path: p(),
+            reason: format!("{e:?}"),
+        };
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(not_st)?;
+        let st = SafeTensors::deserialize(bytes).map_err(not_st)?;
+        let empty = HashMap::new();
+        let meta = header.metadata().as_ref().unwrap_or(&empty);
+        let version = meta.get("format_version").cloned();
+        if meta.get("format").map(String::as_str) != Some("enm")
+            || version.as_deref() != Some(&FORMAT_VERSION.to_string())
+        {
+            return Err(EnmError::FormatVersion {
+                path: p(),
+                found: version,
+                supported: FORMAT_VERSION,
+            });
+        }
+        let get = |key: &str| -> Result<&String, EnmError> {
+            meta.get(key).ok_or_else(|| EnmError::BadMetadata {
+                path: p(),
+                key: key.into(),
+                reason: "is missing".into(),
+            })
+        };
+        let num = |key: &str| -> Result<f32, EnmError> {
+            let s = get(key)?;
+            s.parse::<f32>().map_err(|_| EnmError::BadMetadata {
+                path: p(),
+                key: key.into(),
+                reason: format!("is not a number: {s:?}"),
+            })
+        };
+        let config: ModelConfig =
+            serde_json::from_str(get("model_config")?).map_err(|e| EnmError::BadMetadata {
+                path: p(),
+                key: "model_config".into(),
+                reason: format!("is not valid JSON: {e}"),
+            })?;
+        config.validate().map_err(|e| EnmError::BadMetadata {
+            path: p(),
+            key: "model_config".into(),
+            reason: e.to_string(),
+        })?;
+        let ox = num("grid.origin_x")?;
+        let oy = num("grid.origin_y")?;
+        let res = num("grid.resolution")?;
+        let ln_eps = num("layer_norm_eps")?;
+        if !(res.is_finite() && res > 0.0 && ox.is_finite() && oy.is_finite()) {
+            return Err(EnmError::BadMetadata {
+                path: p(),
+                key: "grid.resolution".into(),
+                reason: "grid origin/resolution must be finite, resolution > 0".into(),
+            });
+        }
+        let shape = config.shape();
+        let feat = st
+            .tensor("grid.features")
+            .map_err(|_| EnmError::MissingTensor {
+                path: p(),
+                name: "grid.features".into(),
+            })?;
+        let fs = feat.shape();
+        if fs.len() != 3 || fs[2] != shape.feature_dim || fs[0] < 2 || fs[1] < 2 {
+            return Err(EnmError::BadTensor {
+                path: p(),
+                name: "grid.features".into(),
+                expected: format!("shape [H >= 2, W >= 2, {}]", shape.feature_dim),
+                found: format!("shape {fs:?}"),
+            });
+        }
+        let geom = GridGeom::new([ox, oy], res, fs[1], fs[0]);
+        let mut net = Network::<f32>::zeros(shape, geom, ln_eps as f64);
+        let read = |name: &str, expected: &[usize]| -> Result<Vec<f32>, EnmError> {
+            let t = st.tensor(name).map_err(|_| EnmError::MissingTensor {
+                path: p(),
+                name: name.into(),
+            })?;
+            if t.dtype() != Dtype::F32 || t.shape() != expected {
+                return Err(EnmError::BadTensor {
+                    path: p(),
+                    name: name.into(),
+                    expected: format!("F32 {expected:?}"),
+                    found: format!("{:?} {:?}", t.dtype(), t.shape()),
+                });
+            }
+            Ok(t.data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect())
+        };
+        net.features = read("grid.features", &[fs[0], fs[1], shape.feature_dim])?;
+        let names = layer_names(&net);
+        for (name, layer) in names.into_iter().zip(net.layers_mut()) {
+            layer.w = read(&format!("{name}.weight"), &[layer.n_out, layer.n_in])?;
+            layer.b = read(&format!("{name}.bias"), &[layer.n_out])?;
+        }
+        let recipe = meta.get("train_recipe").cloned().unwrap_or_default();
+        let hash = meta.get("data_hash").cloned().unwrap_or_default();
+        let mut config = config;
+        config.grid_res = res;
+        Ok(Enm::from_network(config, net, recipe, hash))
+    }
+}

@@ -1,0 +1,334 @@
+//! Scalar and lane (SIMD-friendly) number types shared by the trainer and the
+//! query kernel.
+//!
+//! Every fused multiply-add goes through `mul_add`, which is exactly rounded on
+//! every platform, and no code relies on re-association, so a kernel compiled
+//! with or without AVX2/FMA gives bit-identical results.
+
+use std::fmt::Debug;
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// A real scalar: `f32` (training and inference) or `f64` (gradient checks).
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + Default
+    + Debug
+    + PartialOrd
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + 'static
+{
+    /// Converts from `f64` (rounding to nearest).
+    fn from_f64(x: f64) -> Self;
+    /// Converts to `f64` (exact).
+    fn to_f64(self) -> f64;
+    /// `self * a + b` with one rounding.
+    fn fma(self, a: Self, b: Self) -> Self;
+    /// Square root (IEEE, exactly rounded).
+    fn sqrt(self) -> Self;
+    /// Sine (libm).
+    fn sin(self) -> Self;
+    /// Cosine (libm).
+    fn cos(self) -> Self;
+    /// Exponential (libm).
+    fn exp(self) -> Self;
+    /// `ln(1 + x)` (libm).
+    fn ln_1p(self) -> Self;
+    /// Zero.
+    fn zero() -> Self {
+        Self::from_f64(0.0)
+    }
+}
+
+impl Real for f32 {
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    #[inline(always)]
+    fn fma(self, a: Self, b: Self) -> Self {
+        self.mul_add(a, b)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f32::sqrt(self)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        libm::sinf(self)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        libm::cosf(self)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        libm::expf(self)
+    }
+    #[inline(always)]
+    fn ln_1p(self) -> Self {
+        libm::log1pf(self)
+    }
+}
+
+impl Real for f64 {
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn fma(self, a: Self, b: Self) -> Self {
+        self.mul_add(a, b)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        libm::sin(self)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        libm::cos(self)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        libm::exp(self)
+    }
+    #[inline(always)]
+    fn ln_1p(self) -> Self {
+        libm::log1p(self)
+    }
+}
+
+/// A fixed number of scalars processed together (structure of arrays).
+pub trait Lane:
+    Copy
+    + Send
+    + Sync
+    + Debug
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + 'static
+{
+    /// Scalar type of one lane.
+    type S: Real;
+    /// Number of lanes.
+    const N: usize;
+    /// All lanes set to `s`.
+    fn splat(s: Self::S) -> Self;
+    /// Lane-wise `a * b + c`, one rounding.
+    fn fma(a: Self, b: Self, c: Self) -> Self;
+    /// Lane-wise `s * b + c` for a broadcast scalar weight `s`, one rounding.
+    fn fma_s(s: Self::S, b: Self, c: Self) -> Self;
+    /// Lane-wise `x > 0 ? x : 0` (NaN gives 0).
+    fn relu(self) -> Self;
+    /// Lane-wise `pre > 0 ? self : 0`.
+    fn mask_pos(self, pre: Self) -> Self;
+    /// Lane-wise square root.
+    fn sqrt(self) -> Self;
+    /// Lane `i`.
+    fn get(&self, i: usize) -> Self::S;
+    /// Sets lane `i`.
+    fn set(&mut self, i: usize, s: Self::S);
+    /// Sum of the lanes in a fixed order (lane 0 first), in f64.
+    fn sum_f64(self) -> f64 {
+        let mut acc = 0.0;
+        for i in 0..Self::N {
+            acc += self.get(i).to_f64();
+        }
+        acc
+    }
+}
+
+impl Lane for f64 {
+    type S = f64;
+    const N: usize = 1;
+    #[inline(always)]
+    fn splat(s: f64) -> Self {
+        s
+    }
+    #[inline(always)]
+    fn fma(a: Self, b: Self, c: Self) -> Self {
+        a.mul_add(b, c)
+    }
+    #[inline(always)]
+    fn fma_s(s: f64, b: Self, c: Self) -> Self {
+        s.mul_add(b, c)
+    }
+    #[inline(always)]
+    fn relu(self) -> Self {
+        if self > 0.0 { self } else { 0.0 }
+    }
+    #[inline(always)]
+    fn mask_pos(self, pre: Self) -> Self {
+        if pre > 0.0 { self } else { 0.0 }
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn get(&self, _i: usize) -> f64 {
+        *self
+    }
+    #[inline(always)]
+    fn set(&mut self, _i: usize, s: f64) {
+        *self = s;
+    }
+}
+
+/// `L` f32 lanes. Operations are plain loops the compiler turns into vector
+/// instructions (AVX2/FMA when the caller is compiled for them).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(32))]
+pub struct F32s<const L: usize>(pub [f32; L]);
+
+macro_rules! lanewise_binop {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl<const L: usize> $tr for F32s<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                let mut r = [0.0f32; L];
+                for i in 0..L {
+                    r[i] = self.0[i] $op o.0[i];
+                }
+                F32s(r)
+            }
+        }
+    };
+}
+lanewise_binop!(Add, add, +);
+lanewise_binop!(Sub, sub, -);
+lanewise_binop!(Mul, mul, *);
+lanewise_binop!(Div, div, /);
+
+impl<const L: usize> Lane for F32s<L> {
+    type S = f32;
+    const N: usize = L;
+    #[inline(always)]
+    fn splat(s: f32) -> Self {
+        F32s([s; L])
+    }
+    #[inline(always)]
+    fn fma(a: Self, b: Self, c: Self) -> Self {
+        let mut r = [0.0f32; L];
+        for i in 0..L {
+            r[i] = a.0[i].mul_add(b.0[i], c.0[i]);
+        }
+        F32s(r)
+    }
+    #[inline(always)]
+    fn fma_s(s: f32, b: Self, c: Self) -> Self {
+        let mut r = [0.0f32; L];
+        for i in 0..L {
+            r[i] = s.mul_add(b.0[i], c.0[i]);
+        }
+        F32s(r)
+    }
+    #[inline(always)]
+    fn relu(self) -> Self {
+        let mut r = [0.0f32; L];
+        for i in 0..L {
+            r[i] = if self.0[i] > 0.0 { self.0[i] } else { 0.0 };
+        }
+        F32s(r)
+    }
+    #[inline(always)]
+    fn mask_pos(self, pre: Self) -> Self {
+        let mut r = [0.0f32; L];
+        for i in 0..L {
+            r[i] = if pre.0[i] > 0.0 { self.0[i] } else { 0.0 };
+        }
+        F32s(r)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let mut r = [0.0f32; L];
+        for i in 0..L {
+            r[i] = self.0[i].sqrt();
+        }
+        F32s(r)
+    }
+    #[inline(always)]
+    fn get(&self, i: usize) -> f32 {
+        self.0[i]
+    }
+    #[inline(always)]
+    fn set(&mut self, i: usize, s: f32) {
+        self.0[i] = s;
+    }
+}
+
+/// Defines `$name`, which runs the `#[inline(always)]` function `$inner`
+/// compiled for AVX2 + FMA when the CPU has them (runtime detection) and as
+/// portable code otherwise. Both builds give bit-identical results: only
+/// exactly rounded operations are used, in the same order.
+macro_rules! simd_dispatch {
+    (fn $name:ident $(<$($g:ident : $b:path),*>)? ($($a:ident : $t:ty),* $(,)?) -> $r:ty => $inner:path) => {
+        fn $name $(<$($g: $b),*>)? ($($a: $t),*) -> $r {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                fn avx2 $(<$($g: $b),*>)? ($($a: $t),*) -> $r {
+                    $inner($($a),*)
+                }
+                if $crate::lane::simd_level() == $crate::lane::SimdLevel::Avx2Fma {
+                    // SAFETY: AVX2 and FMA were detected at runtime.
+                    return unsafe { avx2 $(::<$($g),*>)? ($($a),*) };
+                }
+            }
+            $inner($($a),*)
+        }
+    };
+}
+pub(crate) use simd_dispatch;
+
+/// Instruction set used by the batched kernels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimdLevel {
+    /// Portable code (on x86-64 without FMA, `mul_add` is a slow but exact
+    /// software routine).
+    Portable,
+    /// x86-64 AVX2 + FMA.
+    Avx2Fma,
+}
+
+static FORCE_PORTABLE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Forces the portable code path (used by tests to compare the SIMD and the
+/// portable paths bit for bit). Affects the whole process.
+pub fn force_portable(on: bool) {
+    FORCE_PORTABLE.store(on, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// The instruction set the batched kernels use on this CPU.
+pub fn simd_level() -> SimdLevel {
+    if FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed) {
+        return SimdLevel::Portable;
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return SimdLevel::Avx2Fma;
+        }
+    }
+    SimdLevel::Portable
+}

@@ -1,0 +1,398 @@
+//! Batched f32 query kernel (the ENM-MCL hot path) and the plain scalar
+//! reference it is tested against.
+//!
+//! Layout: structure of arrays. A chunk of queries is first classified (cell,
+//! bilinear fractions, known/unknown); unknown queries get
+//! [`crate::UNKNOWN_DISTANCE`] and skip the MLPs, the known ones are packed
+//! into groups of [`LANES`] and run through the network in SIMD lanes. The
+//! result of a query never depends on the other queries in its group, on the
+//! chunking or on the thread count, and the SIMD and portable builds of the
+//! kernel are bit-identical (only exactly rounded operations, fixed order).
+
+use crate::UNKNOWN_DISTANCE;
+use crate::lane::{F32s, Lane, simd_dispatch};
+use crate::net::{MAX_WIDTH, Network, positional_encoding};
+use rayon::prelude::*;
+
+/// Queries per SIMD group.
+pub const LANES: usize = 16;
+/// Queries per parallel chunk.
+pub const CHUNK: usize = 2048;
+
+type V = F32s<LANES>;
+
+/// Per-corner flag: is the cell whose lower-left corner has this index known
+/// (at least one of its four corners has a non-zero feature)?
+pub fn known_cells(net: &Network<f32>) -> Vec<bool> {
+    let d = net.shape.feature_dim;
+    let nx = net.geom.nx;
+    let ny = net.geom.ny;
+    let nz: Vec<bool> = net
+        .features
+        .chunks_exact(d)
+        .map(|f| f.iter().any(|v| *v != 0.0))
+        .collect();
+    let mut known = vec![false; nx * ny];
+    for iy in 0..ny.saturating_sub(1) {
+        for ix in 0..nx.saturating_sub(1) {
+            let c = iy * nx + ix;
+            known[c] = nz[c] || nz[c + 1] || nz[c + nx] || nz[c + nx + 1];
+        }
+    }
+    known
+}
+
+// Cody-Waite split of pi/2 and minimax polynomials on [-pi/4, pi/4].
+const TWO_OVER_PI: f32 = std::f32::consts::FRAC_2_PI;
+const PIO2_1: f32 = 1.570_312_5;
+const PIO2_2: f32 = 4.837_513e-4;
+const PIO2_3: f32 = 7.549_79e-8;
+const S1: f32 = -1.666_665_5e-1;
+const S2: f32 = 8.332_161e-3;
+const S3: f32 = -1.951_529_6e-4;
+const C1: f32 = 4.166_664_6e-2;
+const C2: f32 = -1.388_731_6e-3;
+const C3: f32 = 2.443_315_7e-5;
+
+/// Lane-wise (sin x, cos x) for moderate |x| (|x| < 1e4 keeps ~1 ulp).
+#[inline(always)]
+pub fn sincos<const L: usize>(x: F32s<L>) -> (F32s<L>, F32s<L>) {
+    let mut s = [0.0f32; L];
+    let mut c = [0.0f32; L];
+    for l in 0..L {
+        let xv = x.0[l];
+        let k = (xv * TWO_OVER_PI).round_ties_even();
+        let mut r = k.mul_add(-PIO2_1, xv);
+        r = k.mul_add(-PIO2_2, r);
+        r = k.mul_add(-PIO2_3, r);
+        let q = k as i32;
+        let r2 = r * r;
+        let ps = S3.mul_add(r2, S2).mul_add(r2, S1) * r2;
+        let sv = ps.mul_add(r, r);
+        let pc = C3.mul_add(r2, C2).mul_add(r2, C1) * (r2 * r2);
+        let cv = (-0.5f32).mul_add(r2, 1.0) + pc;
+        let (sv, cv) = if q & 1 != 0 { (cv, sv) } else { (sv, cv) };
+        s[l] = if q & 2 != 0 { -sv } else { sv };
+        c[l] = if (q + 1) & 2 != 0 { -cv } else { cv };
+    }
+    (F32s(s), F32s(c))
+}
+
+/// Per-group lane buffers, reused across groups (no zeroing per group).
+struct GroupScratch {
+    f: [V; MAX_WIDTH],
+    a: [V; MAX_WIDTH],
+    b: [V; MAX_WIDTH],
+    x: [V; MAX_WIDTH],
+    y: [V; MAX_WIDTH],
+}
+
+/// Scratch buffers for one chunk.
+struct Scratch {
+    group: Box<GroupScratch>,
+    idx: Vec<u32>,
+    cell: Vec<u32>,
+    fx: Vec<f32>,
+    fy: Vec<f32>,
+}
+
+impl Scratch {
+    fn new() -> Self {
+        let z = V::splat(0.0);
+        Scratch {
+            group: Box::new(GroupScratch {
+                f: [z; MAX_WIDTH],
+                a: [z; MAX_WIDTH],
+                b: [z; MAX_WIDTH],
+                x: [z; MAX_WIDTH],
+                y: [z; MAX_WIDTH],
+            }),
+            idx: Vec::with_capacity(CHUNK),
+            cell: Vec::with_capacity(CHUNK),
+            fx: Vec::with_capacity(CHUNK),
+            fy: Vec::with_capacity(CHUNK),
+        }
+    }
+}
+
+/// Evaluates one chunk. `angles`/`psdf` are `None` for SDF-only queries.
+#[inline(always)]
+fn chunk_kernel(
+    net: &Network<f32>,
+    known: &[bool],
+    xs: &[f32],
+    ys: &[f32],
+    angles: Option<&[f32]>,
+    sdf: &mut [f32],
+    psdf: Option<&mut [f32]>,
+    sc: &mut Scratch,
+) {
+    let mut psdf = psdf;
+    sc.idx.clear();
+    sc.cell.clear();
+    sc.fx.clear();
+    sc.fy.clear();
+    for i in 0..xs.len() {
+        let ok_angle = angles.is_none_or(|a| a[i].is_finite());
+        let loc = net.geom.locate(xs[i], ys[i]);
+        match loc {
+            Some((c, fx, fy)) if ok_angle && known[c] => {
+                sc.idx.push(i as u32);
+                sc.cell.push(c as u32);
+                sc.fx.push(fx);
+                sc.fy.push(fy);
+            }
+            _ => {
+                sdf[i] = UNKNOWN_DISTANCE;
+                if let Some(p) = psdf.as_deref_mut() {
+                    p[i] = UNKNOWN_DISTANCE;
+                }
+            }
+        }
+    }
+    let n = sc.idx.len();
+    let mut g = 0;
+    while g < n {
+        let m = (n - g).min(LANES);
+        let mut cell = [0u32; LANES];
+        let mut fx = V::splat(0.0);
+        let mut fy = V::splat(0.0);
+        let mut ang = V::splat(0.0);
+        for l in 0..LANES {
+            // Pad a partial group with copies of its last query.
+            let j = g + l.min(m - 1);
+            cell[l] = sc.cell[j];
+            fx.0[l] = sc.fx[j];
+            fy.0[l] = sc.fy[j];
+            if let Some(a) = angles {
+                ang.0[l] = a[sc.idx[j] as usize];
+            }
+        }
+        let (s, p) = eval_group(net, &mut sc.group, &cell, fx, fy, angles.map(|_| ang));
+        for l in 0..m {
+            let i = sc.idx[g + l] as usize;
+            sdf[i] = s.0[l];
+            if let Some(pp) = psdf.as_deref_mut() {
+                pp[i] = p.0[l];
+            }
+        }
+        g += LANES;
+    }
+}
+
+simd_dispatch!(fn chunk_kernel_fast(
+    net: &Network<f32>,
+    known: &[bool],
+    xs: &[f32],
+    ys: &[f32],
+    angles: Option<&[f32]>,
+    sdf: &mut [f32],
+    psdf: Option<&mut [f32]>,
+    sc: &mut Scratch,
+) -> () => chunk_kernel);
+
+/// Network evaluation for one full group of known points.
+#[inline(always)]
+fn eval_group(
+    net: &Network<f32>,
+    gs: &mut GroupScratch,
+    cell: &[u32; LANES],
+    fx: V,
+    fy: V,
+    ang: Option<V>,
+) -> (V, V) {
+    let d = net.shape.feature_dim;
+    let nx = net.geom.nx;
+    let one = V::splat(1.0);
+    let gx = one - fx;
+    let gy = one - fy;
+    let w00 = gx * gy;
+    let w10 = fx * gy;
+    let w01 = gx * fy;
+    let w11 = fx * fy;
+    let z0 = V::splat(0.0);
+    let GroupScratch { f, a, b, x, y } = gs;
+    {
+        // Per lane, the same fused operations in the same order as a
+        // lane-wise fma chain: w11*c11 + (w01*c01 + (w10*c10 + w00*c00)).
+        let feats = &net.features;
+        for l in 0..LANES {
+            let c = cell[l] as usize;
+            let r0 = &feats[c * d..(c + 2) * d];
+            let r1 = &feats[(c + nx) * d..(c + nx + 2) * d];
+            let (a00, a10, a01, a11) = (w00.0[l], w10.0[l], w01.0[l], w11.0[l]);
+            for k in 0..d {
+                f[k].0[l] = a11.mul_add(
+                    r1[d + k],
+                    a01.mul_add(r1[k], a10.mul_add(r0[d + k], a00 * r0[k])),
+                );
+            }
+        }
+    }
+    crate::net::layer_norm(&mut f[..], d, net.ln_eps);
+    let mut cur_is_a = false; // current activations live in `f` first
+    let mut width = d;
+    for (k, layer) in net.sdf.iter().enumerate() {
+        if k == 0 {
+            layer.forward(&f[..width], &mut a[..layer.n_out], true);
+            cur_is_a = true;
+        } else if cur_is_a {
+            layer.forward(&a[..width], &mut b[..layer.n_out], true);
+            cur_is_a = false;
+        } else {
+            layer.forward(&b[..width], &mut a[..layer.n_out], true);
+            cur_is_a = true;
+        }
+        width = layer.n_out;
+    }
+    let emb: &[V] = if net.sdf.is_empty() {
+        &f[..width]
+    } else if cur_is_a {
+        &a[..width]
+    } else {
+        &b[..width]
+    };
+    let mut s = [z0];
+    net.sdf_head.forward(emb, &mut s, false);
+    let Some(ang) = ang else {
+        return (s[0], z0);
+    };
+    // PSDF input: embedding ++ positional encoding.
+    x[..width].copy_from_slice(emb);
+    let (dy, dx) = sincos(ang);
+    x[width] = dx;
+    x[width + 1] = dy;
+    let mut fr = 1.0f32;
+    for k in 0..net.shape.pe_bands {
+        let base = width + 2 + 4 * k;
+        let (sx, cx) = sincos(dx * V::splat(fr));
+        let (sy, cy) = sincos(dy * V::splat(fr));
+        x[base] = sx;
+        x[base + 1] = sy;
+        x[base + 2] = cx;
+        x[base + 3] = cy;
+        fr *= 2.0;
+    }
+    let mut n_in = width + net.shape.pe_len();
+    for layer in &net.psdf {
+        layer.forward(&x[..n_in], &mut y[..layer.n_out], true);
+        n_in = layer.n_out;
+        x[..n_in].copy_from_slice(&y[..n_in]);
+    }
+    let mut p = [z0];
+    net.psdf_head.forward(&x[..n_in], &mut p, false);
+    (s[0], p[0])
+}
+
+/// Batched query over all inputs, parallel over chunks.
+pub fn query(
+    net: &Network<f32>,
+    known: &[bool],
+    xs: &[f32],
+    ys: &[f32],
+    angles: Option<&[f32]>,
+    sdf: &mut [f32],
+    psdf: Option<&mut [f32]>,
+) {
+    let n = xs.len();
+    assert!(
+        ys.len() == n && sdf.len() == n,
+        "query slices must have equal lengths"
+    );
+    if let Some(a) = angles {
+        assert!(a.len() == n, "query slices must have equal lengths");
+    }
+    let run = |off: usize, s: &mut [f32], p: Option<&mut [f32]>, sc: &mut Scratch| {
+        let m = s.len();
+        let a = angles.map(|a| &a[off..off + m]);
+        chunk_kernel_fast(
+            net,
+            known,
+            &xs[off..off + m],
+            &ys[off..off + m],
+            a,
+            s,
+            p,
+            sc,
+        );
+    };
+    if n <= CHUNK {
+        let mut sc = Scratch::new();
+        run(0, sdf, psdf, &mut sc);
+        return;
+    }
+    match psdf {
+        Some(p) => {
+            assert!(p.len() == n, "query slices must have equal lengths");
+            sdf.par_chunks_mut(CHUNK)
+                .zip(p.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each_init(Scratch::new, |sc, (ci, (s, p))| {
+                    run(ci * CHUNK, s, Some(p), sc)
+                });
+        }
+        None => {
+            sdf.par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each_init(Scratch::new, |sc, (ci, s)| run(ci * CHUNK, s, None, sc));
+        }
+    }
+}
+
+/// Plain scalar reference of one query (SDF, PSDF): straightforward f32 code
+/// with separate multiply and add, libm sin/cos, no batching, no tricks.
+/// Unknown space (outside the grid, or a cell whose four corners are all
+/// zero) gives [`UNKNOWN_DISTANCE`] for both.
+pub fn reference(net: &Network<f32>, x: f32, y: f32, angle: f32) -> (f32, f32) {
+    let d = net.shape.feature_dim;
+    let nx = net.geom.nx;
+    let Some((c, fx, fy)) = net.geom.locate(x, y) else {
+        return (UNKNOWN_DISTANCE, UNKNOWN_DISTANCE);
+    };
+    let corners = [c, c + 1, c + nx, c + nx + 1];
+    let all_zero = corners
+        .iter()
+        .all(|&k| net.features[k * d..(k + 1) * d].iter().all(|v| *v == 0.0));
+    if all_zero || !angle.is_finite() {
+        return (UNKNOWN_DISTANCE, UNKNOWN_DISTANCE);
+    }
+    let w = [
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    ];
+    let mut f = vec![0.0f32; d];
+    for (k, &corner) in corners.iter().enumerate() {
+        for i in 0..d {
+            f[i] += w[k] * net.features[corner * d + i];
+        }
+    }
+    let mean = f.iter().sum::<f32>() / d as f32;
+    let var = f.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
+    let r = 1.0 / (var + net.ln_eps).sqrt();
+    let mut h: Vec<f32> = f.iter().map(|v| (v - mean) * r).collect();
+    let dense = |l: &crate::net::Linear<f32>, x: &[f32], relu: bool| -> Vec<f32> {
+        (0..l.n_out)
+            .map(|o| {
+                let mut acc = l.b[o];
+                for i in 0..l.n_in {
+                    acc += l.w[o * l.n_in + i] * x[i];
+                }
+                if relu { acc.max(0.0) } else { acc }
+            })
+            .collect()
+    };
+    for l in &net.sdf {
+        h = dense(l, &h, true);
+    }
+    let s = dense(&net.sdf_head, &h, false)[0];
+    let mut pe = vec![0.0f32; net.shape.pe_len()];
+    positional_encoding(angle, net.shape.pe_bands, &mut pe);
+    let mut x: Vec<f32> = h.iter().copied().chain(pe).collect();
+    for l in &net.psdf {
+        x = dense(l, &x, true);
+    }
+    let p = dense(&net.psdf_head, &x, false)[0];
+    (s, p)
+}

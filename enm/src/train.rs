@@ -1,0 +1,926 @@
+//! Training: the paper recipe with hand-written forward/backward passes and
+//! Adam, parallel over fixed chunks of rays with a fixed-order reduction (the
+//! result is bit-identical for any rayon thread count).
+//!
+//! Per ray (map frame, metres) with end point `e`, unit direction `d`, range
+//! `r`:
+//! - `n_truncated` samples `e - t d`, `t ~ U[0, truncation]`, target `+t`;
+//! - `n_occupied` samples `e + t d`, `t ~ U[0, occupied_depth]`, target `-t`;
+//! - `n_free` samples `o + u d`, `u ~ U[0, max(r - truncation, 0)]`.
+//!
+//! Loss = the sum of
+//! - the mean over all samples of `BCE(sigmoid(-k s), y)` with
+//!   `y = sigmoid(-k t)` for the surface samples and `y = 0` (free, i.e. zero
+//!   occupancy probability) for the free samples, `k = bce_scale`;
+//! - the mean over the surface samples of `SmoothL1(psdf - t)` (beta 1);
+//! - `eikonal_weight` times the mean over the surface samples of
+//!   `(1 - |grad s|)^2`, with `grad s` from central differences of step
+//!   `eikonal_eps` (differentiated through the four extra SDF evaluations).
+//!
+//! During training the network is evaluated as is (unknown cells are not
+//! replaced by [`crate::UNKNOWN_DISTANCE`], so gradients can reach them).
+
+use crate::lane::{F32s, Lane, Real, simd_dispatch};
+use crate::net::{
+    MlpGrad, Network, PsdfTape, SdfTape, positional_encoding, psdf_backward, psdf_forward,
+    sdf_backward, sdf_forward,
+};
+use crate::{Enm, EnmError, ModelConfig};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::time::Instant;
+
+/// One 2D scan with the laser pose in the map frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PosedScan {
+    /// Laser pose in the map frame: x (m), y (m), yaw (rad).
+    pub laser_pose: [f64; 3],
+    /// Angle of the first beam in the laser frame, radians.
+    pub angle_min: f32,
+    /// Angle between beams, radians.
+    pub angle_increment: f32,
+    /// Returns at or below this range are invalid, metres.
+    pub range_min: f32,
+    /// Returns at or above this range are "no return", metres.
+    pub range_max: f32,
+    /// Ranges, metres (NaN / Inf / 0 / out-of-limits are dropped).
+    pub ranges: Vec<f32>,
+}
+
+/// Training recipe. Defaults are the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrainConfig {
+    /// Model sizes and grid placement.
+    pub model: ModelConfig,
+    /// Adam iterations (paper: 5000).
+    pub iterations: usize,
+    /// Rays per iteration (paper: 2048).
+    pub batch_rays: usize,
+    /// Use every n-th scan (paper: 50).
+    pub frame_step: usize,
+    /// Samples in front of the end point (paper: 6).
+    pub n_truncated: usize,
+    /// Samples behind the end point (paper: 4).
+    pub n_occupied: usize,
+    /// Free-space samples (paper: 5).
+    pub n_free: usize,
+    /// Truncation distance in front of the end point, metres (paper: 0.25).
+    pub truncation: f32,
+    /// Depth of the occupied samples behind the end point, metres (paper: 0.1).
+    pub occupied_depth: f32,
+    /// Slope k of the occupancy `sigmoid(-k s)`, 1/m (paper: 20).
+    pub bce_scale: f32,
+    /// Weight of the Eikonal term (paper: 0.1).
+    pub eikonal_weight: f32,
+    /// Central-difference step of the Eikonal gradient, metres (paper: 0.02).
+    pub eikonal_eps: f32,
+    /// Adam learning rate (paper: 1e-3).
+    pub lr: f32,
+    /// Adam beta1 (paper: 0.9).
+    pub beta1: f32,
+    /// Adam beta2 (paper: 0.99).
+    pub beta2: f32,
+    /// Adam epsilon (paper: 1e-15).
+    pub adam_eps: f32,
+    /// Seed of initialization and sampling.
+    pub seed: u64,
+    /// Dead-start detection: during the first this many iterations a step
+    /// whose gradient reaching the grid is exactly zero restarts training
+    /// with a re-initialized MLP (next derived seed). 0 disables the check.
+    pub dead_start_iterations: usize,
+    /// Maximum number of dead-start restarts before giving up.
+    pub max_restarts: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            model: ModelConfig::default(),
+            iterations: 5000,
+            batch_rays: 2048,
+            frame_step: 50,
+            n_truncated: 6,
+            n_occupied: 4,
+            n_free: 5,
+            truncation: 0.25,
+            occupied_depth: 0.1,
+            bce_scale: 20.0,
+            eikonal_weight: 0.1,
+            eikonal_eps: 0.02,
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.99,
+            adam_eps: 1e-15,
+            seed: 0,
+            dead_start_iterations: 5,
+            max_restarts: 100,
+        }
+    }
+}
+
+impl TrainConfig {
+    fn validate(&self) -> Result<(), EnmError> {
+        self.model.validate()?;
+        let bad = |m: &str| Err(EnmError::InvalidConfig(m.to_string()));
+        if self.batch_rays == 0 {
+            return bad("batch_rays must be >= 1");
+        }
+        if self.frame_step == 0 {
+            return bad("frame_step must be >= 1");
+        }
+        if self.n_truncated + self.n_occupied == 0 {
+            return bad("n_truncated + n_occupied must be >= 1");
+        }
+        let pos = [
+            self.truncation,
+            self.occupied_depth,
+            self.bce_scale,
+            self.eikonal_eps,
+            self.lr,
+            self.adam_eps,
+        ];
+        if !pos.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return bad(
+                "truncation, occupied_depth, bce_scale, eikonal_eps, lr and adam_eps must be > 0",
+            );
+        }
+        if !(self.eikonal_weight.is_finite() && self.eikonal_weight >= 0.0) {
+            return bad("eikonal_weight must be >= 0");
+        }
+        if !(0.0..1.0).contains(&self.beta1) || !(0.0..1.0).contains(&self.beta2) {
+            return bad("beta1 and beta2 must be in [0, 1)");
+        }
+        Ok(())
+    }
+}
+
+/// Loss terms of one iteration (means as defined in the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LossTerms {
+    /// `bce + smooth_l1 + eikonal_weight * eikonal`.
+    pub total: f64,
+    /// Occupancy BCE.
+    pub bce: f64,
+    /// SmoothL1 of the PSDF.
+    pub smooth_l1: f64,
+    /// Eikonal term (unweighted).
+    pub eikonal: f64,
+}
+
+/// Progress of a training run, sent after every iteration.
+#[derive(Clone, Copy, Debug)]
+pub struct TrainProgress {
+    /// Iterations done (1-based).
+    pub iteration: usize,
+    /// Iterations planned.
+    pub iterations: usize,
+    /// Loss terms of this iteration.
+    pub loss: LossTerms,
+    /// Dead-start restarts so far.
+    pub restarts: usize,
+}
+
+/// Summary of a training run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Wall-clock training time, seconds.
+    pub seconds: f64,
+    /// Loss terms of the last iteration.
+    pub final_loss: LossTerms,
+    /// Iterations run (after the last restart).
+    pub iterations: usize,
+    /// Scans given.
+    pub scans_total: usize,
+    /// Scans used for training (every `frame_step`-th).
+    pub scans_used: usize,
+    /// Valid rays in the training pool (from the used scans).
+    pub rays_in_pool: usize,
+    /// Rays drawn over all iterations (`iterations * batch_rays`).
+    pub rays_sampled: u64,
+    /// Returns dropped over all scans (NaN/Inf, <= range_min, >= range_max, 0).
+    pub returns_dropped: u64,
+    /// Dead-start restarts (re-initializations of the MLP).
+    pub restarts: usize,
+    /// SHA-256 (hex) of the training data.
+    pub data_hash: String,
+    /// Grid corners along x and y.
+    pub grid_size: [usize; 2],
+    /// Fraction of known cells after training.
+    pub known_fraction: f64,
+}
+
+/// A batch of training samples (map frame, metres), grouped by ray: ray `r`
+/// owns surface samples `r * surf_per_ray ..` and free samples
+/// `r * free_per_ray ..`.
+#[derive(Clone, Debug)]
+pub struct Batch<S> {
+    /// Rays in the batch.
+    pub n_rays: usize,
+    /// Surface samples per ray.
+    pub surf_per_ray: usize,
+    /// Free samples per ray.
+    pub free_per_ray: usize,
+    /// Surface sample positions and signed targets `t`.
+    pub surf_x: Vec<S>,
+    /// See `surf_x`.
+    pub surf_y: Vec<S>,
+    /// See `surf_x`.
+    pub surf_t: Vec<S>,
+    /// Positional encoding of each ray direction (`pe_len` per ray).
+    pub ray_pe: Vec<S>,
+    /// Free sample positions.
+    pub free_x: Vec<S>,
+    /// See `free_x`.
+    pub free_y: Vec<S>,
+}
+
+/// Loss weights and constants used by the gradient computation.
+#[derive(Clone, Copy, Debug)]
+pub struct LossParams {
+    /// BCE slope k.
+    pub bce_scale: f64,
+    /// Eikonal weight.
+    pub eikonal_weight: f64,
+    /// Eikonal central-difference step, metres.
+    pub eikonal_eps: f64,
+}
+
+impl From<&TrainConfig> for LossParams {
+    fn from(c: &TrainConfig) -> Self {
+        LossParams {
+            bce_scale: c.bce_scale as f64,
+            eikonal_weight: c.eikonal_weight as f64,
+            eikonal_eps: c.eikonal_eps as f64,
+        }
+    }
+}
+
+/// Rays per parallel chunk (fixed: it defines the reduction order).
+pub const CHUNK_RAYS: usize = 32;
+/// Lanes of the training kernel (fixed: it defines the summation order).
+pub const TRAIN_LANES: usize = 8;
+
+/// Gradient of one chunk.
+struct ChunkGrad<S> {
+    bce: f64,
+    sl1: f64,
+    eik: f64,
+    mlp: Vec<f64>,
+    corner: Vec<u32>,
+    val: Vec<S>,
+}
+
+/// Full gradient of a batch: loss terms, MLP gradient (parameter order of
+/// [`Network::layers`], per layer weights then biases) and grid gradient
+/// (dense, same layout as the features).
+pub struct Gradient {
+    /// Loss terms.
+    pub loss: LossTerms,
+    /// MLP gradient.
+    pub mlp: Vec<f64>,
+    /// Grid-feature gradient.
+    pub grid: Vec<f64>,
+}
+
+#[inline(always)]
+fn sigmoid<S: Real>(z: S) -> S {
+    let one = S::from_f64(1.0);
+    if z >= S::zero() {
+        one / (one + (-z).exp())
+    } else {
+        let e = z.exp();
+        e / (one + e)
+    }
+}
+
+/// BCE with logits `z` and label `y`: `(loss, dloss/dz)`.
+#[inline(always)]
+fn bce_logits<S: Real>(z: S, y: S) -> (S, S) {
+    let az = if z >= S::zero() { z } else { -z };
+    let mz = if z >= S::zero() { z } else { S::zero() };
+    let loss = mz - z * y + (-az).exp().ln_1p();
+    (loss, sigmoid(z) - y)
+}
+
+/// Gradient of one chunk of rays `r0..r1`.
+#[inline(always)]
+fn chunk_gradient<V: Lane>(
+    net: &Network<V::S>,
+    batch: &Batch<V::S>,
+    lp: &LossParams,
+    r0: usize,
+    r1: usize,
+) -> ChunkGrad<V::S> {
+    type S<V> = <V as Lane>::S;
+    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
+    let n_surf = batch.surf_x.len().max(1) as f64;
+    let d = net.shape.feature_dim;
+    let pel = net.shape.pe_len();
+    let k = S::<V>::from_f64(lp.bce_scale);
+    let zero = V::S::zero();
+    let mut g = MlpGrad::<V>::new(net);
+    let mut out = ChunkGrad {
+        bce: 0.0,
+        sl1: 0.0,
+        eik: 0.0,
+        mlp: vec![0.0; net.mlp_param_count()],
+        corner: Vec::new(),
+        val: Vec::new(),
+    };
+    let nl = net.sdf.len();
+    let mut tapes: Vec<SdfTape<V>> = (0..5).map(|_| SdfTape::new(nl)).collect();
+    let mut ptape = PsdfTape::<V>::new(net.psdf.len());
+    let (corner, val) = (&mut out.corner, &mut out.val);
+    let mut push = |_l: usize, c: usize, gv: &[V::S]| {
+        if gv.iter().any(|v| *v != V::S::zero()) {
+            corner.push(c as u32);
+            val.extend_from_slice(gv);
+        }
+    };
+    let _ = d;
+    // Surface samples.
+    let (s0, s1) = (r0 * batch.surf_per_ray, r1 * batch.surf_per_ray);
+    let eps = S::<V>::from_f64(lp.eikonal_eps);
+    let inv2eps = S::<V>::from_f64(0.5 / lp.eikonal_eps);
+    let wbce = S::<V>::from_f64(1.0 / n_all);
+    let wsl1 = S::<V>::from_f64(1.0 / n_surf);
+    let weik = S::<V>::from_f64(lp.eikonal_weight / n_surf);
+    let mut pe_buf = [V::splat(zero); crate::net::MAX_WIDTH];
+    let mut i = s0;
+    while i < s1 {
+        let m = (s1 - i).min(V::N);
+        let mut xs = [zero; 16];
+        let mut ys = [zero; 16];
+        let mut t = V::splat(zero);
+        let pe = &mut pe_buf[..pel];
+        for l in 0..V::N {
+            let j = i + l.min(m - 1);
+            xs[l] = batch.surf_x[j];
+            ys[l] = batch.surf_y[j];
+            t.set(l, batch.surf_t[j]);
+            let r = j / batch.surf_per_ray;
+            for (q, p) in pe.iter_mut().enumerate() {
+                p.set(l, batch.ray_pe[r * pel + q]);
+            }
+        }
+        let n = V::N;
+        sdf_forward(net, &xs[..n], &ys[..n], &mut tapes[0]);
+        psdf_forward(net, &tapes[0], pe, &mut ptape);
+        // Eikonal probes: +x, -x, +y, -y.
+        let mut px = xs;
+        let mut py = ys;
+        for (p, (dx, dy)) in [(eps, zero), (-eps, zero), (zero, eps), (zero, -eps)]
+            .into_iter()
+            .enumerate()
+        {
+            for l in 0..n {
+                px[l] = xs[l] + dx;
+                py[l] = ys[l] + dy;
+            }
+            sdf_forward(net, &px[..n], &py[..n], &mut tapes[p + 1]);
+        }
+        let mut ds0 = V::splat(zero);
+        let mut dp = V::splat(zero);
+        let mut de = [V::splat(zero); 4];
+        for l in 0..m {
+            let s = tapes[0].s.get(l);
+            let tl = t.get(l);
+            // BCE on occupancy.
+            let (lb, dz) = bce_logits(-k * s, sigmoid(-k * tl));
+            out.bce += lb.to_f64();
+            ds0.set(l, -k * dz * wbce);
+            // SmoothL1 on the PSDF.
+            let e = ptape.p.get(l) - tl;
+            let one = S::<V>::from_f64(1.0);
+            let (ls, dls) = if e < one && e > -one {
+                (S::<V>::from_f64(0.5) * e * e, e)
+            } else if e >= one {
+                (e - S::<V>::from_f64(0.5), one)
+            } else {
+                (-e - S::<V>::from_f64(0.5), -one)
+            };
+            out.sl1 += ls.to_f64();
+            dp.set(l, dls * wsl1);
+            // Eikonal.
+            let gx = (tapes[1].s.get(l) - tapes[2].s.get(l)) * inv2eps;
+            let gy = (tapes[3].s.get(l) - tapes[4].s.get(l)) * inv2eps;
+            let gn = (gx * gx + gy * gy).sqrt();
+            let r = one - gn;
+            out.eik += (r * r).to_f64();
+            if gn > zero {
+                let dg = S::<V>::from_f64(-2.0) * r * weik;
+                let cx = dg * gx / gn * inv2eps;
+                let cy = dg * gy / gn * inv2eps;
+                de[0].set(l, cx);
+                de[1].set(l, -cx);
+                de[2].set(l, cy);
+                de[3].set(l, -cy);
+            }
+        }
+        for p in 0..4 {
+            sdf_backward(net, &tapes[p + 1], de[p], None, &mut g, &mut push);
+        }
+        let mut demb = [V::splat(zero); crate::net::MAX_WIDTH];
+        let e = net.shape.sdf_width;
+        psdf_backward(net, &ptape, dp, &mut g, &mut demb[..e]);
+        sdf_backward(net, &tapes[0], ds0, Some(&demb[..e]), &mut g, &mut push);
+        i += V::N;
+    }
+    // Free samples.
+    let (f0, f1) = (r0 * batch.free_per_ray, r1 * batch.free_per_ray);
+    let mut i = f0;
+    while i < f1 {
+        let m = (f1 - i).min(V::N);
+        let mut xs = [zero; 16];
+        let mut ys = [zero; 16];
+        for l in 0..V::N {
+            let j = i + l.min(m - 1);
+            xs[l] = batch.free_x[j];
+            ys[l] = batch.free_y[j];
+        }
+        let n = V::N;
+        sdf_forward(net, &xs[..n], &ys[..n], &mut tapes[0]);
+        let mut ds = V::splat(zero);
+        for l in 0..m {
+            let s = tapes[0].s.get(l);
+            let (lb, dz) = bce_logits(-k * s, zero);
+            out.bce += lb.to_f64();
+            ds.set(l, -k * dz * wbce);
+        }
+        sdf_backward(net, &tapes[0], ds, None, &mut g, &mut push);
+        i += V::N;
+    }
+    g.add_to(&mut out.mlp);
+    out
+}
+
+simd_dispatch!(fn chunk_gradient_fast<V: Lane>(
+    net: &Network<V::S>,
+    batch: &Batch<V::S>,
+    lp: &LossParams,
+    r0: usize,
+    r1: usize,
+) -> ChunkGrad<V::S> => chunk_gradient::<V>);
+
+/// Chunk gradients of a batch in chunk order (parallel).
+fn batch_chunks<V: Lane>(
+    net: &Network<V::S>,
+    batch: &Batch<V::S>,
+    lp: &LossParams,
+) -> Vec<ChunkGrad<V::S>> {
+    let n_chunks = batch.n_rays.div_ceil(CHUNK_RAYS);
+    (0..n_chunks)
+        .into_par_iter()
+        .map(|c| {
+            let r0 = c * CHUNK_RAYS;
+            let r1 = (r0 + CHUNK_RAYS).min(batch.n_rays);
+            chunk_gradient_fast::<V>(net, batch, lp, r0, r1)
+        })
+        .collect()
+}
+
+fn loss_terms(bce: f64, sl1: f64, eik: f64, batch_all: f64, batch_surf: f64, w: f64) -> LossTerms {
+    let bce = bce / batch_all;
+    let smooth_l1 = sl1 / batch_surf;
+    let eikonal = eik / batch_surf;
+    LossTerms {
+        total: bce + smooth_l1 + w * eikonal,
+        bce,
+        smooth_l1,
+        eikonal,
+    }
+}
+
+/// Loss and full gradient of `batch` in lanes of type `V` (e.g. `f64` for
+/// finite-difference checks, `F32s<8>` as in training).
+pub fn loss_and_gradient<V: Lane>(
+    net: &Network<V::S>,
+    batch: &Batch<V::S>,
+    lp: &LossParams,
+) -> Gradient {
+    let chunks = batch_chunks::<V>(net, batch, lp);
+    let mut mlp = vec![0.0; net.mlp_param_count()];
+    let mut grid = vec![0.0; net.features.len()];
+    let d = net.shape.feature_dim;
+    let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
+    for c in &chunks {
+        b += c.bce;
+        s += c.sl1;
+        e += c.eik;
+        for (a, v) in mlp.iter_mut().zip(&c.mlp) {
+            *a += v;
+        }
+        for (q, &corner) in c.corner.iter().enumerate() {
+            for i in 0..d {
+                grid[corner as usize * d + i] += c.val[q * d + i].to_f64();
+            }
+        }
+    }
+    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
+    let n_surf = batch.surf_x.len().max(1) as f64;
+    Gradient {
+        loss: loss_terms(b, s, e, n_all, n_surf, lp.eikonal_weight),
+        mlp,
+        grid,
+    }
+}
+
+/// Loss only (no gradient), in lanes of type `V`.
+pub fn loss<V: Lane>(net: &Network<V::S>, batch: &Batch<V::S>, lp: &LossParams) -> LossTerms {
+    loss_and_gradient::<V>(net, batch, lp).loss
+}
+
+/// A valid ray of the training pool.
+#[derive(Clone, Copy)]
+struct PoolRay {
+    ox: f32,
+    oy: f32,
+    dx: f32,
+    dy: f32,
+    range: f32,
+}
+
+fn valid_return(r: f32, s: &PosedScan) -> bool {
+    r.is_finite() && r > 0.0 && r > s.range_min && r < s.range_max
+}
+
+/// SplitMix64 step, used to derive independent seeds.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+fn derive(seed: u64, a: u64, b: u64) -> Pcg64Mcg {
+    Pcg64Mcg::seed_from_u64(mix(mix(mix(seed) ^ a) ^ b))
+}
+
+/// Uniform in [0, 1) with 24 random bits (portable).
+#[inline(always)]
+fn unit(rng: &mut Pcg64Mcg) -> f32 {
+    (rng.next_u32() >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+/// Initializes the MLP like PyTorch's `nn.Linear` default: weights and biases
+/// uniform in `±1/sqrt(n_in)`.
+pub fn init_mlp(net: &mut Network<f32>, seed: u64, attempt: u64) {
+    let mut rng = derive(seed, 0x1417, attempt);
+    for layer in net.layers_mut() {
+        let bound = 1.0 / (layer.n_in as f32).sqrt();
+        for w in layer.w.iter_mut().chain(layer.b.iter_mut()) {
+            *w = (2.0 * unit(&mut rng) - 1.0) * bound;
+        }
+    }
+}
+
+/// SHA-256 (hex) over every scan's pose, angles, limits and ranges.
+pub fn data_hash(scans: &[PosedScan]) -> String {
+    let mut h = Sha256::new();
+    h.update((scans.len() as u64).to_le_bytes());
+    for s in scans {
+        for v in s.laser_pose {
+            h.update(v.to_le_bytes());
+        }
+        for v in [s.angle_min, s.angle_increment, s.range_min, s.range_max] {
+            h.update(v.to_le_bytes());
+        }
+        h.update((s.ranges.len() as u64).to_le_bytes());
+        for r in &s.ranges {
+            h.update(r.to_le_bytes());
+        }
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+struct Adam {
+    m: Vec<f32>,
+    v: Vec<f32>,
+}
+
+impl Adam {
+    fn new(n: usize) -> Self {
+        Adam {
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+        }
+    }
+}
+
+/// One Adam step on element `i` (PyTorch semantics).
+#[inline(always)]
+fn adam_elem(p: &mut f32, m: &mut f32, v: &mut f32, g: f32, c: &AdamStep) {
+    *m = c.b1 * *m + c.one_m_b1 * g;
+    *v = c.b2 * *v + c.one_m_b2 * (g * g);
+    let denom = v.sqrt() * c.inv_sqrt_bc2 + c.eps;
+    *p -= c.step * (*m / denom);
+}
+
+struct AdamStep {
+    b1: f32,
+    b2: f32,
+    one_m_b1: f32,
+    one_m_b2: f32,
+    step: f32,
+    inv_sqrt_bc2: f32,
+    eps: f32,
+}
+
+impl AdamStep {
+    fn new(cfg: &TrainConfig, t: usize) -> Self {
+        let bc1 = 1.0 - (cfg.beta1 as f64).powi(t as i32);
+        let bc2 = 1.0 - (cfg.beta2 as f64).powi(t as i32);
+        AdamStep {
+            b1: cfg.beta1,
+            b2: cfg.beta2,
+            one_m_b1: 1.0 - cfg.beta1,
+            one_m_b2: 1.0 - cfg.beta2,
+            step: (cfg.lr as f64 / bc1) as f32,
+            inv_sqrt_bc2: (1.0 / bc2.sqrt()) as f32,
+            eps: cfg.adam_eps,
+        }
+    }
+}
+
+/// Trains an ENM on posed scans (map frame). `progress` is called after every
+/// iteration. Errors: invalid configuration, malformed scans, no valid
+/// returns, a grid too large, or a network that keeps starting dead.
+pub fn train(
+    scans: &[PosedScan],
+    cfg: &TrainConfig,
+    progress: &mut dyn FnMut(&TrainProgress),
+) -> Result<(Enm, TrainReport), EnmError> {
+    let start = Instant::now();
+    cfg.validate()?;
+    // Validate scans, count drops, collect bounds.
+    let mut dropped = 0u64;
+    let mut bb = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    let mut grow = |x: f64, y: f64| {
+        bb[0] = bb[0].min(x);
+        bb[1] = bb[1].min(y);
+        bb[2] = bb[2].max(x);
+        bb[3] = bb[3].max(y);
+    };
+    let mut any_valid = false;
+    for (idx, s) in scans.iter().enumerate() {
+        if !s.laser_pose.iter().all(|v| v.is_finite()) {
+            return Err(EnmError::BadScan {
+                index: idx,
+                reason: format!("laser pose {:?} is not finite", s.laser_pose),
+            });
+        }
+        if !(s.angle_min.is_finite() && s.angle_increment.is_finite()) {
+            return Err(EnmError::BadScan {
+                index: idx,
+                reason: "angle_min / angle_increment are not finite".into(),
+            });
+        }
+        let [px, py, yaw] = s.laser_pose;
+        let mut has = false;
+        for (i, &r) in s.ranges.iter().enumerate() {
+            if !valid_return(r, s) {
+                dropped += 1;
+                continue;
+            }
+            let a = yaw + s.angle_min as f64 + i as f64 * s.angle_increment as f64;
+            grow(px + r as f64 * libm::cos(a), py + r as f64 * libm::sin(a));
+            has = true;
+        }
+        if has {
+            grow(px, py);
+            any_valid = true;
+        }
+    }
+    if !any_valid {
+        return Err(EnmError::NoValidScans {
+            scans: scans.len(),
+            dropped,
+        });
+    }
+    let mc = &cfg.model;
+    let bounds = mc.bounds.unwrap_or([
+        (bb[0] - mc.grid_margin as f64) as f32,
+        (bb[1] - mc.grid_margin as f64) as f32,
+        (bb[2] + mc.grid_margin as f64) as f32,
+        (bb[3] + mc.grid_margin as f64) as f32,
+    ]);
+    let geom = mc.geometry_for(bounds)?;
+    let shape = mc.shape();
+    // Training pool: every frame_step-th scan.
+    let pel = shape.pe_len();
+    let mut pool: Vec<PoolRay> = Vec::new();
+    let mut pool_pe: Vec<f32> = Vec::new();
+    let mut scans_used = 0;
+    for s in scans.iter().step_by(cfg.frame_step) {
+        scans_used += 1;
+        let [px, py, yaw] = s.laser_pose;
+        for (i, &r) in s.ranges.iter().enumerate() {
+            if !valid_return(r, s) {
+                continue;
+            }
+            let a = yaw + s.angle_min as f64 + i as f64 * s.angle_increment as f64;
+            pool.push(PoolRay {
+                ox: px as f32,
+                oy: py as f32,
+                dx: libm::cos(a) as f32,
+                dy: libm::sin(a) as f32,
+                range: r,
+            });
+            let mut pe = vec![0.0f64; pel];
+            positional_encoding(a, shape.pe_bands, &mut pe);
+            pool_pe.extend(pe.iter().map(|v| *v as f32));
+        }
+    }
+    if pool.is_empty() {
+        return Err(EnmError::NoValidScans {
+            scans: scans.len(),
+            dropped,
+        });
+    }
+    let hash = data_hash(scans);
+    let lp = LossParams::from(cfg);
+    let spr = cfg.n_truncated + cfg.n_occupied;
+    let fpr = cfg.n_free;
+    let d = shape.feature_dim;
+
+    let mut attempt = 0usize;
+    'restart: loop {
+        let mut net = Network::<f32>::zeros(shape, geom, mc.layer_norm_eps as f64);
+        init_mlp(&mut net, cfg.seed, attempt as u64);
+        let n_mlp = net.mlp_param_count();
+        let mut adam_mlp = Adam::new(n_mlp);
+        let mut adam_grid = Adam::new(net.features.len());
+        let mut grid_grad = vec![0.0f32; net.features.len()];
+        let mut active_flag = vec![false; geom.nx * geom.ny];
+        let mut active: Vec<u32> = Vec::new();
+        let mut flat = vec![0.0f32; n_mlp];
+        let mut last = LossTerms::default();
+        let mut batch = Batch::<f32> {
+            n_rays: cfg.batch_rays,
+            surf_per_ray: spr,
+            free_per_ray: fpr,
+            surf_x: Vec::with_capacity(cfg.batch_rays * spr),
+            surf_y: Vec::with_capacity(cfg.batch_rays * spr),
+            surf_t: Vec::with_capacity(cfg.batch_rays * spr),
+            ray_pe: Vec::with_capacity(cfg.batch_rays * pel),
+            free_x: Vec::with_capacity(cfg.batch_rays * fpr),
+            free_y: Vec::with_capacity(cfg.batch_rays * fpr),
+        };
+        for it in 0..cfg.iterations {
+            sample_batch(cfg, &pool, &pool_pe, pel, it, &mut batch);
+            let chunks = batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp);
+            // Fixed-order reduction.
+            let mut mlp_grad = vec![0.0f64; n_mlp];
+            let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
+            let mut grid_nonzero = false;
+            for c in &chunks {
+                b += c.bce;
+                s += c.sl1;
+                e += c.eik;
+                for (a, v) in mlp_grad.iter_mut().zip(&c.mlp) {
+                    *a += v;
+                }
+                for (q, &corner) in c.corner.iter().enumerate() {
+                    let corner = corner as usize;
+                    if !active_flag[corner] {
+                        active_flag[corner] = true;
+                        active.push(corner as u32);
+                    }
+                    let gsl = &mut grid_grad[corner * d..corner * d + d];
+                    for i in 0..d {
+                        gsl[i] += c.val[q * d + i];
+                    }
+                    grid_nonzero = true;
+                }
+            }
+            let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
+            last = loss_terms(b, s, e, n_all, batch.surf_x.len() as f64, lp.eikonal_weight);
+            if it < cfg.dead_start_iterations && !grid_nonzero {
+                attempt += 1;
+                if attempt > cfg.max_restarts {
+                    return Err(EnmError::DeadStart { attempts: attempt });
+                }
+                continue 'restart;
+            }
+            // Adam (PyTorch semantics: every parameter steps; parameters that
+            // never received a gradient have zero moments and stay put, so
+            // only the active grid corners need visiting).
+            let step = AdamStep::new(cfg, it + 1);
+            let mut k = 0;
+            for layer in net.layers() {
+                for v in layer.w.iter().chain(layer.b.iter()) {
+                    flat[k] = *v;
+                    k += 1;
+                }
+            }
+            for i in 0..n_mlp {
+                adam_elem(
+                    &mut flat[i],
+                    &mut adam_mlp.m[i],
+                    &mut adam_mlp.v[i],
+                    mlp_grad[i] as f32,
+                    &step,
+                );
+            }
+            let mut k = 0;
+            for layer in net.layers_mut() {
+                for v in layer.w.iter_mut().chain(layer.b.iter_mut()) {
+                    *v = flat[k];
+                    k += 1;
+                }
+            }
+            for &c in &active {
+                let o = c as usize * d;
+                for i in o..o + d {
+                    adam_elem(
+                        &mut net.features[i],
+                        &mut adam_grid.m[i],
+                        &mut adam_grid.v[i],
+                        grid_grad[i],
+                        &step,
+                    );
+                    grid_grad[i] = 0.0;
+                }
+            }
+            progress(&TrainProgress {
+                iteration: it + 1,
+                iterations: cfg.iterations,
+                loss: last,
+                restarts: attempt,
+            });
+        }
+        let recipe = serde_json::to_string(cfg).unwrap_or_default();
+        let enm = Enm::from_network(cfg.model.clone(), net, recipe, hash.clone());
+        let report = TrainReport {
+            seconds: start.elapsed().as_secs_f64(),
+            final_loss: last,
+            iterations: cfg.iterations,
+            scans_total: scans.len(),
+            scans_used,
+            rays_in_pool: pool.len(),
+            rays_sampled: (cfg.iterations * cfg.batch_rays) as u64,
+            returns_dropped: dropped,
+            restarts: attempt,
+            data_hash: hash,
+            grid_size: [geom.nx, geom.ny],
+            known_fraction: enm.known_fraction(),
+        };
+        return Ok((enm, report));
+    }
+}
+
+/// Draws the samples of iteration `it` (sequential, seeded per iteration).
+fn sample_batch(
+    cfg: &TrainConfig,
+    pool: &[PoolRay],
+    pool_pe: &[f32],
+    pel: usize,
+    it: usize,
+    b: &mut Batch<f32>,
+) {
+    let mut rng = derive(cfg.seed, 0x5A3B, it as u64);
+    b.surf_x.clear();
+    b.surf_y.clear();
+    b.surf_t.clear();
+    b.ray_pe.clear();
+    b.free_x.clear();
+    b.free_y.clear();
+    let n = pool.len() as u64;
+    for _ in 0..cfg.batch_rays {
+        // Multiply-shift maps 64 random bits to 0..n without modulo bias
+        // worth mentioning (n << 2^64).
+        let idx = ((rng.next_u64() as u128 * n as u128) >> 64) as usize;
+        let r = pool[idx];
+        b.ray_pe
+            .extend_from_slice(&pool_pe[idx * pel..(idx + 1) * pel]);
+        let ex = r.ox + r.range * r.dx;
+        let ey = r.oy + r.range * r.dy;
+        for _ in 0..cfg.n_truncated {
+            let t = unit(&mut rng) * cfg.truncation;
+            b.surf_x.push(ex - t * r.dx);
+            b.surf_y.push(ey - t * r.dy);
+            b.surf_t.push(t);
+        }
+        for _ in 0..cfg.n_occupied {
+            let t = unit(&mut rng) * cfg.occupied_depth;
+            b.surf_x.push(ex + t * r.dx);
+            b.surf_y.push(ey + t * r.dy);
+            b.surf_t.push(-t);
+        }
+        let free_len = (r.range - cfg.truncation).max(0.0);
+        for _ in 0..cfg.n_free {
+            let u = unit(&mut rng) * free_len;
+            b.free_x.push(r.ox + u * r.dx);
+            b.free_y.push(r.oy + u * r.dy);
+        }
+    }
+}
