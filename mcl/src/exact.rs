@@ -1,0 +1,93 @@
+//! Beam end-point model on a caller-provided distance function (for example
+//! the simulator's exact SDF). It is an upper bound for map-based models:
+//! the map is perfect.
+//!
+//! Same form as the ENM likelihood with the SDF term only:
+//! `ln p = -lambda * mean_beams |d(e_i)|`, `e_i` the map-frame end point of
+//! beam i.
+
+use std::sync::Arc;
+
+use crate::observation::{ObservationModel, for_each_chunk};
+use crate::particles::ParticleSet;
+use crate::pose::Pose2;
+use crate::scan::{BeamEnds, Scan};
+
+/// Distance (metres) from a map-frame point (x, y) to the nearest surface.
+/// The sign is ignored by [`ExactObservation`].
+pub type DistanceFn = Arc<dyn Fn(f64, f64) -> f64 + Send + Sync>;
+
+/// Exact-map observation model.
+#[derive(Clone)]
+pub struct ExactObservation {
+    dist: DistanceFn,
+    /// Scale of the cost, 1/metres (paper: 20).
+    pub lambda: f64,
+    /// Number of beams, evenly decimated over the scan (paper: 128).
+    pub max_beams: usize,
+}
+
+impl ExactObservation {
+    /// A model with the paper's lambda = 20 and 128 beams.
+    pub fn new(dist: DistanceFn) -> Self {
+        Self {
+            dist,
+            lambda: 20.0,
+            max_beams: 128,
+        }
+    }
+
+    /// Sets lambda (1/metres).
+    pub fn with_lambda(mut self, lambda: f64) -> Self {
+        self.lambda = lambda;
+        self
+    }
+
+    /// Sets the number of beams.
+    pub fn with_max_beams(mut self, n: usize) -> Self {
+        self.max_beams = n;
+        self
+    }
+}
+
+impl std::fmt::Debug for ExactObservation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ExactObservation")
+            .field("lambda", &self.lambda)
+            .field("max_beams", &self.max_beams)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ObservationModel for ExactObservation {
+    fn log_likelihoods(
+        &self,
+        particles: &ParticleSet,
+        scan: &Scan,
+        mount: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        let beams = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        if beams.is_empty() {
+            return 0;
+        }
+        let inv_n = 1.0 / beams.len() as f64;
+        for_each_chunk(particles, out, |_, xs, ys, yaws, o| {
+            for i in 0..o.len() {
+                let (s, c) = (libm::sin(yaws[i]), libm::cos(yaws[i]));
+                let mut cost = 0.0;
+                for k in 0..beams.len() {
+                    let ex = xs[i] + c * beams.x[k] - s * beams.y[k];
+                    let ey = ys[i] + s * beams.x[k] + c * beams.y[k];
+                    cost += (self.dist)(ex, ey).abs();
+                }
+                o[i] = -self.lambda * cost * inv_n;
+            }
+        });
+        beams.len()
+    }
+
+    fn name(&self) -> &str {
+        "exact"
+    }
+}

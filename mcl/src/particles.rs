@@ -1,0 +1,174 @@
+//! Particles in structure-of-arrays layout with f64 log-weights.
+
+use crate::pose::{Pose2, wrap_angle};
+
+/// Floor for normalized log-weights. A particle that some model rules out
+/// (log-likelihood -inf or NaN) ends at this value instead of -inf, so every
+/// later arithmetic step stays finite; exp(-1e6) is exactly 0 in f64.
+pub const MIN_LOG_WEIGHT: f64 = -1.0e6;
+
+/// The particle set: map-frame poses and normalized log-weights, one entry per
+/// particle in each vector. After every filter step `logw` is normalized
+/// (log-sum-exp = 0), finite and never NaN.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ParticleSet {
+    /// Map-frame x, metres.
+    pub x: Vec<f64>,
+    /// Map-frame y, metres.
+    pub y: Vec<f64>,
+    /// Map-frame yaw, radians in (-pi, pi].
+    pub yaw: Vec<f64>,
+    /// Natural-log weights, normalized.
+    pub logw: Vec<f64>,
+}
+
+impl ParticleSet {
+    /// An empty set with room for `n` particles.
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            x: Vec::with_capacity(n),
+            y: Vec::with_capacity(n),
+            yaw: Vec::with_capacity(n),
+            logw: Vec::with_capacity(n),
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// True when there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Removes all particles.
+    pub fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.yaw.clear();
+        self.logw.clear();
+    }
+
+    /// Appends a particle with the given (unnormalized) log-weight.
+    pub fn push(&mut self, pose: Pose2, logw: f64) {
+        self.x.push(pose.x);
+        self.y.push(pose.y);
+        self.yaw.push(wrap_angle(pose.yaw));
+        self.logw.push(logw);
+    }
+
+    /// Pose of particle `i` (map frame).
+    pub fn pose(&self, i: usize) -> Pose2 {
+        Pose2::new(self.x[i], self.y[i], self.yaw[i])
+    }
+
+    /// Sets every log-weight to -ln(N) (uniform weights).
+    pub fn set_uniform(&mut self) {
+        let n = self.len();
+        if n == 0 {
+            return;
+        }
+        let lw = -libm::log(n as f64);
+        self.logw.iter_mut().for_each(|w| *w = lw);
+    }
+
+    /// Normalizes the log-weights with log-sum-exp so that the weights sum to
+    /// one. NaN log-weights count as impossible; if no particle has a finite
+    /// log-weight the weights become uniform. Returns the log of the sum of
+    /// the weights before normalization (or `None` if they were reset).
+    pub fn normalize(&mut self) -> Option<f64> {
+        let lse = log_sum_exp(&self.logw);
+        match lse {
+            Some(l) => {
+                for w in self.logw.iter_mut() {
+                    let v = if w.is_nan() {
+                        f64::NEG_INFINITY
+                    } else {
+                        *w - l
+                    };
+                    *w = if v >= MIN_LOG_WEIGHT {
+                        v.min(0.0)
+                    } else {
+                        MIN_LOG_WEIGHT
+                    };
+                }
+                Some(l)
+            }
+            None => {
+                self.set_uniform();
+                None
+            }
+        }
+    }
+
+    /// Normalized linear weights (exp of the log-weights). Assumes the set is
+    /// normalized.
+    pub fn weights(&self) -> Vec<f64> {
+        self.logw.iter().map(|&w| libm::exp(w)).collect()
+    }
+
+    /// Effective sample size 1 / sum(w_i^2) of the normalized weights.
+    pub fn n_eff(&self) -> f64 {
+        let s: f64 = self.logw.iter().map(|&w| libm::exp(2.0 * w)).sum();
+        if s > 0.0 { 1.0 / s } else { 0.0 }
+    }
+
+    /// Unweighted standard deviation of the positions, as the norm
+    /// sqrt(var_x + var_y) in metres (the paper's convergence measure).
+    pub fn position_std(&self) -> f64 {
+        let n = self.len();
+        if n == 0 {
+            return f64::INFINITY;
+        }
+        let nf = n as f64;
+        let mx = self.x.iter().sum::<f64>() / nf;
+        let my = self.y.iter().sum::<f64>() / nf;
+        let v: f64 = self
+            .x
+            .iter()
+            .zip(&self.y)
+            .map(|(&x, &y)| (x - mx) * (x - mx) + (y - my) * (y - my))
+            .sum::<f64>()
+            / nf;
+        libm::sqrt(v)
+    }
+
+    /// Keeps the particles with the given indices (in that order; repeats
+    /// allowed), dropping the rest.
+    pub fn select(&mut self, idx: &[usize]) {
+        let pick = |v: &Vec<f64>| idx.iter().map(|&i| v[i]).collect::<Vec<f64>>();
+        self.x = pick(&self.x);
+        self.y = pick(&self.y);
+        self.yaw = pick(&self.yaw);
+        self.logw = pick(&self.logw);
+    }
+
+    /// Indices sorted by log-weight, heaviest first; ties keep index order.
+    pub fn indices_by_weight(&self) -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..self.len()).collect();
+        idx.sort_by(|&a, &b| self.logw[b].total_cmp(&self.logw[a]));
+        idx
+    }
+}
+
+/// log(sum(exp(v))) over the finite entries of `v` (NaN and -inf count as
+/// zero weight, +inf is treated as the largest finite value). `None` if no
+/// entry is finite.
+pub fn log_sum_exp(v: &[f64]) -> Option<f64> {
+    let m = v
+        .iter()
+        .copied()
+        .filter(|w| w.is_finite())
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !m.is_finite() {
+        return None;
+    }
+    let s: f64 = v
+        .iter()
+        .filter(|w| w.is_finite())
+        .map(|&w| libm::exp(w - m))
+        .sum();
+    Some(m + libm::log(s))
+}

@@ -1,0 +1,182 @@
+//! The ENM observation model and ENM free space on an ENM trained (by the
+//! `enm` crate) from synthetic scans of the box room.
+
+mod common;
+
+use std::sync::{Arc, OnceLock};
+
+use common::{MOUNT, World};
+use enm::{Enm, PosedScan, TrainConfig};
+use mcl::{
+    EnmFreeSpace, EnmObservation, Filter, FilterConfig, FreeSpace, ObservationModel, ParticleSet,
+    Pose2, Scan, sample_free_space,
+};
+use nalgebra::{Matrix3, Vector3};
+
+/// One ENM for all tests of this file (training takes a few seconds).
+fn model() -> Arc<Enm> {
+    static M: OnceLock<Arc<Enm>> = OnceLock::new();
+    M.get_or_init(|| {
+        let world = World::box_room();
+        let mut scans = Vec::new();
+        // Scans from a grid of poses that covers the room.
+        for i in 0..12 {
+            for j in 0..7 {
+                let robot = Pose2::new(
+                    0.6 + i as f64 * 0.6,
+                    0.6 + j as f64 * 0.6,
+                    (i * 7 + j) as f64 * 0.9,
+                );
+                if !world.is_free(robot.x, robot.y, 0.35) {
+                    continue;
+                }
+                let s = common::scan(&world, &robot, 1081);
+                let laser = robot.compose(&MOUNT);
+                scans.push(PosedScan {
+                    laser_pose: [laser.x, laser.y, laser.yaw],
+                    angle_min: s.angles[0] as f32,
+                    angle_increment: (s.angles[1] - s.angles[0]) as f32,
+                    range_min: s.range_min as f32,
+                    range_max: s.range_max as f32,
+                    ranges: s.ranges.iter().map(|&r| r as f32).collect(),
+                });
+            }
+        }
+        let cfg = TrainConfig {
+            iterations: 400,
+            batch_rays: 1024,
+            frame_step: 1,
+            seed: 1,
+            ..Default::default()
+        };
+        let (enm, _report) = enm::train(&scans, &cfg, &mut |_| {}).expect("ENM training failed");
+        Arc::new(enm)
+    })
+    .clone()
+}
+
+#[test]
+fn enm_likelihood_prefers_the_true_pose() {
+    let world = World::box_room();
+    let obs = EnmObservation::new(model());
+    for truth in [Pose2::new(2.5, 2.0, 0.3), Pose2::new(6.0, 3.5, -2.0)] {
+        let scan = common::scan(&world, &truth, 1081);
+        let mut p = ParticleSet::default();
+        let shifts = [
+            (0.0, 0.0, 0.0),
+            (0.15, 0.0, 0.0),
+            (0.0, -0.15, 0.0),
+            (0.0, 0.0, 0.08),
+            (1.0, 0.5, 1.0),
+        ];
+        for s in shifts {
+            p.push(
+                Pose2::new(truth.x + s.0, truth.y + s.1, truth.yaw + s.2),
+                0.0,
+            );
+        }
+        let mut out = vec![0.0; p.len()];
+        let nb = obs.log_likelihoods(&p, &scan, &MOUNT, &mut out);
+        assert!(nb > 100 && nb <= 128, "{nb} beams");
+        for k in 1..out.len() {
+            assert!(
+                out[0] > out[k],
+                "truth {} not above shift {k} {} ({out:?})",
+                out[0],
+                out[k]
+            );
+        }
+        // Reference: the formula evaluated with scalar ENM queries.
+        let laser = truth.compose(&MOUNT);
+        let enm = model();
+        let (mut cost, mut n) = (0.0f64, 0);
+        for i in scan.evenly_decimated(128) {
+            let r = scan.ranges[i];
+            if !scan.is_valid_range(r) {
+                continue;
+            }
+            let a = laser.yaw + scan.angles[i];
+            let (ex, ey) =
+                laser.transform_point(r * scan.angles[i].cos(), r * scan.angles[i].sin());
+            let (s, ps) = enm.query_reference(ex as f32, ey as f32, mcl::wrap_angle(a) as f32);
+            cost += (s.abs() + ps.abs()) as f64 / 2.0;
+            n += 1;
+        }
+        assert_eq!(n, nb);
+        let expected = -20.0 * cost / n as f64;
+        assert!(
+            (out[0] - expected).abs() < 1e-3 * expected.abs().max(1.0),
+            "{} vs {expected}",
+            out[0]
+        );
+    }
+}
+
+#[test]
+fn enm_scan_without_valid_beams_is_skipped() {
+    let obs = EnmObservation::new(model());
+    let mut p = ParticleSet::default();
+    p.push(Pose2::new(2.0, 2.0, 0.0), 0.0);
+    let mut out = vec![123.0];
+    let angles: Vec<f64> = (0..100).map(|i| i as f64 * 0.01).collect();
+    for r in [f64::INFINITY, f64::NAN] {
+        let s = Scan::new(vec![r; 100], angles.clone(), 0.05, 30.0).unwrap();
+        assert_eq!(obs.log_likelihoods(&p, &s, &MOUNT, &mut out), 0);
+    }
+}
+
+#[test]
+fn enm_free_space_samples_lie_in_the_sdf_band() {
+    let enm = model();
+    let free = EnmFreeSpace::new(enm.clone());
+    let b = free.bounds();
+    assert!(
+        b[0] < 0.0 && b[2] > 8.0,
+        "bounds {b:?} should cover the room"
+    );
+    let poses = sample_free_space(&free, 2000, &mut mcl::rng::rng_from_seed(3)).unwrap();
+    for q in &poses {
+        let s = enm.sdf(q.x as f32, q.y as f32);
+        assert!(s > 0.35 && s < 1.0, "sample {q:?} has sdf {s}");
+    }
+    // Most samples are really inside the room (the band excludes unknown space).
+    let world = World::box_room();
+    let inside = poses
+        .iter()
+        .filter(|q| world.is_free(q.x, q.y, 0.0))
+        .count();
+    assert!(
+        inside as f64 > 0.9 * poses.len() as f64,
+        "{inside} of {} inside",
+        poses.len()
+    );
+}
+
+#[test]
+fn enm_tracking_follows_the_robot() {
+    let world = Arc::new(World::box_room());
+    let cfg = FilterConfig::default();
+    let enm = model();
+    let mut f = Filter::new(
+        cfg,
+        Box::new(EnmObservation::new(enm.clone())),
+        Box::new(EnmFreeSpace::new(enm)),
+        8,
+    )
+    .unwrap();
+    let path = common::circle_path(2.5, 2.5, 1.2, 0.05, 60);
+    f.init_gaussian(
+        path[0],
+        Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 0.003)),
+    )
+    .unwrap();
+    let est = common::drive(&mut f, &world, &path, &path, 1081);
+    let sq: f64 = est
+        .iter()
+        .zip(&path)
+        .skip(10)
+        .map(|(e, t)| common::error(&e.pose, t).0.powi(2))
+        .sum();
+    let rmse = (sq / (est.len() - 10) as f64).sqrt();
+    assert!(rmse < 0.05, "ENM tracking RMSE {rmse:.3} m");
+}
