@@ -4,9 +4,27 @@
 //! `map` frame unless a doc comment says otherwise. Exact geometry uses `f64`;
 //! rapier (physics) uses `f32` internally and is kept inside [`physics`].
 
+mod bvh;
+pub mod generators;
 pub mod geometry;
+pub mod map_import;
+mod render;
 pub mod world;
 
-pub use geometry::{OccupancyGrid, Pose2, Shape, StaticGeometry};
+pub use geometry::{OccupancyGrid, Pose2, Shape, SolidKind, StaticGeometry};
 pub use rapier2d::glamx::DVec2;
-pub use world::{World, WorldError};
+pub use world::{Person, World, WorldError};
+
+pub mod lidar;
+pub mod noise;
+pub mod odometry;
+pub mod physics;
+pub mod robot;
+pub mod route;
+pub mod simulation;
+
+pub use lidar::{LaserScan, LidarConfig};
+pub use odometry::{OdomSample, OdometryConfig};
+pub use robot::RobotConfig;
+pub use route::{FollowerConfig, Route, RouteError};
+pub use simulation::{CollisionEvent, SimConfig, SimError, SimEvent, SimStats, Simulation};

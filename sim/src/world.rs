@@ -1,14 +1,1038 @@
 //! World files (TOML): walls, furniture, generators, people, routes.
 //!
-//! API STUB: filled in by the world/geometry work.
+//! A world is loaded by built-in name ([`World::builtin_names`]), from a
+//! `.toml` file, or straight from a ROS `map_server` `.yaml` map. All
+//! coordinates are in the `map` frame, in metres; angles in radians
+//! (counter-clockwise from +x); times in seconds; speeds in m/s.
+//!
+//! # World file format
+//!
+//! ```toml
+//! name = "my_world"            # optional, defaults to the file name
+//! map = "floor.yaml"           # optional map_server map (relative to this
+//!                              # file); its occupied cells become walls
+//! start = [1.0, 2.0, 0.0]      # robot start [x, y, yaw]; optional when a
+//!                              # mapping tour exists (then: its first point)
+//! mapping_route = [[1, 2], [5, 2], [5, 6]]   # optional authored coverage
+//!                              # tour; replaces the generators' tours
+//!
+//! [[wall]]                     # a polyline of walls
+//! points = [[0, 0], [6, 0], [6, 4], [0, 4]]
+//! closed = true                # default false: join the last point to the first
+//! thickness = 0.1              # default 0.1 m; each segment becomes a
+//!                              # rectangle extended by thickness/2 at both
+//!                              # ends, so corners of 90 deg or more close
+//!
+//! [[box]]                      # furniture: a rectangle
+//! center = [3, 2]
+//! size = [0.8, 0.4]            # full width and height
+//! rotation = 0.3               # default 0 rad
+//!
+//! [[circle]]                   # furniture: a disc
+//! center = [1, 1]
+//! radius = 0.2
+//!
+//! [[polygon]]                  # furniture: a convex polygon (any orientation)
+//! points = [[2, 2], [3, 2], [2.5, 3]]
+//!
+//! [[office_row]]               # generator: N identical rooms on a corridor
+//! origin = [0, 0]              # map position of the corridor start (default [0, 0])
+//! rotation = 0.0               # default 0 rad; the corridor runs along +x
+//! count = 6
+//! room_size = [4.0, 4.0]       # [width along the corridor, depth], centre lines
+//! door_width = 1.0             # clear opening (default 1.0 m), centred per room
+//! corridor_width = 2.0         # centre lines: wall y = 0 and y = corridor_width
+//! wall_thickness = 0.1         # default 0.1 m
+//! sides = "left"               # "left" (+y, default), "right" (-y) or "both"
+//! closed_ends = true           # default true
+//!
+//! [[corridor]]                 # generator: a straight corridor
+//! origin = [0, 0]
+//! rotation = 0.0
+//! length = 40.0
+//! width = 2.0                  # centre lines
+//! wall_thickness = 0.1
+//! pillar_spacing = 10.0        # default 0 = no pillars; pillars alternate sides
+//! pillar_size = [0.3, 0.2]     # [along, across], default [0.3, 0.2] m
+//! closed_ends = true
+//!
+//! [[person]]                   # dynamic obstacle: seen by the LiDAR, not in the map
+//! radius = 0.25
+//! path = [[1, 1], [5, 1]]
+//! speed = 1.0                  # m/s
+//! start_time = 0.0             # s, default 0
+//! loop = true                  # default false; true walks the closed path forever
+//!
+//! [routes]                     # named waypoint routes
+//! patrol = [[1, 1], [5, 1], [5, 3]]
+//! ```
+//!
+//! Generators add their mapping tours (corridor -> each door -> room centre
+//! -> back) in file order. Worlds with neither an authored nor a generated
+//! tour get an automatic coverage tour over a 0.25 m grid of free points
+//! that passes within 1.5 m of every reachable one (see
+//! [`generators::auto_tour`]).
+//!
+//! Validation: unknown keys and wrong types are errors with the file, line
+//! and reason; thicknesses, sizes, radii and speeds must be > 0; polygons
+//! must be convex and non-degenerate; the start must keep
+//! [`START_CLEARANCE`] from solids; route and mapping-route waypoints must
+//! keep [`WAYPOINT_CLEARANCE`]; people's waypoints must be outside solids.
+
+use crate::generators::{self, Corridor, OfficeRow, Placement, Sides};
+use crate::geometry::{Pose2, Shape, SolidKind, StaticGeometry};
+use crate::map_import;
+use rapier2d::glamx::DVec2;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// Minimum clearance (metres) of the start pose from every solid: half the
+/// diagonal of a 0.5 m x 0.4 m robot.
+pub const START_CLEARANCE: f64 = 0.33;
+/// Minimum clearance (metres) of every route waypoint from every solid.
+pub const WAYPOINT_CLEARANCE: f64 = 0.25;
+/// Grid spacing (metres) of automatic mapping tours.
+pub const AUTO_TOUR_SPACING: f64 = 0.25;
+/// Clearance (metres) kept by automatic mapping tours.
+pub const AUTO_TOUR_CLEARANCE: f64 = 0.35;
+/// Coverage radius (metres) of automatic tours: every reachable free grid
+/// point comes within this distance of the tour's walk.
+pub const AUTO_TOUR_RADIUS: f64 = 1.5;
 
 /// Error loading or validating a world.
 #[derive(Debug, thiserror::Error)]
 pub enum WorldError {
+    /// Any other problem, described by the message.
     #[error("{0}")]
     Invalid(String),
+    /// The TOML could not be parsed, has an unknown key or a wrong type.
+    #[error("{file}:{line}:{column}: {message}")]
+    Syntax {
+        file: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    /// A value is out of range or the world is inconsistent.
+    #[error("{file}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Validation {
+        file: String,
+        line: Option<usize>,
+        message: String,
+    },
+    /// Neither a built-in world nor an existing file.
+    #[error(
+        "unknown world `{name}`: built-in worlds are {available}; or pass the path of a .toml world file or a map_server .yaml map"
+    )]
+    UnknownWorld { name: String, available: String },
+    /// A file could not be read.
+    #[error("cannot read `{path}`: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The PNG could not be rendered or written.
+    #[error("cannot render `{path}`: {message}")]
+    Render { path: String, message: String },
+}
+
+/// A person (dynamic obstacle) walking a path at constant speed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Person {
+    /// Body radius, metres.
+    pub radius: f64,
+    /// Waypoints, `map` frame, metres.
+    pub path: Vec<DVec2>,
+    /// Walking speed, m/s.
+    pub speed: f64,
+    /// Time the person appears at `path[0]`, seconds.
+    pub start_time: f64,
+    /// Walk the closed path (last point back to the first) forever instead
+    /// of leaving at its end.
+    pub looped: bool,
+}
+
+impl Person {
+    /// Position (metres, `map` frame) at time `t` (seconds), or `None` when
+    /// not present: before `start_time`, or after the end of a non-looped
+    /// path. A single-point path is a person standing there from
+    /// `start_time` on.
+    pub fn position_at(&self, t: f64) -> Option<DVec2> {
+        if t.is_nan() || t < self.start_time || self.path.is_empty() {
+            return None;
+        }
+        let n = self.path.len();
+        let legs = if self.looped { n } else { n - 1 };
+        let total: f64 = (0..legs)
+            .map(|i| (self.path[(i + 1) % n] - self.path[i]).length())
+            .sum();
+        if legs == 0 || total <= 0.0 {
+            return Some(self.path[0]);
+        }
+        let mut s = (t - self.start_time) * self.speed;
+        if self.looped {
+            s -= (s / total).floor() * total;
+        } else if s > total {
+            return None;
+        }
+        for i in 0..legs {
+            let a = self.path[i];
+            let b = self.path[(i + 1) % n];
+            let l = (b - a).length();
+            if s <= l {
+                return Some(if l > 0.0 { a + (b - a) * (s / l) } else { a });
+            }
+            s -= l;
+        }
+        Some(if self.looped {
+            self.path[0]
+        } else {
+            self.path[n - 1]
+        })
+    }
 }
 
 /// A loaded world.
 #[derive(Clone, Debug)]
-pub struct World {}
+pub struct World {
+    pub name: String,
+    /// Static solids: walls, furniture, imported map cells.
+    pub geometry: StaticGeometry,
+    /// Dynamic obstacles: seen by the LiDAR, not in the map.
+    pub people: Vec<Person>,
+    /// Named waypoint routes from the world file (`map` frame, metres).
+    pub routes: BTreeMap<String, Vec<DVec2>>,
+    /// Default robot start pose (`map` frame).
+    pub start: Pose2,
+    /// Coverage tour visiting every room (authored, generated or automatic).
+    pub mapping_route: Vec<DVec2>,
+}
+
+// ---------------------------------------------------------------------------
+// Built-in worlds (embedded so they load from any working directory).
+
+const BUILTIN: &[(&str, &str)] = &[
+    ("box_room", include_str!("../../worlds/box_room.toml")),
+    (
+        "similar_offices",
+        include_str!("../../worlds/similar_offices.toml"),
+    ),
+    (
+        "long_corridor",
+        include_str!("../../worlds/long_corridor.toml"),
+    ),
+    ("inhouse", include_str!("../../worlds/inhouse.toml")),
+    ("ros_map", include_str!("../../worlds/ros_map.toml")),
+];
+
+/// Files referenced by built-in worlds (maps and their images).
+const BUILTIN_FILES: &[(&str, &[u8])] = &[
+    ("ros_map.yaml", include_bytes!("../../worlds/ros_map.yaml")),
+    ("ros_map.pgm", include_bytes!("../../worlds/ros_map.pgm")),
+];
+
+const BUILTIN_NAMES: &[&str] = &[
+    "box_room",
+    "similar_offices",
+    "long_corridor",
+    "inhouse",
+    "ros_map",
+];
+
+/// Where files referenced by a world (maps, images) come from.
+enum Source {
+    /// Relative to this directory on disk.
+    Dir(PathBuf),
+    /// From the embedded built-in files.
+    Builtin,
+}
+
+impl Source {
+    fn read(&self, rel: &str) -> Result<(Vec<u8>, Source), String> {
+        match self {
+            Source::Builtin => BUILTIN_FILES
+                .iter()
+                .find(|(n, _)| *n == rel)
+                .map(|(_, b)| (b.to_vec(), Source::Builtin))
+                .ok_or_else(|| format!("built-in file `{rel}` does not exist")),
+            Source::Dir(dir) => {
+                let p = dir.join(rel);
+                let bytes =
+                    std::fs::read(&p).map_err(|e| format!("cannot read `{}`: {e}", p.display()))?;
+                let parent = p.parent().map(Path::to_path_buf).unwrap_or_default();
+                Ok((bytes, Source::Dir(parent)))
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// File format (serde).
+
+type P2 = [f64; 2];
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WorldSpec {
+    name: Option<String>,
+    map: Option<Spanned<String>>,
+    start: Option<Spanned<[f64; 3]>>,
+    mapping_route: Option<Spanned<Vec<P2>>>,
+    #[serde(default)]
+    wall: Vec<Spanned<WallSpec>>,
+    #[serde(default, rename = "box")]
+    boxes: Vec<Spanned<BoxSpec>>,
+    #[serde(default)]
+    circle: Vec<Spanned<CircleSpec>>,
+    #[serde(default)]
+    polygon: Vec<Spanned<PolygonSpec>>,
+    #[serde(default)]
+    office_row: Vec<Spanned<OfficeRowSpec>>,
+    #[serde(default)]
+    corridor: Vec<Spanned<CorridorSpec>>,
+    #[serde(default)]
+    person: Vec<Spanned<PersonSpec>>,
+    #[serde(default)]
+    routes: BTreeMap<String, Spanned<Vec<P2>>>,
+}
+
+fn default_thickness() -> f64 {
+    0.1
+}
+fn default_door() -> f64 {
+    1.0
+}
+fn default_true() -> bool {
+    true
+}
+fn default_pillar() -> P2 {
+    [0.3, 0.2]
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WallSpec {
+    points: Vec<P2>,
+    #[serde(default)]
+    closed: bool,
+    #[serde(default = "default_thickness")]
+    thickness: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BoxSpec {
+    center: P2,
+    size: P2,
+    #[serde(default)]
+    rotation: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CircleSpec {
+    center: P2,
+    radius: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PolygonSpec {
+    points: Vec<P2>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OfficeRowSpec {
+    #[serde(default)]
+    origin: P2,
+    #[serde(default)]
+    rotation: f64,
+    count: usize,
+    room_size: P2,
+    #[serde(default = "default_door")]
+    door_width: f64,
+    corridor_width: f64,
+    #[serde(default = "default_thickness")]
+    wall_thickness: f64,
+    #[serde(default)]
+    sides: SidesSpec,
+    #[serde(default = "default_true")]
+    closed_ends: bool,
+}
+
+#[derive(Debug, Deserialize, Default, Clone, Copy)]
+#[serde(rename_all = "lowercase")]
+enum SidesSpec {
+    #[default]
+    Left,
+    Right,
+    Both,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CorridorSpec {
+    #[serde(default)]
+    origin: P2,
+    #[serde(default)]
+    rotation: f64,
+    length: f64,
+    width: f64,
+    #[serde(default = "default_thickness")]
+    wall_thickness: f64,
+    #[serde(default)]
+    pillar_spacing: f64,
+    #[serde(default = "default_pillar")]
+    pillar_size: P2,
+    #[serde(default = "default_true")]
+    closed_ends: bool,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PersonSpec {
+    radius: f64,
+    path: Vec<P2>,
+    speed: f64,
+    #[serde(default)]
+    start_time: f64,
+    #[serde(default, rename = "loop")]
+    looped: bool,
+}
+
+fn v(p: P2) -> DVec2 {
+    DVec2::new(p[0], p[1])
+}
+
+/// 1-based line of byte offset `pos` in `text`.
+fn line_of(text: &str, pos: usize) -> usize {
+    text.as_bytes()[..pos.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
+}
+
+fn column_of(text: &str, pos: usize) -> usize {
+    let pos = pos.min(text.len());
+    let start = text[..pos].rfind('\n').map_or(0, |i| i + 1);
+    text[start..pos].chars().count() + 1
+}
+
+/// Validation error context: file name and text for line numbers.
+struct Ctx<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    /// Narrow an element's span to the line of `key = ...` in its table
+    /// (up to the next table header), when the key starts a line there;
+    /// otherwise keep the element's span.
+    fn at_key(
+        &self,
+        span: Option<std::ops::Range<usize>>,
+        key: &str,
+    ) -> Option<std::ops::Range<usize>> {
+        let span = span?;
+        let body = self.text.get(span.start..)?;
+        let mut off = span.start;
+        for (i, line) in body.split_inclusive('\n').enumerate() {
+            let t = line.trim_start();
+            // A table header (`[name]` / `[[name]]`), not an array row.
+            let header = t.starts_with('[')
+                && t.trim_start_matches('[')
+                    .starts_with(|c: char| c.is_alphabetic() || c == '_' || c == '"');
+            if i > 0 && header {
+                break;
+            }
+            if let Some(rest) = t.strip_prefix(key)
+                && rest.trim_start().starts_with('=')
+            {
+                let pos = off + (line.len() - t.len());
+                return Some(pos..pos + key.len());
+            }
+            off += line.len();
+        }
+        Some(span)
+    }
+
+    fn err<T>(
+        &self,
+        span: Option<std::ops::Range<usize>>,
+        message: impl Into<String>,
+    ) -> Result<T, WorldError> {
+        Err(WorldError::Validation {
+            file: self.file.to_string(),
+            line: span.map(|s| line_of(self.text, s.start)),
+            message: message.into(),
+        })
+    }
+}
+
+fn finite_all(vals: &[f64]) -> bool {
+    vals.iter().all(|x| x.is_finite())
+}
+
+impl World {
+    /// Names of the built-in worlds, loadable with [`World::load`].
+    pub fn builtin_names() -> &'static [&'static str] {
+        BUILTIN_NAMES
+    }
+
+    /// Load a built-in world by name, or a `.toml` world file / a
+    /// `map_server` `.yaml` map by path.
+    pub fn load(name_or_path: &str) -> Result<World, WorldError> {
+        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::parse(
+                text,
+                &format!("<built-in world {name_or_path}>"),
+                Source::Builtin,
+                None,
+            );
+        }
+        let path = Path::new(name_or_path);
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
+        let looks_like_path =
+            name_or_path.contains('/') || name_or_path.contains('\\') || !ext.is_empty();
+        if !path.is_file() {
+            if looks_like_path {
+                return Err(WorldError::Io {
+                    path: name_or_path.to_string(),
+                    source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such world file"),
+                });
+            }
+            return Err(WorldError::UnknownWorld {
+                name: name_or_path.to_string(),
+                available: BUILTIN_NAMES.join(", "),
+            });
+        }
+        let text = std::fs::read_to_string(path).map_err(|source| WorldError::Io {
+            path: name_or_path.to_string(),
+            source,
+        })?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("world")
+            .to_string();
+        match ext.as_str() {
+            "yaml" | "yml" => Self::from_map_yaml(&text, name_or_path, Source::Dir(dir), &stem),
+            _ => Self::parse(&text, name_or_path, Source::Dir(dir), Some(stem)),
+        }
+    }
+
+    /// Parse a world from TOML text. `source` names the text in error
+    /// messages; a `map = ...` entry is resolved relative to the current
+    /// directory.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<World, WorldError> {
+        Self::parse(text, source, Source::Dir(PathBuf::from(".")), None)
+    }
+
+    /// Load a world from a `map_server` YAML text; its image is resolved
+    /// relative to `dir`.
+    pub fn from_map_yaml_str(text: &str, source: &str, dir: &Path) -> Result<World, WorldError> {
+        let name = Path::new(source)
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("map")
+            .to_string();
+        Self::from_map_yaml(text, source, Source::Dir(dir.to_path_buf()), &name)
+    }
+
+    fn from_map_yaml(text: &str, file: &str, src: Source, name: &str) -> Result<World, WorldError> {
+        let (shapes, kinds) = import_shapes(text, file, &src)?;
+        let ctx = Ctx { file, text };
+        finish(
+            &ctx,
+            name.to_string(),
+            shapes,
+            kinds,
+            Vec::new(),
+            None,
+            None,
+            BTreeMap::new(),
+        )
+    }
+
+    fn parse(
+        text: &str,
+        file: &str,
+        src: Source,
+        default_name: Option<String>,
+    ) -> Result<World, WorldError> {
+        let spec: WorldSpec = toml::from_str(text).map_err(|e| {
+            let pos = e.span().map_or(0, |s| s.start);
+            WorldError::Syntax {
+                file: file.to_string(),
+                line: line_of(text, pos),
+                column: column_of(text, pos),
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        let ctx = Ctx { file, text };
+        let mut shapes: Vec<Shape> = Vec::new();
+        let mut kinds: Vec<SolidKind> = Vec::new();
+        let mut tours: Vec<DVec2> = Vec::new();
+
+        for (k, w) in spec.wall.iter().enumerate() {
+            let span = Some(w.span());
+            let w = w.get_ref();
+            let what = format!("wall #{}", k + 1);
+            if !(w.thickness > 0.0 && w.thickness.is_finite()) {
+                return ctx.err(
+                    ctx.at_key(span, "thickness"),
+                    format!("{what}: thickness must be > 0 m, got {}", w.thickness),
+                );
+            }
+            if w.points.len() < 2 {
+                return ctx.err(
+                    span,
+                    format!("{what}: needs at least 2 points, got {}", w.points.len()),
+                );
+            }
+            if w.closed && w.points.len() < 3 {
+                return ctx.err(
+                    span,
+                    format!("{what}: a closed wall needs at least 3 points"),
+                );
+            }
+            let pts: Vec<DVec2> = w.points.iter().map(|&p| v(p)).collect();
+            if pts.iter().any(|p| !p.is_finite()) {
+                return ctx.err(span, format!("{what}: coordinates must be finite"));
+            }
+            let n = pts.len();
+            let segs = if w.closed { n } else { n - 1 };
+            for i in 0..segs {
+                let (a, b) = (pts[i], pts[(i + 1) % n]);
+                match Shape::thick_segment(a, b, w.thickness) {
+                    Some(s) => {
+                        shapes.push(s);
+                        kinds.push(SolidKind::Wall);
+                    }
+                    None => {
+                        return ctx.err(
+                            span,
+                            format!(
+                                "{what}: segment {} has zero length (repeated point [{}, {}])",
+                                i + 1,
+                                a.x,
+                                a.y
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+        for (k, b) in spec.boxes.iter().enumerate() {
+            let span = Some(b.span());
+            let b = b.get_ref();
+            if !finite_all(&[b.center[0], b.center[1], b.rotation, b.size[0], b.size[1]]) {
+                return ctx.err(span, format!("box #{}: values must be finite", k + 1));
+            }
+            if !(b.size[0] > 0.0 && b.size[1] > 0.0) {
+                return ctx.err(
+                    ctx.at_key(span, "size"),
+                    format!("box #{}: size must be > 0 m, got {:?}", k + 1, b.size),
+                );
+            }
+            shapes.push(Shape::oriented_box(v(b.center), v(b.size), b.rotation));
+            kinds.push(SolidKind::Furniture);
+        }
+        for (k, c) in spec.circle.iter().enumerate() {
+            let span = Some(c.span());
+            let c = c.get_ref();
+            let s = Shape::Circle {
+                center: v(c.center),
+                radius: c.radius,
+            };
+            if let Err(e) = s.validate() {
+                return ctx.err(span, format!("circle #{}: {e}", k + 1));
+            }
+            shapes.push(s);
+            kinds.push(SolidKind::Furniture);
+        }
+        for (k, p) in spec.polygon.iter().enumerate() {
+            let span = Some(p.span());
+            let mut pts: Vec<DVec2> = p.get_ref().points.iter().map(|&p| v(p)).collect();
+            if pts.len() >= 3 && crate::geometry::polygon_area(&pts) < 0.0 {
+                pts.reverse();
+            }
+            let s = Shape::Polygon(pts);
+            if let Err(e) = s.validate() {
+                return ctx.err(span, format!("polygon #{}: {e}", k + 1));
+            }
+            shapes.push(s);
+            kinds.push(SolidKind::Furniture);
+        }
+        for (k, o) in spec.office_row.iter().enumerate() {
+            let span = Some(o.span());
+            let o = o.get_ref();
+            let g = OfficeRow {
+                placement: Placement {
+                    origin: v(o.origin),
+                    rotation: o.rotation,
+                },
+                count: o.count,
+                room_width: o.room_size[0],
+                room_depth: o.room_size[1],
+                door_width: o.door_width,
+                corridor_width: o.corridor_width,
+                wall_thickness: o.wall_thickness,
+                sides: match o.sides {
+                    SidesSpec::Left => Sides::Left,
+                    SidesSpec::Right => Sides::Right,
+                    SidesSpec::Both => Sides::Both,
+                },
+                closed_ends: o.closed_ends,
+            };
+            if !finite_all(&[o.origin[0], o.origin[1], o.rotation]) {
+                return ctx.err(
+                    span,
+                    format!("office_row #{}: origin and rotation must be finite", k + 1),
+                );
+            }
+            if let Err(e) = g.validate() {
+                return ctx.err(span, format!("office_row #{}: {e}", k + 1));
+            }
+            let out = g.generate();
+            push_generated(&mut shapes, &mut kinds, &mut tours, out);
+        }
+        for (k, c) in spec.corridor.iter().enumerate() {
+            let span = Some(c.span());
+            let c = c.get_ref();
+            let g = Corridor {
+                placement: Placement {
+                    origin: v(c.origin),
+                    rotation: c.rotation,
+                },
+                length: c.length,
+                width: c.width,
+                wall_thickness: c.wall_thickness,
+                pillar_spacing: c.pillar_spacing,
+                pillar_size: v(c.pillar_size),
+                closed_ends: c.closed_ends,
+            };
+            if !finite_all(&[c.origin[0], c.origin[1], c.rotation]) {
+                return ctx.err(
+                    span,
+                    format!("corridor #{}: origin and rotation must be finite", k + 1),
+                );
+            }
+            if let Err(e) = g.validate() {
+                return ctx.err(span, format!("corridor #{}: {e}", k + 1));
+            }
+            let out = g.generate();
+            push_generated(&mut shapes, &mut kinds, &mut tours, out);
+        }
+        if let Some(map) = &spec.map {
+            let (data, src2) = src
+                .read(map.get_ref())
+                .or_else(|e| ctx.err(Some(map.span()), e))?;
+            let yaml = String::from_utf8(data).or_else(|_| {
+                ctx.err(
+                    Some(map.span()),
+                    format!("map `{}` is not UTF-8 YAML", map.get_ref()),
+                )
+            })?;
+            let (s, k) = import_shapes(&yaml, map.get_ref(), &src2)?;
+            shapes.extend(s);
+            kinds.extend(k);
+        }
+
+        let mut people = Vec::new();
+        for (k, p) in spec.person.iter().enumerate() {
+            let span = Some(p.span());
+            let p = p.get_ref();
+            let what = format!("person #{}", k + 1);
+            if !(p.radius > 0.0 && p.radius.is_finite()) {
+                return ctx.err(
+                    ctx.at_key(span, "radius"),
+                    format!("{what}: radius must be > 0 m, got {}", p.radius),
+                );
+            }
+            if !(p.speed > 0.0 && p.speed.is_finite()) {
+                return ctx.err(
+                    ctx.at_key(span, "speed"),
+                    format!("{what}: speed must be > 0 m/s, got {}", p.speed),
+                );
+            }
+            if !(p.start_time >= 0.0 && p.start_time.is_finite()) {
+                return ctx.err(
+                    ctx.at_key(span, "start_time"),
+                    format!("{what}: start_time must be >= 0 s, got {}", p.start_time),
+                );
+            }
+            if p.path.is_empty() || p.path.iter().any(|q| !finite_all(q)) {
+                return ctx.err(
+                    span,
+                    format!("{what}: path needs at least one finite point"),
+                );
+            }
+            people.push((
+                span,
+                Person {
+                    radius: p.radius,
+                    path: p.path.iter().map(|&q| v(q)).collect(),
+                    speed: p.speed,
+                    start_time: p.start_time,
+                    looped: p.looped,
+                },
+            ));
+        }
+        let mut routes = BTreeMap::new();
+        for (name, r) in &spec.routes {
+            routes.insert(
+                name.clone(),
+                (
+                    Some(r.span()),
+                    r.get_ref().iter().map(|&p| v(p)).collect::<Vec<_>>(),
+                ),
+            );
+        }
+        let authored_tour = spec.mapping_route.as_ref().map(|r| {
+            (
+                Some(r.span()),
+                r.get_ref().iter().map(|&p| v(p)).collect::<Vec<_>>(),
+            )
+        });
+        let start = spec.start.as_ref().map(|s| (Some(s.span()), *s.get_ref()));
+        let name = spec.name.clone().or(default_name).unwrap_or_else(|| {
+            Path::new(file)
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("world")
+                .to_string()
+        });
+        let tour = authored_tour.or((!tours.is_empty()).then_some((None, tours)));
+        finish(&ctx, name, shapes, kinds, people, tour, start, routes)
+    }
+
+    /// True if the straight path `a -> b` keeps more than `clearance` metres
+    /// from every static solid.
+    pub fn segment_clear(&self, a: DVec2, b: DVec2, clearance: f64) -> bool {
+        self.geometry.segment_clear(a, b, clearance)
+    }
+
+    /// Index of the first segment (`route[i] -> route[i + 1]`) that comes
+    /// within `clearance` metres of a static solid, if any.
+    pub fn first_blocked_segment(&self, route: &[DVec2], clearance: f64) -> Option<usize> {
+        route
+            .windows(2)
+            .position(|w| !self.geometry.segment_clear(w[0], w[1], clearance))
+    }
+
+    /// Render a top-down PNG (map-frame y up) at `pixels_per_metre`: walls
+    /// black, furniture grey, imported map cells dark grey, people's paths
+    /// orange, routes in distinct colours, the mapping route blue and the
+    /// start pose green.
+    pub fn render_png(&self, path: &Path, pixels_per_metre: f64) -> Result<(), WorldError> {
+        crate::render::render_world(self, path, pixels_per_metre)
+    }
+}
+
+fn push_generated(
+    shapes: &mut Vec<Shape>,
+    kinds: &mut Vec<SolidKind>,
+    tours: &mut Vec<DVec2>,
+    g: generators::Generated,
+) {
+    kinds.extend(std::iter::repeat_n(SolidKind::Wall, g.walls.len()));
+    shapes.extend(g.walls);
+    kinds.extend(std::iter::repeat_n(SolidKind::Furniture, g.furniture.len()));
+    shapes.extend(g.furniture);
+    tours.extend(g.tour);
+}
+
+fn import_shapes(
+    yaml: &str,
+    file: &str,
+    src: &Source,
+) -> Result<(Vec<Shape>, Vec<SolidKind>), WorldError> {
+    let load = |rel: &str| src.read(rel).map(|(b, _)| b);
+    let m = map_import::import_map(yaml, &load).map_err(|message| WorldError::Validation {
+        file: file.to_string(),
+        line: None,
+        message,
+    })?;
+    let n = m.rects.len();
+    Ok((m.rects, vec![SolidKind::MapCell; n]))
+}
+
+type Spn = Option<std::ops::Range<usize>>;
+
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    ctx: &Ctx,
+    name: String,
+    shapes: Vec<Shape>,
+    kinds: Vec<SolidKind>,
+    people: Vec<(Spn, Person)>,
+    tour: Option<(Spn, Vec<DVec2>)>,
+    start: Option<(Spn, [f64; 3])>,
+    routes: BTreeMap<String, (Spn, Vec<DVec2>)>,
+) -> Result<World, WorldError> {
+    if shapes.is_empty() {
+        return ctx.err(
+            None,
+            "the world has no walls or obstacles: add [[wall]], [[box]], a generator or a map",
+        );
+    }
+    let geometry = StaticGeometry::with_kinds(shapes, kinds);
+    let check_points = |what: &str,
+                        span: &Spn,
+                        pts: &[DVec2],
+                        clearance: f64|
+     -> Result<(), WorldError> {
+        for (i, p) in pts.iter().enumerate() {
+            if !p.is_finite() {
+                return ctx.err(
+                    span.clone(),
+                    format!("{what}: waypoint {} is not finite", i + 1),
+                );
+            }
+            if !geometry.is_free(*p, clearance) {
+                let d = geometry.signed_distance(*p);
+                return ctx.err(
+                    span.clone(),
+                    format!(
+                        "{what}: waypoint {} [{}, {}] is {} (needs {clearance} m clearance, has {:.3} m)",
+                        i + 1,
+                        p.x,
+                        p.y,
+                        if d <= 0.0 { "inside a wall or obstacle" } else { "too close to a wall or obstacle" },
+                        d
+                    ),
+                );
+            }
+        }
+        Ok(())
+    };
+    for (name, (span, pts)) in &routes {
+        if pts.is_empty() {
+            return ctx.err(span.clone(), format!("route `{name}` is empty"));
+        }
+        check_points(&format!("route `{name}`"), span, pts, WAYPOINT_CLEARANCE)?;
+    }
+    for (k, (span, p)) in people.iter().enumerate() {
+        check_points(&format!("person #{} path", k + 1), span, &p.path, 0.0)?;
+    }
+    if let Some((span, t)) = &tour {
+        check_points("mapping_route", span, t, WAYPOINT_CLEARANCE)?;
+    }
+    let start = match start {
+        Some((span, s)) => {
+            if !finite_all(&s) {
+                return ctx.err(span, "start must be finite [x, y, yaw]");
+            }
+            let p = DVec2::new(s[0], s[1]);
+            if !geometry.is_free(p, START_CLEARANCE) {
+                let d = geometry.signed_distance(p);
+                return ctx.err(
+                    span,
+                    format!(
+                        "start [{}, {}] is {}: it needs {START_CLEARANCE} m clearance (has {d:.3} m); move it into free space",
+                        s[0],
+                        s[1],
+                        if d <= 0.0 { "inside a wall or obstacle" } else { "too close to a wall or obstacle" }
+                    ),
+                );
+            }
+            Pose2::new(s[0], s[1], s[2])
+        }
+        None => match &tour {
+            Some((_, t)) if !t.is_empty() => pose_along(t),
+            _ => match most_open_point(&geometry) {
+                Some(p) => Pose2::new(p.x, p.y, 0.0),
+                None => return ctx.err(None, "no free start found: add `start = [x, y, yaw]`"),
+            },
+        },
+    };
+    if !geometry.is_free(start.position(), START_CLEARANCE) {
+        return ctx.err(
+            None,
+            format!(
+                "the implicit start [{}, {}] (first mapping waypoint) needs {START_CLEARANCE} m clearance; add `start = [x, y, yaw]`",
+                start.x, start.y
+            ),
+        );
+    }
+    let mapping_route = match tour {
+        Some((_, t)) => t,
+        None => generators::auto_tour(
+            &geometry,
+            start.position(),
+            AUTO_TOUR_SPACING,
+            AUTO_TOUR_CLEARANCE,
+            AUTO_TOUR_RADIUS,
+        ),
+    };
+    Ok(World {
+        name,
+        geometry,
+        people: people.into_iter().map(|(_, p)| p).collect(),
+        routes: routes.into_iter().map(|(k, (_, v))| (k, v)).collect(),
+        start,
+        mapping_route,
+    })
+}
+
+/// Pose at the first waypoint, facing the second (yaw 0 if there is none).
+fn pose_along(t: &[DVec2]) -> Pose2 {
+    let yaw = t
+        .iter()
+        .skip(1)
+        .find(|p| **p != t[0])
+        .map_or(0.0, |p| libm::atan2(p.y - t[0].y, p.x - t[0].x));
+    Pose2::new(t[0].x, t[0].y, yaw)
+}
+
+/// The point of a 0.25 m grid over the bounds that is farthest from every
+/// solid while enclosed (used as the start of map-only worlds): points with
+/// a ray that escapes in one of 8 directions are only used when no enclosed
+/// point exists, so that the start is inside the mapped building.
+fn most_open_point(g: &StaticGeometry) -> Option<DVec2> {
+    let (min, max) = g.bounds();
+    let step = 0.25;
+    let nx = ((max.x - min.x) / step) as usize;
+    let ny = ((max.y - min.y) / step) as usize;
+    if nx.saturating_mul(ny) > 4_000_000 {
+        return None;
+    }
+    let diag = (max - min).length();
+    let mut best: Option<(f64, DVec2)> = None;
+    let mut best_open: Option<(f64, DVec2)> = None;
+    for j in 0..=ny {
+        for i in 0..=nx {
+            let p = min + DVec2::new(i as f64, j as f64) * step;
+            let d = g.signed_distance(p);
+            if d <= START_CLEARANCE {
+                continue;
+            }
+            if best_open.is_none_or(|(b, _)| d > b) {
+                best_open = Some((d, p));
+            }
+            if best.is_some_and(|(b, _)| d <= b) {
+                continue;
+            }
+            let enclosed = (0..8).all(|k| {
+                let a = k as f64 * std::f64::consts::FRAC_PI_4;
+                g.ray_cast(p, DVec2::new(libm::cos(a), libm::sin(a)), diag)
+                    .is_some()
+            });
+            if enclosed {
+                best = Some((d, p));
+            }
+        }
+    }
+    best.or(best_open).map(|(_, p)| p)
+}

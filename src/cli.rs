@@ -1,0 +1,134 @@
+//! Command-line interface definition.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+/// Simulation-in-the-loop test bench for 2D-LiDAR global localization.
+#[derive(Debug, Parser)]
+#[command(name = "enmbench", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Simulate a robot driving a route and record a ROS 2 MCAP log.
+    Simulate(SimulateArgs),
+    /// Export a recorded log to another format (TUM trajectory, ENM-MCL JSON).
+    Export(ExportArgs),
+    /// Describe a world and optionally render it to PNG.
+    World(WorldArgs),
+    /// Train an ENM (efficient neural map) from posed scans.
+    Train(TrainArgs),
+}
+
+/// Arguments of `enmbench simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// World: a built-in name (see `enmbench world --list`) or a path to a .toml / map_server .yaml.
+    #[arg(long)]
+    pub world: String,
+    /// Route: `mapping` (coverage tour of every room), a route named in the world file, or a route
+    /// TOML file.
+    #[arg(long, default_value = "mapping")]
+    pub route: String,
+    /// Simulated duration, seconds.
+    #[arg(long)]
+    pub duration: f64,
+    /// Seed for every random process (sensor noise, odometry slip, dropouts).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output MCAP file (ROS 2, CDR). A JSON summary is written next to it.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Probability that a LiDAR beam returns NaN (dropout).
+    #[arg(long)]
+    pub dropout: Option<f64>,
+    /// Turn LiDAR range noise off (exact ranges).
+    #[arg(long)]
+    pub no_noise: bool,
+}
+
+/// Output formats of `enmbench export`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ExportFormat {
+    /// TUM trajectory: `t x y z qx qy qz qw`, one pose per line.
+    Tum,
+    /// The original ENM-MCL JSON layout (scans with ground-truth poses and odometry).
+    EnmJson,
+}
+
+/// Arguments of `enmbench export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// Input ROS 2 MCAP log.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum)]
+    pub format: ExportFormat,
+    /// Pose topic for TUM (`/ground_truth` or `/odom`).
+    #[arg(long, default_value = "/ground_truth")]
+    pub topic: String,
+    /// Scan topic (enm-json).
+    #[arg(long, default_value = "/scan")]
+    pub scan_topic: String,
+    /// Odometry topic (enm-json).
+    #[arg(long, default_value = "/odom")]
+    pub odom_topic: String,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Arguments of `enmbench world`.
+#[derive(Debug, Args)]
+pub struct WorldArgs {
+    /// World name or path. Omit with --list.
+    pub world: Option<String>,
+    /// List the built-in worlds.
+    #[arg(long)]
+    pub list: bool,
+    /// Render the world to this PNG file.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Rendering scale, pixels per metre.
+    #[arg(long, default_value_t = 40.0)]
+    pub pixels_per_metre: f64,
+}
+
+/// Arguments of `enmbench train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Input log: ROS 2 MCAP (LaserScan + a pose topic) or ENM-MCL JSON (.json). Repeatable.
+    #[arg(long, required = true)]
+    pub input: Vec<PathBuf>,
+    /// Output model (safetensors).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Adam iterations.
+    #[arg(long, default_value_t = 5000)]
+    pub iterations: usize,
+    /// Rays per iteration.
+    #[arg(long, default_value_t = 2048)]
+    pub batch_rays: usize,
+    /// Use every n-th scan.
+    #[arg(long, default_value_t = 50)]
+    pub frame_step: usize,
+    /// Feature-grid resolution, metres.
+    #[arg(long, default_value_t = 0.1)]
+    pub grid_res: f32,
+    /// Seed of initialization and ray sampling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Pose topic (map -> base_link): Odometry, PoseStamped or PoseWithCovarianceStamped.
+    #[arg(long, default_value = "/ground_truth")]
+    pub pose_topic: String,
+    /// LaserScan topic.
+    #[arg(long, default_value = "/scan")]
+    pub scan_topic: String,
+    /// Base frame of the pose topic; the laser offset is looked up from it in /tf_static.
+    #[arg(long, default_value = "base_link")]
+    pub base_frame: String,
+}
