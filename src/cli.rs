@@ -21,6 +21,8 @@ pub enum Command {
     World(WorldArgs),
     /// Train an ENM (efficient neural map) from posed scans.
     Train(TrainArgs),
+    /// Compare a trained ENM with the exact geometry of its world.
+    EvalMap(crate::cmd::eval_map::EvalMapArgs),
 }
 
 /// Arguments of `enmbench simulate`.

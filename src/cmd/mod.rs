@@ -1,5 +1,6 @@
 //! Subcommand implementations.
 
+pub mod eval_map;
 mod export;
 mod simulate;
 mod train;
@@ -15,5 +16,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Export(a) => export::run(a),
         Command::World(a) => world::run(a),
         Command::Train(a) => train::run(a),
+        Command::EvalMap(a) => eval_map::run(a),
     }
 }
