@@ -23,6 +23,12 @@ pub enum Command {
     Train(TrainArgs),
     /// Compare a trained ENM with the exact geometry of its world.
     EvalMap(crate::cmd::eval_map::EvalMapArgs),
+    /// Run Monte Carlo localization offline over a ROS 2 log.
+    Localize(crate::cmd::localize::LocalizeArgs),
+    /// Write a self-contained HTML report of a results directory (or merge shards).
+    Report(crate::cmd::report::ReportArgs),
+    /// Run the whole pipeline on the built-in default: map, train, localize, compare, report.
+    Demo(crate::cmd::demo::DemoArgs),
 }
 
 /// Arguments of `enmbench simulate`.

@@ -7,9 +7,9 @@
 //! recordings.
 
 use anyhow::{Context, Result, bail};
-use logio::msg::{LaserScan, Odometry, PoseStamped, PoseWithCovarianceStamped, TFMessage};
 use logio::BagReader;
 use logio::msg::same_type_name;
+use logio::msg::{LaserScan, Odometry, PoseStamped, PoseWithCovarianceStamped, TFMessage};
 use mcl::Pose2;
 use mcl::wrap_angle;
 

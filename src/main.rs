@@ -4,9 +4,13 @@
 mod cli;
 mod cmd;
 mod dataset;
+mod evalmap;
+mod localizer;
 mod logs;
+mod metrics;
 mod progress;
 mod ros;
+mod scenario;
 mod summary;
 
 use clap::Parser;

@@ -56,8 +56,16 @@ pub fn odometry_msg(
         },
         twist: TwistWithCovariance {
             twist: Twist {
-                linear: Vector3 { x: v, y: 0.0, z: 0.0 },
-                angular: Vector3 { x: 0.0, y: 0.0, z: w },
+                linear: Vector3 {
+                    x: v,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                angular: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: w,
+                },
             },
             covariance: [0.0; 36],
         },
@@ -108,8 +116,16 @@ pub fn world_markers(world: &World, stamp_ns: u64) -> MarkerArray {
     let mut push_loop = |pts: &[sim::DVec2]| {
         for k in 0..pts.len() {
             let (a, b) = (pts[k], pts[(k + 1) % pts.len()]);
-            points.push(Point { x: a.x, y: a.y, z: 0.0 });
-            points.push(Point { x: b.x, y: b.y, z: 0.0 });
+            points.push(Point {
+                x: a.x,
+                y: a.y,
+                z: 0.0,
+            });
+            points.push(Point {
+                x: b.x,
+                y: b.y,
+                z: 0.0,
+            });
         }
     };
     for shape in world.geometry.shapes() {
@@ -176,12 +192,7 @@ impl Recorder {
         bag.register::<MarkerArray>("/world", Qos::Latched)?;
         let t0 = 0;
         let tf_static = TFMessage {
-            transforms: vec![transform(
-                BASE_FRAME,
-                LASER_FRAME,
-                t0,
-                to_mcl(laser_mount),
-            )],
+            transforms: vec![transform(BASE_FRAME, LASER_FRAME, t0, to_mcl(laser_mount))],
         };
         bag.write("/tf_static", t0, &tf_static)?;
         bag.write("/map", t0, &map_msg(world, t0))?;
@@ -205,7 +216,15 @@ impl Recorder {
             }
             SimEvent::Odometry(o) => {
                 let pose = to_mcl(o.pose);
-                let msg = odometry_msg(ODOM_FRAME, BASE_FRAME, o.stamp_ns, pose, o.v, o.w, ODOM_POSE_VAR);
+                let msg = odometry_msg(
+                    ODOM_FRAME,
+                    BASE_FRAME,
+                    o.stamp_ns,
+                    pose,
+                    o.v,
+                    o.w,
+                    ODOM_POSE_VAR,
+                );
                 self.bag.write("/odom", o.stamp_ns, &msg)?;
                 let mut transforms = vec![transform(ODOM_FRAME, BASE_FRAME, o.stamp_ns, pose)];
                 // map -> odom = (map -> base) ∘ (odom -> base)^-1, at the same stamp.
@@ -215,7 +234,8 @@ impl Recorder {
                     let map_odom = gt.compose(&pose.inverse());
                     transforms.push(transform(MAP_FRAME, ODOM_FRAME, o.stamp_ns, map_odom));
                 }
-                self.bag.write("/tf", o.stamp_ns, &TFMessage { transforms })?;
+                self.bag
+                    .write("/tf", o.stamp_ns, &TFMessage { transforms })?;
             }
             SimEvent::Collision(c) => self.collisions.push((c.stamp_ns, c.pose)),
         }

@@ -1,7 +1,10 @@
 //! Subcommand implementations.
 
 pub mod eval_map;
+pub mod demo;
 mod export;
+pub mod report;
+pub mod localize;
 mod simulate;
 mod train;
 mod world;
@@ -17,5 +20,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::World(a) => world::run(a),
         Command::Train(a) => train::run(a),
         Command::EvalMap(a) => eval_map::run(a),
+        Command::Localize(a) => localize::run(a),
+        Command::Report(a) => report::run(a),
+        Command::Demo(a) => demo::run(a),
     }
 }

@@ -9,12 +9,14 @@ use enm::{TrainConfig, train};
 use serde_json::json;
 
 pub fn run(args: TrainArgs) -> Result<()> {
-    let mut cfg = TrainConfig::default();
-    cfg.iterations = args.iterations;
-    cfg.batch_rays = args.batch_rays;
-    cfg.frame_step = args.frame_step;
+    let mut cfg = TrainConfig {
+        iterations: args.iterations,
+        batch_rays: args.batch_rays,
+        frame_step: args.frame_step,
+        seed: args.seed,
+        ..TrainConfig::default()
+    };
     cfg.model.grid_res = args.grid_res;
-    cfg.seed = args.seed;
     if args.iterations == 0 {
         bail!("--iterations must be at least 1");
     }

@@ -1,0 +1,405 @@
+//! `enmbench localize`: run the particle filter offline over a ROS 2 log.
+
+use crate::localizer::{
+    ExactMap, Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData,
+};
+use crate::logs::{PoseTrack, beam_stamp, laser_mount, read_pose_track, read_scans};
+use crate::metrics::{self, Frame};
+use crate::progress;
+use crate::ros;
+use crate::summary::{summary_path, write_summary};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use logio::msg::{
+    Header, OccupancyGrid, Pose, PoseArray, PoseWithCovariance, PoseWithCovarianceStamped,
+};
+use logio::tum::save_tum;
+use logio::{BagReader, BagWriter, TumPose};
+use mcl::enm::Enm;
+use mcl::{Estimate, GridMap, Phase};
+use serde_json::json;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `enmbench localize`.
+#[derive(Debug, Args)]
+pub struct LocalizeArgs {
+    /// Input ROS 2 MCAP log with LaserScan and Odometry topics.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// ENM model (safetensors), for `--observation enm`.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Observation model.
+    #[arg(long, value_enum, default_value = "enm")]
+    pub observation: ObservationKind,
+    /// Occupancy grid for the likelihood field (map_server YAML); default: /map from the bag.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// World (name or path) for `--observation exact`.
+    #[arg(long)]
+    pub world: Option<String>,
+    /// LaserScan topic.
+    #[arg(long, default_value = "/scan")]
+    pub scan_topic: String,
+    /// Odometry topic (nav_msgs/Odometry, odom -> base_link).
+    #[arg(long, default_value = "/odom")]
+    pub odom_topic: String,
+    /// Ground-truth topic for the ATE, if the bag has it.
+    #[arg(long, default_value = "/ground_truth")]
+    pub gt_topic: String,
+    /// Particles for global localization.
+    #[arg(long, default_value_t = 80_000)]
+    pub particles: usize,
+    /// Particles after convergence.
+    #[arg(long, default_value_t = 1_000)]
+    pub tracking_particles: usize,
+    /// Beams per update (default 128 for enm/exact, 60 for the likelihood field).
+    #[arg(long)]
+    pub beams: Option<usize>,
+    /// Seed of the filter.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Track from a known pose `x,y,yaw` (map frame) instead of a global search.
+    #[arg(long, value_parser = parse_pose, allow_hyphen_values = true)]
+    pub initial_pose: Option<[f64; 3]>,
+    /// Switch off kidnap recovery (random-particle injection and re-expansion).
+    #[arg(long)]
+    pub no_recovery: bool,
+    /// Do not undo the motion during each LiDAR sweep.
+    #[arg(long)]
+    pub no_deskew: bool,
+    /// Output MCAP: the input topics plus /mcl/pose and /mcl/particles.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Estimated trajectory (TUM).
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
+    /// Particles written per /mcl/particles message.
+    #[arg(long, default_value_t = 500)]
+    pub max_particles_out: usize,
+}
+
+/// Parses `x,y,yaw`.
+pub fn parse_pose(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("expected x,y,yaw in metres and radians: {e}"))?;
+    match v.as_slice() {
+        [x, y, yaw] if v.iter().all(|a| a.is_finite()) => Ok([*x, *y, *yaw]),
+        _ => Err(format!("expected three finite numbers x,y,yaw, got '{s}'")),
+    }
+}
+
+/// Converts a ROS occupancy grid (identity-orientation origin) into the filter's grid.
+pub fn grid_from_msg(m: &OccupancyGrid) -> Result<GridMap> {
+    let (ox, oy, oyaw) = m.info.origin.to_planar();
+    if oyaw.abs() > 1e-6 {
+        bail!("rotated occupancy-grid origins (yaw {oyaw} rad) are not supported");
+    }
+    Ok(GridMap::new(
+        m.info.resolution as f64,
+        ox,
+        oy,
+        m.info.width as usize,
+        m.info.height as usize,
+        m.data.clone(),
+    )?)
+}
+
+/// The exact geometry of a world as distance and free-space functions.
+pub fn exact_map(world: &sim::World) -> ExactMap {
+    let geo = Arc::new(world.geometry.clone());
+    let (lo, hi) = geo.bounds();
+    let (g1, g2) = (geo.clone(), geo);
+    ExactMap {
+        distance: Arc::new(move |x, y| g1.signed_distance(sim::DVec2::new(x, y))),
+        bounds: [lo.x, lo.y, hi.x, hi.y],
+        free: Arc::new(move |x, y| g2.is_free(sim::DVec2::new(x, y), 0.2)),
+    }
+}
+
+/// Rasterizes a world (or a map_server YAML loaded as a world) into a grid.
+pub fn grid_from_world(world: &sim::World) -> Result<GridMap> {
+    grid_from_msg(&ros::map_msg(world, 0))
+}
+
+/// Filter rates: updates per second of filter time, per phase.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Rates {
+    pub global_hz: Option<f64>,
+    pub tracking_hz: Option<f64>,
+    pub average_hz: Option<f64>,
+    pub global_updates: usize,
+    pub tracking_updates: usize,
+}
+
+impl Rates {
+    /// Accumulates one filter call.
+    pub fn add(&mut self, acc: &mut [f64; 2], phase: Phase, seconds: f64) {
+        match phase {
+            Phase::Tracking => {
+                self.tracking_updates += 1;
+                acc[1] += seconds;
+            }
+            _ => {
+                self.global_updates += 1;
+                acc[0] += seconds;
+            }
+        }
+        let hz = |n: usize, s: f64| (n > 0 && s > 0.0).then(|| n as f64 / s);
+        self.global_hz = hz(self.global_updates, acc[0]);
+        self.tracking_hz = hz(self.tracking_updates, acc[1]);
+        self.average_hz = hz(self.global_updates + self.tracking_updates, acc[0] + acc[1]);
+    }
+}
+
+/// The `/mcl/pose` message of an estimate.
+pub fn pose_msg(stamp_ns: u64, e: &Estimate) -> PoseWithCovarianceStamped {
+    let mut cov = [0.0; 36];
+    // ROS order: x, y, z, roll, pitch, yaw.
+    let idx = [0usize, 1, 5];
+    for (a, &ia) in idx.iter().enumerate() {
+        for (b, &ib) in idx.iter().enumerate() {
+            cov[ia * 6 + ib] = e.covariance[(a, b)];
+        }
+    }
+    PoseWithCovarianceStamped {
+        header: Header::new(stamp_ns, ros::MAP_FRAME),
+        pose: PoseWithCovariance {
+            pose: Pose::planar(e.pose.x, e.pose.y, e.pose.yaw),
+            covariance: cov,
+        },
+    }
+}
+
+/// The `/mcl/particles` message: at most `max` particles, evenly decimated.
+pub fn particles_msg(stamp_ns: u64, p: &mcl::ParticleSet, max: usize) -> PoseArray {
+    let n = p.x.len();
+    let step = n.div_ceil(max.max(1)).max(1);
+    let poses = (0..n)
+        .step_by(step)
+        .map(|i| Pose::planar(p.x[i], p.y[i], p.yaw[i]))
+        .collect();
+    PoseArray {
+        header: Header::new(stamp_ns, ros::MAP_FRAME),
+        poses,
+    }
+}
+
+pub fn run(args: LocalizeArgs) -> Result<()> {
+    let bag = BagReader::open(&args.input)
+        .with_context(|| format!("opening {}", args.input.display()))?;
+    for w in bag.warnings() {
+        eprintln!("warning: {}: {w}", args.input.display());
+    }
+    let scans = read_scans(&bag, &args.scan_topic)?;
+    let odom = read_pose_track(&bag, &args.odom_topic).with_context(|| {
+        format!(
+            "the localizer needs odometry; topics in {}:\n{}",
+            args.input.display(),
+            bag.describe_topics()
+        )
+    })?;
+    let gt: Option<PoseTrack> = bag
+        .topic(&args.gt_topic)
+        .map(|_| read_pose_track(&bag, &args.gt_topic))
+        .transpose()?;
+    let mount = laser_mount(&bag, ros::BASE_FRAME, &scans[0].header.frame_id)?;
+
+    let mut maps = MapInputs::default();
+    match args.observation {
+        ObservationKind::Enm => {
+            let path = args
+                .model
+                .as_ref()
+                .context("--observation enm needs --model map.enm.safetensors")?;
+            maps.enm = Some(Arc::new(Enm::load(path)?));
+        }
+        ObservationKind::LikelihoodField => {
+            maps.grid = Some(match &args.map {
+                Some(yaml) => grid_from_world(&sim::World::load(&yaml.to_string_lossy())?)?,
+                None => {
+                    let grids = bag.read_topic::<OccupancyGrid>("/map").context(
+                        "the likelihood field needs a map: pass --map map.yaml or record /map",
+                    )?;
+                    let (_, g) = grids.last().context("/map holds no grid")?;
+                    grid_from_msg(g)?
+                }
+            });
+        }
+        ObservationKind::Exact => {
+            let w = args
+                .world
+                .as_ref()
+                .context("--observation exact needs --world <name|path>")?;
+            maps.exact = Some(exact_map(&sim::World::load(w)?));
+        }
+    }
+    let cfg = LocalizerConfig {
+        observation: args.observation,
+        particles: args.particles,
+        tracking_particles: args.tracking_particles,
+        beams: args.beams,
+        recovery: !args.no_recovery,
+        initial_pose: args.initial_pose,
+        deskew: !args.no_deskew,
+        ..LocalizerConfig::default()
+    };
+    let mut loc = Localizer::new(&cfg, &maps, mount, args.seed)?;
+
+    let mut writer = match &args.out {
+        Some(p) => Some(BagWriter::create(p)?),
+        None => None,
+    };
+    let bar = progress::bar(scans.len() as u64, "localize");
+    let mut rates = Rates::default();
+    let mut acc = [0.0; 2];
+    let mut traj = Vec::new();
+    let mut frames = Vec::new();
+    let mut declared_s = None;
+    let t0 = scans[0].header.stamp.to_nanos();
+    const TOL: u64 = 50_000_000;
+    for (k, s) in scans.iter().enumerate() {
+        bar.set_position(k as u64);
+        let t = s.header.stamp.to_nanos();
+        let Some(o) = odom.at(t, TOL) else { continue };
+        let sweep = odom
+            .at(beam_stamp(s, s.ranges.len().saturating_sub(1)), TOL)
+            .map(|end| o.between(&end));
+        let data = ScanData {
+            angle_min: s.angle_min,
+            angle_increment: s.angle_increment,
+            range_min: s.range_min,
+            range_max: s.range_max,
+            ranges: &s.ranges,
+        };
+        let step = loc.step(&data, o, sweep)?;
+        if step.updated {
+            rates.add(&mut acc, step.phase, step.seconds);
+        }
+        let e = &step.estimate;
+        if e.converged && declared_s.is_none() {
+            declared_s = Some((t - t0) as f64 * 1e-9);
+        }
+        traj.push(TumPose::planar(t, e.pose.x, e.pose.y, e.pose.yaw));
+        if let Some(g) = gt.as_ref().and_then(|g| g.at(t, TOL)) {
+            frames.push(Frame {
+                t: (t - t0) as f64 * 1e-9,
+                est: e.pose.into(),
+                gt: g.into(),
+                declared: e.converged,
+            });
+        }
+        if let Some(w) = writer.as_mut() {
+            w.write("/mcl/pose", t, &pose_msg(t, e))?;
+            if step.updated {
+                let p = particles_msg(t, loc.filter().particles(), args.max_particles_out);
+                w.write("/mcl/particles", t, &p)?;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    if let Some(mut w) = writer {
+        for raw in bag.messages()? {
+            w.write_raw(&raw?)?;
+        }
+        w.finish()?;
+    }
+    if let Some(p) = &args.trajectory {
+        save_tum(p, &traj)?;
+    }
+    let m = (!frames.is_empty()).then(|| metrics::compute(&frames, &[]));
+    print_result(&rates, declared_s, m.as_ref());
+    let summary = json!({
+        "command": "localize",
+        "input": args.input,
+        "observation": args.observation.name(),
+        "particles": args.particles,
+        "tracking_particles": args.tracking_particles,
+        "seed": args.seed,
+        "scans": scans.len(),
+        "rates": rates,
+        "declared_convergence_s": declared_s,
+        "metrics": m,
+    });
+    let base = args
+        .out
+        .clone()
+        .or(args.trajectory.clone())
+        .unwrap_or_else(|| args.input.with_extension("localize.mcap"));
+    write_summary(&summary_path(&base), &summary)
+}
+
+fn fmt_hz(v: Option<f64>) -> String {
+    v.map_or("-".into(), |h| format!("{h:.1}"))
+}
+
+fn print_result(rates: &Rates, declared: Option<f64>, m: Option<&metrics::RunMetrics>) {
+    println!(
+        "filter rate: global {} Hz ({} updates), tracking {} Hz ({} updates), average {} Hz",
+        fmt_hz(rates.global_hz),
+        rates.global_updates,
+        fmt_hz(rates.tracking_hz),
+        rates.tracking_updates,
+        fmt_hz(rates.average_hz)
+    );
+    println!(
+        "declared convergence: {}",
+        declared.map_or("never".into(), |t| format!("{t:.2} s"))
+    );
+    if let Some(m) = m {
+        match (&m.true_convergence_s, &m.ate) {
+            (Some(t), Some(a)) => println!(
+                "true convergence {t:.2} s; ATE after convergence: {:.2} cm, {:.2} deg ({} frames)",
+                a.location_cm, a.yaw_deg, a.frames
+            ),
+            _ => println!(
+                "never truly converged (max error {:.2} m)",
+                m.max_location_error_m
+            ),
+        }
+        if let Some(p) = &m.paper {
+            println!(
+                "paper protocol (after 20 s): {:.2} cm, {:.2} deg, {}",
+                p.location_cm,
+                p.yaw_deg,
+                if m.paper_success {
+                    "success"
+                } else {
+                    "failure"
+                }
+            );
+        }
+        if m.false_convergence_frames > 0 {
+            println!("false convergence in {} frames", m.false_convergence_frames);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poses_parse_and_bad_ones_are_explained() {
+        assert_eq!(parse_pose("1, -2.5, 0.3").unwrap(), [1.0, -2.5, 0.3]);
+        assert!(parse_pose("1,2").unwrap_err().contains("three"));
+        assert!(parse_pose("1,2,nan").is_err());
+        assert!(parse_pose("a,b,c").unwrap_err().contains("x,y,yaw"));
+    }
+
+    #[test]
+    fn rates_split_by_phase() {
+        let mut r = Rates::default();
+        let mut acc = [0.0; 2];
+        r.add(&mut acc, Phase::Global, 0.5);
+        r.add(&mut acc, Phase::Global, 0.5);
+        r.add(&mut acc, Phase::Tracking, 0.01);
+        assert_eq!(r.global_hz, Some(2.0));
+        assert!((r.tracking_hz.unwrap() - 100.0).abs() < 1e-9);
+        assert!((r.average_hz.unwrap() - 3.0 / 1.01).abs() < 1e-9);
+    }
+}
