@@ -42,7 +42,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value = "mapping")]
     pub route: String,
     /// Simulated duration, seconds.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: f64,
     /// Seed for every random process (sensor noise, odometry slip, dropouts).
     #[arg(long, default_value_t = 0)]
