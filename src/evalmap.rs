@@ -118,8 +118,8 @@ impl EvalConfig {
         if self.poses == 0 || self.rays_per_pose == 0 || self.samples_per_ray == 0 {
             return bad("poses, rays_per_pose and samples_per_ray must be at least 1".into());
         }
-        if !pos(self.max_range) || !(self.pose_clearance.is_finite() && self.pose_clearance >= 0.0)
-        {
+        let clearance_ok = self.pose_clearance.is_finite() && self.pose_clearance >= 0.0;
+        if !(pos(self.max_range) && clearance_ok) {
             return bad("max_range must be > 0 m and pose_clearance >= 0 m".into());
         }
         if !pos(self.pixel) || !pos(self.sdf_clip) || !pos(self.error_clip) {
@@ -180,6 +180,9 @@ pub struct ErrorStats {
     pub unknown_fraction: f64,
     /// Mean absolute error over the known points (None when there are none).
     pub mae: Option<f64>,
+    /// Mean signed error `pred - exact` over the known points: > 0 when the
+    /// ENM overestimates the distance.
+    pub bias: Option<f64>,
     /// Median absolute error.
     pub median: Option<f64>,
     /// 90th percentile.
@@ -195,6 +198,7 @@ pub struct ErrorStats {
 /// does not depend on threads.
 pub fn error_stats(pred: &[f32], exact: &[f64], known: &[bool], keep: &[bool]) -> ErrorStats {
     let mut errs = Vec::new();
+    let mut signed = 0.0f64;
     let mut points = 0;
     let mut unknown = 0;
     for i in 0..pred.len() {
@@ -206,9 +210,12 @@ pub fn error_stats(pred: &[f32], exact: &[f64], known: &[bool], keep: &[bool]) -
             unknown += 1;
             continue;
         }
-        errs.push((pred[i] as f64 - exact[i]).abs());
+        let d = pred[i] as f64 - exact[i];
+        signed += d;
+        errs.push(d.abs());
     }
     let mae = (!errs.is_empty()).then(|| errs.iter().sum::<f64>() / errs.len() as f64);
+    let bias = (!errs.is_empty()).then(|| signed / errs.len() as f64);
     errs.sort_by(f64::total_cmp);
     let pct = |q: f64| -> Option<f64> {
         if errs.is_empty() {
@@ -226,6 +233,7 @@ pub fn error_stats(pred: &[f32], exact: &[f64], known: &[bool], keep: &[bool]) -
             unknown as f64 / points as f64
         },
         mae,
+        bias,
         median: pct(0.5),
         p90: pct(0.9),
         p99: pct(0.99),
@@ -391,6 +399,7 @@ pub fn view_quality(
     viewpoints: &[DVec2],
     pts: &BandPoints,
     max_range: f64,
+    progress: &(dyn Fn(u64) + Sync),
 ) -> Vec<Option<f64>> {
     const H: f64 = 1e-4;
     (0..pts.xs.len())
@@ -399,6 +408,9 @@ pub fn view_quality(
             let s = pts.exact[i];
             if s <= 0.0 {
                 return None;
+            }
+            if i % 1024 == 0 {
+                progress(1024);
             }
             let p = DVec2::new(pts.xs[i] as f64, pts.ys[i] as f64);
             let sd = |q: DVec2| geometry.signed_distance(q);

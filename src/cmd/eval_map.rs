@@ -154,7 +154,12 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
     }
     if world.mapping_route.len() >= 2 {
         let viewpoints = evalmap::sample_polyline(&world.mapping_route, 0.5);
-        band_pts.view = evalmap::view_quality(geometry, &viewpoints, &band_pts, cfg.max_range);
+        let bar = progress::bar(band_pts.xs.len() as u64, "visibility");
+        band_pts.view =
+            evalmap::view_quality(geometry, &viewpoints, &band_pts, cfg.max_range, &|n| {
+                bar.inc(n)
+            });
+        bar.finish_and_clear();
     }
     let sdf = evalmap::sdf_metrics(&model, &band_pts, cfg.band, cfg.sign_min);
 
@@ -283,7 +288,12 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
             "  free-side MAE by view from the mapping route: {}",
             s.free_side_by_view
                 .iter()
-                .map(|(k, st)| format!("{k} {} ({} points)", cm(st.mae), st.points))
+                .map(|(k, st)| format!(
+                    "{k} {} (bias {:+.2} cm, {} points)",
+                    cm(st.mae),
+                    100.0 * st.bias.unwrap_or(f64::NAN),
+                    st.points
+                ))
                 .collect::<Vec<_>>()
                 .join(", ")
         );
