@@ -1,6 +1,7 @@
 //! `cargo bench -p enm --bench query -- --measurement-time 5`
-//! query_batch on 1 M beam end points in known space (SDF + PSDF), and the
-//! SDF-only batch.
+//! query_batch on 1 M beam end points in known space (SDF + PSDF), the
+//! SDF-only batch, and this machine's f32 FMA peak measured in the same run
+//! (`fma_peak`: throughput in FLOP/s, all rayon threads, AVX2 + FMA).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -39,6 +40,53 @@ fn bench(c: &mut Criterion) {
         bch.iter(|| enm.sdf_batch(&xs, &ys, &mut sdf))
     });
     g.finish();
+    fma_peak(c);
+}
+
+/// FLOPs of one `fma_loop` call.
+const PEAK_ITERS: u64 = 20_000_000;
+const PEAK_FLOPS: u64 = PEAK_ITERS * 12 * 8 * 2;
+
+/// 12 independent 8-lane FMA chains (enough to cover the FMA latency).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fma_loop(seed: f32) -> f32 {
+    use std::arch::x86_64::*;
+    let mut a = [_mm256_set1_ps(seed); 12];
+    let b = _mm256_set1_ps(0.999_999);
+    let c = _mm256_set1_ps(1e-7);
+    for _ in 0..PEAK_ITERS {
+        for v in a.iter_mut() {
+            *v = _mm256_fmadd_ps(*v, b, c);
+        }
+    }
+    let mut s = _mm256_setzero_ps();
+    for v in a {
+        s = _mm256_add_ps(s, v);
+    }
+    let mut o = [0.0f32; 8];
+    // SAFETY: `o` holds 8 floats.
+    unsafe { _mm256_storeu_ps(o.as_mut_ptr(), s) };
+    o.iter().sum()
+}
+
+fn fma_peak(c: &mut Criterion) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        let threads = rayon::current_num_threads();
+        let mut g = c.benchmark_group("peak");
+        g.throughput(Throughput::Elements(PEAK_FLOPS * threads as u64));
+        g.sample_size(10);
+        g.bench_function("fma_peak_flops", |b| {
+            b.iter(|| {
+                rayon::broadcast(|ctx| {
+                    // SAFETY: AVX2 and FMA were detected above.
+                    unsafe { fma_loop(ctx.index() as f32 * 1e-3) }
+                })
+            })
+        });
+        g.finish();
+    }
 }
 
 criterion_group!(benches, bench);

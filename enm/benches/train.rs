@@ -1,6 +1,7 @@
 //! `cargo bench -p enm --bench train -- --measurement-time 10`
 //! 20 iterations of the paper recipe (2048 rays, 6/4/5 samples, Eikonal) on
-//! the analytic box room.
+//! the analytic box room, and the same call with 0 iterations (data checks,
+//! training pool, model wrap-up): ms/iteration = (t20 - t0) / 20.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -18,6 +19,13 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("paper_recipe_20_iterations", |b| {
         b.iter(|| enm::train(&scans, &cfg, &mut |_| {}).unwrap())
+    });
+    let cfg0 = enm::TrainConfig {
+        iterations: 0,
+        ..cfg.clone()
+    };
+    g.bench_function("paper_recipe_0_iterations", |b| {
+        b.iter(|| enm::train(&scans, &cfg0, &mut |_| {}).unwrap())
     });
     g.finish();
 }

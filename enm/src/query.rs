@@ -10,6 +10,7 @@
 //! kernel are bit-identical (only exactly rounded operations, fixed order).
 
 use crate::UNKNOWN_DISTANCE;
+use crate::fast::{GROUP, GroupWork, PaperNet};
 use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::net::{MAX_WIDTH, Network, positional_encoding};
 use rayon::prelude::*;
@@ -90,7 +91,9 @@ struct GroupScratch {
 /// Scratch buffers for one chunk.
 struct Scratch {
     group: Box<GroupScratch>,
+    work: Box<GroupWork>,
     idx: Vec<u32>,
+    feat: Vec<[f32; 4]>,
     cell: Vec<u32>,
     fx: Vec<f32>,
     fy: Vec<f32>,
@@ -107,7 +110,9 @@ impl Scratch {
                 x: [z; MAX_WIDTH],
                 y: [z; MAX_WIDTH],
             }),
+            work: GroupWork::new(),
             idx: Vec::with_capacity(CHUNK),
+            feat: Vec::with_capacity(CHUNK),
             cell: Vec::with_capacity(CHUNK),
             fx: Vec::with_capacity(CHUNK),
             fy: Vec::with_capacity(CHUNK),
@@ -178,6 +183,171 @@ fn chunk_kernel(
         }
         g += LANES;
     }
+}
+
+/// The paper-size kernel of one chunk: one branch-free pass locates every
+/// query, interpolates its features and compacts the known ones (inside the
+/// grid, a cell with a non-zero corner, finite angle); then groups of
+/// [`GROUP`] known queries run through [`crate::fast::eval_group`].
+#[inline(always)]
+fn chunk_kernel_paper<const AVX: bool>(
+    net: &Network<f32>,
+    pn: &PaperNet,
+    xs: &[f32],
+    ys: &[f32],
+    angles: Option<&[f32]>,
+    sdf: &mut [f32],
+    psdf: Option<&mut [f32]>,
+    sc: &mut Scratch,
+) {
+    const D: usize = 4;
+    let mut psdf = psdf;
+    let g = &net.geom;
+    let (nx, ny) = (g.nx, g.ny);
+    let (mx, my) = ((nx - 1) as f32, (ny - 1) as f32);
+    let feats = &net.features;
+    let n_all = xs.len();
+    sc.idx.resize(n_all, 0);
+    sc.feat.resize(n_all, [0.0; D]);
+    // Pass 1 (vectorizable): cell index and fractions; outside points (and
+    // non-finite angles) get cell 0, which always exists, and are dropped in
+    // pass 2.
+    sc.cell.resize(n_all, 0);
+    sc.fx.resize(n_all, 0.0);
+    sc.fy.resize(n_all, 0.0);
+    for i in 0..n_all {
+        // Same arithmetic as `GridGeom::locate` (NaN fails every test).
+        let u = (xs[i] - g.origin[0]) * g.inv_res;
+        let v = (ys[i] - g.origin[1]) * g.inv_res;
+        let (fu, fv) = (u.floor(), v.floor());
+        let inside = u >= 0.0 && v >= 0.0 && fu < mx && fv < my;
+        let ok_angle = angles.is_none_or(|a| a[i].is_finite());
+        sc.cell[i] = if inside && ok_angle {
+            (fv as usize * nx + fu as usize) as u32 + 1
+        } else {
+            0
+        };
+        sc.fx[i] = u - fu;
+        sc.fy[i] = v - fv;
+    }
+    // Pass 2: interpolation (with the grid rows of a later query prefetched)
+    // and compaction of the known queries.
+    const AHEAD: usize = 12;
+    let mut n = 0;
+    for i in 0..n_all {
+        sdf[i] = UNKNOWN_DISTANCE;
+        if let Some(p) = psdf.as_deref_mut() {
+            p[i] = UNKNOWN_DISTANCE;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if AVX && i + AHEAD < n_all {
+            let c = (sc.cell[i + AHEAD] as usize).saturating_sub(1);
+            // SAFETY: prefetching has no effect on memory; the addresses
+            // are inside the feature array (cell c and the row above).
+            unsafe {
+                use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+                _mm_prefetch::<_MM_HINT_T0>(feats.as_ptr().add(c * D) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(feats.as_ptr().add((c + nx) * D) as *const i8);
+            }
+        }
+        // `cell` is 1 + the corner index, 0 for dropped queries.
+        let inside = sc.cell[i] != 0;
+        let c = (sc.cell[i] as usize).saturating_sub(1);
+        let (fx, fy) = (sc.fx[i], sc.fy[i]);
+        let r0 = &feats[c * D..(c + 2) * D];
+        let r1 = &feats[(c + nx) * D..(c + nx + 2) * D];
+        // Any non-zero feature (+0 and -0 count as zero), as `known_cells`.
+        let mut bits = 0u32;
+        for k in 0..2 * D {
+            bits |= r0[k].to_bits() | r1[k].to_bits();
+        }
+        let nonzero = bits & 0x7fff_ffff != 0;
+        let (gx, gy) = (1.0 - fx, 1.0 - fy);
+        let (a00, a10, a01, a11) = (gx * gy, fx * gy, gx * fy, fx * fy);
+        // w11*c11 + (w01*c01 + (w10*c10 + w00*c00)), fused, all D features
+        // at once (per feature the same operations as a scalar chain).
+        type F4 = F32s<4>;
+        let row = |r: &[f32], o: usize| F32s([r[o], r[o + 1], r[o + 2], r[o + 3]]);
+        let f = F4::fma_s(
+            a11,
+            row(r1, D),
+            F4::fma_s(
+                a01,
+                row(r1, 0),
+                F4::fma_s(a10, row(r0, D), F4::splat(a00) * row(r0, 0)),
+            ),
+        );
+        sc.idx[n] = i as u32;
+        sc.feat[n] = f.0;
+        n += (inside && nonzero) as usize;
+    }
+    let mut g0 = 0;
+    while g0 < n {
+        let m = (n - g0).min(GROUP);
+        let mut feat = [[0.0f32; D]; GROUP];
+        let mut ang = [0.0f32; GROUP];
+        for l in 0..GROUP {
+            // Pad a partial group with copies of its last query.
+            let j = g0 + l.min(m - 1);
+            feat[l] = sc.feat[j];
+            if let Some(a) = angles {
+                ang[l] = a[sc.idx[j] as usize];
+            }
+        }
+        let mut s = [0.0f32; GROUP];
+        let mut p = [0.0f32; GROUP];
+        crate::fast::eval_group::<AVX>(
+            pn,
+            &feat,
+            angles.map(|_| &ang),
+            &mut sc.work,
+            &mut s,
+            &mut p,
+        );
+        for l in 0..m {
+            let i = sc.idx[g0 + l] as usize;
+            sdf[i] = s[l];
+            if let Some(pp) = psdf.as_deref_mut() {
+                pp[i] = p[l];
+            }
+        }
+        g0 += GROUP;
+    }
+}
+
+/// Runs [`chunk_kernel_paper`] compiled for AVX2 + FMA when the CPU has them
+/// (runtime detection), portable otherwise; both give identical bits.
+fn chunk_paper_dispatch(
+    net: &Network<f32>,
+    pn: &PaperNet,
+    xs: &[f32],
+    ys: &[f32],
+    angles: Option<&[f32]>,
+    sdf: &mut [f32],
+    psdf: Option<&mut [f32]>,
+    sc: &mut Scratch,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(
+            net: &Network<f32>,
+            pn: &PaperNet,
+            xs: &[f32],
+            ys: &[f32],
+            angles: Option<&[f32]>,
+            sdf: &mut [f32],
+            psdf: Option<&mut [f32]>,
+            sc: &mut Scratch,
+        ) {
+            chunk_kernel_paper::<true>(net, pn, xs, ys, angles, sdf, psdf, sc)
+        }
+        if crate::lane::simd_level() == crate::lane::SimdLevel::Avx2Fma {
+            // SAFETY: AVX2 and FMA were detected at runtime.
+            return unsafe { avx2(net, pn, xs, ys, angles, sdf, psdf, sc) };
+        }
+    }
+    chunk_kernel_paper::<false>(net, pn, xs, ys, angles, sdf, psdf, sc)
 }
 
 simd_dispatch!(fn chunk_kernel_fast(
@@ -287,6 +457,7 @@ fn eval_group(
 /// Batched query over all inputs, parallel over chunks.
 pub fn query(
     net: &Network<f32>,
+    fast: Option<&PaperNet>,
     known: &[bool],
     xs: &[f32],
     ys: &[f32],
@@ -305,6 +476,10 @@ pub fn query(
     let run = |off: usize, s: &mut [f32], p: Option<&mut [f32]>, sc: &mut Scratch| {
         let m = s.len();
         let a = angles.map(|a| &a[off..off + m]);
+        if let Some(pn) = fast {
+            let (x, y) = (&xs[off..off + m], &ys[off..off + m]);
+            return chunk_paper_dispatch(net, pn, x, y, a, s, p, sc);
+        }
         chunk_kernel_fast(
             net,
             known,

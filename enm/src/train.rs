@@ -34,10 +34,19 @@ use sha2::{Digest, Sha256};
 use std::time::Instant;
 
 /// One 2D scan with the laser pose in the map frame.
-#[derive(Clone, Debug, PartialEq)]
+///
+/// A real (or simulated) LiDAR takes a while (e.g. 25 ms) to sweep its beams
+/// while the robot moves, so a scan has no single pose. `laser_pose` is the
+/// pose at the time of the FIRST beam; when `sweep_end_pose` is `Some`, beam
+/// `i` of `n` is cast from the pose interpolated linearly between the two by
+/// `i / (n - 1)` (yaw along the shortest arc). See [`PosedScan::beam`].
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct PosedScan {
-    /// Laser pose in the map frame: x (m), y (m), yaw (rad).
+    /// Laser pose in the map frame at the first beam: x (m), y (m), yaw (rad).
     pub laser_pose: [f64; 3],
+    /// Laser pose in the map frame at the LAST beam: x (m), y (m), yaw (rad);
+    /// `None` treats the scan as taken from `laser_pose` alone (no de-skew).
+    pub sweep_end_pose: Option<[f64; 3]>,
     /// Angle of the first beam in the laser frame, radians.
     pub angle_min: f32,
     /// Angle between beams, radians.
@@ -48,6 +57,58 @@ pub struct PosedScan {
     pub range_max: f32,
     /// Ranges, metres (NaN / Inf / 0 / out-of-limits are dropped).
     pub ranges: Vec<f32>,
+}
+
+/// Wraps an angle difference to `[-pi, pi)`, radians.
+fn wrap_angle(d: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    (d + PI).rem_euclid(TAU) - PI
+}
+
+impl PosedScan {
+    /// Laser pose (map frame: x, y in metres, yaw in radians) at the time of
+    /// beam `i`: `laser_pose`, or with `sweep_end_pose` the linear
+    /// interpolation by `i / (n - 1)` (yaw along the shortest arc).
+    pub fn beam_pose(&self, i: usize) -> [f64; 3] {
+        let [x0, y0, a0] = self.laser_pose;
+        let n = self.ranges.len();
+        match self.sweep_end_pose {
+            Some([x1, y1, a1]) if n > 1 => {
+                let s = i as f64 / (n - 1) as f64;
+                [
+                    x0 + s * (x1 - x0),
+                    y0 + s * (y1 - y0),
+                    a0 + s * wrap_angle(a1 - a0),
+                ]
+            }
+            _ => [x0, y0, a0],
+        }
+    }
+
+    /// Origin (map frame, metres) and map-frame direction angle (radians) of
+    /// beam `i`.
+    pub fn beam(&self, i: usize) -> ([f64; 2], f64) {
+        let [x, y, yaw] = self.beam_pose(i);
+        let a = yaw + self.angle_min as f64 + i as f64 * self.angle_increment as f64;
+        ([x, y], a)
+    }
+
+    /// Whether range `r` (metres) is a valid return of this scan: finite,
+    /// above 0 and `range_min`, below `range_max`.
+    pub fn is_valid_return(&self, r: f32) -> bool {
+        r.is_finite() && r > 0.0 && r > self.range_min && r < self.range_max
+    }
+
+    /// Map-frame end point (metres) of beam `i`, or `None` if its return is
+    /// invalid (or `i` is out of range). Uses the de-skewed beam pose.
+    pub fn end_point(&self, i: usize) -> Option<[f64; 2]> {
+        let r = *self.ranges.get(i)?;
+        if !self.is_valid_return(r) {
+            return None;
+        }
+        let ([x, y], a) = self.beam(i);
+        Some([x + r as f64 * libm::cos(a), y + r as f64 * libm::sin(a)])
+    }
 }
 
 /// Training recipe. Defaults are the paper's.
@@ -264,14 +325,15 @@ pub const CHUNK_RAYS: usize = 32;
 /// Lanes of the training kernel (fixed: it defines the summation order).
 pub const TRAIN_LANES: usize = 8;
 
-/// Gradient of one chunk.
-struct ChunkGrad<S> {
-    bce: f64,
-    sl1: f64,
-    eik: f64,
-    mlp: Vec<f64>,
-    corner: Vec<u32>,
-    val: Vec<S>,
+/// Gradient of one chunk: loss sums, MLP gradient (flat, parameter order)
+/// and grid-gradient entries (corner index, `feature_dim` values each).
+pub(crate) struct ChunkGrad<S> {
+    pub(crate) bce: f64,
+    pub(crate) sl1: f64,
+    pub(crate) eik: f64,
+    pub(crate) mlp: Vec<f64>,
+    pub(crate) corner: Vec<u32>,
+    pub(crate) val: Vec<S>,
 }
 
 /// Full gradient of a batch: loss terms, MLP gradient (parameter order of
@@ -287,7 +349,7 @@ pub struct Gradient {
 }
 
 #[inline(always)]
-fn sigmoid<S: Real>(z: S) -> S {
+pub(crate) fn sigmoid<S: Real>(z: S) -> S {
     let one = S::from_f64(1.0);
     if z >= S::zero() {
         one / (one + (-z).exp())
@@ -299,7 +361,7 @@ fn sigmoid<S: Real>(z: S) -> S {
 
 /// BCE with logits `z` and label `y`: `(loss, dloss/dz)`.
 #[inline(always)]
-fn bce_logits<S: Real>(z: S, y: S) -> (S, S) {
+pub(crate) fn bce_logits<S: Real>(z: S, y: S) -> (S, S) {
     let az = if z >= S::zero() { z } else { -z };
     let mz = if z >= S::zero() { z } else { S::zero() };
     let loss = mz - z * y + (-az).exp().ln_1p();
@@ -503,11 +565,21 @@ pub fn loss_and_gradient<V: Lane>(
     lp: &LossParams,
 ) -> Gradient {
     let chunks = batch_chunks::<V>(net, batch, lp);
+    reduce_chunks(net, batch, lp, &chunks)
+}
+
+/// Fixed-order (chunk order) reduction of chunk gradients.
+pub(crate) fn reduce_chunks<S: Real>(
+    net: &Network<S>,
+    batch: &Batch<S>,
+    lp: &LossParams,
+    chunks: &[ChunkGrad<S>],
+) -> Gradient {
     let mut mlp = vec![0.0; net.mlp_param_count()];
     let mut grid = vec![0.0; net.features.len()];
     let d = net.shape.feature_dim;
     let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
-    for c in &chunks {
+    for c in chunks {
         b += c.bce;
         s += c.sl1;
         e += c.eik;
@@ -545,7 +617,7 @@ struct PoolRay {
 }
 
 fn valid_return(r: f32, s: &PosedScan) -> bool {
-    r.is_finite() && r > 0.0 && r > s.range_min && r < s.range_max
+    s.is_valid_return(r)
 }
 
 /// SplitMix64 step, used to derive independent seeds.
@@ -585,6 +657,13 @@ pub fn data_hash(scans: &[PosedScan]) -> String {
     for s in scans {
         for v in s.laser_pose {
             h.update(v.to_le_bytes());
+        }
+        // A scan without de-skew hashes as before; with it, a tag and the pose.
+        if let Some(end) = s.sweep_end_pose {
+            h.update(b"sweep_end");
+            for v in end {
+                h.update(v.to_le_bytes());
+            }
         }
         for v in [s.angle_min, s.angle_increment, s.range_min, s.range_max] {
             h.update(v.to_le_bytes());
@@ -678,25 +757,35 @@ pub fn train(
                 reason: format!("laser pose {:?} is not finite", s.laser_pose),
             });
         }
+        if let Some(end) = s.sweep_end_pose
+            && !end.iter().all(|v| v.is_finite())
+        {
+            return Err(EnmError::BadScan {
+                index: idx,
+                reason: format!("sweep end pose {end:?} is not finite"),
+            });
+        }
         if !(s.angle_min.is_finite() && s.angle_increment.is_finite()) {
             return Err(EnmError::BadScan {
                 index: idx,
                 reason: "angle_min / angle_increment are not finite".into(),
             });
         }
-        let [px, py, yaw] = s.laser_pose;
         let mut has = false;
-        for (i, &r) in s.ranges.iter().enumerate() {
-            if !valid_return(r, s) {
+        for i in 0..s.ranges.len() {
+            let Some([ex, ey]) = s.end_point(i) else {
                 dropped += 1;
                 continue;
-            }
-            let a = yaw + s.angle_min as f64 + i as f64 * s.angle_increment as f64;
-            grow(px + r as f64 * libm::cos(a), py + r as f64 * libm::sin(a));
+            };
+            grow(ex, ey);
             has = true;
         }
         if has {
+            let [px, py, _] = s.laser_pose;
             grow(px, py);
+            if let Some([qx, qy, _]) = s.sweep_end_pose {
+                grow(qx, qy);
+            }
             any_valid = true;
         }
     }
@@ -722,12 +811,11 @@ pub fn train(
     let mut scans_used = 0;
     for s in scans.iter().step_by(cfg.frame_step) {
         scans_used += 1;
-        let [px, py, yaw] = s.laser_pose;
         for (i, &r) in s.ranges.iter().enumerate() {
             if !valid_return(r, s) {
                 continue;
             }
-            let a = yaw + s.angle_min as f64 + i as f64 * s.angle_increment as f64;
+            let ([px, py], a) = s.beam(i);
             pool.push(PoolRay {
                 ox: px as f32,
                 oy: py as f32,
@@ -777,7 +865,8 @@ pub fn train(
         };
         for it in 0..cfg.iterations {
             sample_batch(cfg, &pool, &pool_pe, pel, it, &mut batch);
-            let chunks = batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp);
+            let chunks = crate::fast_train::batch_chunks(&net, &batch, &lp)
+                .unwrap_or_else(|| batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp));
             // Fixed-order reduction.
             let mut mlp_grad = vec![0.0f64; n_mlp];
             let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);

@@ -3,15 +3,20 @@
 
 mod common;
 
+use enm::fast_train::loss_and_gradient_fast;
 use enm::net::{Network, positional_encoding};
 use enm::train::{Batch, LossParams, loss, loss_and_gradient};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 fn batch(net: &Network<f64>, seed: u64) -> Batch<f64> {
+    batch_of(net, seed, 3)
+}
+
+fn batch_of(net: &Network<f64>, seed: u64, n_rays: usize) -> Batch<f64> {
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let mut u = move || (rng.next_u32() >> 8) as f64 / 16_777_216.0;
-    let (n_rays, spr, fpr) = (3, 10, 5);
+    let (spr, fpr) = (10, 5);
     let pel = net.shape.pe_len();
     let mut b = Batch {
         n_rays,
@@ -117,4 +122,93 @@ fn eikonal_gradient_matches_finite_differences() {
         eikonal_eps: 0.02,
     };
     check(lp, 2);
+}
+
+fn to_f32(b: &Batch<f64>) -> Batch<f32> {
+    let c = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<f32>>();
+    Batch {
+        n_rays: b.n_rays,
+        surf_per_ray: b.surf_per_ray,
+        free_per_ray: b.free_per_ray,
+        surf_x: c(&b.surf_x),
+        surf_y: c(&b.surf_y),
+        surf_t: c(&b.surf_t),
+        ray_pe: c(&b.ray_pe),
+        free_x: c(&b.free_x),
+        free_y: c(&b.free_y),
+    }
+}
+
+/// The specialized f32 training kernel (paper sizes, used by `train`) against
+/// the generic f64 path (checked above against finite differences), on the
+/// same f32-representable inputs, for several ray counts (partial lane groups
+/// and several chunks).
+#[test]
+fn fast_training_kernel_matches_generic_f64_gradient() {
+    for (seed, n_rays, eik_w) in [(3u64, 3usize, 0.1), (4, 45, 0.1), (5, 70, 20.0)] {
+        let lp = LossParams {
+            bce_scale: 20.0,
+            eikonal_weight: eik_w,
+            eikonal_eps: 0.02,
+        };
+        let net32 = common::random_network(seed, 12, 10, 0.0);
+        let net64: Network<f64> = net32.cast();
+        let b32 = to_f32(&batch_of(&net64, seed + 100, n_rays));
+        let b64 = {
+            let c = |v: &[f32]| v.iter().map(|x| *x as f64).collect::<Vec<f64>>();
+            Batch {
+                n_rays,
+                surf_per_ray: b32.surf_per_ray,
+                free_per_ray: b32.free_per_ray,
+                surf_x: c(&b32.surf_x),
+                surf_y: c(&b32.surf_y),
+                surf_t: c(&b32.surf_t),
+                ray_pe: c(&b32.ray_pe),
+                free_x: c(&b32.free_x),
+                free_y: c(&b32.free_y),
+            }
+        };
+        let fast = loss_and_gradient_fast(&net32, &b32, &lp).expect("paper shape");
+        // The portable build of the kernel gives the same bits.
+        enm::lane::force_portable(true);
+        let portable = loss_and_gradient_fast(&net32, &b32, &lp).unwrap();
+        enm::lane::force_portable(false);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&portable.mlp), bits(&fast.mlp));
+        assert_eq!(bits(&portable.grid), bits(&fast.grid));
+        assert_eq!(portable.loss, fast.loss);
+        let slow = loss_and_gradient::<f64>(&net64, &b64, &lp);
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-12);
+        assert!(rel(fast.loss.bce, slow.loss.bce) < 1e-5, "bce");
+        assert!(rel(fast.loss.smooth_l1, slow.loss.smooth_l1) < 1e-5, "sl1");
+        assert!(rel(fast.loss.eikonal, slow.loss.eikonal) < 1e-4, "eik");
+        let check = |a: &[f64], b: &[f64], what: &str| {
+            assert_eq!(a.len(), b.len());
+            let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(scale > 0.0, "{what}: all-zero reference gradient");
+            let mut worst = 0.0f64;
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                let e = (x - y).abs();
+                worst = worst.max(e / scale);
+                assert!(
+                    e <= 2e-5 * scale,
+                    "{what} {i}: fast {x:e} vs generic f64 {y:e} (scale {scale:e})"
+                );
+            }
+            eprintln!("{n_rays} rays, {what}: worst error {worst:e} of max |g|");
+        };
+        check(&fast.grid, &slow.grid, "grid");
+        // Per layer (weights and biases), in parameter order.
+        let mut k = 0;
+        for (li, l) in net64.layers().iter().enumerate() {
+            let n = l.w.len() + l.b.len();
+            check(
+                &fast.mlp[k..k + n],
+                &slow.mlp[k..k + n],
+                &format!("layer {li}"),
+            );
+            k += n;
+        }
+        assert_eq!(k, slow.mlp.len());
+    }
 }

@@ -142,3 +142,102 @@ fn unknown_space_is_five_metres() {
     let f = enm.known_fraction();
     assert!((f - (361.0 - 16.0) / 361.0).abs() < 1e-9, "{f}");
 }
+
+fn max_error_vs_reference(enm: &Enm, xs: &[f32], ys: &[f32], a: &[f32]) -> (usize, f32) {
+    let (s, p) = run(enm, xs, ys, a);
+    let (mut known, mut max_err) = (0, 0.0f32);
+    for i in 0..xs.len() {
+        let (rs, rp) = enm.query_reference(xs[i], ys[i], a[i]);
+        if rs == UNKNOWN_DISTANCE && rp == UNKNOWN_DISTANCE {
+            assert_eq!((s[i], p[i]), (rs, rp), "query {i} should be unknown");
+            continue;
+        }
+        known += 1;
+        let tol = 1e-5 * rs.abs().max(rp.abs()).max(1.0);
+        let e = (s[i] - rs).abs().max((p[i] - rp).abs());
+        max_err = max_err.max(e);
+        assert!(
+            e <= tol,
+            "query {i} ({}, {}, {}): batch ({}, {}) vs reference ({rs}, {rp})",
+            xs[i],
+            ys[i],
+            a[i],
+            s[i],
+            p[i]
+        );
+    }
+    (known, max_err)
+}
+
+#[test]
+fn generic_kernel_for_other_sizes_matches_reference() {
+    // Not the paper shape: the generic lane kernel is used.
+    use enm::net::{GridGeom, NetShape, Network};
+    let shape = NetShape {
+        feature_dim: 3,
+        sdf_width: 5,
+        sdf_layers: 2,
+        psdf_width: 16,
+        psdf_layers: 2,
+        pe_bands: 3,
+    };
+    let mut net = Network::<f32>::zeros(shape, GridGeom::new([0.0, 0.0], 0.1, 30, 20), 1e-5);
+    let mut rng = Pcg64Mcg::seed_from_u64(9);
+    let mut u = move || (rng.next_u32() >> 8) as f32 / 16_777_216.0;
+    for (k, c) in net.features.chunks_mut(3).enumerate() {
+        if k % 3 != 0 {
+            c.iter_mut().for_each(|v| *v = 2.0 * u() - 1.0);
+        }
+    }
+    for l in net.layers_mut() {
+        let b = 1.5 / (l.n_in as f32).sqrt();
+        l.w.iter_mut()
+            .chain(l.b.iter_mut())
+            .for_each(|w| *w = (2.0 * u() - 1.0) * b);
+    }
+    let cfg = ModelConfig {
+        feature_dim: 3,
+        sdf_width: 5,
+        sdf_layers: 2,
+        psdf_width: 16,
+        psdf_layers: 2,
+        pe_bands: 3,
+        ..ModelConfig::default()
+    };
+    let enm = Enm::from_network(cfg, net, String::new(), String::new());
+    assert!(enm.fast_kernel_stats().is_none());
+    let (xs, ys, a) = queries(&enm, 10_000, 21);
+    let (known, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
+    eprintln!("generic kernel: {known} known, max error {err:e}");
+    assert!(known > 3000);
+    // Its portable build gives the same bits.
+    let (s1, p1) = run(&enm, &xs, &ys, &a);
+    enm::lane::force_portable(true);
+    let (sp, pp) = run(&enm, &xs, &ys, &a);
+    enm::lane::force_portable(false);
+    assert_eq!(bits(&sp), bits(&s1));
+    assert_eq!(bits(&pp), bits(&p1));
+}
+
+#[test]
+fn direction_table_is_accurate_for_large_angles() {
+    let enm = model(7);
+    let (n, err) = enm
+        .fast_kernel_stats()
+        .expect("paper shape uses the fast kernel");
+    eprintln!("direction table: {n} intervals, measured relative error {err:e}");
+    assert!(err <= enm::fast::DIR_TABLE_TOL, "{err:e}");
+    // Angles far outside [-pi, pi), and exactly at the interval ends.
+    let (xs, ys, mut a) = queries(&enm, 20_000, 8);
+    for (i, v) in a.iter_mut().enumerate() {
+        *v = match i % 4 {
+            0 => *v * 80.0, // up to +-960 rad
+            1 => std::f32::consts::PI * (i % 7) as f32 - 10.0 * std::f32::consts::PI,
+            2 => -std::f32::consts::PI,
+            _ => *v,
+        };
+    }
+    let (known, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
+    eprintln!("large angles: {known} known, max error {err:e}");
+    assert!(known > 5000);
+}

@@ -59,6 +59,34 @@ fn box_room_reaches_sdf_mae_below_3cm() {
         mae2 * 100.0,
         report.restarts
     );
+    // The trained model's fast query kernel agrees with the scalar reference.
+    let (n, err) = enm.fast_kernel_stats().expect("paper shape");
+    eprintln!("direction table of the trained model: {n} intervals, error {err:e}");
+    let (mut worst, mut known) = (0.0f32, 0);
+    let (mut xs, mut ys, mut a) = (vec![], vec![], vec![]);
+    for i in 0..4000 {
+        let f = i as f32;
+        xs.push(0.1 + (f * 0.618_034).fract() * 7.8);
+        ys.push(0.1 + (f * 0.414_213).fract() * 5.8);
+        a.push((f * 0.732_05).fract() * 12.0 - 6.0);
+    }
+    let mut s = vec![0.0; xs.len()];
+    let mut p = vec![0.0; xs.len()];
+    enm.query_batch(&xs, &ys, &a, &mut s, &mut p);
+    for i in 0..xs.len() {
+        let (rs, rp) = enm.query_reference(xs[i], ys[i], a[i]);
+        if rs == enm::UNKNOWN_DISTANCE {
+            continue;
+        }
+        known += 1;
+        let e = (s[i] - rs).abs().max((p[i] - rp).abs());
+        worst = worst.max(e / rs.abs().max(rp.abs()).max(1.0));
+    }
+    eprintln!("trained model: {known} known queries, worst error {worst:e} vs reference");
+    assert!(
+        known > 3000 && worst <= 1e-5,
+        "{known} known, error {worst:e}"
+    );
     let last = last.unwrap();
     assert_eq!(last.iteration, 800);
     assert_eq!(report.rays_sampled, 800 * 512);
@@ -242,4 +270,32 @@ fn grid_bounds_come_from_the_data_or_the_config() {
     }
     // Outside the grid is unknown.
     assert_eq!(enm2.sdf(20.0, 20.0), enm::UNKNOWN_DISTANCE);
+}
+
+#[test]
+fn other_network_sizes_train_on_the_generic_path() {
+    // Not the paper shape: the generic lane kernel computes the gradient.
+    let scans = few_scans();
+    let mut cfg = TrainConfig {
+        iterations: 15,
+        batch_rays: 100,
+        frame_step: 1,
+        seed: 2,
+        ..TrainConfig::default()
+    };
+    cfg.model.psdf_width = 12;
+    cfg.model.pe_bands = 2;
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| train(&scans, &cfg, &mut |_| {}).unwrap())
+    };
+    let (a, ra) = run(1);
+    let (b, _) = run(2);
+    assert!(a.fast_kernel_stats().is_none());
+    assert_eq!(weights_bits(&a), weights_bits(&b));
+    assert!(ra.final_loss.total.is_finite());
+    assert!(a.network().features.iter().any(|v| *v != 0.0));
 }

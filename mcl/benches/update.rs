@@ -75,6 +75,7 @@ fn train_enm(g: &GridMap) -> Arc<enm::Enm> {
                 range_min: s.range_min as f32,
                 range_max: s.range_max as f32,
                 ranges: s.ranges.iter().map(|&r| r as f32).collect(),
+                sweep_end_pose: None,
             }
         })
         .collect();

@@ -39,6 +39,7 @@ fn model() -> Arc<Enm> {
                     range_min: s.range_min as f32,
                     range_max: s.range_max as f32,
                     ranges: s.ranges.iter().map(|&r| r as f32).collect(),
+                    sweep_end_pose: None,
                 });
             }
         }

@@ -88,6 +88,7 @@ pub fn box_room_scans(n: usize, seed: u64) -> Vec<PosedScan> {
             .collect();
         scans.push(PosedScan {
             laser_pose: [x, y, yaw],
+            sweep_end_pose: None,
             angle_min,
             angle_increment: inc,
             range_min: 0.023,

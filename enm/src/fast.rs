@@ -1,0 +1,473 @@
+//! Specialized query kernel for the paper's network sizes (D = 4, SDF
+//! 3 x 4 + head, PSDF 3 x 22 + head, L = 4 PE bands), with every size a
+//! compile-time constant so the small matrix products are fully unrolled and
+//! register-blocked.
+//!
+//! Two things differ from the generic kernel:
+//! - The first PSDF layer's direction part `b + W_d PE(a)` depends only on the
+//!   map-frame ray angle `a`. It is precomputed (in f64) as a piecewise cubic
+//!   over `[-pi, pi)`: per interval, the Hermite cubic through the exact values
+//!   and exact derivatives at both ends, stored as monomial coefficients and
+//!   evaluated by Horner's rule. The number of intervals is doubled until the
+//!   measured error (against f64, at interior points) is below
+//!   [`DIR_TABLE_TOL`]. This replaces 396 multiply-adds and 9 sin/cos per
+//!   query by 72 lane multiply-adds (24 neurons x 3 Horner steps).
+//! - Queries are processed in groups of [`GROUP`] (6 vectors of 8 lanes); the
+//!   22 x 22 layers compute 2 outputs x 6 vectors per pass (12 independent
+//!   accumulators, enough to hide the FMA latency).
+//!
+//! Only exactly rounded operations are used, in a fixed order, so the AVX2 and
+//! the portable builds give identical bits, and a query's result does not
+//! depend on the other queries of its group.
+
+use crate::lane::{F32s, Lane};
+use crate::net::{NetShape, Network, positional_encoding};
+use std::f64::consts::{PI, TAU};
+
+/// Features per corner.
+const D: usize = 4;
+/// SDF hidden width.
+const W: usize = 4;
+/// SDF hidden layers.
+const NS: usize = 3;
+/// PSDF hidden width.
+const P: usize = 22;
+/// Positional-encoding length (2 + 4 L, L = 4).
+const PE: usize = 18;
+/// PSDF width padded to a multiple of 8.
+const PP: usize = 24;
+/// Vectors (of 8 lanes) per group.
+const NV: usize = 6;
+/// Queries per group.
+pub const GROUP: usize = NV * 8;
+/// Largest error (absolute, metres of pre-activation, relative to
+/// `max(1, max |b + W_d PE|)`) accepted for the direction table.
+pub const DIR_TABLE_TOL: f64 = 1.5e-7;
+/// Fewest and most intervals of the direction table.
+const MIN_INTERVALS: usize = 256;
+const MAX_INTERVALS: usize = 8192;
+
+type V8 = F32s<8>;
+
+/// The paper shape, for which this kernel is used.
+pub fn is_paper_shape(s: &NetShape) -> bool {
+    s.feature_dim == D
+        && s.sdf_width == W
+        && s.sdf_layers == NS
+        && s.psdf_width == P
+        && s.psdf_layers == 3
+        && s.pe_bands == 4
+}
+
+/// Weights of a paper-size network in fixed-size arrays, plus the direction
+/// table.
+#[derive(Clone)]
+pub struct PaperNet {
+    ln_eps: f32,
+    sdf_w: [[[f32; W]; W]; NS],
+    sdf_b: [[f32; W]; NS],
+    sdf_hw: [f32; W],
+    sdf_hb: f32,
+    /// Embedding part of the first PSDF layer, `[out][in]`.
+    we: [[f32; W]; P],
+    /// PSDF layers 2 and 3, `[layer][out][in]`.
+    pw: [[[f32; P]; P]; 2],
+    pb: [[f32; P]; 2],
+    phw: [f32; P],
+    phb: f32,
+    /// Direction table: per interval, Horner coefficients c0..c3 (padded to
+    /// 24 neurons) in the local coordinate `t` in [0, 1).
+    table: Vec<[[f32; PP]; 4]>,
+    /// Measured error of the table (see [`DIR_TABLE_TOL`]).
+    table_err: f64,
+}
+
+impl std::fmt::Debug for PaperNet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PaperNet")
+            .field("table_intervals", &self.table.len())
+            .field("table_err", &self.table_err)
+            .finish_non_exhaustive()
+    }
+}
+
+/// `b + W_d PE(a)` and its derivative with respect to `a`, in f64.
+fn direction_part(net: &Network<f64>, a: f64, val: &mut [f64; P], der: &mut [f64; P]) {
+    let mut pe = [0.0f64; PE];
+    positional_encoding(a, 4, &mut pe);
+    // d PE / d a, same layout.
+    let (c, s) = (libm::cos(a), libm::sin(a));
+    let mut dpe = [0.0f64; PE];
+    dpe[0] = -s;
+    dpe[1] = c;
+    let mut fr = 1.0;
+    for k in 0..4 {
+        let b = 2 + 4 * k;
+        // d/da sin(f cos a) = -f sin a cos(f cos a), etc.
+        dpe[b] = -fr * s * libm::cos(fr * c);
+        dpe[b + 1] = fr * c * libm::cos(fr * s);
+        dpe[b + 2] = fr * s * libm::sin(fr * c);
+        dpe[b + 3] = -fr * c * libm::sin(fr * s);
+        fr *= 2.0;
+    }
+    let l0 = &net.psdf[0];
+    for o in 0..P {
+        let row = &l0.w[o * (W + PE)..(o + 1) * (W + PE)];
+        let (mut v, mut d) = (l0.b[o], 0.0);
+        for k in 0..PE {
+            v += row[W + k] * pe[k];
+            d += row[W + k] * dpe[k];
+        }
+        val[o] = v;
+        der[o] = d;
+    }
+}
+
+/// Horner evaluation of one table row at local coordinate `t` (the same
+/// operations as the kernel).
+#[inline(always)]
+fn horner(row: &[[f32; PP]; 4], t: f32, out: &mut [f32; PP]) {
+    for o in 0..PP {
+        let mut acc = row[3][o];
+        acc = acc.mul_add(t, row[2][o]);
+        acc = acc.mul_add(t, row[1][o]);
+        out[o] = acc.mul_add(t, row[0][o]);
+    }
+}
+
+fn build_table(net: &Network<f64>, n: usize) -> (Vec<[[f32; PP]; 4]>, f64) {
+    let h = TAU / n as f64;
+    let mut nodes = Vec::with_capacity(n + 1);
+    for j in 0..=n {
+        let mut v = [0.0; P];
+        let mut d = [0.0; P];
+        direction_part(net, -PI + j as f64 * h, &mut v, &mut d);
+        nodes.push((v, d));
+    }
+    let mut table = Vec::with_capacity(n);
+    for j in 0..n {
+        let ((v0, d0), (v1, d1)) = (&nodes[j], &nodes[j + 1]);
+        let mut row = [[0.0f32; PP]; 4];
+        for o in 0..P {
+            let (p0, m0, p1, m1) = (v0[o], h * d0[o], v1[o], h * d1[o]);
+            row[0][o] = p0 as f32;
+            row[1][o] = m0 as f32;
+            row[2][o] = (-3.0 * p0 - 2.0 * m0 + 3.0 * p1 - m1) as f32;
+            row[3][o] = (2.0 * p0 + m0 - 2.0 * p1 + m1) as f32;
+        }
+        table.push(row);
+    }
+    // Measured error at interior points, relative to max(1, max |value|).
+    let mut err = 0.0f64;
+    let mut scale = 1.0f64;
+    let mut out = [0.0f32; PP];
+    let (mut v, mut d) = ([0.0; P], [0.0; P]);
+    for (j, row) in table.iter().enumerate() {
+        for t in [0.125, 0.375, 0.5, 0.625, 0.875] {
+            direction_part(net, -PI + (j as f64 + t) * h, &mut v, &mut d);
+            horner(row, t as f32, &mut out);
+            for o in 0..P {
+                err = err.max((out[o] as f64 - v[o]).abs());
+                scale = scale.max(v[o].abs());
+            }
+        }
+    }
+    (table, err / scale)
+}
+
+impl PaperNet {
+    /// Builds the kernel's data for a paper-size network (`None` for other
+    /// shapes).
+    pub fn new(net: &Network<f32>) -> Option<PaperNet> {
+        if !is_paper_shape(&net.shape) {
+            return None;
+        }
+        let mut sdf_w = [[[0.0; W]; W]; NS];
+        let mut sdf_b = [[0.0; W]; NS];
+        for k in 0..NS {
+            for o in 0..W {
+                sdf_b[k][o] = net.sdf[k].b[o];
+                for i in 0..W {
+                    sdf_w[k][o][i] = net.sdf[k].w[o * W + i];
+                }
+            }
+        }
+        let mut sdf_hw = [0.0; W];
+        sdf_hw.copy_from_slice(&net.sdf_head.w);
+        let mut we = [[0.0; W]; P];
+        for o in 0..P {
+            for i in 0..W {
+                we[o][i] = net.psdf[0].w[o * (W + PE) + i];
+            }
+        }
+        let mut pw = [[[0.0; P]; P]; 2];
+        let mut pb = [[0.0; P]; 2];
+        for k in 0..2 {
+            for o in 0..P {
+                pb[k][o] = net.psdf[k + 1].b[o];
+                for i in 0..P {
+                    pw[k][o][i] = net.psdf[k + 1].w[o * P + i];
+                }
+            }
+        }
+        let mut phw = [0.0; P];
+        phw.copy_from_slice(&net.psdf_head.w);
+        let net64: Network<f64> = net.cast();
+        let mut n = MIN_INTERVALS;
+        let (mut table, mut err) = build_table(&net64, n);
+        while err > DIR_TABLE_TOL && n < MAX_INTERVALS {
+            n *= 2;
+            (table, err) = build_table(&net64, n);
+        }
+        if err > DIR_TABLE_TOL {
+            // Extreme weights: keep the generic kernel (exact PE).
+            return None;
+        }
+        Some(PaperNet {
+            ln_eps: net.ln_eps,
+            sdf_w,
+            sdf_b,
+            sdf_hw,
+            sdf_hb: net.sdf_head.b[0],
+            we,
+            pw,
+            pb,
+            phw,
+            phb: net.psdf_head.b[0],
+            table,
+            table_err: err,
+        })
+    }
+
+    /// Intervals of the direction table and its measured relative error.
+    pub fn table_stats(&self) -> (usize, f64) {
+        (self.table.len(), self.table_err)
+    }
+
+    /// Interval index and local coordinate of map-frame angle `a` (radians).
+    #[inline(always)]
+    fn locate_angle(&self, a: f32) -> (usize, f32) {
+        let n = self.table.len();
+        let a = a as f64;
+        let r = a - (a * (1.0 / TAU)).round_ties_even() * TAU;
+        let u = (r + PI) * (n as f64 / TAU);
+        // `as usize` saturates a tiny negative `u` to 0.
+        let j = (u.floor() as usize).min(n - 1);
+        (j, (u - j as f64) as f32)
+    }
+}
+
+/// 8 x 8 transpose: `out[n][q] = m[q][n]`; AVX2 shuffles when `AVX` (the
+/// caller must run with AVX2 enabled), plain moves otherwise.
+#[inline(always)]
+fn transpose8<const AVX: bool>(m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY: AVX is only set by the dispatcher after detecting AVX2;
+        // loads and stores stay inside the arrays.
+        return unsafe { transpose8_avx(m) };
+    }
+    let mut out = [[0.0f32; 8]; 8];
+    for q in 0..8 {
+        for n in 0..8 {
+            out[n][q] = m[q][n];
+        }
+    }
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn transpose8_avx(m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
+    use std::arch::x86_64::*;
+    let r: [__m256; 8] = std::array::from_fn(|q| unsafe { _mm256_loadu_ps(m[q].as_ptr()) });
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    let o = [
+        _mm256_permute2f128_ps::<0x20>(u0, u4),
+        _mm256_permute2f128_ps::<0x20>(u1, u5),
+        _mm256_permute2f128_ps::<0x20>(u2, u6),
+        _mm256_permute2f128_ps::<0x20>(u3, u7),
+        _mm256_permute2f128_ps::<0x31>(u0, u4),
+        _mm256_permute2f128_ps::<0x31>(u1, u5),
+        _mm256_permute2f128_ps::<0x31>(u2, u6),
+        _mm256_permute2f128_ps::<0x31>(u3, u7),
+    ];
+    let mut out = [[0.0f32; 8]; 8];
+    for n in 0..8 {
+        unsafe { _mm256_storeu_ps(out[n].as_mut_ptr(), o[n]) };
+    }
+    out
+}
+
+/// Reused buffers of one group.
+pub struct GroupWork {
+    dir: [[f32; PP]; GROUP],
+    dirt: [[V8; NV]; PP],
+    f: [[V8; NV]; D],
+    h1: [[V8; NV]; P],
+    h2: [[V8; NV]; P],
+}
+
+impl GroupWork {
+    /// Zeroed buffers (boxed: about 13 KB).
+    pub fn new() -> Box<GroupWork> {
+        let z = V8::splat(0.0);
+        Box::new(GroupWork {
+            dir: [[0.0; PP]; GROUP],
+            dirt: [[z; NV]; PP],
+            f: [[z; NV]; D],
+            h1: [[z; NV]; P],
+            h2: [[z; NV]; P],
+        })
+    }
+}
+
+/// One 22 -> 22 ReLU layer over the group: 2 outputs x 6 vectors per pass,
+/// bias first, then inputs in ascending order (one FMA each).
+#[inline(always)]
+fn dense22(w: &[[f32; P]; P], b: &[f32; P], x: &[[V8; NV]; P], y: &mut [[V8; NV]; P]) {
+    for ob in 0..P / 2 {
+        let (o0, o1) = (2 * ob, 2 * ob + 1);
+        let mut a0 = [V8::splat(b[o0]); NV];
+        let mut a1 = [V8::splat(b[o1]); NV];
+        for i in 0..P {
+            let (w0, w1) = (w[o0][i], w[o1][i]);
+            for v in 0..NV {
+                a0[v] = V8::fma_s(w0, x[i][v], a0[v]);
+                a1[v] = V8::fma_s(w1, x[i][v], a1[v]);
+            }
+        }
+        for v in 0..NV {
+            y[o0][v] = a0[v].relu();
+            y[o1][v] = a1[v].relu();
+        }
+    }
+}
+
+/// Evaluates one full group of known queries from their interpolated grid
+/// features, and (for SDF + PSDF) their map-frame angles. Writes SDF and, if
+/// `ang` is given, PSDF.
+#[inline(always)]
+pub fn eval_group<const AVX: bool>(
+    pn: &PaperNet,
+    feat: &[[f32; D]; GROUP],
+    ang: Option<&[f32; GROUP]>,
+    ws: &mut GroupWork,
+    s_out: &mut [f32; GROUP],
+    p_out: &mut [f32; GROUP],
+) {
+    for l in 0..GROUP {
+        for k in 0..D {
+            ws.f[k][l / 8].0[l % 8] = feat[l][k];
+        }
+    }
+    // Layer norm (no affine), then the SDF MLP.
+    let inv_d = V8::splat(1.0 / D as f32);
+    let eps = V8::splat(pn.ln_eps);
+    let one = V8::splat(1.0);
+    let mut emb = [[V8::splat(0.0); NV]; W];
+    for v in 0..NV {
+        let mut z = [ws.f[0][v], ws.f[1][v], ws.f[2][v], ws.f[3][v]];
+        let mean = (((z[0] + z[1]) + z[2]) + z[3]) * inv_d;
+        let mut var = V8::splat(0.0);
+        for k in 0..D {
+            z[k] = z[k] - mean;
+            var = V8::fma(z[k], z[k], var);
+        }
+        let rstd = one / V8::fma(var, inv_d, eps).sqrt();
+        for k in 0..D {
+            z[k] = z[k] * rstd;
+        }
+        for layer in 0..NS {
+            let (w, b) = (&pn.sdf_w[layer], &pn.sdf_b[layer]);
+            let mut y = [V8::splat(0.0); W];
+            for o in 0..W {
+                let mut acc = V8::splat(b[o]);
+                for i in 0..W {
+                    acc = V8::fma_s(w[o][i], z[i], acc);
+                }
+                y[o] = acc.relu();
+            }
+            z = y;
+        }
+        let mut s = V8::splat(pn.sdf_hb);
+        for i in 0..W {
+            s = V8::fma_s(pn.sdf_hw[i], z[i], s);
+        }
+        s_out[v * 8..v * 8 + 8].copy_from_slice(&s.0);
+        for i in 0..W {
+            emb[i][v] = z[i];
+        }
+    }
+    let Some(ang) = ang else {
+        return;
+    };
+    // Direction part of the first PSDF layer from the table, per query.
+    for l in 0..GROUP {
+        let (j, t) = pn.locate_angle(ang[l]);
+        horner(&pn.table[j], t, &mut ws.dir[l]);
+    }
+    // Transpose to lanes over queries (data movement only).
+    for v in 0..NV {
+        for ob in 0..PP / 8 {
+            let mut blk = [[0.0f32; 8]; 8];
+            for q in 0..8 {
+                blk[q].copy_from_slice(&ws.dir[v * 8 + q][ob * 8..ob * 8 + 8]);
+            }
+            let t = transpose8::<AVX>(&blk);
+            for n in 0..8 {
+                ws.dirt[ob * 8 + n][v] = F32s(t[n]);
+            }
+        }
+    }
+    // First PSDF layer: direction part + embedding part, ReLU.
+    for o in 0..P {
+        let w = &pn.we[o];
+        for v in 0..NV {
+            let mut acc = ws.dirt[o][v];
+            for i in 0..W {
+                acc = V8::fma_s(w[i], emb[i][v], acc);
+            }
+            ws.h1[o][v] = acc.relu();
+        }
+    }
+    dense22(&pn.pw[0], &pn.pb[0], &ws.h1, &mut ws.h2);
+    // Third layer fused with the head (outputs in ascending order).
+    let (w, b) = (&pn.pw[1], &pn.pb[1]);
+    let mut p = [V8::splat(pn.phb); NV];
+    for ob in 0..P / 2 {
+        let (o0, o1) = (2 * ob, 2 * ob + 1);
+        let mut a0 = [V8::splat(b[o0]); NV];
+        let mut a1 = [V8::splat(b[o1]); NV];
+        for i in 0..P {
+            let (w0, w1) = (w[o0][i], w[o1][i]);
+            for v in 0..NV {
+                a0[v] = V8::fma_s(w0, ws.h2[i][v], a0[v]);
+                a1[v] = V8::fma_s(w1, ws.h2[i][v], a1[v]);
+            }
+        }
+        for v in 0..NV {
+            p[v] = V8::fma_s(pn.phw[o0], a0[v].relu(), p[v]);
+            p[v] = V8::fma_s(pn.phw[o1], a1[v].relu(), p[v]);
+        }
+    }
+    for v in 0..NV {
+        p_out[v * 8..v * 8 + 8].copy_from_slice(&p[v].0);
+    }
+}

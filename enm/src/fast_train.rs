@@ -1,0 +1,933 @@
+//! Specialized training gradient for the paper's network sizes (see
+//! [`crate::fast::is_paper_shape`]), f32 in lanes of 8.
+//!
+//! Layout: the lanes hold 8 RAYS of a chunk; for each group of 8 rays all the
+//! SDF evaluations (every surface sample with its four Eikonal probes, then
+//! the free samples) and the PSDF evaluations (surface samples) run layer by
+//! layer as small dense matrix products with compile-time sizes, register
+//! blocked over samples. Because the 10 surface samples of a ray share its
+//! direction, the direction part of the first PSDF layer (`b + W_d PE`) is
+//! computed once per ray, and its weight gradient is the outer product of the
+//! per-ray sum of the layer's output gradients with the PE. The Eikonal
+//! probes only run the SDF branch.
+//!
+//! Grid gradients are accumulated per chunk into a sparse buffer (one entry
+//! per touched corner, in first-touch order), merged by the caller in chunk
+//! order: the result is identical for any thread count, and the AVX2 and
+//! portable builds give identical bits (same code, only exactly rounded
+//! operations in a fixed order).
+
+use crate::fast::is_paper_shape;
+use crate::lane::{F32s, Lane, simd_dispatch};
+use crate::net::Network;
+use crate::train::{Batch, ChunkGrad, Gradient, LossParams, sigmoid};
+
+/// Rays per parallel chunk of this kernel (fixed: it defines the reduction
+/// order).
+pub const FAST_CHUNK_RAYS: usize = 64;
+
+/// BCE with logits `z` and label `y`: `(loss, dloss/dz)`, the same operations
+/// as the generic `bce_logits` with the exponential shared by the loss and
+/// the sigmoid (`exp(-|z|)` is the sigmoid's exponential on either side).
+#[inline(always)]
+fn bce_logits_f32(z: f32, y: f32) -> (f32, f32) {
+    let e = libm::expf(-z.abs());
+    let mz = if z >= 0.0 { z } else { 0.0 };
+    let loss = mz - z * y + libm::log1pf(e);
+    let sig = if z >= 0.0 {
+        1.0 / (1.0 + e)
+    } else {
+        e / (1.0 + e)
+    };
+    (loss, sig - y)
+}
+use rayon::prelude::*;
+
+const D: usize = 4;
+const W: usize = 4;
+const NS: usize = 3;
+const P: usize = 22;
+const PE: usize = 18;
+const L: usize = 8;
+type V = F32s<L>;
+
+/// Weights of a paper-size network in fixed-size arrays (plus transposes for
+/// the backward pass).
+struct Weights {
+    sw: [[[f32; W]; W]; NS],
+    sb: [[f32; W]; NS],
+    swt: [[[f32; W]; W]; NS],
+    shw: [f32; W],
+    shb: f32,
+    w1e: [[f32; W]; P],
+    w1et: [[f32; P]; W],
+    w1d: [[f32; PE]; P],
+    b1: [f32; P],
+    pw: [[[f32; P]; P]; 2],
+    pwt: [[[f32; P]; P]; 2],
+    pb: [[f32; P]; 2],
+    phw: [f32; P],
+    phb: f32,
+}
+
+impl Weights {
+    fn new(net: &Network<f32>) -> Box<Weights> {
+        let mut w = Box::new(Weights {
+            sw: [[[0.0; W]; W]; NS],
+            sb: [[0.0; W]; NS],
+            swt: [[[0.0; W]; W]; NS],
+            shw: [0.0; W],
+            shb: net.sdf_head.b[0],
+            w1e: [[0.0; W]; P],
+            w1et: [[0.0; P]; W],
+            w1d: [[0.0; PE]; P],
+            b1: [0.0; P],
+            pw: [[[0.0; P]; P]; 2],
+            pwt: [[[0.0; P]; P]; 2],
+            pb: [[0.0; P]; 2],
+            phw: [0.0; P],
+            phb: net.psdf_head.b[0],
+        });
+        for k in 0..NS {
+            for o in 0..W {
+                w.sb[k][o] = net.sdf[k].b[o];
+                for i in 0..W {
+                    w.sw[k][o][i] = net.sdf[k].w[o * W + i];
+                    w.swt[k][i][o] = net.sdf[k].w[o * W + i];
+                }
+            }
+        }
+        w.shw.copy_from_slice(&net.sdf_head.w);
+        let l0 = &net.psdf[0];
+        for o in 0..P {
+            w.b1[o] = l0.b[o];
+            for i in 0..W {
+                w.w1e[o][i] = l0.w[o * (W + PE) + i];
+                w.w1et[i][o] = l0.w[o * (W + PE) + i];
+            }
+            for k in 0..PE {
+                w.w1d[o][k] = l0.w[o * (W + PE) + W + k];
+            }
+        }
+        for k in 0..2 {
+            let l = &net.psdf[k + 1];
+            for o in 0..P {
+                w.pb[k][o] = l.b[o];
+                for i in 0..P {
+                    w.pw[k][o][i] = l.w[o * P + i];
+                    w.pwt[k][i][o] = l.w[o * P + i];
+                }
+            }
+        }
+        w.phw.copy_from_slice(&net.psdf_head.w);
+        w
+    }
+}
+
+/// Per-lane gradient accumulators (summed over lanes at the end of a chunk).
+struct Grads {
+    sw: [[[V; W]; W]; NS],
+    sb: [[V; W]; NS],
+    shw: [V; W],
+    shb: V,
+    w1e: [[V; W]; P],
+    w1d: [[V; PE]; P],
+    b1: [V; P],
+    pw: [[[V; P]; P]; 2],
+    pb: [[V; P]; 2],
+    phw: [V; P],
+    phb: V,
+}
+
+impl Grads {
+    fn zero(&mut self) {
+        let z = V::splat(0.0);
+        self.sw = [[[z; W]; W]; NS];
+        self.sb = [[z; W]; NS];
+        self.shw = [z; W];
+        self.shb = z;
+        self.w1e = [[z; W]; P];
+        self.w1d = [[z; PE]; P];
+        self.b1 = [z; P];
+        self.pw = [[[z; P]; P]; 2];
+        self.pb = [[z; P]; 2];
+        self.phw = [z; P];
+        self.phb = z;
+    }
+
+    /// Lane sums in the parameter order of [`Network::layers`] (per layer:
+    /// weights row-major `[out][in]`, then biases).
+    fn flatten(&self, out: &mut Vec<f64>) {
+        out.clear();
+        for k in 0..NS {
+            for o in 0..W {
+                out.extend(self.sw[k][o].iter().map(|v| v.sum_f64()));
+            }
+            out.extend(self.sb[k].iter().map(|v| v.sum_f64()));
+        }
+        out.extend(self.shw.iter().map(|v| v.sum_f64()));
+        out.push(self.shb.sum_f64());
+        for o in 0..P {
+            out.extend(self.w1e[o].iter().map(|v| v.sum_f64()));
+            out.extend(self.w1d[o].iter().map(|v| v.sum_f64()));
+        }
+        out.extend(self.b1.iter().map(|v| v.sum_f64()));
+        for k in 0..2 {
+            for o in 0..P {
+                out.extend(self.pw[k][o].iter().map(|v| v.sum_f64()));
+            }
+            out.extend(self.pb[k].iter().map(|v| v.sum_f64()));
+        }
+        out.extend(self.phw.iter().map(|v| v.sum_f64()));
+        out.push(self.phb.sum_f64());
+    }
+}
+
+/// Forward state of one SDF evaluation (8 lanes).
+#[derive(Clone, Copy)]
+struct SdfTape {
+    cell: [u32; L],
+    bw: [V; 4],
+    z: [V; D],
+    rstd: V,
+    h: [[V; W]; NS],
+    s: V,
+}
+
+/// Sparse grid-gradient accumulator of one chunk: open addressing from
+/// corner index to entry, entries in first-touch order.
+struct SparseGrid {
+    keys: Vec<u32>,
+    slot: Vec<u32>,
+    used: Vec<u32>,
+    corners: Vec<u32>,
+    vals: Vec<[f32; D]>,
+    mask: usize,
+}
+
+impl SparseGrid {
+    fn new(max_touches: usize) -> Self {
+        let n = (2 * max_touches).next_power_of_two().max(64);
+        SparseGrid {
+            keys: vec![u32::MAX; n],
+            slot: vec![0; n],
+            used: Vec::new(),
+            corners: Vec::new(),
+            vals: Vec::new(),
+            mask: n - 1,
+        }
+    }
+
+    fn clear(&mut self) {
+        for &h in &self.used {
+            self.keys[h as usize] = u32::MAX;
+        }
+        self.used.clear();
+        self.corners.clear();
+        self.vals.clear();
+    }
+
+    #[inline(always)]
+    fn add(&mut self, corner: u32, g: [f32; D]) {
+        let mut h = (corner.wrapping_mul(0x9E37_79B1) as usize) & self.mask;
+        loop {
+            let k = self.keys[h];
+            if k == corner {
+                let v = &mut self.vals[self.slot[h] as usize];
+                for i in 0..D {
+                    v[i] += g[i];
+                }
+                return;
+            }
+            if k == u32::MAX {
+                // Grows beyond the sizing only with inconsistent input; then
+                // fall back to a larger table.
+                if self.used.len() * 2 > self.mask {
+                    self.grow();
+                    return self.add(corner, g);
+                }
+                self.keys[h] = corner;
+                self.slot[h] = self.vals.len() as u32;
+                self.used.push(h as u32);
+                self.corners.push(corner);
+                self.vals.push(g);
+                return;
+            }
+            h = (h + 1) & self.mask;
+        }
+    }
+
+    fn grow(&mut self) {
+        let n = (self.mask + 1) * 2;
+        self.keys = vec![u32::MAX; n];
+        self.slot = vec![0; n];
+        self.mask = n - 1;
+        self.used.clear();
+        for (e, &c) in self.corners.iter().enumerate() {
+            let mut h = (c.wrapping_mul(0x9E37_79B1) as usize) & self.mask;
+            while self.keys[h] != u32::MAX {
+                h = (h + 1) & self.mask;
+            }
+            self.keys[h] = c;
+            self.slot[h] = e as u32;
+            self.used.push(h as u32);
+        }
+    }
+}
+
+/// Per-thread scratch.
+struct Scratch {
+    g: Box<Grads>,
+    tapes: Vec<SdfTape>,
+    ds: Vec<V>,
+    emb: Vec<[V; W]>,
+    h1: Vec<[V; P]>,
+    h2: Vec<[V; P]>,
+    h3: Vec<[V; P]>,
+    d1: Vec<[V; P]>,
+    d2: Vec<[V; P]>,
+    d3: Vec<[V; P]>,
+    demb: Vec<[V; W]>,
+    p: Vec<V>,
+    dp: Vec<V>,
+    tv: Vec<[f32; L]>,
+    grid: SparseGrid,
+}
+
+impl Scratch {
+    fn new(spr: usize, fpr: usize) -> Self {
+        let z = V::splat(0.0);
+        let ne = spr * 5 + fpr;
+        let tape = SdfTape {
+            cell: [u32::MAX; L],
+            bw: [z; 4],
+            z: [z; D],
+            rstd: z,
+            h: [[z; W]; NS],
+            s: z,
+        };
+        let mut g = Box::new(Grads {
+            sw: [[[z; W]; W]; NS],
+            sb: [[z; W]; NS],
+            shw: [z; W],
+            shb: z,
+            w1e: [[z; W]; P],
+            w1d: [[z; PE]; P],
+            b1: [z; P],
+            pw: [[[z; P]; P]; 2],
+            pb: [[z; P]; 2],
+            phw: [z; P],
+            phb: z,
+        });
+        g.zero();
+        Scratch {
+            g,
+            tapes: vec![tape; ne],
+            ds: vec![z; ne],
+            emb: vec![[z; W]; spr],
+            h1: vec![[z; P]; spr],
+            h2: vec![[z; P]; spr],
+            h3: vec![[z; P]; spr],
+            d1: vec![[z; P]; spr],
+            d2: vec![[z; P]; spr],
+            d3: vec![[z; P]; spr],
+            demb: vec![[z; W]; spr],
+            p: vec![z; spr],
+            dp: vec![z; spr],
+            tv: vec![[0.0; L]; spr],
+            grid: SparseGrid::new(FAST_CHUNK_RAYS * ne * 4),
+        }
+    }
+}
+
+/// `y[b] = act(bias + w x[b])` for every sample `b`, bias first, inputs in
+/// ascending order; blocked as 2 outputs x `BB` samples.
+#[inline(always)]
+fn dense_block<const NI: usize, const NO: usize, const BB: usize>(
+    w: &[[f32; NI]; NO],
+    bias: Option<&[f32; NO]>,
+    x: &[[V; NI]],
+    y: &mut [[V; NO]],
+    b0: usize,
+    relu: bool,
+) {
+    let bv = |o: usize| V::splat(bias.map_or(0.0, |b| b[o]));
+    let mut o = 0;
+    while o + 2 <= NO {
+        let mut a0 = [bv(o); BB];
+        let mut a1 = [bv(o + 1); BB];
+        for i in 0..NI {
+            let (w0, w1) = (w[o][i], w[o + 1][i]);
+            for k in 0..BB {
+                let xv = x[b0 + k][i];
+                a0[k] = V::fma_s(w0, xv, a0[k]);
+                a1[k] = V::fma_s(w1, xv, a1[k]);
+            }
+        }
+        for k in 0..BB {
+            y[b0 + k][o] = if relu { a0[k].relu() } else { a0[k] };
+            y[b0 + k][o + 1] = if relu { a1[k].relu() } else { a1[k] };
+        }
+        o += 2;
+    }
+    if o < NO {
+        let mut a0 = [bv(o); BB];
+        for i in 0..NI {
+            for k in 0..BB {
+                a0[k] = V::fma_s(w[o][i], x[b0 + k][i], a0[k]);
+            }
+        }
+        for k in 0..BB {
+            y[b0 + k][o] = if relu { a0[k].relu() } else { a0[k] };
+        }
+    }
+}
+
+#[inline(always)]
+fn dense<const NI: usize, const NO: usize>(
+    w: &[[f32; NI]; NO],
+    bias: Option<&[f32; NO]>,
+    x: &[[V; NI]],
+    y: &mut [[V; NO]],
+    relu: bool,
+) {
+    let nb = x.len();
+    let mut b0 = 0;
+    while b0 + 4 <= nb {
+        dense_block::<NI, NO, 4>(w, bias, x, y, b0, relu);
+        b0 += 4;
+    }
+    while b0 < nb {
+        dense_block::<NI, NO, 1>(w, bias, x, y, b0, relu);
+        b0 += 1;
+    }
+}
+
+/// `g[o][i] += sum_b dy[b][o] x[b][i]` (samples in ascending order), blocked
+/// as 2 outputs x 4 inputs; and `gb[o] += sum_b dy[b][o]`.
+#[inline(always)]
+fn acc_weight_grad<const NI: usize, const NO: usize>(
+    g: &mut [[V; NI]; NO],
+    gb: &mut [V; NO],
+    dy: &[[V; NO]],
+    x: &[[V; NI]],
+) {
+    let nb = dy.len();
+    let mut o = 0;
+    while o + 2 <= NO {
+        let mut i = 0;
+        while i + 4 <= NI {
+            let mut a = [[V::splat(0.0); 4]; 2];
+            for r in 0..2 {
+                for c in 0..4 {
+                    a[r][c] = g[o + r][i + c];
+                }
+            }
+            for b in 0..nb {
+                let (y0, y1) = (dy[b][o], dy[b][o + 1]);
+                for c in 0..4 {
+                    let xv = x[b][i + c];
+                    a[0][c] = V::fma(y0, xv, a[0][c]);
+                    a[1][c] = V::fma(y1, xv, a[1][c]);
+                }
+            }
+            for r in 0..2 {
+                for c in 0..4 {
+                    g[o + r][i + c] = a[r][c];
+                }
+            }
+            i += 4;
+        }
+        while i < NI {
+            for r in 0..2 {
+                let mut a = g[o + r][i];
+                for b in 0..nb {
+                    a = V::fma(dy[b][o + r], x[b][i], a);
+                }
+                g[o + r][i] = a;
+            }
+            i += 1;
+        }
+        o += 2;
+    }
+    while o < NO {
+        for i in 0..NI {
+            let mut a = g[o][i];
+            for b in 0..nb {
+                a = V::fma(dy[b][o], x[b][i], a);
+            }
+            g[o][i] = a;
+        }
+        o += 1;
+    }
+    for o in 0..NO {
+        let mut a = gb[o];
+        for b in 0..nb {
+            a = a + dy[b][o];
+        }
+        gb[o] = a;
+    }
+}
+
+/// SDF forward of one evaluation (8 lanes of points).
+#[inline(always)]
+fn sdf_forward(net: &Network<f32>, w: &Weights, x: &[f32; L], y: &[f32; L], t: &mut SdfTape) {
+    let geom = &net.geom;
+    let nx = geom.nx;
+    let feats = &net.features;
+    let z0 = V::splat(0.0);
+    let mut f = [z0; D];
+    t.bw = [z0; 4];
+    let (mx, my) = ((nx - 1) as f32, (geom.ny - 1) as f32);
+    for l in 0..L {
+        // Same cell test as `GridGeom::locate`, and the same fractions and
+        // fused chain as the generic path (`u - floor(u)` equals `u - ix`).
+        let u = (x[l] - geom.origin[0]) * geom.inv_res;
+        let v = (y[l] - geom.origin[1]) * geom.inv_res;
+        let (fu, fv) = (u.floor(), v.floor());
+        if !(u >= 0.0 && v >= 0.0 && fu < mx && fv < my) {
+            t.cell[l] = u32::MAX;
+            continue;
+        }
+        let c = fv as usize * nx + fu as usize;
+        let fx = u - fu;
+        let fy = v - fv;
+        t.cell[l] = c as u32;
+        let w00 = (1.0 - fx) * (1.0 - fy);
+        let w10 = fx * (1.0 - fy);
+        let w01 = (1.0 - fx) * fy;
+        let w11 = fx * fy;
+        t.bw[0].0[l] = w00;
+        t.bw[1].0[l] = w10;
+        t.bw[2].0[l] = w01;
+        t.bw[3].0[l] = w11;
+        let r0 = &feats[c * D..(c + 2) * D];
+        let r1 = &feats[(c + nx) * D..(c + nx + 2) * D];
+        for i in 0..D {
+            f[i].0[l] = w11.mul_add(
+                r1[D + i],
+                w01.mul_add(r1[i], w10.mul_add(r0[D + i], w00 * r0[i])),
+            );
+        }
+    }
+    // Layer norm.
+    let inv_d = V::splat(1.0 / D as f32);
+    let mean = (((f[0] + f[1]) + f[2]) + f[3]) * inv_d;
+    let mut var = z0;
+    for i in 0..D {
+        f[i] = f[i] - mean;
+        var = V::fma(f[i], f[i], var);
+    }
+    let rstd = V::splat(1.0) / V::fma(var, inv_d, V::splat(net.ln_eps)).sqrt();
+    for i in 0..D {
+        f[i] = f[i] * rstd;
+    }
+    t.z = f;
+    t.rstd = rstd;
+    let mut x = f;
+    for k in 0..NS {
+        for o in 0..W {
+            let mut a = V::splat(w.sb[k][o]);
+            for i in 0..W {
+                a = V::fma_s(w.sw[k][o][i], x[i], a);
+            }
+            t.h[k][o] = a.relu();
+        }
+        x = t.h[k];
+    }
+    let mut s = V::splat(w.shb);
+    for i in 0..W {
+        s = V::fma_s(w.shw[i], x[i], s);
+    }
+    t.s = s;
+}
+
+/// SDF backward of one evaluation: `ds` is dL/ds, `dh` (optional) adds
+/// dL/d(last hidden layer). Returns dL/d(interpolated features).
+#[inline(always)]
+fn sdf_backward(w: &Weights, t: &SdfTape, ds: V, dh: Option<&[V; W]>, g: &mut Grads) -> [V; D] {
+    let z0 = V::splat(0.0);
+    g.shb = g.shb + ds;
+    let mut d = [z0; W];
+    for i in 0..W {
+        g.shw[i] = V::fma(ds, t.h[NS - 1][i], g.shw[i]);
+        d[i] = V::fma_s(w.shw[i], ds, z0);
+    }
+    if let Some(e) = dh {
+        for i in 0..W {
+            d[i] = d[i] + e[i];
+        }
+    }
+    for k in (0..NS).rev() {
+        let x = if k == 0 { &t.z } else { &t.h[k - 1] };
+        for o in 0..W {
+            d[o] = d[o].mask_pos(t.h[k][o]);
+            g.sb[k][o] = g.sb[k][o] + d[o];
+            for i in 0..W {
+                g.sw[k][o][i] = V::fma(d[o], x[i], g.sw[k][o][i]);
+            }
+        }
+        let mut dx = [z0; W];
+        for i in 0..W {
+            let mut a = z0;
+            for o in 0..W {
+                a = V::fma_s(w.swt[k][i][o], d[o], a);
+            }
+            dx[i] = a;
+        }
+        d = dx;
+    }
+    // Layer norm backward: df = rstd (dz - mean(dz) - z mean(dz z)).
+    let inv_d = V::splat(1.0 / D as f32);
+    let mut sdz = z0;
+    let mut sdzz = z0;
+    for i in 0..D {
+        sdz = sdz + d[i];
+        sdzz = V::fma(d[i], t.z[i], sdzz);
+    }
+    let mdz = sdz * inv_d;
+    let mdzz = sdzz * inv_d;
+    let mut df = [z0; D];
+    for i in 0..D {
+        df[i] = t.rstd * (d[i] - mdz - t.z[i] * mdzz);
+    }
+    df
+}
+
+/// Adds the grid gradient of lane `l` of the evaluations `tapes` (LN-input
+/// gradients `dfs`) to `grid`. Evaluations in the same cell (a sample and its
+/// Eikonal probes, usually) are summed first, in evaluation order.
+#[inline(always)]
+fn scatter_lane(nx: u32, tapes: &[SdfTape], dfs: &[[V; D]], l: usize, grid: &mut SparseGrid) {
+    const MAXC: usize = 5;
+    let mut cells = [u32::MAX; MAXC];
+    let mut acc = [[[0.0f32; D]; 4]; MAXC];
+    let mut nc = 0;
+    for (t, df) in tapes.iter().zip(dfs) {
+        let c = t.cell[l];
+        if c == u32::MAX {
+            continue;
+        }
+        let j = match cells[..nc].iter().position(|&x| x == c) {
+            Some(j) => j,
+            None => {
+                cells[nc] = c;
+                nc += 1;
+                nc - 1
+            }
+        };
+        for k in 0..4 {
+            let wk = t.bw[k].0[l];
+            for i in 0..D {
+                acc[j][k][i] += wk * df[i].0[l];
+            }
+        }
+    }
+    for j in 0..nc {
+        let c = cells[j];
+        for (k, corner) in [c, c + 1, c + nx, c + nx + 1].into_iter().enumerate() {
+            if acc[j][k].iter().any(|x| *x != 0.0) {
+                grid.add(corner, acc[j][k]);
+            }
+        }
+    }
+}
+
+/// Loss sums of a chunk.
+#[derive(Default)]
+struct Sums {
+    bce: f64,
+    sl1: f64,
+    eik: f64,
+}
+
+/// Gradient of the group of rays `ra .. ra + m` (`m <= 8`).
+#[inline(always)]
+fn group_gradient(
+    net: &Network<f32>,
+    w: &Weights,
+    batch: &Batch<f32>,
+    lp: &LossParams,
+    ra: usize,
+    m: usize,
+    sc: &mut Scratch,
+    sums: &mut Sums,
+) {
+    let spr = batch.surf_per_ray;
+    let fpr = batch.free_per_ray;
+    let z0 = V::splat(0.0);
+    let ray = |l: usize| ra + l.min(m - 1);
+    // Direction part of the first PSDF layer, once per ray.
+    let mut pe = [z0; PE];
+    for l in 0..L {
+        let r = ray(l);
+        for k in 0..PE {
+            pe[k].0[l] = batch.ray_pe[r * PE + k];
+        }
+    }
+    let mut dir = [z0; P];
+    for o in 0..P {
+        let mut a = V::splat(w.b1[o]);
+        for k in 0..PE {
+            a = V::fma_s(w.w1d[o][k], pe[k], a);
+        }
+        dir[o] = a;
+    }
+    // SDF forward: every surface sample with its four probes, then the free
+    // samples.
+    let eps = lp.eikonal_eps as f32;
+    let tv = &mut sc.tv;
+    for s in 0..spr {
+        let mut x = [0.0f32; L];
+        let mut y = [0.0f32; L];
+        for l in 0..L {
+            let j = ray(l) * spr + s;
+            x[l] = batch.surf_x[j];
+            y[l] = batch.surf_y[j];
+            tv[s][l] = batch.surf_t[j];
+        }
+        let e = s * 5;
+        sdf_forward(net, w, &x, &y, &mut sc.tapes[e]);
+        for (p, (dx, dy)) in [(eps, 0.0), (-eps, 0.0), (0.0, eps), (0.0, -eps)]
+            .into_iter()
+            .enumerate()
+        {
+            let mut px = [0.0f32; L];
+            let mut py = [0.0f32; L];
+            for l in 0..L {
+                px[l] = x[l] + dx;
+                py[l] = y[l] + dy;
+            }
+            sdf_forward(net, w, &px, &py, &mut sc.tapes[e + 1 + p]);
+        }
+        sc.emb[s] = sc.tapes[e].h[NS - 1];
+    }
+    for f in 0..fpr {
+        let mut x = [0.0f32; L];
+        let mut y = [0.0f32; L];
+        for l in 0..L {
+            let j = ray(l) * fpr + f;
+            x[l] = batch.free_x[j];
+            y[l] = batch.free_y[j];
+        }
+        sdf_forward(net, w, &x, &y, &mut sc.tapes[spr * 5 + f]);
+    }
+    // PSDF forward.
+    for s in 0..spr {
+        for o in 0..P {
+            let mut a = dir[o];
+            for i in 0..W {
+                a = V::fma_s(w.w1e[o][i], sc.emb[s][i], a);
+            }
+            sc.h1[s][o] = a.relu();
+        }
+    }
+    dense(&w.pw[0], Some(&w.pb[0]), &sc.h1, &mut sc.h2, true);
+    dense(&w.pw[1], Some(&w.pb[1]), &sc.h2, &mut sc.h3, true);
+    for s in 0..spr {
+        let mut a = V::splat(w.phb);
+        for i in 0..P {
+            a = V::fma_s(w.phw[i], sc.h3[s][i], a);
+        }
+        sc.p[s] = a;
+    }
+    // Losses and their gradients (lanes < m only; padding lanes get zero).
+    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
+    let n_surf = batch.surf_x.len().max(1) as f64;
+    let k = lp.bce_scale as f32;
+    let inv2eps = (0.5 / lp.eikonal_eps) as f32;
+    let wbce = (1.0 / n_all) as f32;
+    let wsl1 = (1.0 / n_surf) as f32;
+    let weik = (lp.eikonal_weight / n_surf) as f32;
+    for v in sc.ds.iter_mut() {
+        *v = z0;
+    }
+    for s in 0..spr {
+        let e = s * 5;
+        let mut dp = z0;
+        for l in 0..m {
+            let sv = sc.tapes[e].s.0[l];
+            let tl = sc.tv[s][l];
+            let (lb, dz) = bce_logits_f32(-k * sv, sigmoid(-k * tl));
+            sums.bce += lb as f64;
+            sc.ds[e].0[l] = -k * dz * wbce;
+            let err = sc.p[s].0[l] - tl;
+            let (ls, dls) = if err < 1.0 && err > -1.0 {
+                (0.5 * err * err, err)
+            } else if err >= 1.0 {
+                (err - 0.5, 1.0)
+            } else {
+                (-err - 0.5, -1.0)
+            };
+            sums.sl1 += ls as f64;
+            dp.0[l] = dls * wsl1;
+            let gx = (sc.tapes[e + 1].s.0[l] - sc.tapes[e + 2].s.0[l]) * inv2eps;
+            let gy = (sc.tapes[e + 3].s.0[l] - sc.tapes[e + 4].s.0[l]) * inv2eps;
+            let gn = (gx * gx + gy * gy).sqrt();
+            let r = 1.0 - gn;
+            sums.eik += (r * r) as f64;
+            if gn > 0.0 {
+                let dg = -2.0 * r * weik;
+                let cx = dg * gx / gn * inv2eps;
+                let cy = dg * gy / gn * inv2eps;
+                sc.ds[e + 1].0[l] = cx;
+                sc.ds[e + 2].0[l] = -cx;
+                sc.ds[e + 3].0[l] = cy;
+                sc.ds[e + 4].0[l] = -cy;
+            }
+        }
+        sc.dp[s] = dp;
+    }
+    for f in 0..fpr {
+        let e = spr * 5 + f;
+        for l in 0..m {
+            let (lb, dz) = bce_logits_f32(-k * sc.tapes[e].s.0[l], 0.0);
+            sums.bce += lb as f64;
+            sc.ds[e].0[l] = -k * dz * wbce;
+        }
+    }
+    // PSDF backward.
+    let g = &mut *sc.g;
+    for s in 0..spr {
+        let dp = sc.dp[s];
+        g.phb = g.phb + dp;
+        for i in 0..P {
+            g.phw[i] = V::fma(dp, sc.h3[s][i], g.phw[i]);
+            sc.d3[s][i] = V::fma_s(w.phw[i], dp, z0).mask_pos(sc.h3[s][i]);
+        }
+    }
+    acc_weight_grad(&mut g.pw[1], &mut g.pb[1], &sc.d3, &sc.h2);
+    dense(&w.pwt[1], None, &sc.d3, &mut sc.d2, false);
+    for s in 0..spr {
+        for i in 0..P {
+            sc.d2[s][i] = sc.d2[s][i].mask_pos(sc.h2[s][i]);
+        }
+    }
+    acc_weight_grad(&mut g.pw[0], &mut g.pb[0], &sc.d2, &sc.h1);
+    dense(&w.pwt[0], None, &sc.d2, &mut sc.d1, false);
+    let mut dsum = [z0; P];
+    for s in 0..spr {
+        for o in 0..P {
+            sc.d1[s][o] = sc.d1[s][o].mask_pos(sc.h1[s][o]);
+            dsum[o] = dsum[o] + sc.d1[s][o];
+        }
+    }
+    // First layer: embedding part per sample, direction part per ray.
+    let mut unused = [z0; P];
+    acc_weight_grad(&mut g.w1e, &mut unused, &sc.d1, &sc.emb);
+    for o in 0..P {
+        g.b1[o] = g.b1[o] + dsum[o];
+        for kk in 0..PE {
+            g.w1d[o][kk] = V::fma(dsum[o], pe[kk], g.w1d[o][kk]);
+        }
+    }
+    dense(&w.w1et, None, &sc.d1, &mut sc.demb, false);
+    // SDF backward of every evaluation; grid gradients per lane, a sample
+    // with its probes at once.
+    let nx = net.geom.nx as u32;
+    let mut dfs = [[z0; D]; 5];
+    for s in 0..spr {
+        let e = s * 5;
+        for p in 1..5 {
+            dfs[p] = sdf_backward(w, &sc.tapes[e + p], sc.ds[e + p], None, g);
+        }
+        let demb = sc.demb[s];
+        dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], Some(&demb), g);
+        for l in 0..m {
+            scatter_lane(nx, &sc.tapes[e..e + 5], &dfs, l, &mut sc.grid);
+        }
+    }
+    for f in 0..fpr {
+        let e = spr * 5 + f;
+        dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], None, g);
+        for l in 0..m {
+            scatter_lane(nx, &sc.tapes[e..e + 1], &dfs[..1], l, &mut sc.grid);
+        }
+    }
+}
+
+/// Gradient of rays `r0..r1` (one chunk).
+#[inline(always)]
+fn chunk_gradient(
+    net: &Network<f32>,
+    w: &Weights,
+    batch: &Batch<f32>,
+    lp: &LossParams,
+    r0: usize,
+    r1: usize,
+    sc: &mut Scratch,
+) -> ChunkGrad<f32> {
+    sc.g.zero();
+    sc.grid.clear();
+    let mut sums = Sums::default();
+    let mut ra = r0;
+    while ra < r1 {
+        let m = (r1 - ra).min(L);
+        group_gradient(net, w, batch, lp, ra, m, sc, &mut sums);
+        ra += L;
+    }
+    let mut mlp = Vec::with_capacity(net.mlp_param_count());
+    sc.g.flatten(&mut mlp);
+    let mut val = Vec::with_capacity(sc.grid.vals.len() * D);
+    for v in &sc.grid.vals {
+        val.extend_from_slice(v);
+    }
+    ChunkGrad {
+        bce: sums.bce,
+        sl1: sums.sl1,
+        eik: sums.eik,
+        mlp,
+        corner: sc.grid.corners.clone(),
+        val,
+    }
+}
+
+simd_dispatch!(fn chunk_gradient_simd(
+    net: &Network<f32>,
+    w: &Weights,
+    batch: &Batch<f32>,
+    lp: &LossParams,
+    r0: usize,
+    r1: usize,
+    sc: &mut Scratch,
+) -> ChunkGrad<f32> => chunk_gradient);
+
+/// Chunk gradients of a batch in chunk order (parallel), or `None` when the
+/// network does not have the paper shape.
+pub(crate) fn batch_chunks(
+    net: &Network<f32>,
+    batch: &Batch<f32>,
+    lp: &LossParams,
+) -> Option<Vec<ChunkGrad<f32>>> {
+    if !is_paper_shape(&net.shape) || batch.n_rays == 0 {
+        return None;
+    }
+    let w = Weights::new(net);
+    let (spr, fpr) = (batch.surf_per_ray, batch.free_per_ray);
+    let n_chunks = batch.n_rays.div_ceil(FAST_CHUNK_RAYS);
+    Some(
+        (0..n_chunks)
+            .into_par_iter()
+            .map_init(
+                || Scratch::new(spr, fpr),
+                |sc, c| {
+                    let r0 = c * FAST_CHUNK_RAYS;
+                    let r1 = (r0 + FAST_CHUNK_RAYS).min(batch.n_rays);
+                    chunk_gradient_simd(net, &w, batch, lp, r0, r1, sc)
+                },
+            )
+            .collect(),
+    )
+}
+
+/// Loss and full gradient of `batch` with the specialized f32 kernel used in
+/// training (for tests against the generic f64 path), or `None` when the
+/// network does not have the paper shape.
+pub fn loss_and_gradient_fast(
+    net: &Network<f32>,
+    batch: &Batch<f32>,
+    lp: &LossParams,
+) -> Option<Gradient> {
+    let chunks = batch_chunks(net, batch, lp)?;
+    Some(crate::train::reduce_chunks(net, batch, lp, &chunks))
+}
