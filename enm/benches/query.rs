@@ -1,6 +1,6 @@
 //! `cargo bench -p enm --bench query -- --measurement-time 5`
 //! query_batch on 1 M beam end points in known space (SDF + PSDF), the
-//! SDF-only batch, and this machine's f32 FMA peak measured in the same run
+//! truncated query (no skip, and half skipped), the SDF-only batch, and this machine's f32 FMA peak measured in the same run
 //! (`fma_peak`: throughput in FLOP/s, all rayon threads, AVX2 + FMA).
 
 #[path = "../tests/common/mod.rs"]
@@ -36,6 +36,22 @@ fn bench(c: &mut Criterion) {
     g.bench_function("query_batch_1M_known", |bch| {
         bch.iter(|| enm.query_batch(&xs, &ys, &a, &mut sdf, &mut psdf))
     });
+    // Truncated query: nothing skipped (overhead of the two-phase kernel),
+    // and tau at the median |sdf| (about half the PSDFs skipped).
+    let mut mags: Vec<f32> = {
+        enm.query_batch(&xs, &ys, &a, &mut sdf, &mut psdf);
+        sdf.iter().map(|v| v.abs()).collect()
+    };
+    mags.sort_by(f32::total_cmp);
+    let median = mags[n / 2];
+    for (name, tau) in [
+        ("query_truncated_1M_known_inf", f32::INFINITY),
+        ("query_truncated_1M_known_median", median),
+    ] {
+        g.bench_function(name, |bch| {
+            bch.iter(|| enm.query_batch_truncated(&xs, &ys, &a, tau, &mut sdf, &mut psdf))
+        });
+    }
     g.bench_function("sdf_batch_1M_known", |bch| {
         bch.iter(|| enm.sdf_batch(&xs, &ys, &mut sdf))
     });

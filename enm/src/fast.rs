@@ -372,6 +372,92 @@ pub fn eval_group<const AVX: bool>(
     s_out: &mut [f32; GROUP],
     p_out: &mut [f32; GROUP],
 ) {
+    let mut emb = [[V8::splat(0.0); NV]; W];
+    sdf_part(pn, feat, ws, s_out, &mut emb);
+    if let Some(ang) = ang {
+        psdf_part::<AVX>(pn, &emb, ang, ws, p_out);
+    }
+}
+
+/// The SDF branch of one full group: writes the SDF (metres) and, per query,
+/// the SDF embedding (the input of the PSDF branch, see
+/// [`eval_psdf_group`]). The same operations as [`eval_group`].
+#[inline(always)]
+pub fn eval_sdf_group(
+    pn: &PaperNet,
+    feat: &[[f32; D]; GROUP],
+    ws: &mut GroupWork,
+    s_out: &mut [f32; GROUP],
+    emb_out: &mut [[f32; W]; GROUP],
+) {
+    let mut emb = [[V8::splat(0.0); NV]; W];
+    sdf_part(pn, feat, ws, s_out, &mut emb);
+    for l in 0..GROUP {
+        for i in 0..W {
+            emb_out[l][i] = emb[i][l / 8].0[l % 8];
+        }
+    }
+}
+
+/// SDF of one full group, then, if every query of the first `m` has
+/// `|sdf| < tau`, its PSDF too (returns true; the same operations as
+/// [`eval_group`]). Otherwise returns false and writes the per-query SDF
+/// embeddings into `emb_out` for [`eval_psdf_group`].
+#[inline(always)]
+pub fn eval_group_truncated<const AVX: bool>(
+    pn: &PaperNet,
+    feat: &[[f32; D]; GROUP],
+    ang: &[f32; GROUP],
+    m: usize,
+    tau: f32,
+    ws: &mut GroupWork,
+    s_out: &mut [f32; GROUP],
+    p_out: &mut [f32; GROUP],
+    emb_out: &mut [[f32; W]; GROUP],
+) -> bool {
+    let mut emb = [[V8::splat(0.0); NV]; W];
+    sdf_part(pn, feat, ws, s_out, &mut emb);
+    if s_out[..m].iter().all(|s| s.abs() < tau) {
+        psdf_part::<AVX>(pn, &emb, ang, ws, p_out);
+        return true;
+    }
+    for l in 0..GROUP {
+        for i in 0..W {
+            emb_out[l][i] = emb[i][l / 8].0[l % 8];
+        }
+    }
+    false
+}
+
+/// The PSDF branch of one full group from per-query SDF embeddings (as
+/// written by [`eval_sdf_group`]) and map-frame angles (radians): gives the
+/// same bits as [`eval_group`] for the same queries.
+#[inline(always)]
+pub fn eval_psdf_group<const AVX: bool>(
+    pn: &PaperNet,
+    emb_in: &[[f32; W]; GROUP],
+    ang: &[f32; GROUP],
+    ws: &mut GroupWork,
+    p_out: &mut [f32; GROUP],
+) {
+    let mut emb = [[V8::splat(0.0); NV]; W];
+    for l in 0..GROUP {
+        for i in 0..W {
+            emb[i][l / 8].0[l % 8] = emb_in[l][i];
+        }
+    }
+    psdf_part::<AVX>(pn, &emb, ang, ws, p_out);
+}
+
+/// Layer norm and SDF MLP of one group; embeddings in lanes.
+#[inline(always)]
+fn sdf_part(
+    pn: &PaperNet,
+    feat: &[[f32; D]; GROUP],
+    ws: &mut GroupWork,
+    s_out: &mut [f32; GROUP],
+    emb: &mut [[V8; NV]; W],
+) {
     for l in 0..GROUP {
         for k in 0..D {
             ws.f[k][l / 8].0[l % 8] = feat[l][k];
@@ -381,7 +467,6 @@ pub fn eval_group<const AVX: bool>(
     let inv_d = V8::splat(1.0 / D as f32);
     let eps = V8::splat(pn.ln_eps);
     let one = V8::splat(1.0);
-    let mut emb = [[V8::splat(0.0); NV]; W];
     for v in 0..NV {
         let mut z = [ws.f[0][v], ws.f[1][v], ws.f[2][v], ws.f[3][v]];
         let mean = (((z[0] + z[1]) + z[2]) + z[3]) * inv_d;
@@ -415,9 +500,17 @@ pub fn eval_group<const AVX: bool>(
             emb[i][v] = z[i];
         }
     }
-    let Some(ang) = ang else {
-        return;
-    };
+}
+
+/// PSDF branch of one group from lane embeddings.
+#[inline(always)]
+fn psdf_part<const AVX: bool>(
+    pn: &PaperNet,
+    emb: &[[V8; NV]; W],
+    ang: &[f32; GROUP],
+    ws: &mut GroupWork,
+    p_out: &mut [f32; GROUP],
+) {
     // Direction part of the first PSDF layer from the table, per query.
     for l in 0..GROUP {
         let (j, t) = pn.locate_angle(ang[l]);

@@ -300,6 +300,41 @@ impl Enm {
         );
     }
 
+    /// Truncated batched query for likelihoods whose per-beam cost saturates
+    /// at `tau` (metres): the SDF branch runs for every point, the PSDF
+    /// branch only for the known points with `|sdf| < tau` (the survivors are
+    /// packed into full SIMD groups, so the PSDF cost scales with their
+    /// number). Same inputs and frames as [`Enm::query_batch`].
+    ///
+    /// Outputs, metres: `sdf` as [`Enm::query_batch`]; `psdf` as
+    /// [`Enm::query_batch`] where it was computed, `NaN` for known points
+    /// with `|sdf| >= tau` (or a NaN SDF), and [`UNKNOWN_DISTANCE`] for both
+    /// outputs of unknown points and non-finite angles. Computed values are
+    /// bit-identical to [`Enm::query_batch`]; `tau = +inf` computes every
+    /// PSDF. Panics if the slices differ in length. Parallel over chunks;
+    /// results do not depend on the thread count.
+    pub fn query_batch_truncated(
+        &self,
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        tau: f32,
+        sdf: &mut [f32],
+        psdf: &mut [f32],
+    ) {
+        query::query_truncated(
+            &self.net,
+            self.fast.as_deref(),
+            &self.known,
+            xs,
+            ys,
+            angles,
+            tau,
+            sdf,
+            psdf,
+        );
+    }
+
     /// Batched SDF-only query (used e.g. to sample free space), metres.
     pub fn sdf_batch(&self, xs: &[f32], ys: &[f32], sdf: &mut [f32]) {
         query::query(

@@ -97,6 +97,9 @@ struct Scratch {
     cell: Vec<u32>,
     fx: Vec<f32>,
     fy: Vec<f32>,
+    /// Truncated queries: SDF embeddings and query indices of the survivors.
+    emb: Vec<[f32; 4]>,
+    surv: Vec<u32>,
 }
 
 impl Scratch {
@@ -116,6 +119,8 @@ impl Scratch {
             cell: Vec::with_capacity(CHUNK),
             fx: Vec::with_capacity(CHUNK),
             fy: Vec::with_capacity(CHUNK),
+            emb: Vec::new(),
+            surv: Vec::new(),
         }
     }
 }
@@ -200,6 +205,56 @@ fn chunk_kernel_paper<const AVX: bool>(
     psdf: Option<&mut [f32]>,
     sc: &mut Scratch,
 ) {
+    let mut psdf = psdf;
+    let n = locate_known::<AVX>(net, xs, ys, angles, sdf, psdf.as_deref_mut(), sc);
+    const D: usize = 4;
+    let mut g0 = 0;
+    while g0 < n {
+        let m = (n - g0).min(GROUP);
+        let mut feat = [[0.0f32; D]; GROUP];
+        let mut ang = [0.0f32; GROUP];
+        for l in 0..GROUP {
+            // Pad a partial group with copies of its last query.
+            let j = g0 + l.min(m - 1);
+            feat[l] = sc.feat[j];
+            if let Some(a) = angles {
+                ang[l] = a[sc.idx[j] as usize];
+            }
+        }
+        let mut s = [0.0f32; GROUP];
+        let mut p = [0.0f32; GROUP];
+        crate::fast::eval_group::<AVX>(
+            pn,
+            &feat,
+            angles.map(|_| &ang),
+            &mut sc.work,
+            &mut s,
+            &mut p,
+        );
+        for l in 0..m {
+            let i = sc.idx[g0 + l] as usize;
+            sdf[i] = s[l];
+            if let Some(pp) = psdf.as_deref_mut() {
+                pp[i] = p[l];
+            }
+        }
+        g0 += GROUP;
+    }
+}
+
+/// Passes 1 and 2 of the paper-size kernel: every output is set to
+/// [`UNKNOWN_DISTANCE`], and the `n` known queries (returned) are compacted
+/// into `sc.idx` (query index) and `sc.feat` (interpolated features).
+#[inline(always)]
+fn locate_known<const AVX: bool>(
+    net: &Network<f32>,
+    xs: &[f32],
+    ys: &[f32],
+    angles: Option<&[f32]>,
+    sdf: &mut [f32],
+    psdf: Option<&mut [f32]>,
+    sc: &mut Scratch,
+) -> usize {
     const D: usize = 4;
     let mut psdf = psdf;
     let g = &net.geom;
@@ -281,38 +336,7 @@ fn chunk_kernel_paper<const AVX: bool>(
         sc.feat[n] = f.0;
         n += (inside && nonzero) as usize;
     }
-    let mut g0 = 0;
-    while g0 < n {
-        let m = (n - g0).min(GROUP);
-        let mut feat = [[0.0f32; D]; GROUP];
-        let mut ang = [0.0f32; GROUP];
-        for l in 0..GROUP {
-            // Pad a partial group with copies of its last query.
-            let j = g0 + l.min(m - 1);
-            feat[l] = sc.feat[j];
-            if let Some(a) = angles {
-                ang[l] = a[sc.idx[j] as usize];
-            }
-        }
-        let mut s = [0.0f32; GROUP];
-        let mut p = [0.0f32; GROUP];
-        crate::fast::eval_group::<AVX>(
-            pn,
-            &feat,
-            angles.map(|_| &ang),
-            &mut sc.work,
-            &mut s,
-            &mut p,
-        );
-        for l in 0..m {
-            let i = sc.idx[g0 + l] as usize;
-            sdf[i] = s[l];
-            if let Some(pp) = psdf.as_deref_mut() {
-                pp[i] = p[l];
-            }
-        }
-        g0 += GROUP;
-    }
+    n
 }
 
 /// Runs [`chunk_kernel_paper`] compiled for AVX2 + FMA when the CPU has them
@@ -348,6 +372,134 @@ fn chunk_paper_dispatch(
         }
     }
     chunk_kernel_paper::<false>(net, pn, xs, ys, angles, sdf, psdf, sc)
+}
+
+/// The truncated paper-size kernel of one chunk: the SDF branch for every
+/// known query, then the PSDF branch only for the known queries with
+/// `|sdf| < tau`, compacted into full groups. Skipped known queries get
+/// `psdf = NaN`; unknown ones [`UNKNOWN_DISTANCE`] for both. Computed values
+/// are bit-identical to [`chunk_kernel_paper`].
+#[inline(always)]
+fn chunk_kernel_paper_trunc<const AVX: bool>(
+    net: &Network<f32>,
+    pn: &PaperNet,
+    xs: &[f32],
+    ys: &[f32],
+    angles: &[f32],
+    tau: f32,
+    sdf: &mut [f32],
+    psdf: &mut [f32],
+    sc: &mut Scratch,
+) {
+    const D: usize = 4;
+    let n = locate_known::<AVX>(net, xs, ys, Some(angles), sdf, Some(&mut *psdf), sc);
+    sc.surv.clear();
+    sc.emb.clear();
+    // Survivors of partly skipped groups wait in `surv`/`emb` and run in
+    // full groups; a group whose queries all survive runs at once.
+    let mut pending = 0;
+    let mut g0 = 0;
+    while g0 < n {
+        let m = (n - g0).min(GROUP);
+        let mut feat = [[0.0f32; D]; GROUP];
+        let mut ang = [0.0f32; GROUP];
+        for l in 0..GROUP {
+            let j = g0 + l.min(m - 1);
+            feat[l] = sc.feat[j];
+            ang[l] = angles[sc.idx[j] as usize];
+        }
+        let mut s = [0.0f32; GROUP];
+        let mut p = [0.0f32; GROUP];
+        let mut e = [[0.0f32; D]; GROUP];
+        let all = crate::fast::eval_group_truncated::<AVX>(
+            pn,
+            &feat,
+            &ang,
+            m,
+            tau,
+            &mut sc.work,
+            &mut s,
+            &mut p,
+            &mut e,
+        );
+        if all {
+            for l in 0..m {
+                let i = sc.idx[g0 + l] as usize;
+                sdf[i] = s[l];
+                psdf[i] = p[l];
+            }
+        } else {
+            // Branch-free compaction (the survivors' NaN is overwritten
+            // when their group runs).
+            let mut cnt = sc.surv.len();
+            sc.surv.resize(cnt + GROUP, 0);
+            sc.emb.resize(cnt + GROUP, [0.0; D]);
+            for l in 0..m {
+                let i = sc.idx[g0 + l] as usize;
+                sdf[i] = s[l];
+                psdf[i] = f32::NAN;
+                sc.surv[cnt] = i as u32;
+                sc.emb[cnt] = e[l];
+                cnt += (s[l].abs() < tau) as usize;
+            }
+            sc.surv.truncate(cnt);
+            sc.emb.truncate(cnt);
+        }
+        g0 += GROUP;
+        // Flush full groups of survivors (the last partial one at the end).
+        while sc.surv.len() - pending >= GROUP || (g0 >= n && pending < sc.surv.len()) {
+            let k = (sc.surv.len() - pending).min(GROUP);
+            let mut emb = [[0.0f32; D]; GROUP];
+            let mut ang = [0.0f32; GROUP];
+            for l in 0..GROUP {
+                let j = pending + l.min(k - 1);
+                emb[l] = sc.emb[j];
+                ang[l] = angles[sc.surv[j] as usize];
+            }
+            let mut p = [0.0f32; GROUP];
+            crate::fast::eval_psdf_group::<AVX>(pn, &emb, &ang, &mut sc.work, &mut p);
+            for l in 0..k {
+                psdf[sc.surv[pending + l] as usize] = p[l];
+            }
+            pending += k;
+        }
+    }
+}
+
+/// Runs [`chunk_kernel_paper_trunc`] with AVX2 + FMA when available.
+fn chunk_paper_trunc_dispatch(
+    net: &Network<f32>,
+    pn: &PaperNet,
+    xs: &[f32],
+    ys: &[f32],
+    angles: &[f32],
+    tau: f32,
+    sdf: &mut [f32],
+    psdf: &mut [f32],
+    sc: &mut Scratch,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(
+            net: &Network<f32>,
+            pn: &PaperNet,
+            xs: &[f32],
+            ys: &[f32],
+            angles: &[f32],
+            tau: f32,
+            sdf: &mut [f32],
+            psdf: &mut [f32],
+            sc: &mut Scratch,
+        ) {
+            chunk_kernel_paper_trunc::<true>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
+        }
+        if crate::lane::simd_level() == crate::lane::SimdLevel::Avx2Fma {
+            // SAFETY: AVX2 and FMA were detected at runtime.
+            return unsafe { avx2(net, pn, xs, ys, angles, tau, sdf, psdf, sc) };
+        }
+    }
+    chunk_kernel_paper_trunc::<false>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
 }
 
 simd_dispatch!(fn chunk_kernel_fast(
@@ -512,6 +664,55 @@ pub fn query(
                 .for_each_init(Scratch::new, |sc, (ci, s)| run(ci * CHUNK, s, None, sc));
         }
     }
+}
+
+/// Truncated batched query (see [`crate::Enm::query_batch_truncated`]),
+/// parallel over chunks of [`CHUNK`].
+pub fn query_truncated(
+    net: &Network<f32>,
+    fast: Option<&PaperNet>,
+    known: &[bool],
+    xs: &[f32],
+    ys: &[f32],
+    angles: &[f32],
+    tau: f32,
+    sdf: &mut [f32],
+    psdf: &mut [f32],
+) {
+    let n = xs.len();
+    assert!(
+        ys.len() == n && angles.len() == n && sdf.len() == n && psdf.len() == n,
+        "query slices must have equal lengths"
+    );
+    let run = |off: usize, s: &mut [f32], p: &mut [f32], sc: &mut Scratch| {
+        let m = s.len();
+        let (x, y, a) = (&xs[off..off + m], &ys[off..off + m], &angles[off..off + m]);
+        if let Some(pn) = fast {
+            return chunk_paper_trunc_dispatch(net, pn, x, y, a, tau, s, p, sc);
+        }
+        // Other sizes: the full generic kernel, then the skipped known
+        // queries are marked (same values, no saving).
+        chunk_kernel_fast(net, known, x, y, Some(a), s, Some(&mut *p), sc);
+        for i in 0..m {
+            let is_known = a[i].is_finite()
+                && net
+                    .geom
+                    .locate(x[i], y[i])
+                    .is_some_and(|(c, _, _)| known[c]);
+            if is_known && s[i].abs().partial_cmp(&tau) != Some(std::cmp::Ordering::Less) {
+                p[i] = f32::NAN;
+            }
+        }
+    };
+    if n <= CHUNK {
+        let mut sc = Scratch::new();
+        run(0, sdf, psdf, &mut sc);
+        return;
+    }
+    sdf.par_chunks_mut(CHUNK)
+        .zip(psdf.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each_init(Scratch::new, |sc, (ci, (s, p))| run(ci * CHUNK, s, p, sc));
 }
 
 /// Plain scalar reference of one query (SDF, PSDF): straightforward f32 code

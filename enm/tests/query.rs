@@ -217,6 +217,10 @@ fn generic_kernel_for_other_sizes_matches_reference() {
     enm::lane::force_portable(false);
     assert_eq!(bits(&sp), bits(&s1));
     assert_eq!(bits(&pp), bits(&p1));
+    // The truncated query on this path: same values, skipped ones marked.
+    let [c, k, _] = check_truncated(&enm, &xs, &ys, &a, median_abs_sdf(&s1));
+    eprintln!("generic truncated: {c} computed, {k} skipped");
+    assert!(c > 300 && k > 300);
 }
 
 #[test]
@@ -240,4 +244,107 @@ fn direction_table_is_accurate_for_large_angles() {
     let (known, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
     eprintln!("large angles: {known} known, max error {err:e}");
     assert!(known > 5000);
+}
+
+fn run_truncated(enm: &Enm, xs: &[f32], ys: &[f32], a: &[f32], tau: f32) -> (Vec<f32>, Vec<f32>) {
+    let mut s = vec![0.0; xs.len()];
+    let mut p = vec![0.0; xs.len()];
+    enm.query_batch_truncated(xs, ys, a, tau, &mut s, &mut p);
+    (s, p)
+}
+
+/// Checks a truncated result against the full batch and the scalar
+/// reference; returns (computed, skipped, unknown) counts.
+fn check_truncated(enm: &Enm, xs: &[f32], ys: &[f32], a: &[f32], tau: f32) -> [usize; 3] {
+    let (s, p) = run(enm, xs, ys, a);
+    let (ts, tp) = run_truncated(enm, xs, ys, a, tau);
+    let mut counts = [0usize; 3];
+    for i in 0..xs.len() {
+        let (rs, rp) = enm.query_reference(xs[i], ys[i], a[i]);
+        assert_eq!(ts[i].to_bits(), s[i].to_bits(), "sdf of query {i}");
+        if rs == UNKNOWN_DISTANCE && rp == UNKNOWN_DISTANCE {
+            assert_eq!((ts[i], tp[i]), (rs, rp), "query {i} should be unknown");
+            counts[2] += 1;
+        } else if ts[i].abs() < tau {
+            assert_eq!(tp[i].to_bits(), p[i].to_bits(), "psdf of query {i}");
+            let tol = 1e-5 * rs.abs().max(rp.abs()).max(1.0);
+            assert!((tp[i] - rp).abs() <= tol, "query {i}: {} vs {rp}", tp[i]);
+            counts[0] += 1;
+        } else {
+            assert!(
+                tp[i].is_nan(),
+                "query {i} with |sdf| {} >= tau has psdf {}",
+                ts[i],
+                tp[i]
+            );
+            counts[1] += 1;
+        }
+    }
+    counts
+}
+
+/// Median |sdf| over the known points (a tau that splits them).
+fn median_abs_sdf(s: &[f32]) -> f32 {
+    let mut mags: Vec<f32> = s
+        .iter()
+        .map(|v| v.abs())
+        .filter(|v| *v != UNKNOWN_DISTANCE)
+        .collect();
+    mags.sort_by(f32::total_cmp);
+    mags[mags.len() / 2]
+}
+
+#[test]
+fn truncated_query_matches_full_query_where_computed() {
+    for seed in 0..2 {
+        let enm = model(seed);
+        let (xs, ys, a) = queries(&enm, 20_000, seed + 30);
+        // A tau near the median |sdf| of the known points splits them.
+        let tau = median_abs_sdf(&run(&enm, &xs, &ys, &a).0);
+        let [computed, skipped, unknown] = check_truncated(&enm, &xs, &ys, &a, tau);
+        eprintln!("tau {tau}: {computed} computed, {skipped} skipped, {unknown} unknown");
+        assert!(computed > 3000 && skipped > 3000 && unknown > 1000);
+        // tau = inf computes every PSDF; tau = 0 none.
+        let [c, k, _] = check_truncated(&enm, &xs, &ys, &a, f32::INFINITY);
+        assert!(c > 6000 && k == 0);
+        let [c, k, _] = check_truncated(&enm, &xs, &ys, &a, 0.0);
+        assert!(c == 0 && k > 6000);
+    }
+}
+
+#[test]
+fn truncated_query_does_not_depend_on_thread_count_or_simd_path() {
+    let enm = model(11);
+    let (xs, ys, a) = queries(&enm, 50_000, 12);
+    let tau = 0.1;
+    let with = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| run_truncated(&enm, &xs, &ys, &a, tau))
+    };
+    let (s1, p1) = with(1);
+    let (s2, p2) = with(2);
+    assert_eq!(bits(&s1), bits(&s2));
+    assert_eq!(bits(&p1), bits(&p2));
+    let rev = |v: &[f32]| v.iter().rev().copied().collect::<Vec<_>>();
+    let (sr, pr) = run_truncated(&enm, &rev(&xs), &rev(&ys), &rev(&a), tau);
+    assert_eq!(bits(&rev(&sr)), bits(&s1));
+    assert_eq!(bits(&rev(&pr)), bits(&p1));
+    enm::lane::force_portable(true);
+    let (sp, pp) = with(2);
+    enm::lane::force_portable(false);
+    assert_eq!(bits(&sp), bits(&s1));
+    assert_eq!(bits(&pp), bits(&p1));
+    // Non-trivial split.
+    let nan = p1.iter().filter(|v| v.is_nan()).count();
+    let computed = p1
+        .iter()
+        .filter(|v| !v.is_nan() && **v != UNKNOWN_DISTANCE)
+        .count();
+    assert!(
+        nan > 5000 && computed > 5000,
+        "{nan} skipped, {computed} computed"
+    );
 }

@@ -1,9 +1,13 @@
 //! One filter update (motion + observation + resampling) with the
-//! likelihood-field model and the ENM model at 80,000 and 1,000 particles.
-//! The ENM is trained at start-up on synthetic scans of the same grid world
-//! (a short recipe: the map quality barely changes the query cost).
+//! likelihood-field model and the ENM model: global search with 80,000
+//! particles spread over free space, and tracking with 1,000 particles near
+//! the truth. The ENM is trained at start-up on synthetic scans of the same
+//! grid world (a short recipe: the map quality barely changes the query cost).
+//!
+//! `cargo bench -p mcl --bench update -- --sample-size 10 --measurement-time 5`
 
 use std::hint::black_box;
+use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::sync::Arc;
@@ -88,7 +92,11 @@ fn train_enm(g: &GridMap) -> Arc<enm::Enm> {
     Arc::new(enm::train(&scans, &cfg, &mut |_| {}).unwrap().0)
 }
 
-fn run_case(
+/// Global search: every timed update is the first one after a fresh
+/// `init_global` (setup not timed), so the particles are spread uniformly over
+/// free space as they are during a real global search (after a few updates on
+/// one fixed scan they would collapse onto the truth).
+fn run_global(
     c: &mut Criterion,
     name: &str,
     n: usize,
@@ -102,12 +110,52 @@ fn run_case(
         ..Default::default()
     };
     let mut f = Filter::new(cfg, obs, free, 1).unwrap();
-    f.init_global().unwrap();
+    c.bench_function(name, |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                f.init_global().unwrap();
+                let t = Instant::now();
+                let out = f
+                    .update(Pose2::identity(), scan, Pose2::identity())
+                    .unwrap();
+                total += t.elapsed();
+                black_box(out.updated);
+            }
+            total
+        })
+    });
+}
+
+/// Tracking: `n` particles from a Gaussian around the truth (10 cm, 3 deg);
+/// the odometry alternates forward/back so every call moves > 1 cm and runs
+/// the observation step.
+fn run_tracking(
+    c: &mut Criterion,
+    name: &str,
+    n: usize,
+    obs: Box<dyn ObservationModel>,
+    free: Box<dyn mcl::FreeSpace>,
+    scan: &Scan,
+    truth: Pose2,
+) {
+    let cfg = FilterConfig {
+        n_global: n,
+        n_tracking: n,
+        count: mcl::CountPolicy::Fixed,
+        ..Default::default()
+    };
+    let mut f = Filter::new(cfg, obs, free, 1).unwrap();
+    let cov = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
+        0.01,
+        0.01,
+        3f64.to_radians().powi(2),
+    ));
+    f.init_gaussian(truth, cov).unwrap();
     let mut k = 0u64;
     c.bench_function(name, |b| {
         b.iter(|| {
             k += 1;
-            // Alternate forward/back so every call moves > 1 cm and updates.
             let x = if k.is_multiple_of(2) { 0.0 } else { 0.02 };
             let out = f
                 .update(Pose2::new(x, 0.0, 0.0), scan, Pose2::identity())
@@ -121,19 +169,45 @@ fn bench(c: &mut Criterion) {
     let g = grid();
     let truth = Pose2::new(4.0, 3.0, 0.4);
     let scan = scan_from(&g, truth);
-    for (name, n) in [("lf_update_80000", 80_000usize), ("lf_update_1000", 1_000)] {
-        let lf = LikelihoodField::new(&g, LikelihoodFieldConfig::default()).unwrap();
-        let free = GridFreeSpace::new(g.clone(), 0.2).unwrap();
-        run_case(c, name, n, Box::new(lf), Box::new(free), &scan);
-    }
+    let lf = || Box::new(LikelihoodField::new(&g, LikelihoodFieldConfig::default()).unwrap());
+    let gfree = || Box::new(GridFreeSpace::new(g.clone(), 0.2).unwrap());
+    run_global(c, "lf_update_80000_global", 80_000, lf(), gfree(), &scan);
+    run_tracking(
+        c,
+        "lf_update_1000_tracking",
+        1_000,
+        lf(),
+        gfree(),
+        &scan,
+        truth,
+    );
     let enm = train_enm(&g);
-    for (name, n) in [
-        ("enm_update_80000", 80_000usize),
-        ("enm_update_1000", 1_000),
-    ] {
-        let obs = EnmObservation::new(enm.clone());
-        let free = EnmFreeSpace::new(enm.clone());
-        run_case(c, name, n, Box::new(obs), Box::new(free), &scan);
+    let efree = || Box::new(EnmFreeSpace::new(enm.clone()));
+    // Default model (per-beam cost truncated at 1 m), the paper's
+    // untruncated likelihood, and a 0.3 m truncation.
+    for (tag, tau) in [("", Some(1.0)), ("_paper", None), ("_tau0.3", Some(0.3))] {
+        let obs = || Box::new(EnmObservation::new(enm.clone()).with_max_cost(tau));
+        let name = format!("enm{tag}_update_80000_global");
+        run_global(c, &name, 80_000, obs(), efree(), &scan);
+        let name = format!("enm{tag}_update_1000_tracking");
+        run_tracking(c, &name, 1_000, obs(), efree(), &scan, truth);
+        // The observation model alone on a fixed set of 1,000 particles near
+        // the truth (no filter dynamics).
+        let mut p = mcl::ParticleSet::default();
+        let mut rng = mcl::rng::rng_from_seed(5);
+        for _ in 0..1000 {
+            let g = |r: &mut mcl::McRng, s: f64| s * mcl::rng::gaussian(r);
+            let d = (g(&mut rng, 0.1), g(&mut rng, 0.1), g(&mut rng, 0.05));
+            p.push(
+                Pose2::new(truth.x + d.0, truth.y + d.1, truth.yaw + d.2),
+                0.0,
+            );
+        }
+        let o = obs();
+        let mut out = vec![0.0; p.len()];
+        c.bench_function(&format!("enm{tag}_observation_1000"), |b| {
+            b.iter(|| black_box(o.log_likelihoods(&p, &scan, &Pose2::identity(), &mut out)))
+        });
     }
 }
 

@@ -56,60 +56,102 @@ fn model() -> Arc<Enm> {
     .clone()
 }
 
+/// The model's log-likelihood of one pose from scalar reference queries:
+/// the paper's formula (`tau = None`) or the truncated one. Returns
+/// (log-likelihood, beams, beams whose |sdf| is within 1e-4 m of tau, where
+/// the kernel's and the reference's rounding may pick different branches).
+fn reference_log_likelihood(
+    scan: &Scan,
+    pose: &Pose2,
+    tau: Option<f64>,
+    lambda: f64,
+) -> (f64, usize, usize) {
+    let laser = pose.compose(&MOUNT);
+    let enm = model();
+    let (mut cost, mut n, mut ambiguous) = (0.0f64, 0, 0);
+    for i in scan.evenly_decimated(128) {
+        let r = scan.ranges[i];
+        if !scan.is_valid_range(r) {
+            continue;
+        }
+        let a = laser.yaw + scan.angles[i];
+        let (ex, ey) = laser.transform_point(r * scan.angles[i].cos(), r * scan.angles[i].sin());
+        let (s, ps) = enm.query_reference(ex as f32, ey as f32, mcl::wrap_angle(a) as f32);
+        let (s, ps) = (s.abs() as f64, ps.abs() as f64);
+        cost += match tau {
+            None => (s + ps) / 2.0,
+            Some(t) => {
+                if (s - t).abs() < 1e-4 {
+                    ambiguous += 1;
+                }
+                if s >= t { t } else { ((s + ps) / 2.0).min(t) }
+            }
+        };
+        n += 1;
+    }
+    (-lambda * cost / n as f64, n, ambiguous)
+}
+
 #[test]
 fn enm_likelihood_prefers_the_true_pose() {
     let world = World::box_room();
-    let obs = EnmObservation::new(model());
-    for truth in [Pose2::new(2.5, 2.0, 0.3), Pose2::new(6.0, 3.5, -2.0)] {
-        let scan = common::scan(&world, &truth, 1081);
-        let mut p = ParticleSet::default();
-        let shifts = [
-            (0.0, 0.0, 0.0),
-            (0.15, 0.0, 0.0),
-            (0.0, -0.15, 0.0),
-            (0.0, 0.0, 0.08),
-            (1.0, 0.5, 1.0),
-        ];
-        for s in shifts {
-            p.push(
-                Pose2::new(truth.x + s.0, truth.y + s.1, truth.yaw + s.2),
-                0.0,
-            );
-        }
-        let mut out = vec![0.0; p.len()];
-        let nb = obs.log_likelihoods(&p, &scan, &MOUNT, &mut out);
-        assert!(nb > 100 && nb <= 128, "{nb} beams");
-        for k in 1..out.len() {
-            assert!(
-                out[0] > out[k],
-                "truth {} not above shift {k} {} ({out:?})",
-                out[0],
-                out[k]
-            );
-        }
-        // Reference: the formula evaluated with scalar ENM queries.
-        let laser = truth.compose(&MOUNT);
-        let enm = model();
-        let (mut cost, mut n) = (0.0f64, 0);
-        for i in scan.evenly_decimated(128) {
-            let r = scan.ranges[i];
-            if !scan.is_valid_range(r) {
-                continue;
+    for tau in [None, Some(1.0), Some(0.3)] {
+        let obs = EnmObservation::new(model()).with_max_cost(tau);
+        for truth in [Pose2::new(2.5, 2.0, 0.3), Pose2::new(6.0, 3.5, -2.0)] {
+            let scan = common::scan(&world, &truth, 1081);
+            let mut p = ParticleSet::default();
+            let shifts = [
+                (0.0, 0.0, 0.0),
+                (0.15, 0.0, 0.0),
+                (0.0, -0.15, 0.0),
+                (0.0, 0.0, 0.08),
+                (1.0, 0.5, 1.0),
+                (-1.5, 0.7, 2.5),
+            ];
+            for s in shifts {
+                p.push(
+                    Pose2::new(truth.x + s.0, truth.y + s.1, truth.yaw + s.2),
+                    0.0,
+                );
             }
-            let a = laser.yaw + scan.angles[i];
-            let (ex, ey) =
-                laser.transform_point(r * scan.angles[i].cos(), r * scan.angles[i].sin());
-            let (s, ps) = enm.query_reference(ex as f32, ey as f32, mcl::wrap_angle(a) as f32);
-            cost += (s.abs() + ps.abs()) as f64 / 2.0;
-            n += 1;
+            let mut out = vec![0.0; p.len()];
+            let nb = obs.log_likelihoods(&p, &scan, &MOUNT, &mut out);
+            assert!(nb > 100 && nb <= 128, "{nb} beams");
+            for k in 1..out.len() {
+                assert!(
+                    out[0] > out[k],
+                    "tau {tau:?}: truth {} not above shift {k} {} ({out:?})",
+                    out[0],
+                    out[k]
+                );
+            }
+            // Reference: the formula evaluated with scalar ENM queries, at
+            // every pose (the far shifts have many truncated beams).
+            let mut saturated = 0;
+            for (k, l) in out.iter().enumerate() {
+                let (expected, n, ambiguous) =
+                    reference_log_likelihood(&scan, &p.pose(k), tau, 20.0);
+                assert_eq!(n, nb);
+                // A beam at the threshold may take the other branch.
+                let slack = ambiguous as f64 * 20.0 * tau.unwrap_or(0.0) / n as f64;
+                assert!(
+                    (l - expected).abs() < 1e-3 * expected.abs().max(1.0) + slack,
+                    "tau {tau:?}, pose {k}: {l} vs {expected}"
+                );
+                if let Some(t) = tau {
+                    saturated += (expected < -20.0 * t * 0.5) as usize;
+                }
+            }
+            if tau == Some(0.3) {
+                assert!(saturated >= 1, "no pose with mostly truncated beams");
+            }
+            // Every beam costs at most tau: ln p >= -lambda * tau.
+            if let Some(t) = tau {
+                for l in &out {
+                    assert!(*l >= -20.0 * t - 1e-9, "tau {t}: {l}");
+                }
+            }
         }
-        assert_eq!(n, nb);
-        let expected = -20.0 * cost / n as f64;
-        assert!(
-            (out[0] - expected).abs() < 1e-3 * expected.abs().max(1.0),
-            "{} vs {expected}",
-            out[0]
-        );
     }
 }
 
