@@ -29,6 +29,14 @@ pub enum Command {
     Report(crate::cmd::report::ReportArgs),
     /// Run the whole pipeline on the built-in default: map, train, localize, compare, report.
     Demo(crate::cmd::demo::DemoArgs),
+    /// Run one scenario over its seeds (simulation in the loop) and check its expectations.
+    Run(crate::cmd::run::RunArgs),
+    /// Run the scenario regression suite (or one shard of it); JUnit XML for CI.
+    Test(crate::cmd::test::TestArgs),
+    /// Compare observation models on scenarios (the paper's Table I layout).
+    Compare(crate::cmd::compare::CompareArgs),
+    /// Sweep particle budgets and random-kidnap rates on a scenario.
+    Stress(crate::cmd::stress::StressArgs),
 }
 
 /// Arguments of `enmbench simulate`.

@@ -9,6 +9,7 @@ mod localizer;
 mod logs;
 mod metrics;
 mod progress;
+mod report;
 mod ros;
 mod scenario;
 mod summary;

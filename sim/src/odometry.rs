@@ -134,6 +134,9 @@ pub struct WheelOdometry {
     last_stamp_ns: Option<u64>,
     /// Distance rolled by the robot centre (metres, true).
     distance: f64,
+    /// Multiplier of `slip_variance_per_m` (1 = the configured slip), for
+    /// scripted slippery stretches.
+    slip_factor: f64,
 }
 
 impl WheelOdometry {
@@ -148,7 +151,27 @@ impl WheelOdometry {
             pose: Pose2::default(),
             last_stamp_ns: None,
             distance: 0.0,
+            slip_factor: 1.0,
         }
+    }
+
+    /// Scale the random slip variance by `factor` from now on (1 restores
+    /// the configured slip; e.g. 1000 for a wet floor). The random sequence
+    /// stays aligned with time whatever the factor. Errors if `factor` is
+    /// negative or not finite.
+    pub fn set_slip_factor(&mut self, factor: f64) -> Result<(), String> {
+        if !(factor.is_finite() && factor >= 0.0) {
+            return Err(format!(
+                "slip factor must be a finite number >= 0, got {factor}"
+            ));
+        }
+        self.slip_factor = factor;
+        Ok(())
+    }
+
+    /// The current slip variance multiplier.
+    pub fn slip_factor(&self) -> f64 {
+        self.slip_factor
     }
 
     /// The configuration.
@@ -172,7 +195,7 @@ impl WheelOdometry {
         // sequence aligned with time.
         let zl = self.rng.standard_normal();
         let zr = self.rng.standard_normal();
-        let k = self.cfg.slip_variance_per_m;
+        let k = self.cfg.slip_variance_per_m * self.slip_factor;
         dl += libm::sqrt(k * dl.abs()) * zl;
         dr += libm::sqrt(k * dr.abs()) * zr;
         self.angle_left += dl / (self.cfg.wheel_radius * self.cfg.radius_scale_left);
@@ -263,5 +286,34 @@ mod tests {
         }
         let s = o.publish(1_000_000_000);
         assert!((s.pose.yaw - 1.01).abs() < 2e-3, "{:?}", s.pose);
+    }
+
+    /// Position error after driving 20 m straight with the given slip factor.
+    fn straight_error(factor: f64, seed: u64) -> f64 {
+        let mut cfg = OdometryConfig::default().ideal();
+        cfg.slip_variance_per_m = 2.0e-7;
+        let mut o = WheelOdometry::new(cfg, seed);
+        o.set_slip_factor(factor).unwrap();
+        for _ in 0..5000 {
+            o.integrate_true_motion(0.004, 0.0);
+        }
+        let s = o.publish(1_000_000_000);
+        (s.pose.x - 20.0).hypot(s.pose.y)
+    }
+
+    #[test]
+    fn slip_factor_scales_the_random_slip() {
+        // Yaw random walk: wheel difference std sqrt(2 k d) over d metres;
+        // the lateral error grows like d * that / b. With k scaled by 1e4
+        // the errors grow by about sqrt(1e4) = 100 on average.
+        let seeds = 0..8u64;
+        let base: f64 = seeds.clone().map(|s| straight_error(1.0, s)).sum();
+        let slip: f64 = seeds.clone().map(|s| straight_error(1e4, s)).sum();
+        assert!(slip > 20.0 * base, "base {base} slip {slip}");
+        assert!(straight_error(0.0, 3) < 2e-3, "{}", straight_error(0.0, 3));
+        let mut o = WheelOdometry::new(OdometryConfig::default(), 0);
+        assert!(o.set_slip_factor(-1.0).is_err());
+        assert!(o.set_slip_factor(f64::NAN).is_err());
+        assert_eq!(o.slip_factor(), 1.0);
     }
 }

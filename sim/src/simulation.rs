@@ -410,6 +410,15 @@ impl Simulation {
         self.lidar_enabled = enabled;
     }
 
+    /// Scale the odometry's random wheel slip by `factor` from the current
+    /// physics time on (1 restores the configured slip). Errors if `factor`
+    /// is negative or not finite.
+    pub fn set_odometry_slip_factor(&mut self, factor: f64) -> Result<(), SimError> {
+        self.odometry
+            .set_slip_factor(factor)
+            .map_err(SimError::InvalidConfig)
+    }
+
     /// Replace the route: the robot drives from where it is (at the current
     /// physics time) to the first waypoint, then along the route. The leg and
     /// the route are checked against the walls like in [`Simulation::new`].

@@ -1,11 +1,15 @@
 //! Subcommand implementations.
 
-pub mod eval_map;
+pub mod compare;
 pub mod demo;
+pub mod eval_map;
 mod export;
-pub mod report;
 pub mod localize;
+pub mod report;
+pub mod run;
 mod simulate;
+pub mod stress;
+pub mod test;
 mod train;
 mod world;
 
@@ -23,5 +27,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Localize(a) => localize::run(a),
         Command::Report(a) => report::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Test(a) => test::run(a),
+        Command::Compare(a) => compare::run(a),
+        Command::Stress(a) => stress::run(a),
     }
 }

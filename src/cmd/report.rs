@@ -1,6 +1,7 @@
 //! `enmbench report`: self-contained HTML report of a results directory, and
-//! `enmbench report merge` to join sharded results. (Being implemented.)
+//! `enmbench report merge` to join sharded results.
 
+use crate::report;
 use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -36,6 +37,50 @@ pub struct MergeArgs {
     pub out: PathBuf,
 }
 
-pub fn run(_args: ReportArgs) -> Result<()> {
-    bail!("report is not implemented yet")
+pub fn run(args: ReportArgs) -> Result<()> {
+    match args.action {
+        Some(ReportAction::Merge(m)) => {
+            let done = report::merge::merge(&m.inputs, &m.out)?;
+            for w in &done.warnings {
+                eprintln!("warning: {w}");
+            }
+            println!(
+                "merged {} input(s) into {}: {} scenario run(s), {} file(s){}",
+                m.inputs.len(),
+                m.out.display(),
+                done.groups.len(),
+                done.files,
+                match &done.suite {
+                    Some(s) => format!(
+                        ", suite.json with {} scenario(s), {}",
+                        s.scenarios.len(),
+                        if s.passed { "passed" } else { "FAILED" }
+                    ),
+                    None => String::new(),
+                }
+            );
+            Ok(())
+        }
+        None => {
+            let Some(dir) = args.results else {
+                bail!(
+                    "give a results directory: `enmbench report <results dir> --out report.html` \
+                     (or `enmbench report merge <dirs...> --out <dir>`)"
+                );
+            };
+            let done = report::write_report(&dir, &args.out)?;
+            for w in &done.warnings {
+                eprintln!("warning: {w}");
+            }
+            println!(
+                "wrote {} ({} scenario run(s), {} run(s), {} plot(s), {:.1} kB)",
+                args.out.display(),
+                done.groups,
+                done.runs,
+                done.plots,
+                done.bytes as f64 / 1000.0
+            );
+            Ok(())
+        }
+    }
 }

@@ -73,6 +73,13 @@ pub struct RunRecord {
     pub passed: bool,
     /// Wall seconds of the whole run (simulation + filter).
     pub wall_s: f64,
+    /// Filter updates that re-expanded to the global particle count (the
+    /// filter judged itself lost).
+    #[serde(default)]
+    pub reexpansions: usize,
+    /// Random particles injected by augmented MCL over the run.
+    #[serde(default)]
+    pub injected_particles: usize,
     pub timeline: Vec<TimelinePoint>,
 }
 
@@ -135,6 +142,40 @@ pub struct SuiteResult {
     pub shard: Option<String>,
     pub scenarios: Vec<ScenarioSummary>,
     pub passed: bool,
+    pub wall_s: f64,
+}
+
+/// One setting of `enmbench stress`: a particle budget and a random-kidnap rate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StressPoint {
+    /// Particles for global localization.
+    pub particles: usize,
+    /// Random kidnap probability per metre travelled.
+    pub kidnap_rate_per_m: f64,
+    /// Fraction of seeds with paper-protocol success.
+    pub success_rate: f64,
+    /// True convergence time over the seeds that converged, s.
+    pub convergence_s: Option<MeanStd>,
+    /// Fraction of seeds that converged at all (before the first kidnap).
+    pub converged_rate: f64,
+    /// Kidnaps over all seeds, and the fraction recovered.
+    pub kidnaps: usize,
+    pub recovered_rate: Option<f64>,
+    /// Recovery time over the recovered kidnaps, s.
+    pub recovery_s: Option<MeanStd>,
+    /// Filter rates, Hz.
+    pub global_hz: Option<MeanStd>,
+    pub tracking_hz: Option<MeanStd>,
+    pub average_hz: Option<MeanStd>,
+    pub seeds: Vec<u64>,
+}
+
+/// `enmbench stress`: every setting of a sweep (written as `stress.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StressResult {
+    pub scenario: String,
+    pub observation: String,
+    pub points: Vec<StressPoint>,
     pub wall_s: f64,
 }
 

@@ -1,0 +1,102 @@
+//! `enmbench test`: the regression suite (or one shard of it), one line per
+//! scenario, JUnit XML for CI, `suite.json` for `enmbench report`.
+
+use crate::localizer::ObservationKind;
+use crate::scenario::record::SuiteResult;
+use crate::scenario::suite::{self, RunSettings};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `enmbench test`.
+#[derive(Debug, Args)]
+pub struct TestArgs {
+    /// Scenarios (shipped names or paths); default: every shipped scenario.
+    pub scenarios: Vec<String>,
+    /// Write a JUnit XML report here.
+    #[arg(long)]
+    pub junit: Option<PathBuf>,
+    /// Run shard K of N (1 <= K <= N): the sorted scenario names dealt round-robin.
+    #[arg(long, value_parser = suite::parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    /// Number of seeds per scenario (default: each scenario's).
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Observation model for every scenario (default: each scenario's).
+    #[arg(long, value_enum)]
+    pub observation: Option<ObservationKind>,
+    /// Results directory.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Only print the scenarios this shard would run.
+    #[arg(long)]
+    pub list: bool,
+}
+
+pub fn run(args: TestArgs) -> Result<()> {
+    let start = Instant::now();
+    let all = if args.scenarios.is_empty() {
+        suite::default_suite()
+    } else {
+        args.scenarios.clone()
+    };
+    let names = match args.shard {
+        Some((k, n)) => suite::shard(&all, k, n),
+        None => all,
+    };
+    if args.list {
+        for n in &names {
+            println!("{n}");
+        }
+        return Ok(());
+    }
+    // Load everything first: a malformed file fails before any run.
+    let scenarios = names
+        .iter()
+        .map(|n| suite::load(n))
+        .collect::<Result<Vec<_>>>()?;
+    let settings = RunSettings {
+        observation: args.observation,
+        seeds: args.seeds,
+        particles: None,
+        kidnap_rate_per_m: None,
+        record: false,
+    };
+    let mut summaries = Vec::new();
+    let mut records = Vec::new();
+    for sc in &scenarios {
+        let r = suite::run_scenario(sc, &settings, Some(&args.out))
+            .with_context(|| format!("running scenario {}", sc.name))?;
+        println!("{}", suite::summary_line(&r.summary));
+        summaries.push(r.summary);
+        records.push(r.records);
+    }
+    let passed = summaries.iter().all(|s| s.passed);
+    let result = SuiteResult {
+        shard: args.shard.map(|(k, n)| format!("{k}/{n}")),
+        scenarios: summaries,
+        passed,
+        wall_s: start.elapsed().as_secs_f64(),
+    };
+    suite::write_json(&args.out.join("suite.json"), &result)?;
+    if let Some(j) = &args.junit {
+        if let Some(p) = j.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(p)?;
+        }
+        std::fs::write(j, suite::junit_xml(&result, &records))
+            .with_context(|| format!("writing {}", j.display()))?;
+    }
+    let failed = result.scenarios.iter().filter(|s| !s.passed).count();
+    println!(
+        "{} of {} scenarios passed in {:.1} s; results in {}",
+        result.scenarios.len() - failed,
+        result.scenarios.len(),
+        result.wall_s,
+        args.out.display()
+    );
+    if failed > 0 {
+        bail!("{failed} scenario(s) failed");
+    }
+    Ok(())
+}

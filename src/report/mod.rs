@@ -1,0 +1,757 @@
+//! Reports over results directories (the layout of
+//! [`crate::scenario::record`]): one self-contained HTML file with inline SVG
+//! plots ([`write_report`]), and joining sharded results ([`merge::merge`]).
+
+pub mod merge;
+pub mod plot;
+
+use crate::metrics::{
+    CONVERGED_HOLD_S, CONVERGED_LOCATION_M, CONVERGED_YAW_RAD, FALSE_CONVERGENCE_M, PAPER_SKIP_S,
+    PAPER_SUCCESS_RMSE_M,
+};
+use crate::scenario::record::{
+    Check, MeanStd, RunRecord, ScenarioSummary, StressResult, SuiteResult,
+};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Groups with at most this many runs get one trajectory plot per run; larger
+/// groups get one trajectory plot with every run.
+pub const PER_RUN_TRAJECTORY_MAX: usize = 6;
+/// Deepest directory level searched below the results directory.
+const MAX_DEPTH: usize = 8;
+
+/// Errors of `enmbench report` and `enmbench report merge`.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(
+        "`{0}` does not exist: give a results directory written by `enmbench run` or `enmbench test`"
+    )]
+    NotFound(PathBuf),
+    #[error("`{0}` is not a directory: give a results directory (not a file inside it)")]
+    NotADirectory(PathBuf),
+    #[error(
+        "no results in `{0}`: expected <scenario>/<observation>/summary.json or \
+         <scenario>/<observation>/seed-<n>/metrics.json (written by `enmbench run --out` or `enmbench test`)"
+    )]
+    NoResults(PathBuf),
+    #[error("cannot read or write `{path}`: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("`{path}` is not valid: {reason}")]
+    BadFile { path: PathBuf, reason: String },
+    #[error("cannot merge: {0}")]
+    Merge(String),
+}
+
+pub(crate) fn io_err(path: &Path, source: std::io::Error) -> ReportError {
+    ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ReportError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    serde_json::from_str(&text).map_err(|e| ReportError::BadFile {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+/// The runs and summary of one scenario with one observation model.
+#[derive(Debug, Clone)]
+pub struct Group {
+    /// Directory of the group relative to the results directory, `/`
+    /// separated (`<scenario>/<observation>`, or e.g.
+    /// `p5000-k0/<scenario>/<observation>` inside a stress sweep).
+    pub rel_dir: String,
+    /// What comes before `<scenario>/<observation>` in `rel_dir` (a stress
+    /// setting), empty in a plain results directory.
+    pub setting: String,
+    pub scenario: String,
+    pub observation: String,
+    /// From `summary.json`, or computed from the runs when it is missing.
+    pub summary: ScenarioSummary,
+    /// The summary was computed from the runs (no `summary.json`).
+    pub derived: bool,
+    /// Runs sorted by seed.
+    pub runs: Vec<RunRecord>,
+}
+
+/// Everything found in a results directory.
+#[derive(Debug, Clone)]
+pub struct Results {
+    pub root: PathBuf,
+    pub suite: Option<SuiteResult>,
+    /// Sorted by directory.
+    pub groups: Vec<Group>,
+    /// Every `stress.json` found, with its directory relative to the root.
+    pub stress: Vec<(String, StressResult)>,
+    /// Files skipped and other problems that did not stop the report.
+    pub warnings: Vec<String>,
+}
+
+/// Walks `dir` for `metrics.json`, `summary.json`, `suite.json` and
+/// `stress.json`. Unreadable files become warnings; a directory with no
+/// results at all is an error.
+pub fn load_results(dir: &Path) -> Result<Results, ReportError> {
+    if !dir.exists() {
+        return Err(ReportError::NotFound(dir.to_path_buf()));
+    }
+    if !dir.is_dir() {
+        return Err(ReportError::NotADirectory(dir.to_path_buf()));
+    }
+    let mut files = Vec::new();
+    walk(dir, 0, &mut files)?;
+    files.sort();
+    let mut warnings = Vec::new();
+    // Groups are keyed by their directory relative to `dir`.
+    let mut runs: BTreeMap<String, Vec<(RunRecord, PathBuf)>> = BTreeMap::new();
+    let mut summaries: BTreeMap<String, (ScenarioSummary, PathBuf)> = BTreeMap::new();
+    let mut suite = None;
+    let mut stress = Vec::new();
+    for f in &files {
+        let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        let parent = f.parent().unwrap_or(dir);
+        match name {
+            "metrics.json" => match read_json::<RunRecord>(f) {
+                Ok(r) => {
+                    let g = parent.parent().unwrap_or(dir);
+                    runs.entry(rel(dir, g)).or_default().push((r, f.clone()));
+                }
+                Err(e) => warnings.push(format!("skipped {e}")),
+            },
+            "summary.json" => match read_json::<ScenarioSummary>(f) {
+                Ok(s) => {
+                    summaries.insert(rel(dir, parent), (s, f.clone()));
+                }
+                Err(e) => warnings.push(format!("skipped {e}")),
+            },
+            "suite.json" if parent == dir => match read_json::<SuiteResult>(f) {
+                Ok(s) => suite = Some(s),
+                Err(e) => warnings.push(format!("skipped {e}")),
+            },
+            "stress.json" => match read_json::<StressResult>(f) {
+                Ok(s) => stress.push((rel(dir, parent), s)),
+                Err(e) => warnings.push(format!("skipped {e}")),
+            },
+            _ => {}
+        }
+    }
+    // Scenarios listed only in suite.json still get a table row.
+    if let Some(s) = &suite {
+        for sc in &s.scenarios {
+            let key = format!("{}/{}", sc.scenario, sc.observation);
+            if !summaries.contains_key(&key) && !runs.contains_key(&key) {
+                warnings.push(format!(
+                    "{key}: listed in suite.json but its directory is missing (table row only)"
+                ));
+                summaries.insert(key, (sc.clone(), dir.join("suite.json")));
+            }
+        }
+    }
+    let mut keys: Vec<String> = runs.keys().chain(summaries.keys()).cloned().collect();
+    keys.sort();
+    keys.dedup();
+    if keys.is_empty() && stress.is_empty() {
+        return Err(ReportError::NoResults(dir.to_path_buf()));
+    }
+    let mut groups = Vec::new();
+    for key in keys {
+        let mut rs = runs.remove(&key).unwrap_or_default();
+        rs.sort_by_key(|(r, _)| r.seed);
+        let mut kept: Vec<RunRecord> = Vec::new();
+        for (r, path) in rs {
+            if let Some(k) = kept.first()
+                && (k.scenario != r.scenario || k.observation != r.observation)
+            {
+                warnings.push(format!(
+                    "skipped `{}`: it is {} / {} but `{key}` holds {} / {}",
+                    path.display(),
+                    r.scenario,
+                    r.observation,
+                    k.scenario,
+                    k.observation
+                ));
+                continue;
+            }
+            if kept.last().is_some_and(|k| k.seed == r.seed) {
+                warnings.push(format!(
+                    "skipped `{}`: seed {} appears twice in `{key}`",
+                    path.display(),
+                    r.seed
+                ));
+                continue;
+            }
+            kept.push(r);
+        }
+        let (summary, derived) = match summaries.remove(&key) {
+            Some((s, _)) => (s, false),
+            None => {
+                let (sc, ob) = kept
+                    .first()
+                    .map(|r| (r.scenario.clone(), r.observation.clone()))
+                    .unwrap_or_default();
+                warnings.push(format!(
+                    "{key}: no summary.json, summary computed from {} run(s)",
+                    kept.len()
+                ));
+                (summarize(&kept, &sc, &ob), true)
+            }
+        };
+        if kept.is_empty() {
+            warnings.push(format!("{key}: no per-run metrics.json, plots left out"));
+        }
+        // `a/b/<scenario>/<observation>`: the setting is `a/b`.
+        let parts: Vec<&str> = key.split('/').collect();
+        let setting = parts[..parts.len().saturating_sub(2)].join("/");
+        groups.push(Group {
+            rel_dir: key.clone(),
+            setting,
+            scenario: summary.scenario.clone(),
+            observation: summary.observation.clone(),
+            summary,
+            derived,
+            runs: kept,
+        });
+    }
+    Ok(Results {
+        root: dir.to_path_buf(),
+        suite,
+        groups,
+        stress,
+        warnings,
+    })
+}
+
+/// `path` relative to `root`, `/` separated (`.` for the root itself).
+fn rel(root: &Path, path: &Path) -> String {
+    let r = path.strip_prefix(root).unwrap_or(path);
+    let parts: Vec<String> = r
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    if parts.is_empty() {
+        ".".into()
+    } else {
+        parts.join("/")
+    }
+}
+
+fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<(), ReportError> {
+    if depth > MAX_DEPTH {
+        return Ok(());
+    }
+    for e in std::fs::read_dir(dir).map_err(|e| io_err(dir, e))? {
+        let e = e.map_err(|e| io_err(dir, e))?;
+        let Ok(ft) = e.file_type() else { continue };
+        if ft.is_dir() {
+            walk(&e.path(), depth + 1, out)?;
+        } else if ft.is_file() && e.path().extension().is_some_and(|x| x == "json") {
+            out.push(e.path());
+        }
+    }
+    Ok(())
+}
+
+/// A scenario summary computed from its runs (when `summary.json` is
+/// missing): the same figures the runner writes, without scenario-level
+/// checks.
+pub fn summarize(runs: &[RunRecord], scenario: &str, observation: &str) -> ScenarioSummary {
+    let of = |f: &dyn Fn(&RunRecord) -> Option<f64>| {
+        let v: Vec<f64> = runs.iter().filter_map(f).collect();
+        MeanStd::of(&v)
+    };
+    let n = runs.len().max(1) as f64;
+    ScenarioSummary {
+        scenario: scenario.to_string(),
+        observation: observation.to_string(),
+        seeds: runs.iter().map(|r| r.seed).collect(),
+        paper_location_cm: of(&|r| r.metrics.paper.map(|p| p.location_cm)),
+        paper_yaw_deg: of(&|r| r.metrics.paper.map(|p| p.yaw_deg)),
+        ate_location_cm: of(&|r| r.metrics.ate.map(|p| p.location_cm)),
+        ate_yaw_deg: of(&|r| r.metrics.ate.map(|p| p.yaw_deg)),
+        convergence_s: of(&|r| r.metrics.true_convergence_s),
+        success_rate: runs.iter().filter(|r| r.metrics.paper_success).count() as f64 / n,
+        pass_rate: runs.iter().filter(|r| r.passed).count() as f64 / n,
+        global_hz: of(&|r| r.global_hz),
+        tracking_hz: of(&|r| r.tracking_hz),
+        checks: Vec::new(),
+        passed: !runs.is_empty() && runs.iter().all(|r| r.passed),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// HTML.
+
+/// What [`write_report`] produced.
+#[derive(Debug, Clone)]
+pub struct ReportOutcome {
+    pub groups: usize,
+    pub runs: usize,
+    /// `<svg>` plots in the file.
+    pub plots: usize,
+    /// Size of the HTML file, bytes.
+    pub bytes: usize,
+    pub warnings: Vec<String>,
+}
+
+/// Reads the results directory `dir` and writes the HTML report to `out`
+/// (parent directories are created).
+pub fn write_report(dir: &Path, out: &Path) -> Result<ReportOutcome, ReportError> {
+    let results = load_results(dir)?;
+    let (html, plots, warnings) = render_html(&results);
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| io_err(parent, e))?;
+    }
+    std::fs::write(out, &html).map_err(|e| io_err(out, e))?;
+    Ok(ReportOutcome {
+        groups: results.groups.len(),
+        runs: results.groups.iter().map(|g| g.runs.len()).sum(),
+        plots,
+        bytes: html.len(),
+        warnings,
+    })
+}
+
+/// Escapes text for HTML element content and attribute values.
+pub fn escape(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+fn mean_std(m: Option<MeanStd>, digits: usize) -> String {
+    match m {
+        Some(m) if m.n > 1 => format!("{:.*} ± {:.*}", digits, m.mean, digits, m.std),
+        Some(m) => format!("{:.*}", digits, m.mean),
+        None => "—".into(),
+    }
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.filter(|x| x.is_finite())
+        .map_or_else(|| "—".into(), |x| format!("{x:.digits$}"))
+}
+
+/// `80% (4/5)`: success rate over seeds.
+pub fn success_text(rate: f64, seeds: usize) -> String {
+    let k = (rate * seeds as f64).round() as usize;
+    format!("{:.0}% ({k}/{seeds})", 100.0 * rate)
+}
+
+fn check_text(c: &Check) -> String {
+    format!(
+        "{} (limit {}, got {})",
+        c.name,
+        fmt_num(c.limit),
+        c.value.map_or_else(|| "none".into(), fmt_num)
+    )
+}
+
+fn fmt_num(v: f64) -> String {
+    if v == v.round() && v.abs() < 1e9 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+const CSS: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;\
+max-width:1200px;padding:0 1em;color:#222}h1{font-size:1.6em}h2{margin-top:2em;border-bottom:1px solid #ccc}\
+table{border-collapse:collapse;margin:0.5em 0;font-size:0.9em}th,td{border:1px solid #ccc;padding:3px 8px;\
+text-align:left;vertical-align:top}th{background:#f2f2f2}td.num{text-align:right;white-space:nowrap}\
+.pass{color:#1a7f37;font-weight:bold}.fail{color:#cf222e;font-weight:bold}.plot{margin:0.8em 0}\
+.plots{display:flex;flex-wrap:wrap;gap:1em}.warn{color:#9a6700}.note{color:#666;font-size:0.9em}\
+svg{max-width:100%;height:auto}";
+
+/// Renders the whole report. Returns the HTML, the number of plots and the
+/// warnings (loading plus drawing).
+pub fn render_html(results: &Results) -> (String, usize, Vec<String>) {
+    let mut warnings = results.warnings.clone();
+    let mut plots = 0usize;
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <title>enmbench report: {}</title>\n<style>{CSS}</style>\n</head>\n<body>\n\
+         <h1>enmbench report</h1>\n<p class=\"note\">Results directory: <code>{}</code></p>\n",
+        escape(&results.root.display().to_string()),
+        escape(&results.root.display().to_string()),
+    );
+
+    // Suite table.
+    h.push_str("<h2 id=\"suite\">Suite</h2>\n");
+    if let Some(s) = &results.suite {
+        let _ = writeln!(
+            h,
+            "<p>Suite {}: {}{}, wall time {:.1} s.</p>",
+            if s.passed {
+                "<span class=\"pass\">PASSED</span>"
+            } else {
+                "<span class=\"fail\">FAILED</span>"
+            },
+            s.scenarios.len(),
+            s.shard.as_ref().map_or_else(
+                || " scenario runs".to_string(),
+                |k| format!(" scenario runs (shard {})", escape(k))
+            ),
+            s.wall_s
+        );
+    }
+    h.push_str(
+        "<table class=\"suite\">\n<tr><th>scenario</th><th>observation</th><th>seeds</th>\
+         <th>success rate</th><th>ATE location (cm)</th><th>ATE yaw (deg)</th>\
+         <th>paper RMSE (cm)</th><th>convergence (s)</th><th>Hz global / tracking</th>\
+         <th>result</th></tr>\n",
+    );
+    for g in &results.groups {
+        let s = &g.summary;
+        let mut failed: Vec<String> = s
+            .checks
+            .iter()
+            .filter(|c| !c.passed)
+            .map(check_text)
+            .collect();
+        for r in &g.runs {
+            for c in r.checks.iter().filter(|c| !c.passed) {
+                failed.push(format!("seed {}: {}", r.seed, check_text(c)));
+            }
+        }
+        let result = if s.passed {
+            "<span class=\"pass\">PASS</span>".to_string()
+        } else {
+            "<span class=\"fail\">FAIL</span>".to_string()
+        };
+        let failed = if failed.is_empty() {
+            String::new()
+        } else {
+            format!("<br>{}", escape(&failed.join("; ")))
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td><a href=\"#{}\">{}</a>{}</td><td>{}</td><td class=\"num\">{}</td>\
+             <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+             <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} / {}</td>\
+             <td>{result}{failed}</td></tr>",
+            anchor("s", &g.rel_dir),
+            escape(&g.scenario),
+            if g.derived {
+                " <span class=\"note\">(no summary.json)</span>"
+            } else {
+                ""
+            },
+            escape(&g.observation),
+            s.seeds.len(),
+            success_text(s.success_rate, s.seeds.len()),
+            mean_std(s.ate_location_cm, 2),
+            mean_std(s.ate_yaw_deg, 2),
+            mean_std(s.paper_location_cm, 2),
+            mean_std(s.convergence_s, 1),
+            mean_std(s.global_hz, 1),
+            mean_std(s.tracking_hz, 1),
+        );
+    }
+    h.push_str("</table>\n");
+
+    // Stress sweeps.
+    for (rel_dir, st) in &results.stress {
+        let _ = writeln!(
+            h,
+            "<h2 id=\"{}\">Stress sweep: {} · {}</h2>\n<p class=\"note\">From <code>{}/stress.json</code>: \
+             {} setting(s), wall time {:.1} s.</p>",
+            anchor("stress", rel_dir),
+            escape(&st.scenario),
+            escape(&st.observation),
+            escape(rel_dir),
+            st.points.len(),
+            st.wall_s
+        );
+        stress_table(&mut h, st);
+        match plot::stress_plot_svg(st) {
+            Ok(svg) => {
+                plots += 1;
+                let _ = writeln!(h, "<div class=\"plot\">{svg}</div>");
+            }
+            Err(e) => warnings.push(e.to_string()),
+        }
+    }
+
+    // Per scenario.
+    let mut worlds: BTreeMap<String, Option<sim::World>> = BTreeMap::new();
+    for g in &results.groups {
+        let _ = writeln!(
+            h,
+            "<h2 id=\"{}\">{} · {}{}</h2>",
+            anchor("s", &g.rel_dir),
+            escape(&g.scenario),
+            escape(&g.observation),
+            setting_note(&g.setting)
+        );
+        if g.runs.is_empty() {
+            h.push_str("<p class=\"note\">No per-run records: no plots.</p>\n");
+            continue;
+        }
+        run_table(&mut h, &g.runs);
+        // Trajectories over the world.
+        let world_name = &g.runs[0].world;
+        let world = worlds
+            .entry(world_name.clone())
+            .or_insert_with(|| match load_world(world_name, &results.root) {
+                Ok(w) => Some(w),
+                Err(e) => {
+                    warnings.push(format!(
+                        "world `{world_name}` could not be loaded ({e}): trajectories drawn without it"
+                    ));
+                    None
+                }
+            })
+            .as_ref();
+        let runs: Vec<&RunRecord> = g.runs.iter().collect();
+        let mut push = |h: &mut String, title: &str, svg: Result<String, plot::PlotError>| match svg
+        {
+            Ok(svg) => {
+                plots += 1;
+                let _ = writeln!(
+                    h,
+                    "<div class=\"plot\"><h4>{}</h4>{svg}</div>",
+                    escape(title)
+                );
+            }
+            Err(e) => warnings.push(format!("{} / {}: {e}", g.scenario, g.observation)),
+        };
+        h.push_str("<div class=\"plots\">\n");
+        if runs.len() <= PER_RUN_TRAJECTORY_MAX {
+            for r in &runs {
+                push(
+                    &mut h,
+                    &format!("Trajectory, seed {} (world {})", r.seed, r.world),
+                    plot::trajectory_svg(&[r], world),
+                );
+            }
+        } else {
+            push(
+                &mut h,
+                &format!("Trajectories, {} seeds (world {world_name})", runs.len()),
+                plot::trajectory_svg(&runs, world),
+            );
+        }
+        h.push_str("</div>\n");
+        push(
+            &mut h,
+            "Location error over time",
+            plot::error_svg(&runs, true),
+        );
+        push(
+            &mut h,
+            "Particles and filter rate over time",
+            plot::particles_hz_svg(&runs),
+        );
+    }
+
+    metrics_section(&mut h);
+    if !warnings.is_empty() {
+        h.push_str("<h2 id=\"warnings\">Warnings</h2>\n<ul class=\"warn\">\n");
+        for w in &warnings {
+            let _ = writeln!(h, "<li>{}</li>", escape(w));
+        }
+        h.push_str("</ul>\n");
+    }
+    h.push_str("</body>\n</html>\n");
+    (h, plots, warnings)
+}
+
+fn setting_note(setting: &str) -> String {
+    if setting.is_empty() {
+        String::new()
+    } else {
+        format!(" <span class=\"note\">[{}]</span>", escape(setting))
+    }
+}
+
+fn stress_table(h: &mut String, st: &StressResult) {
+    h.push_str(
+        "<table>\n<tr><th>particles</th><th>kidnap rate (/m)</th><th>seeds</th><th>success rate</th>\
+         <th>converged</th><th>convergence (s)</th><th>kidnaps recovered</th><th>recovery (s)</th>\
+         <th>Hz global / tracking</th></tr>\n",
+    );
+    for p in &st.points {
+        let _ = writeln!(
+            h,
+            "<tr><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+             <td class=\"num\">{}</td><td class=\"num\">{:.0}%</td><td class=\"num\">{}</td>\
+             <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} / {}</td></tr>",
+            p.particles,
+            p.kidnap_rate_per_m,
+            p.seeds.len(),
+            success_text(p.success_rate, p.seeds.len()),
+            100.0 * p.converged_rate,
+            mean_std(p.convergence_s, 1),
+            p.recovered_rate.map_or_else(
+                || "—".into(),
+                |r| format!("{:.0}% of {}", 100.0 * r, p.kidnaps)
+            ),
+            mean_std(p.recovery_s, 1),
+            mean_std(p.global_hz, 1),
+            mean_std(p.tracking_hz, 1),
+        );
+    }
+    h.push_str("</table>\n");
+}
+
+/// A world by built-in name or path; a relative path that does not resolve
+/// from the working directory is tried relative to the results directory.
+fn load_world(name: &str, root: &Path) -> Result<sim::World, sim::WorldError> {
+    match sim::World::load(name) {
+        Ok(w) => Ok(w),
+        Err(e) => {
+            let alt = root.join(name);
+            if Path::new(name).is_relative() && alt.is_file() {
+                sim::World::load(&alt.to_string_lossy())
+            } else {
+                Err(e)
+            }
+        }
+    }
+}
+
+/// HTML id of a section: letters, digits, `-` and `_`.
+fn anchor(kind: &str, rel_dir: &str) -> String {
+    format!("{kind}-{rel_dir}")
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn run_table(h: &mut String, runs: &[RunRecord]) {
+    h.push_str(
+        "<table>\n<tr><th>seed</th><th>result</th><th>true conv. (s)</th>\
+         <th>declared conv. (s)</th><th>false conv. frames</th><th>ATE (cm / deg)</th>\
+         <th>paper RMSE (cm / deg)</th><th>kidnap recovery (s)</th>\
+         <th>Hz global / tracking / avg</th><th>wall (s)</th></tr>\n",
+    );
+    for r in runs {
+        let m = &r.metrics;
+        let rec: Vec<String> = m
+            .kidnaps
+            .iter()
+            .map(|k| format!("{} @ {:.1}", opt(k.recovery_s, 1), k.at_s))
+            .collect();
+        let _ = writeln!(
+            h,
+            "<tr><td class=\"num\">{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+             <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+             <td>{}</td><td class=\"num\">{} / {} / {}</td><td class=\"num\">{:.1}</td></tr>",
+            r.seed,
+            if r.passed {
+                "<span class=\"pass\">PASS</span>"
+            } else {
+                "<span class=\"fail\">FAIL</span>"
+            },
+            opt(m.true_convergence_s, 1),
+            opt(m.declared_convergence_s, 1),
+            m.false_convergence_frames,
+            m.ate.map_or_else(
+                || "—".into(),
+                |a| format!("{:.2} / {:.2}", a.location_cm, a.yaw_deg)
+            ),
+            m.paper.map_or_else(
+                || "—".into(),
+                |a| format!("{:.2} / {:.2}", a.location_cm, a.yaw_deg)
+            ),
+            if rec.is_empty() {
+                "—".into()
+            } else {
+                rec.join(", ")
+            },
+            opt(r.global_hz, 1),
+            opt(r.tracking_hz, 1),
+            opt(r.average_hz, 1),
+            r.wall_s,
+        );
+    }
+    h.push_str("</table>\n");
+}
+
+fn metrics_section(h: &mut String) {
+    let yaw_deg = CONVERGED_YAW_RAD.to_degrees();
+    let _ = write!(
+        h,
+        "<h2 id=\"metrics\">What the metrics mean</h2>\n\
+         <p><b>Error.</b> At every scan the estimate (map frame) is compared with the exact \
+         simulated pose: location error = distance between the two positions (m), yaw error = \
+         absolute wrapped heading difference.</p>\n\
+         <p><b>True convergence time.</b> The first scan time after which the error stays below \
+         {loc} m and {yaw:.0} deg for {hold:.0} s (or until the end of the run). Measured from \
+         the start of the run, on the part before the first kidnap.</p>\n\
+         <p><b>Declared convergence and false convergence.</b> Declared convergence is the first \
+         time the filter itself says it has converged. A scan counts as false convergence when the \
+         filter declares convergence while the location error exceeds {fc} m.</p>\n\
+         <p><b>ATE.</b> Root mean square location (cm) and yaw (deg) error over the scans from true \
+         convergence on (before the first kidnap). Runs that never converge have no ATE.</p>\n\
+         <p><b>Paper protocol and success rate.</b> As in the ENM-MCL paper's Table I: RMSE over the \
+         scans after the first {skip:.0} s, no alignment; a run succeeds when this location RMSE \
+         is at most {succ:.0} cm. The success rate is the fraction of seeds that succeed.</p>\n\
+         <p><b>Kidnap recovery time.</b> From a teleport of the robot to the next true convergence \
+         (same {loc} m / {yaw:.0} deg / {hold:.0} s rule) within the segment up to the next \
+         kidnap.</p>\n\
+         <p><b>Filter rate.</b> How fast the filter runs, in updates per second of filter wall \
+         time (1 / seconds per observation update), reported separately for global search (many \
+         particles) and for tracking (few particles). The plots show 1 / (filter time) of the \
+         scans with an update, the filter time averaged over {win} updates.</p>\n\
+         <p><b>Pass / fail.</b> A run passes when it meets every expectation of its scenario \
+         (convergence time, ATE bounds, recovery time, no false convergence); a scenario passes when \
+         its runs do and its success rate reaches <code>success_rate_min</code>.</p>\n",
+        loc = CONVERGED_LOCATION_M,
+        yaw = yaw_deg,
+        hold = CONVERGED_HOLD_S,
+        fc = FALSE_CONVERGENCE_M,
+        skip = PAPER_SKIP_S,
+        succ = 100.0 * PAPER_SUCCESS_RMSE_M,
+        win = plot::HZ_SMOOTHING_WINDOW,
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn success_text_counts_seeds() {
+        assert_eq!(success_text(0.8, 5), "80% (4/5)");
+        assert_eq!(success_text(1.0, 2), "100% (2/2)");
+        assert_eq!(success_text(0.0, 3), "0% (0/3)");
+    }
+
+    #[test]
+    fn escape_covers_markup() {
+        assert_eq!(
+            escape("<a href=\"x\">&'"),
+            "&lt;a href=&quot;x&quot;&gt;&amp;&#39;"
+        );
+    }
+
+    #[test]
+    fn anchors_are_plain() {
+        assert_eq!(anchor("s", "a b/enm"), "s-a_b_enm");
+    }
+}

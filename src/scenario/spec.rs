@@ -1,0 +1,912 @@
+//! Parsing and validation of scenario files (the format is documented in
+//! the [`crate::scenario`] module). Every error names the file, the line and
+//! the reason.
+
+use crate::localizer::LocalizerConfig;
+use serde::Deserialize;
+use sim::{DVec2, LidarConfig, OdometryConfig, Person, Pose2, Route, SimConfig, Simulation, World};
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// Default number of seeds of a scenario.
+pub const DEFAULT_SEEDS: usize = 5;
+
+/// Thickness of a door panel as the LiDAR sees it: discs of this radius,
+/// spaced closer than their diameter along the door segment, metres.
+const DOOR_DISC_RADIUS: f64 = 0.03;
+
+/// A scenario file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[error("{file}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+pub struct ScenarioError {
+    /// The file (or `<built-in scenario NAME>`).
+    pub file: String,
+    /// 1-based line of the offending key, when known.
+    pub line: Option<usize>,
+    /// What is wrong and how to fix it.
+    pub message: String,
+}
+
+// ---------------------------------------------------------------------------
+// The file as written (serde). Spanned fields let semantic checks point at
+// the key's line.
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileSpec {
+    name: Option<String>,
+    #[serde(default)]
+    description: String,
+    world: Spanned<String>,
+    duration_s: Spanned<f64>,
+    seeds: Option<Spanned<i64>>,
+    #[serde(default)]
+    first_seed: u64,
+    mapping: Option<Spanned<MappingSpec>>,
+    #[serde(default)]
+    robot: RobotSpec,
+    lidar: Option<Spanned<LidarConfig>>,
+    odometry: Option<Spanned<OdometryConfig>>,
+    localizer: Option<Spanned<LocalizerConfig>>,
+    #[serde(default)]
+    kidnap: Vec<Spanned<KidnapSpec>>,
+    random_kidnap_per_m: Option<Spanned<f64>>,
+    #[serde(default)]
+    likelihood_field_recovery: bool,
+    #[serde(default)]
+    blackout: Vec<Spanned<IntervalSpec>>,
+    #[serde(default)]
+    slip: Vec<Spanned<SlipSpec>>,
+    #[serde(default)]
+    person: Vec<Spanned<PersonSpec>>,
+    #[serde(default)]
+    door: Vec<Spanned<DoorSpec>>,
+    #[serde(default)]
+    expect: Expectations,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MappingSpec {
+    route: Option<Spanned<String>>,
+    duration_s: Option<Spanned<f64>>,
+    seed: Option<u64>,
+    train: Option<Spanned<enm::TrainConfig>>,
+    model: Option<Spanned<String>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RobotSpec {
+    start: Option<Spanned<[f64; 3]>>,
+    route: Option<Spanned<String>>,
+    waypoints: Option<Spanned<Vec<[f64; 2]>>>,
+    #[serde(default)]
+    looped: bool,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum TargetSpec {
+    Pose([f64; 3]),
+    Word(String),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct KidnapSpec {
+    at_s: Spanned<f64>,
+    to: Spanned<TargetSpec>,
+    route_after: Option<Spanned<Vec<[f64; 2]>>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IntervalSpec {
+    from_s: Spanned<f64>,
+    to_s: Spanned<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SlipSpec {
+    from_s: Spanned<f64>,
+    to_s: Spanned<f64>,
+    factor: Spanned<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PersonSpec {
+    path: Spanned<Vec<[f64; 2]>>,
+    #[serde(default = "default_person_speed")]
+    speed: f64,
+    #[serde(default)]
+    at_s: f64,
+    #[serde(default = "default_person_radius")]
+    radius: f64,
+    #[serde(default)]
+    looped: bool,
+}
+
+fn default_person_speed() -> f64 {
+    1.0
+}
+fn default_person_radius() -> f64 {
+    0.25
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DoorSpec {
+    at_s: Spanned<f64>,
+    from: [f64; 2],
+    to: [f64; 2],
+}
+
+// ---------------------------------------------------------------------------
+// The resolved scenario.
+
+/// What a run must achieve (`[expect]`). Absent keys are not checked.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Expectations {
+    /// True convergence no later than this, seconds from the start.
+    pub converge_within_s: Option<f64>,
+    /// ATE location RMSE after true convergence, at most this many cm.
+    pub ate_cm_max: Option<f64>,
+    /// ATE yaw RMSE after true convergence, at most this many degrees.
+    pub yaw_deg_max: Option<f64>,
+    /// Every kidnap recovered (true convergence again) within this many seconds.
+    pub recover_within_s: Option<f64>,
+    /// No frame declared converged with a location error above 1 m (frames
+    /// between a kidnap and its recovery are excused: the filter cannot know
+    /// it was moved).
+    #[serde(default)]
+    pub no_false_convergence: bool,
+    /// Fraction of seeds with paper-protocol success, at least this (0..1).
+    pub success_rate_min: Option<f64>,
+}
+
+/// Where the ENM comes from.
+#[derive(Clone, Debug)]
+pub enum MappingSource {
+    /// Simulate a mapping run of the scenario's world and train on it.
+    Run {
+        route: Route,
+        duration_s: f64,
+        seed: u64,
+        train: Box<enm::TrainConfig>,
+    },
+    /// A trained model file (safetensors).
+    Model(PathBuf),
+}
+
+/// Where a kidnapped robot is put.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum KidnapTarget {
+    /// This pose (map frame; metres, radians).
+    Pose(Pose2),
+    /// A free pose drawn with the run's seeded scenario RNG.
+    Random,
+}
+
+/// One scripted kidnap.
+#[derive(Clone, Debug)]
+pub struct Kidnap {
+    /// Seconds from the start.
+    pub at_s: f64,
+    pub to: KidnapTarget,
+    /// Route to drive after the teleport (default: the rest of the robot's
+    /// route from the nearest reachable waypoint).
+    pub route_after: Option<Route>,
+}
+
+/// Extra odometry slip over an interval.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Slip {
+    pub from_s: f64,
+    pub to_s: f64,
+    /// Multiplier of the slip variance.
+    pub factor: f64,
+}
+
+/// A validated scenario, ready to run.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    /// Where it was read from (file path or `<built-in scenario NAME>`).
+    pub source: String,
+    /// World name or path as written.
+    pub world_spec: String,
+    /// The world with the scenario's people and doors added (dynamic, not in the map).
+    pub world: World,
+    /// The world as loaded (the map the localizer may use).
+    pub static_world: World,
+    /// Simulated seconds.
+    pub duration_s: f64,
+    pub seeds: Vec<u64>,
+    pub mapping: MappingSource,
+    pub route: Route,
+    pub lidar: LidarConfig,
+    pub odometry: OdometryConfig,
+    pub localizer: LocalizerConfig,
+    pub kidnaps: Vec<Kidnap>,
+    /// Random kidnap probability per metre travelled (Fox et al. 1999).
+    pub random_kidnap_per_m: f64,
+    /// Keep `localizer.recovery` for the likelihood-field model too (by
+    /// default it runs with nav2's defaults: recovery off).
+    pub likelihood_field_recovery: bool,
+    /// LiDAR blackouts [from, to), seconds.
+    pub blackouts: Vec<(f64, f64)>,
+    pub slips: Vec<Slip>,
+    pub expect: Expectations,
+}
+
+impl Scenario {
+    /// Simulator configuration of a run with `seed`.
+    pub fn sim_config(&self, seed: u64) -> SimConfig {
+        SimConfig {
+            lidar: self.lidar.clone(),
+            odometry: self.odometry.clone(),
+            seed,
+            duration_s: self.duration_s,
+            ..SimConfig::default()
+        }
+    }
+}
+
+/// 1-based line of a byte offset.
+pub fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+struct Ctx<'a> {
+    text: &'a str,
+    file: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err<T>(
+        &self,
+        span: Option<std::ops::Range<usize>>,
+        message: impl Into<String>,
+    ) -> Result<T, ScenarioError> {
+        Err(ScenarioError {
+            file: self.file.to_string(),
+            line: span.map(|s| line_of(self.text, s.start)),
+            message: message.into(),
+        })
+    }
+}
+
+fn finite_point(p: [f64; 2]) -> bool {
+    p.iter().all(|v| v.is_finite())
+}
+
+/// Parses and validates a scenario. `file` names the text in errors; `dir`
+/// resolves relative paths (model files, route files); `default_name` is
+/// used when the file has no `name`.
+pub fn parse(
+    text: &str,
+    file: &str,
+    dir: &Path,
+    default_name: &str,
+) -> Result<Scenario, ScenarioError> {
+    let cx = Ctx { text, file };
+    let spec: FileSpec = match toml::from_str(text) {
+        Ok(s) => s,
+        Err(e) => {
+            let msg = e.message().trim().to_string();
+            return cx.err(e.span(), msg);
+        }
+    };
+    let world_spec = spec.world.get_ref().clone();
+    let static_world = match World::load(&world_spec) {
+        Ok(w) => w,
+        Err(e) => return cx.err(Some(spec.world.span()), e.to_string()),
+    };
+    let duration_s = *spec.duration_s.get_ref();
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return cx.err(
+            Some(spec.duration_s.span()),
+            format!("duration_s must be a positive number of seconds, got {duration_s}"),
+        );
+    }
+    let seeds = match &spec.seeds {
+        None => DEFAULT_SEEDS,
+        Some(s) if *s.get_ref() >= 1 && *s.get_ref() <= 10_000 => *s.get_ref() as usize,
+        Some(s) => {
+            return cx.err(
+                Some(s.span()),
+                format!("seeds must be between 1 and 10000, got {}", s.get_ref()),
+            );
+        }
+    };
+    let seeds: Vec<u64> = (0..seeds as u64).map(|k| spec.first_seed + k).collect();
+
+    // Sensors.
+    let lidar = match &spec.lidar {
+        Some(l) => {
+            if let Err(m) = l.get_ref().validate() {
+                return cx.err(Some(l.span()), m);
+            }
+            l.get_ref().clone()
+        }
+        None => LidarConfig::default(),
+    };
+    let odometry = match &spec.odometry {
+        Some(o) => {
+            if let Err(m) = o.get_ref().validate() {
+                return cx.err(Some(o.span()), m);
+            }
+            o.get_ref().clone()
+        }
+        None => OdometryConfig::default(),
+    };
+
+    // Localizer.
+    let localizer = match &spec.localizer {
+        Some(l) => {
+            let c = l.get_ref().clone();
+            if c.particles == 0 || c.tracking_particles == 0 {
+                return cx.err(
+                    Some(l.span()),
+                    "localizer particles and tracking_particles must be at least 1",
+                );
+            }
+            if c.beams == Some(0) {
+                return cx.err(Some(l.span()), "localizer beams must be at least 1");
+            }
+            if !(c.lambda.is_finite() && c.lambda > 0.0) {
+                return cx.err(
+                    Some(l.span()),
+                    format!("localizer lambda must be > 0, got {}", c.lambda),
+                );
+            }
+            if !c.initial_std.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                return cx.err(
+                    Some(l.span()),
+                    "localizer initial_std must be finite and >= 0",
+                );
+            }
+            if let Some(p) = c.initial_pose
+                && !p.iter().all(|v| v.is_finite())
+            {
+                return cx.err(Some(l.span()), "localizer initial_pose must be finite");
+            }
+            c
+        }
+        None => LocalizerConfig::default(),
+    };
+
+    // Robot start and route.
+    let start = match &spec.robot.start {
+        Some(s) => {
+            let [x, y, yaw] = *s.get_ref();
+            Pose2 { x, y, yaw }
+        }
+        None => static_world.start,
+    };
+    let start_span = spec.robot.start.as_ref().map(|s| s.span());
+    let route = match (&spec.robot.route, &spec.robot.waypoints) {
+        (Some(r), Some(w)) => {
+            return cx.err(
+                Some(r.span().start.min(w.span().start)..r.span().end),
+                "give either robot.route or robot.waypoints, not both",
+            );
+        }
+        (Some(r), None) => {
+            let name = r.get_ref();
+            let resolved = if static_world.routes.contains_key(name) || name == "mapping" {
+                Route::resolve(&static_world, name)
+            } else {
+                let p = dir.join(name);
+                Route::resolve(&static_world, &p.to_string_lossy())
+            };
+            match resolved {
+                Ok(rt) => (rt, Some(r.span())),
+                Err(e) => return cx.err(Some(r.span()), e.to_string()),
+            }
+        }
+        (None, Some(w)) => {
+            let pts: Vec<DVec2> = w.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
+            match Route::new("waypoints", pts, spec.robot.looped) {
+                Ok(rt) => (rt, Some(w.span())),
+                Err(e) => return cx.err(Some(w.span()), e.to_string()),
+            }
+        }
+        (None, None) => {
+            return cx.err(None, "[robot] needs a route (a world route name, `mapping`, or a route file) or waypoints = [[x, y], ...]");
+        }
+    };
+    let (route, route_span) = route;
+
+    // Dynamic obstacles: people and doors.
+    let mut world = static_world.clone();
+    world.start = start;
+    let end_check =
+        |at: f64, span: std::ops::Range<usize>, what: &str| -> Result<(), ScenarioError> {
+            if !at.is_finite() || at < 0.0 {
+                return cx.err(
+                    Some(span),
+                    format!("{what} must be a time >= 0 seconds, got {at}"),
+                );
+            }
+            if at >= duration_s {
+                return cx.err(
+                    Some(span),
+                    format!(
+                        "{what} = {at} s is after the end of the run (duration_s = {duration_s} s)"
+                    ),
+                );
+            }
+            Ok(())
+        };
+    for p in &spec.person {
+        let ps = p.get_ref();
+        let span = p.span();
+        end_check(ps.at_s, span.clone(), "person at_s")?;
+        let path = ps.path.get_ref();
+        if path.is_empty() || !path.iter().all(|q| finite_point(*q)) {
+            return cx.err(
+                Some(ps.path.span()),
+                "person path needs at least one finite point [x, y]",
+            );
+        }
+        if !(ps.speed.is_finite() && ps.speed >= 0.0 && ps.radius.is_finite() && ps.radius > 0.0) {
+            return cx.err(
+                Some(span),
+                "person speed must be >= 0 and radius > 0 (metres, m/s)",
+            );
+        }
+        world.people.push(Person {
+            radius: ps.radius,
+            path: path.iter().map(|q| DVec2::new(q[0], q[1])).collect(),
+            speed: ps.speed,
+            start_time: ps.at_s,
+            looped: ps.looped,
+        });
+    }
+    for d in &spec.door {
+        let ds = d.get_ref();
+        end_check(*ds.at_s.get_ref(), ds.at_s.span(), "door at_s")?;
+        let (a, b) = (
+            DVec2::new(ds.from[0], ds.from[1]),
+            DVec2::new(ds.to[0], ds.to[1]),
+        );
+        let len = a.distance(b);
+        if !finite_point(ds.from)
+            || !finite_point(ds.to)
+            || len.is_nan()
+            || len <= 0.0
+            || len > 20.0
+        {
+            return cx.err(
+                Some(d.span()),
+                "door needs from = [x, y] and to = [x, y], 0 to 20 m apart",
+            );
+        }
+        let n = (len / (1.5 * DOOR_DISC_RADIUS)).ceil() as usize;
+        for k in 0..=n {
+            world.people.push(Person {
+                radius: DOOR_DISC_RADIUS,
+                path: vec![a.lerp(b, k as f64 / n as f64)],
+                speed: 0.0,
+                start_time: *ds.at_s.get_ref(),
+                looped: false,
+            });
+        }
+    }
+
+    // The start pose and the route must be drivable: build the simulation once.
+    let probe_cfg = SimConfig {
+        lidar: lidar.clone(),
+        odometry: odometry.clone(),
+        duration_s: duration_s.min(1.0),
+        ..SimConfig::default()
+    };
+    let mut probe = match Simulation::new(&world, route.clone(), probe_cfg) {
+        Ok(s) => s,
+        Err(sim::SimError::PoseInWall { x, y, yaw }) => {
+            return cx.err(
+                start_span.or(Some(spec.world.span())),
+                format!("start pose ({x}, {y}, {yaw}) puts the robot inside a wall or obstacle of world `{world_spec}`; choose a pose in free space"),
+            );
+        }
+        Err(e) => return cx.err(route_span, e.to_string()),
+    };
+    let clearance = sim::RobotConfig::default().route_clearance;
+
+    // Kidnaps.
+    let mut kidnaps = Vec::new();
+    for k in &spec.kidnap {
+        let ks = k.get_ref();
+        end_check(*ks.at_s.get_ref(), ks.at_s.span(), "kidnap at_s")?;
+        let to = match ks.to.get_ref() {
+            TargetSpec::Word(w) if w == "random" => KidnapTarget::Random,
+            TargetSpec::Word(w) => {
+                return cx.err(
+                    Some(ks.to.span()),
+                    format!("kidnap to must be [x, y, yaw] or \"random\", got \"{w}\""),
+                );
+            }
+            TargetSpec::Pose([x, y, yaw]) => {
+                let pose = Pose2 {
+                    x: *x,
+                    y: *y,
+                    yaw: *yaw,
+                };
+                if probe.teleport(pose).is_err() {
+                    return cx.err(
+                        Some(ks.to.span()),
+                        format!("kidnap target ({x}, {y}, {yaw}) puts the robot inside a wall or obstacle of world `{world_spec}`; choose a pose in free space"),
+                    );
+                }
+                KidnapTarget::Pose(pose)
+            }
+        };
+        let route_after = match &ks.route_after {
+            None => None,
+            Some(r) => {
+                let pts: Vec<DVec2> = r.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
+                let rt = match Route::new("route_after", pts, false) {
+                    Ok(rt) => rt,
+                    Err(e) => return cx.err(Some(r.span()), e.to_string()),
+                };
+                if let Err(e) = rt.validate(&world, clearance) {
+                    return cx.err(Some(r.span()), e.to_string());
+                }
+                if let KidnapTarget::Pose(p) = to
+                    && !world.segment_clear(p.position(), rt.waypoints[0], clearance)
+                {
+                    return cx.err(Some(r.span()), "route_after: the leg from the kidnap target to its first waypoint goes through a wall");
+                }
+                Some(rt)
+            }
+        };
+        kidnaps.push(Kidnap {
+            at_s: *ks.at_s.get_ref(),
+            to,
+            route_after,
+        });
+    }
+    kidnaps.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    let random_kidnap_per_m = match &spec.random_kidnap_per_m {
+        None => 0.0,
+        Some(r) if r.get_ref().is_finite() && *r.get_ref() >= 0.0 => *r.get_ref(),
+        Some(r) => {
+            return cx.err(
+                Some(r.span()),
+                "random_kidnap_per_m must be a probability per metre >= 0",
+            );
+        }
+    };
+
+    let interval =
+        |f: &Spanned<f64>, t: &Spanned<f64>, what: &str| -> Result<(f64, f64), ScenarioError> {
+            end_check(*f.get_ref(), f.span(), &format!("{what} from_s"))?;
+            let (a, b) = (*f.get_ref(), *t.get_ref());
+            if !(b.is_finite() && b > a) {
+                return cx.err(
+                    Some(t.span()),
+                    format!("{what} to_s ({b}) must be after from_s ({a})"),
+                );
+            }
+            if b > duration_s {
+                return cx.err(
+                Some(t.span()),
+                format!(
+                    "{what} to_s = {b} s is after the end of the run (duration_s = {duration_s} s)"
+                ),
+            );
+            }
+            Ok((a, b))
+        };
+    let mut blackouts = Vec::new();
+    for b in &spec.blackout {
+        blackouts.push(interval(
+            &b.get_ref().from_s,
+            &b.get_ref().to_s,
+            "blackout",
+        )?);
+    }
+    let mut slips = Vec::new();
+    for s in &spec.slip {
+        let ss = s.get_ref();
+        let (from_s, to_s) = interval(&ss.from_s, &ss.to_s, "slip")?;
+        let factor = *ss.factor.get_ref();
+        if !(factor.is_finite() && factor >= 0.0) {
+            return cx.err(
+                Some(ss.factor.span()),
+                format!("slip factor must be >= 0, got {factor}"),
+            );
+        }
+        slips.push(Slip {
+            from_s,
+            to_s,
+            factor,
+        });
+    }
+
+    // Expectations.
+    let e = &spec.expect;
+    for (name, v) in [
+        ("converge_within_s", e.converge_within_s),
+        ("ate_cm_max", e.ate_cm_max),
+        ("yaw_deg_max", e.yaw_deg_max),
+        ("recover_within_s", e.recover_within_s),
+    ] {
+        if let Some(v) = v
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return cx.err(
+                key_span(text, name),
+                format!("expect.{name} must be >= 0, got {v}"),
+            );
+        }
+    }
+    if let Some(r) = e.success_rate_min
+        && !(0.0..=1.0).contains(&r)
+    {
+        return cx.err(
+            key_span(text, "success_rate_min"),
+            format!("expect.success_rate_min is a fraction in [0, 1], got {r}"),
+        );
+    }
+    if e.recover_within_s.is_some() && kidnaps.is_empty() && random_kidnap_per_m == 0.0 {
+        return cx.err(
+            key_span(text, "recover_within_s"),
+            "expect.recover_within_s needs at least one [[kidnap]]",
+        );
+    }
+
+    // Mapping source.
+    let mapping = match &spec.mapping {
+        None => MappingSource::Run {
+            route: match Route::resolve(&static_world, "mapping") {
+                Ok(r) => r,
+                Err(e) => return cx.err(None, e.to_string()),
+            },
+            duration_s: 600.0,
+            seed: 0,
+            train: Box::default(),
+        },
+        Some(m) => {
+            let ms = m.get_ref();
+            match &ms.model {
+                Some(model) => {
+                    if ms.route.is_some() || ms.train.is_some() || ms.duration_s.is_some() {
+                        return cx.err(Some(model.span()), "[mapping] takes either model = \"file\" or a mapping run (route, duration_s, seed, [mapping.train]), not both");
+                    }
+                    let p = dir.join(model.get_ref());
+                    if !p.is_file() {
+                        return cx.err(
+                            Some(model.span()),
+                            format!("model file {} does not exist", p.display()),
+                        );
+                    }
+                    MappingSource::Model(p)
+                }
+                None => {
+                    let route = match &ms.route {
+                        None => Route::resolve(&static_world, "mapping"),
+                        Some(r) => Route::resolve(&static_world, r.get_ref()),
+                    };
+                    let route = match route {
+                        Ok(r) => r,
+                        Err(e) => {
+                            return cx.err(
+                                ms.route.as_ref().map(|r| r.span()).or(Some(m.span())),
+                                e.to_string(),
+                            );
+                        }
+                    };
+                    let d = ms.duration_s.as_ref().map_or(600.0, |d| *d.get_ref());
+                    if !(d.is_finite() && d > 0.0) {
+                        return cx.err(
+                            ms.duration_s.as_ref().map(|d| d.span()),
+                            format!("mapping duration_s must be > 0, got {d}"),
+                        );
+                    }
+                    let train = ms
+                        .train
+                        .as_ref()
+                        .map(|t| t.get_ref().clone())
+                        .unwrap_or_default();
+                    if train.iterations == 0 {
+                        return cx.err(
+                            ms.train.as_ref().map(|t| t.span()),
+                            "mapping.train iterations must be at least 1",
+                        );
+                    }
+                    MappingSource::Run {
+                        route,
+                        duration_s: d,
+                        seed: ms.seed.unwrap_or(0),
+                        train: Box::new(train),
+                    }
+                }
+            }
+        }
+    };
+
+    let name = spec
+        .name
+        .clone()
+        .unwrap_or_else(|| default_name.to_string());
+    if name.is_empty() || name.contains(['/', '\\']) {
+        return cx.err(
+            key_span(text, "name"),
+            "name must be non-empty and contain no path separators",
+        );
+    }
+    Ok(Scenario {
+        name,
+        description: spec.description,
+        source: file.to_string(),
+        world_spec,
+        world,
+        static_world,
+        duration_s,
+        seeds,
+        mapping,
+        route,
+        lidar,
+        odometry,
+        localizer,
+        kidnaps,
+        random_kidnap_per_m,
+        likelihood_field_recovery: spec.likelihood_field_recovery,
+        blackouts,
+        slips,
+        expect: spec.expect,
+    })
+}
+
+/// Span of the first line that assigns `key` (`key =` at the start of a
+/// line), for errors about values deserialized without spans.
+fn key_span(text: &str, key: &str) -> Option<std::ops::Range<usize>> {
+    let mut offset = 0;
+    for line in text.split_inclusive('\n') {
+        let t = line.trim_start();
+        if let Some(rest) = t.strip_prefix(key)
+            && rest.trim_start().starts_with('=')
+        {
+            return Some(offset..offset + line.len());
+        }
+        offset += line.len();
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+world = "box_room"
+duration_s = 20.0
+seeds = 2
+
+[mapping]
+duration_s = 30.0
+[mapping.train]
+iterations = 10
+
+[robot]
+route = "square"
+
+[localizer]
+particles = 500
+tracking_particles = 100
+
+[[kidnap]]
+at_s = 10.0
+to = [4.0, 2.0, 1.0]
+
+[[kidnap]]
+at_s = 12.0
+to = "random"
+
+[expect]
+converge_within_s = 8.0
+recover_within_s = 10.0
+"#;
+
+    fn parse_str(s: &str) -> Result<Scenario, ScenarioError> {
+        parse(s, "t.toml", Path::new("."), "t")
+    }
+
+    #[test]
+    fn a_good_file_parses() {
+        let s = parse_str(GOOD).unwrap();
+        assert_eq!(s.name, "t");
+        assert_eq!(s.seeds, vec![0, 1]);
+        assert_eq!(s.kidnaps.len(), 2);
+        assert_eq!(s.kidnaps[1].to, KidnapTarget::Random);
+        assert_eq!(s.localizer.particles, 500);
+        assert!(
+            matches!(s.mapping, MappingSource::Run { duration_s, ref train, .. } if duration_s == 30.0 && train.iterations == 10)
+        );
+    }
+
+    /// Replaces `from` in GOOD and returns the error.
+    fn bad(from: &str, to: &str) -> ScenarioError {
+        assert!(GOOD.contains(from), "{from}");
+        parse_str(&GOOD.replace(from, to)).unwrap_err()
+    }
+
+    fn line_containing(text: &str, needle: &str) -> usize {
+        text.lines().position(|l| l.contains(needle)).unwrap() + 1
+    }
+
+    #[test]
+    fn errors_name_the_line() {
+        let e = bad("world = \"box_room\"", "world = \"no_such_world\"");
+        assert_eq!(e.line, Some(2), "{e}");
+        assert!(e.to_string().contains("unknown world"), "{e}");
+
+        let e = bad("seeds = 2", "seeds = 2\ncolour = 3");
+        assert_eq!(e.line, Some(5), "{e}");
+        assert!(e.to_string().contains("colour"), "{e}");
+
+        let txt = GOOD.replace("to = [4.0, 2.0, 1.0]", "to = [0.0, 2.0, 1.0]");
+        let e = parse_str(&txt).unwrap_err();
+        assert_eq!(e.line, Some(line_containing(&txt, "to = [0.0")), "{e}");
+        assert!(e.message.contains("inside a wall"), "{e}");
+
+        let txt = GOOD.replace("at_s = 12.0", "at_s = 25.0");
+        let e = parse_str(&txt).unwrap_err();
+        assert_eq!(e.line, Some(line_containing(&txt, "at_s = 25.0")), "{e}");
+        assert!(e.message.contains("after the end"), "{e}");
+
+        let e = bad("duration_s = 20.0", "duration_s = -1.0");
+        assert_eq!(e.line, Some(3));
+        let e = bad(
+            "route = \"square\"",
+            "route = \"square\"\nstart = [0.02, 2.0, 0.0]",
+        );
+        assert!(e.message.contains("inside a wall"), "{e}");
+        assert_eq!(
+            e.line,
+            Some(line_containing(
+                &GOOD.replace(
+                    "route = \"square\"",
+                    "route = \"square\"\nstart = [0.02, 2.0, 0.0]"
+                ),
+                "start = [0.02"
+            ))
+        );
+        let e = bad("recover_within_s = 10.0", "recover_within_s = -3.0");
+        assert!(e.message.contains("recover_within_s"), "{e}");
+        assert!(e.line.is_some());
+        let e = bad("to = \"random\"", "to = \"anywhere\"");
+        assert!(e.message.contains("random"), "{e}");
+        assert!(e.to_string().starts_with("t.toml:"), "{e}");
+    }
+
+    #[test]
+    fn doors_and_people_become_dynamic_obstacles() {
+        let txt = format!(
+            "{GOOD}\n[[door]]\nat_s = 5.0\nfrom = [3.0, 0.0]\nto = [3.0, 0.9]\n[[person]]\npath = [[1.0, 1.0], [5.0, 1.0]]\nat_s = 2.0\n"
+        );
+        let s = parse_str(&txt).unwrap();
+        let base = s.static_world.people.len();
+        let added = &s.world.people[base..];
+        let (person, door) = added.split_at(1);
+        // The panel: discs from (3, 0) to (3, 0.9), gaps no wider than 1.5 radii.
+        assert!(door.len() >= 21, "{}", door.len());
+        let at = |p: &Person| p.position_at(6.0).unwrap();
+        assert_eq!(at(&door[0]), DVec2::new(3.0, 0.0));
+        assert!(at(door.last().unwrap()).distance(DVec2::new(3.0, 0.9)) < 1e-12);
+        for w in door.windows(2) {
+            assert!(at(&w[0]).distance(at(&w[1])) <= 1.5 * DOOR_DISC_RADIUS + 1e-12);
+        }
+        assert_eq!(door[0].position_at(4.9), None);
+        assert!(door[0].position_at(5.1).is_some());
+        assert_eq!(person[0].start_time, 2.0);
+        assert_eq!(person[0].position_at(3.0), Some(DVec2::new(2.0, 1.0)));
+    }
+}
