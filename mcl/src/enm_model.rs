@@ -5,7 +5,7 @@
 //! queried at the map-frame end point of the beam along the map-frame beam
 //! direction. The paper's likelihood is
 //! `ln p = -lambda * mean_i (|s_i| + |psdf_i|) / 2`. With a truncation
-//! `tau` (metres; off by default, see [`DEFAULT_MAX_COST`]) the per-beam cost is
+//! `tau` (metres; default 1 m, see [`DEFAULT_MAX_COST`]) the per-beam cost is
 //!
 //! - `tau` when `|s_i| >= tau` (whatever the PSDF), and
 //! - `min((|s_i| + |psdf_i|) / 2, tau)` otherwise,
@@ -41,10 +41,10 @@ use crate::scan::{BeamEnds, Scan};
 /// query buffers in cache; does not change results).
 const QUERY_PARTICLES: usize = 256;
 
-/// A useful truncation of the per-beam cost, metres, for
-/// [`EnmObservation::with_max_cost`]. It is off by default: a trained ENM's
-/// SDF flattens out about 0.5 m from surfaces, so a 1 m cut almost never
-/// skips the PSDF branch and the paper's likelihood is kept as it is.
+/// Default truncation of the per-beam cost, metres. A trained ENM's SDF
+/// flattens out about 0.5 m from surfaces, so a 1 m cut rarely skips the
+/// PSDF branch; it bounds what one beam on an unmapped obstacle costs, and
+/// equals the paper's likelihood wherever every beam costs less than 1 m.
 pub const DEFAULT_MAX_COST: f64 = 1.0;
 
 /// ENM observation model.
@@ -56,7 +56,7 @@ pub struct EnmObservation {
     /// Number of beams, evenly decimated over the scan (paper: 128).
     pub max_beams: usize,
     /// Truncation `tau` of the per-beam cost, metres (see the module docs);
-    /// `None` (the default) is the paper's untruncated likelihood.
+    /// `None` is the paper's untruncated likelihood. Default `Some(1.0)`.
     /// A NaN or non-positive value counts as `None`.
     pub max_cost: Option<f64>,
 }
@@ -88,13 +88,14 @@ impl Buffers {
 }
 
 impl EnmObservation {
-    /// A model with the paper's lambda = 20, 128 beams and no truncation.
+    /// A model with the paper's lambda = 20 and 128 beams, and the default
+    /// truncation of 1 m ([`DEFAULT_MAX_COST`]).
     pub fn new(enm: Arc<Enm>) -> Self {
         Self {
             enm,
             lambda: 20.0,
             max_beams: 128,
-            max_cost: None,
+            max_cost: Some(DEFAULT_MAX_COST),
         }
     }
 
