@@ -242,6 +242,30 @@ pub struct ScanData<'a> {
     pub ranges: &'a [f32],
 }
 
+impl<'a> From<&'a logio::LaserScan> for ScanData<'a> {
+    fn from(s: &'a logio::LaserScan) -> Self {
+        Self {
+            angle_min: s.angle_min,
+            angle_increment: s.angle_increment,
+            range_min: s.range_min,
+            range_max: s.range_max,
+            ranges: &s.ranges,
+        }
+    }
+}
+
+impl<'a> From<&'a sim::LaserScan> for ScanData<'a> {
+    fn from(s: &'a sim::LaserScan) -> Self {
+        Self {
+            angle_min: s.angle_min,
+            angle_increment: s.angle_increment,
+            range_min: s.range_min,
+            range_max: s.range_max,
+            ranges: &s.ranges,
+        }
+    }
+}
+
 /// Builds the filter's scan. With `sweep_motion`, each beam end point is
 /// moved into the laser frame at the first beam: beam i was taken after the
 /// base moved by the fraction i / (n - 1) of `sweep_motion` (constant

@@ -269,14 +269,7 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         let sweep = odom
             .at(beam_stamp(s, s.ranges.len().saturating_sub(1)), TOL)
             .map(|end| o.between(&end));
-        let data = ScanData {
-            angle_min: s.angle_min,
-            angle_increment: s.angle_increment,
-            range_min: s.range_min,
-            range_max: s.range_max,
-            ranges: &s.ranges,
-        };
-        let step = loc.step(&data, o, sweep)?;
+        let step = loc.step(&ScanData::from(s), o, sweep)?;
         if step.updated {
             rates.add(&mut acc, step.phase, step.seconds);
         }

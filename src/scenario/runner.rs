@@ -274,14 +274,7 @@ pub fn run_one(
                     let sweep_s = n.saturating_sub(1) as f64 * s.time_increment as f64;
                     let odom = odom_at(&o, s.stamp_ns);
                     let sweep = arc(o.v, o.w, sweep_s);
-                    let data = ScanData {
-                        angle_min: s.angle_min,
-                        angle_increment: s.angle_increment,
-                        range_min: s.range_min,
-                        range_max: s.range_max,
-                        ranges: &s.ranges,
-                    };
-                    let step = loc.step(&data, odom, Some(sweep))?;
+                    let step = loc.step(&ScanData::from(s), odom, Some(sweep))?;
                     if step.updated {
                         rates.add(&mut acc, step.phase, step.seconds);
                         reexpansions += usize::from(step.stats.reexpanded);
