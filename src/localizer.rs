@@ -63,6 +63,10 @@ pub struct LocalizerConfig {
     pub deskew: bool,
     /// Likelihood sharpness lambda of the enm and exact models (1/m).
     pub lambda: f64,
+    /// Two-stage screening of hopeless particles in the enm model during
+    /// global search (see `mcl::Screening`); false evaluates every particle
+    /// on every beam.
+    pub screening: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -77,6 +81,7 @@ impl Default for LocalizerConfig {
             initial_std: [0.1, 0.1, 0.05],
             deskew: true,
             lambda: 20.0,
+            screening: true,
         }
     }
 }
@@ -140,7 +145,9 @@ impl Localizer {
                     .enm
                     .clone()
                     .context("the enm observation model needs a model (--model)")?;
-                let mut o = EnmObservation::new(enm.clone()).with_lambda(cfg.lambda);
+                let mut o = EnmObservation::new(enm.clone())
+                    .with_lambda(cfg.lambda)
+                    .with_screening(cfg.screening.then(mcl::Screening::default));
                 if let Some(b) = cfg.beams {
                     o = o.with_max_beams(b);
                 }

@@ -183,10 +183,23 @@ fn bench(c: &mut Criterion) {
     );
     let enm = train_enm(&g);
     let efree = || Box::new(EnmFreeSpace::new(enm.clone()));
-    // Default model (per-beam cost truncated at 1 m), the paper's
-    // untruncated likelihood, and a 0.3 m truncation.
-    for (tag, tau) in [("", Some(1.0)), ("_paper", None), ("_tau0.3", Some(0.3))] {
-        let obs = || Box::new(EnmObservation::new(enm.clone()).with_max_cost(tau));
+    // Default model (per-beam cost truncated at 1 m, two-stage screening),
+    // the same without screening, the paper's untruncated likelihood
+    // without screening, and a 0.3 m truncation.
+    let screen = Some(mcl::Screening::default());
+    for (tag, tau, scr) in [
+        ("", Some(1.0), screen),
+        ("_unscreened", Some(1.0), None),
+        ("_paper", None, None),
+        ("_tau0.3", Some(0.3), screen),
+    ] {
+        let obs = || {
+            Box::new(
+                EnmObservation::new(enm.clone())
+                    .with_max_cost(tau)
+                    .with_screening(scr),
+            )
+        };
         let name = format!("enm{tag}_update_80000_global");
         run_global(c, &name, 80_000, obs(), efree(), &scan);
         let name = format!("enm{tag}_update_1000_tracking");

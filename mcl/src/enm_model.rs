@@ -34,7 +34,6 @@ use rayon::prelude::*;
 use crate::observation::ObservationModel;
 use crate::particles::ParticleSet;
 use crate::pose::Pose2;
-use crate::rng::CHUNK;
 use crate::scan::{BeamEnds, Scan};
 
 /// Particles per ENM batch query inside one parallel chunk (keeps the
@@ -59,6 +58,48 @@ pub struct EnmObservation {
     /// `None` is the paper's untruncated likelihood. Default `Some(1.0)`.
     /// A NaN or non-positive value counts as `None`.
     pub max_cost: Option<f64>,
+    /// Two-stage screening of hopeless particles (see [`Screening`]);
+    /// `None` evaluates every particle on every beam.
+    pub screening: Option<Screening>,
+}
+
+/// Two-stage screening of the particles, for global search.
+///
+/// Stage 1 evaluates every particle on every `stride`-th of the beams and
+/// takes the mean cost over them as an estimate of its mean cost over all
+/// beams. A particle whose estimate is more than `margin` (metres of mean
+/// cost) above the best particle's estimate keeps that estimate: its weight
+/// is then below `exp(-lambda * margin)` times the best one's (with
+/// lambda = 20 and the default 0.3 m: 0.25%). Every other particle is also
+/// evaluated on the remaining beams and gets the exact likelihood over all
+/// beams, bit for bit what it gets without screening. During a global search
+/// most particles are far from the truth, so most stop after stage 1; while
+/// tracking, almost every particle survives and the cost is that of one full
+/// pass.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Screening {
+    /// Every `stride`-th beam goes into stage 1 (default 4: 32 of 128 beams).
+    /// Values below 2, or scans with fewer than `4 * stride` valid beams,
+    /// turn screening off.
+    pub stride: usize,
+    /// Metres of mean beam cost above the best stage-1 estimate beyond which
+    /// a particle stops after stage 1 (default 0.3). NaN or negative turns
+    /// screening off.
+    pub margin: f64,
+    /// Particle sets smaller than this are not screened (default 4,096): a
+    /// tracking set of 1,000 particles has almost no hopeless particles, and
+    /// the second pass would only add overhead.
+    pub min_particles: usize,
+}
+
+impl Default for Screening {
+    fn default() -> Self {
+        Self {
+            stride: 4,
+            margin: 0.3,
+            min_particles: 4096,
+        }
+    }
 }
 
 /// Query buffers of one parallel task (reused across its chunks).
@@ -96,7 +137,14 @@ impl EnmObservation {
             lambda: 20.0,
             max_beams: 128,
             max_cost: Some(DEFAULT_MAX_COST),
+            screening: Some(Screening::default()),
         }
+    }
+
+    /// Sets the two-stage screening (`None`: every particle on every beam).
+    pub fn with_screening(mut self, screening: Option<Screening>) -> Self {
+        self.screening = screening;
+        self
     }
 
     /// Sets lambda (1/metres).
@@ -124,6 +172,65 @@ impl EnmObservation {
     }
 }
 
+/// The beams of one scan in `base_link` (f32) and their directions.
+struct Beams<'a> {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    angle: &'a [f64],
+}
+
+impl EnmObservation {
+    /// Per-beam costs (metres, exact in f32) of the beams `ks` for the
+    /// particles `ids` (indices into `particles`), written particle-major into
+    /// `costs[j * ks.len() + b]`.
+    #[allow(clippy::too_many_arguments)]
+    fn beam_costs(
+        &self,
+        particles: &ParticleSet,
+        ids: &[u32],
+        beams: &Beams,
+        ks: &[usize],
+        buf: &mut Buffers,
+        costs: &mut [f32],
+    ) {
+        let nk = ks.len();
+        let tau = self.tau();
+        let tau32 = tau.map(|t| t as f32);
+        buf.ensure(ids.len() * nk);
+        let m = ids.len() * nk;
+        for (j, &id) in ids.iter().enumerate() {
+            let i = id as usize;
+            let yaw = particles.yaw[i];
+            let (s, c) = (libm::sin(yaw) as f32, libm::cos(yaw) as f32);
+            let (x, y) = (particles.x[i] as f32, particles.y[i] as f32);
+            let q = j * nk;
+            for (b, &k) in ks.iter().enumerate() {
+                buf.qx[q + b] = x + (c * beams.x[k] - s * beams.y[k]);
+                buf.qy[q + b] = y + (s * beams.x[k] + c * beams.y[k]);
+                // Map-frame beam direction; the ENM accepts any angle,
+                // wrapping keeps f32 precision.
+                buf.qa[q + b] = crate::pose::wrap_angle(yaw + beams.angle[k]) as f32;
+            }
+        }
+        let (qx, qy, qa) = (&buf.qx[..m], &buf.qy[..m], &buf.qa[..m]);
+        let (sdf, psdf) = (&mut buf.sdf[..m], &mut buf.psdf[..m]);
+        match (tau, tau32) {
+            (Some(t), Some(t32)) => {
+                self.enm.query_batch_truncated(qx, qy, qa, t32, sdf, psdf);
+                for q in 0..m {
+                    costs[q] = truncated_cost(sdf[q], psdf[q], t, t32);
+                }
+            }
+            _ => {
+                self.enm.query_batch(qx, qy, qa, sdf, psdf);
+                for q in 0..m {
+                    costs[q] = 0.5 * (sdf[q].abs() + psdf[q].abs());
+                }
+            }
+        }
+    }
+}
+
 impl ObservationModel for EnmObservation {
     fn log_likelihoods(
         &self,
@@ -132,80 +239,111 @@ impl ObservationModel for EnmObservation {
         mount: &Pose2,
         out: &mut [f64],
     ) -> usize {
-        let beams = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
-        let nb = beams.len();
+        let ends = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        let nb = ends.len();
         if nb == 0 {
             return 0;
         }
-        // Beam end points (base_link) and directions in f32, once per scan.
-        let bx: Vec<f32> = beams.x.iter().map(|&v| v as f32).collect();
-        let by: Vec<f32> = beams.y.iter().map(|&v| v as f32).collect();
-        let tau = self.tau();
-        let tau32 = tau.map(|t| t as f32);
-        let enm = &self.enm;
-        let lambda = self.lambda;
-        out.par_chunks_mut(CHUNK)
-            .enumerate()
-            .for_each_init(Buffers::default, |b, (ci, o)| {
-                let s0 = ci * CHUNK;
-                let (xs, ys, yaws) = (
-                    &particles.x[s0..s0 + o.len()],
-                    &particles.y[s0..s0 + o.len()],
-                    &particles.yaw[s0..s0 + o.len()],
+        // Beam end points (base_link) in f32, once per scan.
+        let beams = Beams {
+            x: ends.x.iter().map(|&v| v as f32).collect(),
+            y: ends.y.iter().map(|&v| v as f32).collect(),
+            angle: &ends.angle,
+        };
+        let scale = self.lambda / nb as f64;
+        let stride = self.screening.map_or(0, |s| s.stride);
+        let margin = self.screening.map_or(f64::NAN, |s| s.margin);
+        let min_particles = self.screening.map_or(0, |s| s.min_particles);
+        if stride < 2
+            || nb < 4 * stride
+            || margin.is_nan()
+            || margin < 0.0
+            || out.len() < min_particles
+        {
+            // Every particle on every beam.
+            let all: Vec<usize> = (0..nb).collect();
+            out.par_chunks_mut(QUERY_PARTICLES)
+                .enumerate()
+                .for_each_init(
+                    || (Buffers::default(), Vec::new()),
+                    |(b, costs), (ci, o)| {
+                        let ids: Vec<u32> = (0..o.len())
+                            .map(|j| (ci * QUERY_PARTICLES + j) as u32)
+                            .collect();
+                        costs.resize(o.len() * nb, 0.0);
+                        self.beam_costs(particles, &ids, &beams, &all, b, costs);
+                        for (j, oj) in o.iter_mut().enumerate() {
+                            *oj = -scale * sum_in_order(&costs[j * nb..(j + 1) * nb]);
+                        }
+                    },
                 );
-                b.ensure(QUERY_PARTICLES.min(o.len()) * nb);
-                let mut start = 0;
-                while start < o.len() {
-                    let end = (start + QUERY_PARTICLES).min(o.len());
-                    let m = (end - start) * nb;
-                    for (pi, i) in (start..end).enumerate() {
-                        let (s, c) = (libm::sin(yaws[i]) as f32, libm::cos(yaws[i]) as f32);
-                        let (x, y) = (xs[i] as f32, ys[i] as f32);
-                        let q = pi * nb;
-                        let (qx, qy) = (&mut b.qx[q..q + nb], &mut b.qy[q..q + nb]);
-                        for k in 0..nb {
-                            qx[k] = x + (c * bx[k] - s * by[k]);
-                            qy[k] = y + (s * bx[k] + c * by[k]);
-                        }
-                        // Map-frame beam directions; the ENM accepts any
-                        // angle, wrapping keeps f32 precision.
-                        for (qa, &ba) in b.qa[q..q + nb].iter_mut().zip(&beams.angle) {
-                            *qa = crate::pose::wrap_angle(yaws[i] + ba) as f32;
-                        }
-                    }
-                    let (qx, qy, qa) = (&b.qx[..m], &b.qy[..m], &b.qa[..m]);
-                    let (sdf, psdf) = (&mut b.sdf[..m], &mut b.psdf[..m]);
-                    match (tau, tau32) {
-                        (Some(t), Some(t32)) => {
-                            enm.query_batch_truncated(qx, qy, qa, t32, sdf, psdf);
-                            let scale = lambda / nb as f64;
-                            for (pi, i) in (start..end).enumerate() {
-                                let q = pi * nb;
-                                let (s, p) = (&sdf[q..q + nb], &psdf[q..q + nb]);
-                                let mut cost = 0.0f64;
-                                for k in 0..nb {
-                                    cost += truncated_cost(s[k], p[k], t, t32);
-                                }
-                                o[i] = -scale * cost;
-                            }
-                        }
-                        _ => {
-                            enm.query_batch(qx, qy, qa, sdf, psdf);
-                            let scale = lambda / (2.0 * nb as f64);
-                            for (pi, i) in (start..end).enumerate() {
-                                let q = pi * nb;
-                                let (s, p) = (&sdf[q..q + nb], &psdf[q..q + nb]);
-                                let mut cost = 0.0f64;
-                                for k in 0..nb {
-                                    cost += (s[k].abs() + p[k].abs()) as f64;
-                                }
-                                o[i] = -scale * cost;
-                            }
-                        }
-                    }
-                    start = end;
+            return nb;
+        }
+        // Screening. Stage 1: every particle on every `stride`-th beam.
+        let first: Vec<usize> = (0..nb).step_by(stride).collect();
+        let rest: Vec<usize> = (0..nb).filter(|k| k % stride != 0).collect();
+        let (n1, n2) = (first.len(), rest.len());
+        let n = out.len();
+        let mut c1 = vec![0.0f32; n * n1];
+        c1.par_chunks_mut(QUERY_PARTICLES * n1)
+            .zip(out.par_chunks_mut(QUERY_PARTICLES))
+            .enumerate()
+            .for_each_init(Buffers::default, |b, (ci, (c, o))| {
+                let ids: Vec<u32> = (0..o.len())
+                    .map(|j| (ci * QUERY_PARTICLES + j) as u32)
+                    .collect();
+                self.beam_costs(particles, &ids, &beams, &first, b, c);
+                for (j, oj) in o.iter_mut().enumerate() {
+                    // The stage-1 estimate of the mean cost, kept by the
+                    // particles that are screened out.
+                    *oj = -self.lambda * sum_in_order(&c[j * n1..(j + 1) * n1]) / n1 as f64;
                 }
             });
+        // Best stage-1 log-likelihood (NaN never wins).
+        let best = out
+            .iter()
+            .copied()
+            .filter(|v| !v.is_nan())
+            .fold(f64::NEG_INFINITY, f64::max);
+        if best == f64::NEG_INFINITY {
+            return nb;
+        }
+        let cut = best - self.lambda * margin;
+        // Stage 2: the survivors on the remaining beams, then the full mean
+        // over all beams in beam order (the same bits as without screening).
+        out.par_chunks_mut(QUERY_PARTICLES)
+            .zip(c1.par_chunks(QUERY_PARTICLES * n1))
+            .enumerate()
+            .for_each_init(
+                || (Buffers::default(), Vec::new()),
+                |(b, c2), (ci, (o, c))| {
+                    let ids: Vec<u32> = (0..o.len())
+                        .filter(|&j| o[j] >= cut)
+                        .map(|j| (ci * QUERY_PARTICLES + j) as u32)
+                        .collect();
+                    if ids.is_empty() {
+                        return;
+                    }
+                    c2.resize(ids.len() * n2, 0.0);
+                    self.beam_costs(particles, &ids, &beams, &rest, b, c2);
+                    for (s, &id) in ids.iter().enumerate() {
+                        let j = id as usize - ci * QUERY_PARTICLES;
+                        let (a, r) = (&c[j * n1..(j + 1) * n1], &c2[s * n2..(s + 1) * n2]);
+                        let mut cost = 0.0f64;
+                        let (mut ia, mut ir) = (0, 0);
+                        for k in 0..nb {
+                            if k % stride == 0 {
+                                cost += a[ia] as f64;
+                                ia += 1;
+                            } else {
+                                cost += r[ir] as f64;
+                                ir += 1;
+                            }
+                        }
+                        o[j] = -scale * cost;
+                    }
+                },
+            );
         nb
     }
 
@@ -214,17 +352,27 @@ impl ObservationModel for EnmObservation {
     }
 }
 
+/// Sum of per-beam costs in beam order, in f64.
+#[inline(always)]
+fn sum_in_order(c: &[f32]) -> f64 {
+    c.iter().fold(0.0f64, |a, &v| a + v as f64)
+}
+
 /// Per-beam truncated cost (metres): `tau` when `|s| >= tau` (the test is the
 /// one the truncated query uses, in f32), else `min((|s| + |p|) / 2, tau)`.
 /// A NaN SDF or PSDF gives NaN (the filter then rules the particle out).
 #[inline(always)]
-fn truncated_cost(s: f32, p: f32, tau: f64, tau32: f32) -> f64 {
+fn truncated_cost(s: f32, p: f32, tau: f64, tau32: f32) -> f32 {
     if s.is_nan() {
-        return f64::NAN;
+        return f32::NAN;
     }
     if s.abs() >= tau32 {
-        return tau;
+        return tau32;
     }
-    let c = 0.5 * (s.abs() + p.abs()) as f64;
-    if c.is_nan() { c } else { c.min(tau) }
+    let c = 0.5 * (s.abs() + p.abs());
+    if c.is_nan() || (c as f64) < tau {
+        c
+    } else {
+        tau32
+    }
 }

@@ -30,7 +30,7 @@ pub mod resample;
 pub mod rng;
 mod scan;
 
-pub use enm_model::{DEFAULT_MAX_COST, EnmObservation};
+pub use enm_model::{DEFAULT_MAX_COST, EnmObservation, Screening};
 pub use error::MclError;
 pub use estimate::{Estimate, EstimateConfig, EstimatorKind};
 pub use exact::{DistanceFn, ExactObservation};

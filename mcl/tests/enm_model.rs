@@ -223,3 +223,68 @@ fn enm_tracking_follows_the_robot() {
     let rmse = (sq / (est.len() - 10) as f64).sqrt();
     assert!(rmse < 0.05, "ENM tracking RMSE {rmse:.3} m");
 }
+
+/// Two-stage screening: every particle that survives stage 1 gets exactly
+/// the unscreened log-likelihood; the others keep their stage-1 estimate,
+/// which lies more than `lambda * margin` below the best one. Most of a
+/// global particle set stops after stage 1, and the result does not depend
+/// on the thread count.
+#[test]
+fn enm_screening_is_exact_for_survivors() {
+    let world = World::box_room();
+    let truth = Pose2::new(2.5, 2.0, 0.3);
+    let scan = common::scan(&world, &truth, 1081);
+    let enm = model();
+    let free = EnmFreeSpace::new(enm.clone());
+    let mut rng = mcl::rng::rng_from_seed(11);
+    let poses = sample_free_space(&free, 6000, &mut rng).unwrap();
+    let mut p = ParticleSet::default();
+    for q in &poses {
+        p.push(*q, 0.0);
+    }
+    for k in 0..50 {
+        let d = 0.002 * k as f64;
+        p.push(Pose2::new(truth.x + d, truth.y - d, truth.yaw + d), 0.0);
+    }
+    let screening = mcl::Screening::default();
+    assert!(p.len() >= screening.min_particles);
+    let screened = EnmObservation::new(enm.clone());
+    let full = EnmObservation::new(enm.clone()).with_screening(None);
+    let mut a = vec![0.0; p.len()];
+    let mut b = vec![0.0; p.len()];
+    let nb = screened.log_likelihoods(&p, &scan, &MOUNT, &mut a);
+    assert_eq!(full.log_likelihoods(&p, &scan, &MOUNT, &mut b), nb);
+    let best = a.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(
+        best.to_bits(),
+        b.iter().copied().fold(f64::NEG_INFINITY, f64::max).to_bits()
+    );
+    let cut = best - 20.0 * screening.margin;
+    let (mut same, mut stopped) = (0, 0);
+    for k in 0..p.len() {
+        if a[k].to_bits() == b[k].to_bits() {
+            same += 1;
+        } else {
+            stopped += 1;
+            assert!(a[k] < cut + 1e-9, "particle {k}: {} differs but above the cut", a[k]);
+            // The stage-1 estimate is a mean over a quarter of the beams:
+            // close to the full one, and also far below the best.
+            assert!((a[k] - b[k]).abs() < 20.0 * 0.6, "{} vs {}", a[k], b[k]);
+        }
+    }
+    // The poses near the truth all survive.
+    for k in poses.len()..p.len() {
+        assert_eq!(a[k].to_bits(), b[k].to_bits(), "near-truth particle {k}");
+    }
+    assert!(
+        stopped * 2 > p.len(),
+        "only {stopped} of {} stopped after stage 1",
+        p.len()
+    );
+    assert!(same >= 50);
+    // One thread gives the same bits.
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let mut c = vec![0.0; p.len()];
+    pool.install(|| screened.log_likelihoods(&p, &scan, &MOUNT, &mut c));
+    assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
+}

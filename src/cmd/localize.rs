@@ -69,6 +69,10 @@ pub struct LocalizeArgs {
     /// Do not undo the motion during each LiDAR sweep.
     #[arg(long)]
     pub no_deskew: bool,
+    /// Evaluate every particle on every beam during global search (no
+    /// two-stage screening of hopeless particles; slower, see README).
+    #[arg(long)]
+    pub no_screening: bool,
     /// Output MCAP: the input topics plus /mcl/pose and /mcl/particles.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -246,6 +250,7 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         recovery: !args.no_recovery,
         initial_pose: args.initial_pose,
         deskew: !args.no_deskew,
+        screening: !args.no_screening,
         ..LocalizerConfig::default()
     };
     let mut loc = Localizer::new(&cfg, &maps, mount, args.seed)?;
