@@ -226,9 +226,12 @@ pub fn estimate(p: &ParticleSet, cfg: &EstimateConfig) -> Estimate {
             order
         }
     };
-    let (pose, covariance, wsum) = weighted_stats(p, &idx, &w);
+    let (mut pose, covariance, wsum) = weighted_stats(p, &idx, &w);
     let weight = if total > 0.0 { wsum / total } else { 0.0 };
     let position_std = libm::sqrt((covariance[(0, 0)] + covariance[(1, 1)]).max(0.0));
+    if cfg.kind == EstimatorKind::Clustered && position_std >= cfg.converged_std {
+        pose = mode_pose(p, &idx, &w, cfg);
+    }
     Estimate {
         pose,
         mean: Vector3::new(pose.x, pose.y, pose.yaw),
@@ -238,4 +241,40 @@ pub fn estimate(p: &ParticleSet, cfg: &EstimateConfig) -> Estimate {
         position_std,
         converged: weight >= cfg.converged_weight && position_std < cfg.converged_std,
     }
+}
+
+/// The pose of a wide cluster's mode: the weighted mean of its particles in
+/// the heaviest (x, y, yaw) bin and the 26 bins around it. A cluster wider
+/// than `converged_std` (e.g. a band of look-alike poses along a corridor)
+/// has a mean that may lie far from any of its particles; the mode is a pose
+/// the particles support. The covariance stays that of the whole cluster.
+fn mode_pose(p: &ParticleSet, idx: &[usize], w: &[f64], cfg: &EstimateConfig) -> Pose2 {
+    let (keys, n_yaw) = bin_keys(p, cfg.bin_xy, cfg.bin_yaw);
+    let mut bins: Vec<((i64, i64, i64), f64)> = idx.iter().map(|&i| (keys[i], w[i])).collect();
+    bins.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+    let mut best = (bins[0].0, f64::NEG_INFINITY);
+    let mut k = 0;
+    while k < bins.len() {
+        let key = bins[k].0;
+        let mut sum = 0.0;
+        while k < bins.len() && bins[k].0 == key {
+            sum += bins[k].1;
+            k += 1;
+        }
+        // Ties go to the smallest key (the sort order): deterministic.
+        if sum > best.1 {
+            best = (key, sum);
+        }
+    }
+    let (bx, by, bt) = best.0;
+    let near: Vec<usize> = idx
+        .iter()
+        .copied()
+        .filter(|&i| {
+            let (x, y, t) = keys[i];
+            let dt = (t - bt).rem_euclid(n_yaw);
+            (x - bx).abs() <= 1 && (y - by).abs() <= 1 && (dt <= 1 || dt == n_yaw - 1)
+        })
+        .collect();
+    weighted_stats(p, &near, w).0
 }

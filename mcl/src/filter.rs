@@ -120,6 +120,10 @@ pub struct FilterConfig {
     pub lost_ratio: f64,
     /// ... for this many consecutive updates.
     pub lost_updates: u32,
+    /// Share of the weight given to the new uniform particles at a
+    /// re-expansion (the tracked ones keep the rest); 1 (or 0) gives every
+    /// particle the same weight.
+    pub reexpand_uniform_mass: f64,
     /// Pose estimator.
     pub estimate: EstimateConfig,
 }
@@ -140,6 +144,7 @@ impl Default for FilterConfig {
             reexpand: true,
             lost_ratio: 0.1,
             lost_updates: 10,
+            reexpand_uniform_mass: 0.5,
             estimate: EstimateConfig::default(),
         }
     }
@@ -324,6 +329,9 @@ pub struct Filter {
     w_fast: f64,
     lost_count: u32,
     lost: bool,
+    /// Particles injected at the last resampling (the tail of the set) that
+    /// no scan has weighted yet; the estimate leaves them out.
+    fresh_tail: usize,
     stats: UpdateStats,
     loglik: Vec<f64>,
 }
@@ -369,6 +377,7 @@ impl Filter {
             w_fast: 0.0,
             lost_count: 0,
             lost: false,
+            fresh_tail: 0,
             stats: UpdateStats::default(),
             loglik: Vec::new(),
         })
@@ -422,8 +431,28 @@ impl Filter {
     }
 
     /// Current pose estimate (see [`EstimateConfig`]).
+    ///
+    /// Random particles injected at the last resampling (augmented MCL) are
+    /// left out until a scan has weighted them: with equal weights they
+    /// would otherwise count as much as the tracked cluster, and a large
+    /// injection could move the estimate for one frame.
     pub fn estimate(&self) -> Estimate {
-        estimate(&self.particles, &self.config.estimate)
+        let keep = self.particles.len() - self.fresh_tail.min(self.particles.len());
+        if self.fresh_tail == 0 || keep == 0 {
+            return estimate(&self.particles, &self.config.estimate);
+        }
+        let mut p = ParticleSet::with_capacity(keep);
+        for i in 0..keep {
+            p.push(self.particles.pose(i), self.particles.logw[i]);
+        }
+        estimate(&p, &self.config.estimate)
+    }
+
+    /// Treats the filter as lost from now on (as an external kidnap detector
+    /// or an operator would): if re-expansion is on, the next observation
+    /// update re-expands exactly as after a detected loss.
+    pub fn declare_lost(&mut self) {
+        self.lost = true;
     }
 
     /// Global initialization: `n_global` particles uniform over free space,
@@ -486,6 +515,7 @@ impl Filter {
     }
 
     fn reset_regime(&mut self) {
+        self.fresh_tail = 0;
         self.w_slow = 0.0;
         self.w_fast = 0.0;
         self.lost_count = 0;
@@ -564,6 +594,9 @@ impl Filter {
             .observation
             .log_likelihoods(&self.particles, scan, &mount, &mut self.loglik);
         timings.observation = t.elapsed();
+        if nb > 0 {
+            self.fresh_tail = 0;
+        }
         if nb == 0 {
             timings.total = t0.elapsed();
             return Ok(self.skipped(SkipReason::NoValidBeams, timings));
@@ -676,14 +709,35 @@ impl Filter {
         }
     }
 
-    /// Adds uniform free-space particles up to `n_global`; all weights equal.
+    /// Adds uniform free-space particles up to `n_global`. The belief becomes
+    /// the mixture `(1 - e) * tracked + e * uniform` with
+    /// `e = reexpand_uniform_mass`: the tracked particles share `1 - e` of the
+    /// weight, the new ones `e`. A false alarm (the tracked cluster still
+    /// fits as well as anything else) then converges straight back onto the
+    /// tracked pose, while after a real kidnap the tracked particles' poor
+    /// likelihood hands the weight to the new ones within a few updates.
     fn reexpand(&mut self) -> Result<(), MclError> {
-        let extra = self.config.n_global - self.particles.len();
+        let old = self.particles.len();
+        let extra = self.config.n_global - old;
         let poses = sample_free_space(self.free.as_ref(), extra, &mut self.rng)?;
-        for p in poses {
-            self.particles.push(p, 0.0);
-        }
         self.particles.set_uniform();
+        let e = self.config.reexpand_uniform_mass.clamp(0.0, 1.0);
+        if old > 0 && extra > 0 && e > 0.0 && e < 1.0 {
+            let lw_old = libm::log((1.0 - e) / old as f64);
+            let lw_new = libm::log(e / extra as f64);
+            for w in self.particles.logw.iter_mut() {
+                *w = lw_old;
+            }
+            for p in poses {
+                self.particles.push(p, lw_new);
+            }
+        } else {
+            for p in poses {
+                self.particles.push(p, 0.0);
+            }
+            self.particles.set_uniform();
+        }
+        self.fresh_tail = 0;
         self.phase = Phase::Global;
         self.w_slow = 0.0;
         self.w_fast = 0.0;
@@ -706,6 +760,7 @@ impl Filter {
         self.particles.select(&idx);
         self.inject(n_inj)?;
         self.particles.set_uniform();
+        self.fresh_tail = n_inj;
         Ok(n_inj)
     }
 
@@ -738,6 +793,7 @@ impl Filter {
         self.particles.select(&idx);
         self.inject(n_inj)?;
         self.particles.set_uniform();
+        self.fresh_tail = n_inj;
         Ok(n_inj)
     }
 

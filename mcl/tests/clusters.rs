@@ -190,3 +190,31 @@ fn filter_in_twin_rooms_does_not_estimate_a_pose_in_the_wall() {
         b.pose.x
     );
 }
+
+/// A wide cluster (a band of look-alike poses along a corridor, all bins
+/// connected) reports the pose of its mode, not the band's mean, which lies
+/// far from the heaviest part; it is not declared converged.
+#[test]
+fn wide_cluster_reports_its_mode() {
+    let mut p = ParticleSet::default();
+    // A 10 m band along x at y = 1, yaw 0 ...
+    for k in 0..400 {
+        p.push(Pose2::new(k as f64 * 0.025, 1.0, 0.0), 0.0);
+    }
+    // ... and a dense peak near its end.
+    for k in 0..300 {
+        p.push(Pose2::new(8.5 + 0.001 * k as f64, 1.02, 0.01), 0.0);
+    }
+    p.set_uniform();
+    let e = estimate(&p, &EstimateConfig::default());
+    assert_eq!(e.n_clusters, 1);
+    assert!(!e.converged);
+    assert!(
+        (e.pose.x - 8.6).abs() < 0.4 && (e.pose.y - 1.01).abs() < 0.05,
+        "{:?}",
+        e.pose
+    );
+    // The band's mean is about 3 m away: the test would catch a mean.
+    let mean_x = (0..p.len()).map(|i| p.x[i]).sum::<f64>() / p.len() as f64;
+    assert!((mean_x - 8.6).abs() > 2.0, "{mean_x}");
+}

@@ -257,7 +257,10 @@ fn enm_screening_is_exact_for_survivors() {
     let best = a.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(
         best.to_bits(),
-        b.iter().copied().fold(f64::NEG_INFINITY, f64::max).to_bits()
+        b.iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+            .to_bits()
     );
     let cut = best - 20.0 * screening.margin;
     let (mut same, mut stopped) = (0, 0);
@@ -266,7 +269,11 @@ fn enm_screening_is_exact_for_survivors() {
             same += 1;
         } else {
             stopped += 1;
-            assert!(a[k] < cut + 1e-9, "particle {k}: {} differs but above the cut", a[k]);
+            assert!(
+                a[k] < cut + 1e-9,
+                "particle {k}: {} differs but above the cut",
+                a[k]
+            );
             // The stage-1 estimate is a mean over a quarter of the beams:
             // close to the full one, and also far below the best.
             assert!((a[k] - b[k]).abs() < 20.0 * 0.6, "{} vs {}", a[k], b[k]);
@@ -283,7 +290,10 @@ fn enm_screening_is_exact_for_survivors() {
     );
     assert!(same >= 50);
     // One thread gives the same bits.
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let mut c = vec![0.0; p.len()];
     pool.install(|| screened.log_likelihoods(&p, &scan, &MOUNT, &mut c));
     assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));

@@ -75,3 +75,42 @@ fn without_recovery_the_filter_stays_lost() {
         "recovered without recovery? final error {err:.2} m"
     );
 }
+
+/// False alarms: the filter is declared lost every 10th update while it
+/// tracks correctly. Each re-expansion keeps half of the weight on the
+/// tracked particles, so the estimate never leaves the truth.
+#[test]
+fn false_lost_alarms_do_not_move_the_estimate() {
+    let run = |uniform_mass: f64| {
+        let world = Arc::new(World::box_room());
+        let cfg = FilterConfig {
+            n_global: 20_000,
+            n_tracking: 300,
+            reexpand_uniform_mass: uniform_mass,
+            ..Default::default()
+        };
+        let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
+        let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 9).unwrap();
+        let path = common::circle_path(2.3, 2.5, 1.0, 0.05, 80);
+        f.init_gaussian(
+            path[0],
+            Matrix3::from_diagonal(&nalgebra::Vector3::new(0.01, 0.01, 0.003)),
+        )
+        .unwrap();
+        let (mut worst, mut reexpansions) = (0.0f64, 0);
+        for (k, p) in path.iter().enumerate() {
+            if k % 10 == 5 {
+                f.declare_lost();
+            }
+            let out = f
+                .update(*p, &common::scan(&world, p, 271), common::MOUNT)
+                .unwrap();
+            reexpansions += out.stats.reexpanded as usize;
+            worst = worst.max(common::error(&f.estimate().pose, p).0);
+        }
+        (worst, reexpansions)
+    };
+    let (worst, reexpansions) = run(0.5);
+    assert!(reexpansions >= 3, "only {reexpansions} re-expansions");
+    assert!(worst < 0.15, "estimate left the truth by {worst} m");
+}

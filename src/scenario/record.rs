@@ -37,6 +37,13 @@ pub struct TimelinePoint {
     pub updated: bool,
     /// The filter declared convergence.
     pub declared: bool,
+    /// Weighted mean normalized log-likelihood of the last update (for the
+    /// ENM: -lambda x mean beam cost in metres).
+    #[serde(default)]
+    pub mean_q: f64,
+    /// w_fast / w_slow of the last update (augmented MCL health).
+    #[serde(default)]
+    pub w_ratio: f64,
 }
 
 /// One expectation and whether the run met it.

@@ -321,6 +321,12 @@ pub fn run_one(
                         filter_s: if step.updated { step.seconds } else { 0.0 },
                         updated: step.updated,
                         declared: e.converged,
+                        mean_q: step.stats.mean_log_likelihood,
+                        w_ratio: if step.stats.w_slow > 0.0 {
+                            step.stats.w_fast / step.stats.w_slow
+                        } else {
+                            0.0
+                        },
                     });
                     frames.push(f);
                 }
