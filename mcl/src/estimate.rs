@@ -251,7 +251,7 @@ pub fn estimate(p: &ParticleSet, cfg: &EstimateConfig) -> Estimate {
 fn mode_pose(p: &ParticleSet, idx: &[usize], w: &[f64], cfg: &EstimateConfig) -> Pose2 {
     let (keys, n_yaw) = bin_keys(p, cfg.bin_xy, cfg.bin_yaw);
     let mut bins: Vec<((i64, i64, i64), f64)> = idx.iter().map(|&i| (keys[i], w[i])).collect();
-    bins.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+    bins.sort_unstable_by_key(|b| b.0);
     let mut best = (bins[0].0, f64::NEG_INFINITY);
     let mut k = 0;
     while k < bins.len() {
