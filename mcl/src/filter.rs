@@ -436,16 +436,26 @@ impl Filter {
     /// left out until a scan has weighted them: with equal weights they
     /// would otherwise count as much as the tracked cluster, and a large
     /// injection could move the estimate for one frame.
+    ///
+    /// With the paper's particle-count rule, `converged` also needs the
+    /// filter to have left the global search (the whole set within 0.3 m):
+    /// while 80,000 particles still search, a cluster holding 80% of the
+    /// weight may be a look-alike room that the next scans rule out.
     pub fn estimate(&self) -> Estimate {
         let keep = self.particles.len() - self.fresh_tail.min(self.particles.len());
-        if self.fresh_tail == 0 || keep == 0 {
-            return estimate(&self.particles, &self.config.estimate);
+        let mut e = if self.fresh_tail == 0 || keep == 0 {
+            estimate(&self.particles, &self.config.estimate)
+        } else {
+            let mut p = ParticleSet::with_capacity(keep);
+            for i in 0..keep {
+                p.push(self.particles.pose(i), self.particles.logw[i]);
+            }
+            estimate(&p, &self.config.estimate)
+        };
+        if matches!(self.config.count, CountPolicy::Paper { .. }) && self.phase == Phase::Global {
+            e.converged = false;
         }
-        let mut p = ParticleSet::with_capacity(keep);
-        for i in 0..keep {
-            p.push(self.particles.pose(i), self.particles.logw[i]);
-        }
-        estimate(&p, &self.config.estimate)
+        e
     }
 
     /// Treats the filter as lost from now on (as an external kidnap detector
