@@ -81,12 +81,12 @@ fn without_recovery_the_filter_stays_lost() {
 /// tracked particles, so the estimate never leaves the truth.
 #[test]
 fn false_lost_alarms_do_not_move_the_estimate() {
-    let run = |uniform_mass: f64| {
+    let run = || {
         let world = Arc::new(World::box_room());
         let cfg = FilterConfig {
             n_global: 20_000,
             n_tracking: 300,
-            reexpand_uniform_mass: uniform_mass,
+            reexpand_uniform_mass: 0.5,
             ..Default::default()
         };
         let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
@@ -110,7 +110,7 @@ fn false_lost_alarms_do_not_move_the_estimate() {
         }
         (worst, reexpansions)
     };
-    let (worst, reexpansions) = run(0.5);
+    let (worst, reexpansions) = run();
     assert!(reexpansions >= 3, "only {reexpansions} re-expansions");
     assert!(worst < 0.15, "estimate left the truth by {worst} m");
 }
