@@ -212,6 +212,10 @@ impl PaperNet {
         }
         let mut phw = [0.0; P];
         phw.copy_from_slice(&net.psdf_head.w);
+        if pw.iter().flatten().flatten().any(|w| !w.is_finite()) {
+            // Skipping zero inputs needs finite weights (inf * 0 is NaN).
+            return None;
+        }
         let net64: Network<f64> = net.cast();
         let mut n = MIN_INTERVALS;
         let (mut table, mut err) = build_table(&net64, n);
@@ -244,16 +248,25 @@ impl PaperNet {
         (self.table.len(), self.table_err)
     }
 
-    /// Interval index and local coordinate of map-frame angle `a` (radians).
+    /// Interval indices and local coordinates of a group of map-frame
+    /// angles (radians). Written lane-wise in f64 without branches so the
+    /// compiler vectorizes it; per angle the same operations as the scalar
+    /// rule `j = min(floor(u) as usize, n - 1)`, `t = u - j` (a tiny
+    /// negative `u` and NaN give `j = 0`).
     #[inline(always)]
-    fn locate_angle(&self, a: f32) -> (usize, f32) {
+    fn locate_angles(&self, ang: &[f32; GROUP], js: &mut [u32; GROUP], ts: &mut [f32; GROUP]) {
         let n = self.table.len();
-        let a = a as f64;
-        let r = a - (a * (1.0 / TAU)).round_ties_even() * TAU;
-        let u = (r + PI) * (n as f64 / TAU);
-        // `as usize` saturates a tiny negative `u` to 0.
-        let j = (u.floor() as usize).min(n - 1);
-        (j, (u - j as f64) as f32)
+        let scale = n as f64 / TAU;
+        let last = (n - 1) as f64;
+        for l in 0..GROUP {
+            let a = ang[l] as f64;
+            let r = a - (a * (1.0 / TAU)).round_ties_even() * TAU;
+            let u = (r + PI) * scale;
+            // `f64::max` ignores NaN: NaN gives 0, as `as usize` does.
+            let fj = u.floor().max(0.0).min(last);
+            js[l] = fj as i32 as u32;
+            ts[l] = (u - fj) as f32;
+        }
     }
 }
 
@@ -338,15 +351,44 @@ impl GroupWork {
     }
 }
 
+/// Indices (ascending) of the inputs that are non-zero in some query of the
+/// group; returns their count. The inputs are ReLU outputs, so every value
+/// is either positive or +0.0.
+#[inline(always)]
+fn active_inputs(x: &[[V8; NV]; P], idx: &mut [u8; P]) -> usize {
+    let mut m = 0;
+    for (i, xi) in x.iter().enumerate() {
+        let mut bits = 0u32;
+        for v in xi {
+            for l in v.0 {
+                bits |= l.to_bits();
+            }
+        }
+        idx[m] = i as u8;
+        m += (bits != 0) as usize;
+    }
+    m
+}
+
 /// One 22 -> 22 ReLU layer over the group: 2 outputs x 6 vectors per pass,
-/// bias first, then inputs in ascending order (one FMA each).
+/// bias first, then the active inputs in ascending order (one FMA each).
+///
+/// Skipping an input that is +0.0 in every query is exact: with a finite
+/// weight `w` (checked in [`PaperNet::new`]), `fma(w, +0, acc)` equals `acc`
+/// except that it may turn an accumulator of -0.0 into +0.0, and the ReLU
+/// that every accumulator passes through maps both to +0.0. In tracking
+/// about a third of the inputs are zero in the whole group.
 #[inline(always)]
 fn dense22(w: &[[f32; P]; P], b: &[f32; P], x: &[[V8; NV]; P], y: &mut [[V8; NV]; P]) {
+    let mut idx = [0u8; P];
+    let m = active_inputs(x, &mut idx);
+    let idx = &idx[..m];
     for ob in 0..P / 2 {
         let (o0, o1) = (2 * ob, 2 * ob + 1);
         let mut a0 = [V8::splat(b[o0]); NV];
         let mut a1 = [V8::splat(b[o1]); NV];
-        for i in 0..P {
+        for &i in idx {
+            let i = i as usize;
             let (w0, w1) = (w[o0][i], w[o1][i]);
             for v in 0..NV {
                 a0[v] = V8::fma_s(w0, x[i][v], a0[v]);
@@ -512,9 +554,11 @@ fn psdf_part<const AVX: bool>(
     p_out: &mut [f32; GROUP],
 ) {
     // Direction part of the first PSDF layer from the table, per query.
+    let mut js = [0u32; GROUP];
+    let mut ts = [0.0f32; GROUP];
+    pn.locate_angles(ang, &mut js, &mut ts);
     for l in 0..GROUP {
-        let (j, t) = pn.locate_angle(ang[l]);
-        horner(&pn.table[j], t, &mut ws.dir[l]);
+        horner(&pn.table[js[l] as usize], ts[l], &mut ws.dir[l]);
     }
     // Transpose to lanes over queries (data movement only).
     for v in 0..NV {
@@ -542,13 +586,18 @@ fn psdf_part<const AVX: bool>(
     }
     dense22(&pn.pw[0], &pn.pb[0], &ws.h1, &mut ws.h2);
     // Third layer fused with the head (outputs in ascending order).
+    // (Zero inputs skipped as in `dense22`.)
     let (w, b) = (&pn.pw[1], &pn.pb[1]);
+    let mut idx = [0u8; P];
+    let m = active_inputs(&ws.h2, &mut idx);
+    let idx = &idx[..m];
     let mut p = [V8::splat(pn.phb); NV];
     for ob in 0..P / 2 {
         let (o0, o1) = (2 * ob, 2 * ob + 1);
         let mut a0 = [V8::splat(b[o0]); NV];
         let mut a1 = [V8::splat(b[o1]); NV];
-        for i in 0..P {
+        for &i in idx {
+            let i = i as usize;
             let (w0, w1) = (w[o0][i], w[o1][i]);
             for v in 0..NV {
                 a0[v] = V8::fma_s(w0, ws.h2[i][v], a0[v]);
@@ -562,5 +611,69 @@ fn psdf_part<const AVX: bool>(
     }
     for v in 0..NV {
         p_out[v * 8..v * 8 + 8].copy_from_slice(&p[v].0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The plain layer: every input, one FMA each, in ascending order.
+    fn dense22_all(w: &[[f32; P]; P], b: &[f32; P], x: &[[V8; NV]; P], y: &mut [[V8; NV]; P]) {
+        for o in 0..P {
+            for v in 0..NV {
+                let mut a = V8::splat(b[o]);
+                for i in 0..P {
+                    a = V8::fma_s(w[o][i], x[i][v], a);
+                }
+                y[o][v] = a.relu();
+            }
+        }
+    }
+
+    #[test]
+    fn skipping_zero_inputs_is_exact() {
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        for case in 0..50 {
+            let mut w = [[0.0f32; P]; P];
+            let mut b = [0.0f32; P];
+            for o in 0..P {
+                // Some biases of -0.0, and outputs whose accumulator stays
+                // at -0.0 when every input is skipped.
+                b[o] = if o % 5 == 0 { -0.0 } else { next() };
+                for i in 0..P {
+                    w[o][i] = next();
+                }
+            }
+            let mut x = [[V8::splat(0.0); NV]; P];
+            for (i, xi) in x.iter_mut().enumerate() {
+                // Inputs zero in the whole group in varying patterns, and
+                // inputs zero in some lanes only.
+                if (i + case) % 3 == 0 || case % 7 == 0 {
+                    continue;
+                }
+                for v in xi.iter_mut() {
+                    for l in v.0.iter_mut() {
+                        let r = next();
+                        *l = if r < -0.3 { 0.0 } else { r.abs() };
+                    }
+                }
+            }
+            let (mut y1, mut y2) = ([[V8::splat(0.0); NV]; P], [[V8::splat(0.0); NV]; P]);
+            dense22(&w, &b, &x, &mut y1);
+            dense22_all(&w, &b, &x, &mut y2);
+            for o in 0..P {
+                for v in 0..NV {
+                    let (a, e) = (y1[o][v].0.map(f32::to_bits), y2[o][v].0.map(f32::to_bits));
+                    assert_eq!(a, e, "case {case}, output {o}, vector {v}");
+                }
+            }
+        }
     }
 }

@@ -270,20 +270,36 @@ fn locate_known<const AVX: bool>(
     sc.cell.resize(n_all, 0);
     sc.fx.resize(n_all, 0.0);
     sc.fy.resize(n_all, 0.0);
+    // Branch-free so that it vectorizes: `&` instead of `&&`, i32 indices
+    // (the grid has fewer than 2^31 cells), a select for the cell.
+    let (ox, oy, ir) = (g.origin[0], g.origin[1], g.inv_res);
+    let nxi = nx as i32;
+    let (xs, ys) = (&xs[..n_all], &ys[..n_all]);
+    let (cell, fxs, fys) = (
+        &mut sc.cell[..n_all],
+        &mut sc.fx[..n_all],
+        &mut sc.fy[..n_all],
+    );
     for i in 0..n_all {
         // Same arithmetic as `GridGeom::locate` (NaN fails every test).
-        let u = (xs[i] - g.origin[0]) * g.inv_res;
-        let v = (ys[i] - g.origin[1]) * g.inv_res;
+        let u = (xs[i] - ox) * ir;
+        let v = (ys[i] - oy) * ir;
         let (fu, fv) = (u.floor(), v.floor());
-        let inside = u >= 0.0 && v >= 0.0 && fu < mx && fv < my;
-        let ok_angle = angles.is_none_or(|a| a[i].is_finite());
-        sc.cell[i] = if inside && ok_angle {
-            (fv as usize * nx + fu as usize) as u32 + 1
-        } else {
-            0
-        };
-        sc.fx[i] = u - fu;
-        sc.fy[i] = v - fv;
+        let inside = (u >= 0.0) & (v >= 0.0) & (fu < mx) & (fv < my);
+        let c = (fv as i32)
+            .wrapping_mul(nxi)
+            .wrapping_add(fu as i32)
+            .wrapping_add(1) as u32;
+        cell[i] = if inside { c } else { 0 };
+        fxs[i] = u - fu;
+        fys[i] = v - fv;
+    }
+    if let Some(a) = angles {
+        for (c, a) in cell.iter_mut().zip(&a[..n_all]) {
+            if !a.is_finite() {
+                *c = 0;
+            }
+        }
     }
     // Pass 2: interpolation (with the grid rows of a later query prefetched)
     // and compaction of the known queries.

@@ -26,6 +26,7 @@
 //! lambda = 20, 128 beams evenly decimated over the scan; invalid beams
 //! (NaN, inf, out of range) are skipped.
 
+use std::cell::RefCell;
 use std::sync::Arc;
 
 use enm::Enm;
@@ -198,18 +199,37 @@ impl EnmObservation {
         let tau32 = tau.map(|t| t as f32);
         buf.ensure(ids.len() * nk);
         let m = ids.len() * nk;
+        // The selected beams, contiguous (base_link end points in f32,
+        // angles in f64), so the per-particle loop has no gathers.
+        let bx: Vec<f32> = ks.iter().map(|&k| beams.x[k]).collect();
+        let by: Vec<f32> = ks.iter().map(|&k| beams.y[k]).collect();
+        let ba: Vec<f64> = ks.iter().map(|&k| beams.angle[k]).collect();
+        let max_beam = ba.iter().fold(0.0f64, |m, a| m.max(a.abs()));
         for (j, &id) in ids.iter().enumerate() {
             let i = id as usize;
             let yaw = particles.yaw[i];
             let (s, c) = (libm::sin(yaw) as f32, libm::cos(yaw) as f32);
             let (x, y) = (particles.x[i] as f32, particles.y[i] as f32);
             let q = j * nk;
-            for (b, &k) in ks.iter().enumerate() {
-                buf.qx[q + b] = x + (c * beams.x[k] - s * beams.y[k]);
-                buf.qy[q + b] = y + (s * beams.x[k] + c * beams.y[k]);
-                // Map-frame beam direction; the ENM accepts any angle,
-                // wrapping keeps f32 precision.
-                buf.qa[q + b] = crate::pose::wrap_angle(yaw + beams.angle[k]) as f32;
+            let (qx, qy, qa) = (
+                &mut buf.qx[q..q + nk],
+                &mut buf.qy[q..q + nk],
+                &mut buf.qa[q..q + nk],
+            );
+            for b in 0..nk {
+                qx[b] = x + (c * bx[b] - s * by[b]);
+                qy[b] = y + (s * bx[b] + c * by[b]);
+            }
+            // Map-frame beam directions; the ENM accepts any angle, wrapping
+            // keeps f32 precision.
+            if yaw.abs() + max_beam < WRAP_BY_SHIFT {
+                for b in 0..nk {
+                    qa[b] = wrap_by_shift(yaw + ba[b]) as f32;
+                }
+            } else {
+                for b in 0..nk {
+                    qa[b] = crate::pose::wrap_angle(yaw + ba[b]) as f32;
+                }
             }
         }
         let (qx, qy, qa) = (&buf.qx[..m], &buf.qy[..m], &buf.qa[..m]);
@@ -264,19 +284,19 @@ impl ObservationModel for EnmObservation {
             let all: Vec<usize> = (0..nb).collect();
             out.par_chunks_mut(QUERY_PARTICLES)
                 .enumerate()
-                .for_each_init(
-                    || (Buffers::default(), Vec::new()),
-                    |(b, costs), (ci, o)| {
+                .for_each(|(ci, o)| {
+                    with_scratch(|b, costs| {
                         let ids: Vec<u32> = (0..o.len())
                             .map(|j| (ci * QUERY_PARTICLES + j) as u32)
                             .collect();
                         costs.resize(o.len() * nb, 0.0);
                         self.beam_costs(particles, &ids, &beams, &all, b, costs);
-                        for (j, oj) in o.iter_mut().enumerate() {
-                            *oj = -scale * sum_in_order(&costs[j * nb..(j + 1) * nb]);
+                        row_sums_in_order(costs, nb, o);
+                        for oj in o.iter_mut() {
+                            *oj *= -scale;
                         }
-                    },
-                );
+                    })
+                });
             return nb;
         }
         // Screening. Stage 1: every particle on every `stride`-th beam.
@@ -288,16 +308,19 @@ impl ObservationModel for EnmObservation {
         c1.par_chunks_mut(QUERY_PARTICLES * n1)
             .zip(out.par_chunks_mut(QUERY_PARTICLES))
             .enumerate()
-            .for_each_init(Buffers::default, |b, (ci, (c, o))| {
-                let ids: Vec<u32> = (0..o.len())
-                    .map(|j| (ci * QUERY_PARTICLES + j) as u32)
-                    .collect();
-                self.beam_costs(particles, &ids, &beams, &first, b, c);
-                for (j, oj) in o.iter_mut().enumerate() {
+            .for_each(|(ci, (c, o))| {
+                with_scratch(|b, _| {
+                    let ids: Vec<u32> = (0..o.len())
+                        .map(|j| (ci * QUERY_PARTICLES + j) as u32)
+                        .collect();
+                    self.beam_costs(particles, &ids, &beams, &first, b, c);
                     // The stage-1 estimate of the mean cost, kept by the
                     // particles that are screened out.
-                    *oj = -self.lambda * sum_in_order(&c[j * n1..(j + 1) * n1]) / n1 as f64;
-                }
+                    row_sums_in_order(c, n1, o);
+                    for oj in o.iter_mut() {
+                        *oj = -self.lambda * *oj / n1 as f64;
+                    }
+                })
             });
         // Best stage-1 log-likelihood (NaN never wins).
         let best = out
@@ -314,9 +337,8 @@ impl ObservationModel for EnmObservation {
         out.par_chunks_mut(QUERY_PARTICLES)
             .zip(c1.par_chunks(QUERY_PARTICLES * n1))
             .enumerate()
-            .for_each_init(
-                || (Buffers::default(), Vec::new()),
-                |(b, c2), (ci, (o, c))| {
+            .for_each(|(ci, (o, c))| {
+                with_scratch(|b, c2| {
                     let ids: Vec<u32> = (0..o.len())
                         .filter(|&j| o[j] >= cut)
                         .map(|j| (ci * QUERY_PARTICLES + j) as u32)
@@ -330,20 +352,26 @@ impl ObservationModel for EnmObservation {
                         let j = id as usize - ci * QUERY_PARTICLES;
                         let (a, r) = (&c[j * n1..(j + 1) * n1], &c2[s * n2..(s + 1) * n2]);
                         let mut cost = 0.0f64;
-                        let (mut ia, mut ir) = (0, 0);
-                        for k in 0..nb {
-                            if k % stride == 0 {
+                        // Beam order: beam k is a stage-1 beam when k is
+                        // a multiple of `stride` (a counter instead of `%`).
+                        let (mut ia, mut ir, mut phase) = (0, 0, 0);
+                        for _ in 0..nb {
+                            if phase == 0 {
                                 cost += a[ia] as f64;
                                 ia += 1;
                             } else {
                                 cost += r[ir] as f64;
                                 ir += 1;
                             }
+                            phase += 1;
+                            if phase == stride {
+                                phase = 0;
+                            }
                         }
                         o[j] = -scale * cost;
                     }
-                },
-            );
+                })
+            });
         nb
     }
 
@@ -352,10 +380,54 @@ impl ObservationModel for EnmObservation {
     }
 }
 
+thread_local! {
+    /// Query buffers and per-beam costs, reused across updates by each
+    /// worker thread (a 256-particle task needs about 800 KB).
+    static SCRATCH: RefCell<(Buffers, Vec<f32>)> = RefCell::new((Buffers::default(), Vec::new()));
+}
+
+/// Runs `f` with this thread's reusable buffers, or with fresh ones when
+/// they are in use (a worker that steals another task while it waits inside
+/// the nested parallel query). The buffers' old contents never reach a
+/// result: every element read is written first.
+fn with_scratch<R>(f: impl FnOnce(&mut Buffers, &mut Vec<f32>) -> R) -> R {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut guard) => {
+            let (b, c) = &mut *guard;
+            f(b, c)
+        }
+        Err(_) => f(&mut Buffers::default(), &mut Vec::new()),
+    })
+}
+
 /// Sum of per-beam costs in beam order, in f64.
 #[inline(always)]
 fn sum_in_order(c: &[f32]) -> f64 {
     c.iter().fold(0.0f64, |a, &v| a + v as f64)
+}
+
+/// `out[j] = sum_in_order(&c[j * nk..(j + 1) * nk])` for every row `j`:
+/// eight rows at a time, so eight independent addition chains overlap. Each
+/// row is still summed in f64 in ascending order: the same bits as
+/// [`sum_in_order`].
+fn row_sums_in_order(c: &[f32], nk: usize, out: &mut [f64]) {
+    const R: usize = 8;
+    let rows = out.len();
+    let mut j = 0;
+    while j + R <= rows {
+        let block = &c[j * nk..(j + R) * nk];
+        let mut acc = [0.0f64; R];
+        for k in 0..nk {
+            for (r, a) in acc.iter_mut().enumerate() {
+                *a += block[r * nk + k] as f64;
+            }
+        }
+        out[j..j + R].copy_from_slice(&acc);
+        j += R;
+    }
+    for (r, o) in out[j..].iter_mut().enumerate() {
+        *o = sum_in_order(&c[(j + r) * nk..(j + r + 1) * nk]);
+    }
 }
 
 /// Per-beam truncated cost (metres): `tau` when `|s| >= tau` (the test is the
@@ -363,16 +435,80 @@ fn sum_in_order(c: &[f32]) -> f64 {
 /// A NaN SDF or PSDF gives NaN (the filter then rules the particle out).
 #[inline(always)]
 fn truncated_cost(s: f32, p: f32, tau: f64, tau32: f32) -> f32 {
-    if s.is_nan() {
-        return f32::NAN;
-    }
-    if s.abs() >= tau32 {
-        return tau32;
-    }
-    let c = 0.5 * (s.abs() + p.abs());
-    if c.is_nan() || (c as f64) < tau {
-        c
+    // Written as selects, without early returns, so the loop vectorizes. A
+    // NaN SDF fails `>= tau32` and makes `c` NaN, which is kept.
+    let sa = s.abs();
+    let c = 0.5 * (sa + p.abs());
+    let keep = c.is_nan() | ((c as f64) < tau);
+    let c = if keep { c } else { tau32 };
+    if sa >= tau32 { tau32 } else { c }
+}
+
+/// Angles (radians) below this magnitude are wrapped by [`wrap_by_shift`].
+const WRAP_BY_SHIFT: f64 = 2.5 * std::f64::consts::PI;
+
+/// [`crate::pose::wrap_angle`] (the same bits) for `|a| < 2.5 pi`, where
+/// `floor((a + pi) / 2 pi)` is -1, 0 or 1 away from any rounding edge: a
+/// single shift by `2 pi` chosen with selects. No `floor` (the baseline
+/// x86-64 target has it only as a library call) and no branch, so the
+/// per-beam loop vectorizes.
+#[inline(always)]
+fn wrap_by_shift(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    let two_pi = 2.0 * PI;
+    let r = if a > PI {
+        a - two_pi
+    } else if a <= -PI {
+        a + two_pi
     } else {
-        tau32
+        a
+    };
+    // The same final corrections as `wrap_angle`.
+    let r = if r <= -PI { r + two_pi } else { r };
+    if r > PI { r - two_pi } else { r }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn wrap_by_shift_matches_wrap_angle_bit_for_bit() {
+        let mut edges = vec![0.0, -0.0, PI, -PI, 2.0 * PI, -2.0 * PI, 2.5 * PI, -2.5 * PI];
+        for k in -3..=3 {
+            let c = PI * k as f64;
+            for d in 1..4u64 {
+                edges.push(f64::from_bits(c.to_bits() + d));
+                edges.push(f64::from_bits(c.to_bits().saturating_sub(d)));
+            }
+        }
+        let sweep = (0..200_001).map(|i| -7.85 + 15.7 * i as f64 / 200_000.0);
+        for a in edges.into_iter().chain(sweep) {
+            if a.abs() >= WRAP_BY_SHIFT {
+                continue;
+            }
+            let (got, want) = (wrap_by_shift(a), crate::pose::wrap_angle(a));
+            assert_eq!(
+                got.to_bits(),
+                want.to_bits(),
+                "angle {a:e}: {got:e} vs {want:e}"
+            );
+        }
+    }
+
+    #[test]
+    fn row_sums_match_the_sequential_sum() {
+        let nk = 37;
+        let rows = 21; // two blocks of 8 and a tail of 5
+        let c: Vec<f32> = (0..rows * nk)
+            .map(|i| ((i * 7919 % 1000) as f32 * 1.37e-3).sqrt())
+            .collect();
+        let mut out = vec![0.0; rows];
+        row_sums_in_order(&c, nk, &mut out);
+        for (j, o) in out.iter().enumerate() {
+            let want = sum_in_order(&c[j * nk..(j + 1) * nk]);
+            assert_eq!(o.to_bits(), want.to_bits(), "row {j}");
+        }
     }
 }
