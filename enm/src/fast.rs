@@ -15,6 +15,9 @@
 //! - Queries are processed in groups of [`GROUP`] (6 vectors of 8 lanes); the
 //!   22 x 22 layers compute 2 outputs x 6 vectors per pass (12 independent
 //!   accumulators, enough to hide the FMA latency).
+//! - The 22 x 22 layers skip inputs that are zero (after the ReLU) in every
+//!   query of the group, which is exact (see `dense22`); how often that
+//!   happens depends on the trained network.
 //!
 //! Only exactly rounded operations are used, in a fixed order, so the AVX2 and
 //! the portable builds give identical bits, and a query's result does not
