@@ -173,38 +173,58 @@ impl EnmObservation {
     }
 }
 
-/// The beams of one scan in `base_link` (f32) and their directions.
-struct Beams<'a> {
+/// A selection of the beams of one scan, contiguous: end points in
+/// `base_link` (metres, f32) and directions (radians, f64), built once per
+/// scan so the per-particle loop has no gathers.
+struct Beams {
     x: Vec<f32>,
     y: Vec<f32>,
-    angle: &'a [f64],
+    angle: Vec<f64>,
+    /// Largest `|angle|`.
+    max_abs_angle: f64,
+}
+
+impl Beams {
+    /// The beams `ks` of `ends`.
+    fn select(ends: &BeamEnds, ks: impl Iterator<Item = usize>) -> Beams {
+        let (mut x, mut y, mut angle) = (Vec::new(), Vec::new(), Vec::new());
+        for k in ks {
+            x.push(ends.x[k] as f32);
+            y.push(ends.y[k] as f32);
+            angle.push(ends.angle[k]);
+        }
+        let max_abs_angle = angle.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+        Beams {
+            x,
+            y,
+            angle,
+            max_abs_angle,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.x.len()
+    }
 }
 
 impl EnmObservation {
-    /// Per-beam costs (metres, exact in f32) of the beams `ks` for the
-    /// particles `ids` (indices into `particles`), written particle-major into
-    /// `costs[j * ks.len() + b]`.
-    #[allow(clippy::too_many_arguments)]
+    /// Per-beam costs (metres, exact in f32) of `beams` for the particles
+    /// `ids` (indices into `particles`), written particle-major into
+    /// `costs[j * beams.len() + b]`.
     fn beam_costs(
         &self,
         particles: &ParticleSet,
         ids: &[u32],
         beams: &Beams,
-        ks: &[usize],
         buf: &mut Buffers,
         costs: &mut [f32],
     ) {
-        let nk = ks.len();
+        let nk = beams.len();
         let tau = self.tau();
         let tau32 = tau.map(|t| t as f32);
         buf.ensure(ids.len() * nk);
         let m = ids.len() * nk;
-        // The selected beams, contiguous (base_link end points in f32,
-        // angles in f64), so the per-particle loop has no gathers.
-        let bx: Vec<f32> = ks.iter().map(|&k| beams.x[k]).collect();
-        let by: Vec<f32> = ks.iter().map(|&k| beams.y[k]).collect();
-        let ba: Vec<f64> = ks.iter().map(|&k| beams.angle[k]).collect();
-        let max_beam = ba.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+        let (bx, by, ba) = (&beams.x, &beams.y, &beams.angle);
         for (j, &id) in ids.iter().enumerate() {
             let i = id as usize;
             let yaw = particles.yaw[i];
@@ -222,7 +242,7 @@ impl EnmObservation {
             }
             // Map-frame beam directions; the ENM accepts any angle, wrapping
             // keeps f32 precision.
-            if yaw.abs() + max_beam < WRAP_BY_SHIFT {
+            if yaw.abs() + beams.max_abs_angle < WRAP_BY_SHIFT {
                 for b in 0..nk {
                     qa[b] = wrap_by_shift(yaw + ba[b]) as f32;
                 }
@@ -264,12 +284,6 @@ impl ObservationModel for EnmObservation {
         if nb == 0 {
             return 0;
         }
-        // Beam end points (base_link) in f32, once per scan.
-        let beams = Beams {
-            x: ends.x.iter().map(|&v| v as f32).collect(),
-            y: ends.y.iter().map(|&v| v as f32).collect(),
-            angle: &ends.angle,
-        };
         let scale = self.lambda / nb as f64;
         let stride = self.screening.map_or(0, |s| s.stride);
         let margin = self.screening.map_or(f64::NAN, |s| s.margin);
@@ -281,7 +295,7 @@ impl ObservationModel for EnmObservation {
             || out.len() < min_particles
         {
             // Every particle on every beam.
-            let all: Vec<usize> = (0..nb).collect();
+            let all = Beams::select(&ends, 0..nb);
             out.par_chunks_mut(QUERY_PARTICLES)
                 .enumerate()
                 .for_each(|(ci, o)| {
@@ -290,7 +304,7 @@ impl ObservationModel for EnmObservation {
                             .map(|j| (ci * QUERY_PARTICLES + j) as u32)
                             .collect();
                         costs.resize(o.len() * nb, 0.0);
-                        self.beam_costs(particles, &ids, &beams, &all, b, costs);
+                        self.beam_costs(particles, &ids, &all, b, costs);
                         row_sums_in_order(costs, nb, o);
                         for oj in o.iter_mut() {
                             *oj *= -scale;
@@ -300,8 +314,8 @@ impl ObservationModel for EnmObservation {
             return nb;
         }
         // Screening. Stage 1: every particle on every `stride`-th beam.
-        let first: Vec<usize> = (0..nb).step_by(stride).collect();
-        let rest: Vec<usize> = (0..nb).filter(|k| k % stride != 0).collect();
+        let first = Beams::select(&ends, (0..nb).step_by(stride));
+        let rest = Beams::select(&ends, (0..nb).filter(|k| k % stride != 0));
         let (n1, n2) = (first.len(), rest.len());
         let n = out.len();
         let mut c1 = vec![0.0f32; n * n1];
@@ -313,7 +327,7 @@ impl ObservationModel for EnmObservation {
                     let ids: Vec<u32> = (0..o.len())
                         .map(|j| (ci * QUERY_PARTICLES + j) as u32)
                         .collect();
-                    self.beam_costs(particles, &ids, &beams, &first, b, c);
+                    self.beam_costs(particles, &ids, &first, b, c);
                     // The stage-1 estimate of the mean cost, kept by the
                     // particles that are screened out.
                     row_sums_in_order(c, n1, o);
@@ -347,7 +361,7 @@ impl ObservationModel for EnmObservation {
                         return;
                     }
                     c2.resize(ids.len() * n2, 0.0);
-                    self.beam_costs(particles, &ids, &beams, &rest, b, c2);
+                    self.beam_costs(particles, &ids, &rest, b, c2);
                     for (s, &id) in ids.iter().enumerate() {
                         let j = id as usize - ci * QUERY_PARTICLES;
                         let (a, r) = (&c[j * n1..(j + 1) * n1], &c2[s * n2..(s + 1) * n2]);
