@@ -1,6 +1,7 @@
 //! One filter update (motion + observation + resampling) with the
 //! likelihood-field model and the ENM model: global search with 80,000
-//! particles spread over free space, and tracking with 1,000 particles near
+//! particles spread over free space (the first update, and the second one,
+//! after resampling), and tracking with 1,000 particles near
 //! the truth. The ENM is trained at start-up on synthetic scans of the same
 //! grid world (a short recipe: the map quality barely changes the query cost).
 //!
@@ -127,6 +128,44 @@ fn run_global(
     });
 }
 
+/// The second update of a global search: setup (not timed) is a fresh
+/// `init_global` and one update, after which the `n` particles are
+/// resampled onto the hypotheses that fit the scan. This is the step that a
+/// real global search repeats until it converges; screening removes few of
+/// these particles, so it measures the full observation.
+fn run_global_second(
+    c: &mut Criterion,
+    name: &str,
+    n: usize,
+    obs: Box<dyn ObservationModel>,
+    free: Box<dyn mcl::FreeSpace>,
+    scan: &Scan,
+) {
+    let cfg = FilterConfig {
+        n_global: n,
+        n_tracking: n,
+        ..Default::default()
+    };
+    let mut f = Filter::new(cfg, obs, free, 1).unwrap();
+    c.bench_function(name, |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                f.init_global().unwrap();
+                f.update(Pose2::identity(), scan, Pose2::identity())
+                    .unwrap();
+                let t = Instant::now();
+                let out = f
+                    .update(Pose2::new(0.02, 0.0, 0.0), scan, Pose2::identity())
+                    .unwrap();
+                total += t.elapsed();
+                black_box(out.updated);
+            }
+            total
+        })
+    });
+}
+
 /// Tracking: `n` particles from a Gaussian around the truth (10 cm, 3 deg);
 /// the odometry alternates forward/back so every call moves > 1 cm and runs
 /// the observation step.
@@ -172,6 +211,14 @@ fn bench(c: &mut Criterion) {
     let lf = || Box::new(LikelihoodField::new(&g, LikelihoodFieldConfig::default()).unwrap());
     let gfree = || Box::new(GridFreeSpace::new(g.clone(), 0.2).unwrap());
     run_global(c, "lf_update_80000_global", 80_000, lf(), gfree(), &scan);
+    run_global_second(
+        c,
+        "lf_update_80000_global_second",
+        80_000,
+        lf(),
+        gfree(),
+        &scan,
+    );
     run_tracking(
         c,
         "lf_update_1000_tracking",
@@ -202,6 +249,8 @@ fn bench(c: &mut Criterion) {
         };
         let name = format!("enm{tag}_update_80000_global");
         run_global(c, &name, 80_000, obs(), efree(), &scan);
+        let name = format!("enm{tag}_update_80000_global_second");
+        run_global_second(c, &name, 80_000, obs(), efree(), &scan);
         let name = format!("enm{tag}_update_1000_tracking");
         run_tracking(c, &name, 1_000, obs(), efree(), &scan, truth);
         // The observation model alone on a fixed set of 1,000 particles near

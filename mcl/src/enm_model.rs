@@ -31,6 +31,7 @@ use std::sync::Arc;
 
 use enm::Enm;
 use rayon::prelude::*;
+use std::f64::consts::{PI, TAU};
 
 use crate::observation::ObservationModel;
 use crate::particles::ParticleSet;
@@ -111,6 +112,9 @@ struct Buffers {
     qa: Vec<f32>,
     sdf: Vec<f32>,
     psdf: Vec<f32>,
+    /// Per particle: x, y (metres, f32), cos and sin of yaw (f32), yaw
+    /// (radians).
+    pose: Vec<(f32, f32, f32, f32, f64)>,
 }
 
 impl Buffers {
@@ -211,6 +215,14 @@ impl EnmObservation {
     /// Per-beam costs (metres, exact in f32) of `beams` for the particles
     /// `ids` (indices into `particles`), written particle-major into
     /// `costs[j * beams.len() + b]`.
+    ///
+    /// The queries are laid out beam-major (beam `b` of every particle, then
+    /// beam `b + 1`): neighbouring particles of a set are mostly near each
+    /// other (all of them while tracking, and after resampling copies of one
+    /// parent are adjacent), so consecutive queries have similar end points
+    /// and angles, and the ENM kernel's groups skip more zero inputs. Each
+    /// query's result does not depend on its neighbours, so the costs are
+    /// the same bits in any layout.
     fn beam_costs(
         &self,
         particles: &ParticleSet,
@@ -220,35 +232,44 @@ impl EnmObservation {
         costs: &mut [f32],
     ) {
         let nk = beams.len();
+        let np = ids.len();
         let tau = self.tau();
         let tau32 = tau.map(|t| t as f32);
-        buf.ensure(ids.len() * nk);
-        let m = ids.len() * nk;
+        buf.ensure(np * nk);
+        let m = np * nk;
         let (bx, by, ba) = (&beams.x, &beams.y, &beams.angle);
-        for (j, &id) in ids.iter().enumerate() {
+        buf.pose.clear();
+        buf.pose.extend(ids.iter().map(|&id| {
             let i = id as usize;
             let yaw = particles.yaw[i];
             let (s, c) = (libm::sin(yaw) as f32, libm::cos(yaw) as f32);
-            let (x, y) = (particles.x[i] as f32, particles.y[i] as f32);
-            let q = j * nk;
+            (particles.x[i] as f32, particles.y[i] as f32, c, s, yaw)
+        }));
+        let shift_ok = buf
+            .pose
+            .iter()
+            .all(|p| p.4.abs() + beams.max_abs_angle < WRAP_BY_SHIFT);
+        for b in 0..nk {
+            let q = b * np;
             let (qx, qy, qa) = (
-                &mut buf.qx[q..q + nk],
-                &mut buf.qy[q..q + nk],
-                &mut buf.qa[q..q + nk],
+                &mut buf.qx[q..q + np],
+                &mut buf.qy[q..q + np],
+                &mut buf.qa[q..q + np],
             );
-            for b in 0..nk {
-                qx[b] = x + (c * bx[b] - s * by[b]);
-                qy[b] = y + (s * bx[b] + c * by[b]);
+            let (ex, ey, ea) = (bx[b], by[b], ba[b]);
+            for (j, &(x, y, c, s, _)) in buf.pose.iter().enumerate() {
+                qx[j] = x + (c * ex - s * ey);
+                qy[j] = y + (s * ex + c * ey);
             }
             // Map-frame beam directions; the ENM accepts any angle, wrapping
             // keeps f32 precision.
-            if yaw.abs() + beams.max_abs_angle < WRAP_BY_SHIFT {
-                for b in 0..nk {
-                    qa[b] = wrap_by_shift(yaw + ba[b]) as f32;
+            if shift_ok {
+                for (j, p) in buf.pose.iter().enumerate() {
+                    qa[j] = wrap_by_shift(p.4 + ea) as f32;
                 }
             } else {
-                for b in 0..nk {
-                    qa[b] = crate::pose::wrap_angle(yaw + ba[b]) as f32;
+                for (j, p) in buf.pose.iter().enumerate() {
+                    qa[j] = crate::pose::wrap_angle(p.4 + ea) as f32;
                 }
             }
         }
@@ -257,33 +278,37 @@ impl EnmObservation {
         match (tau, tau32) {
             (Some(t), Some(t32)) => {
                 self.enm.query_batch_truncated(qx, qy, qa, t32, sdf, psdf);
-                for q in 0..m {
-                    costs[q] = truncated_cost(sdf[q], psdf[q], t, t32);
+                for b in 0..nk {
+                    for j in 0..np {
+                        let q = b * np + j;
+                        costs[j * nk + b] = truncated_cost(sdf[q], psdf[q], t, t32);
+                    }
                 }
             }
             _ => {
                 self.enm.query_batch(qx, qy, qa, sdf, psdf);
-                for q in 0..m {
-                    costs[q] = 0.5 * (sdf[q].abs() + psdf[q].abs());
+                for b in 0..nk {
+                    for j in 0..np {
+                        let q = b * np + j;
+                        costs[j * nk + b] = 0.5 * (sdf[q].abs() + psdf[q].abs());
+                    }
                 }
             }
         }
     }
 }
 
-impl ObservationModel for EnmObservation {
-    fn log_likelihoods(
+impl EnmObservation {
+    /// The log-likelihoods of the particles `order[k]` into `out[k]`, for
+    /// the `nb >= 1` beam end points `ends`.
+    fn sorted_log_likelihoods(
         &self,
         particles: &ParticleSet,
-        scan: &Scan,
-        mount: &Pose2,
+        ends: &BeamEnds,
+        order: &[u32],
         out: &mut [f64],
-    ) -> usize {
-        let ends = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+    ) {
         let nb = ends.len();
-        if nb == 0 {
-            return 0;
-        }
         let scale = self.lambda / nb as f64;
         let stride = self.screening.map_or(0, |s| s.stride);
         let margin = self.screening.map_or(f64::NAN, |s| s.margin);
@@ -295,39 +320,33 @@ impl ObservationModel for EnmObservation {
             || out.len() < min_particles
         {
             // Every particle on every beam.
-            let all = Beams::select(&ends, 0..nb);
+            let all = Beams::select(ends, 0..nb);
             out.par_chunks_mut(QUERY_PARTICLES)
-                .enumerate()
-                .for_each(|(ci, o)| {
+                .zip(order.par_chunks(QUERY_PARTICLES))
+                .for_each(|(o, ids)| {
                     with_scratch(|b, costs| {
-                        let ids: Vec<u32> = (0..o.len())
-                            .map(|j| (ci * QUERY_PARTICLES + j) as u32)
-                            .collect();
                         costs.resize(o.len() * nb, 0.0);
-                        self.beam_costs(particles, &ids, &all, b, costs);
+                        self.beam_costs(particles, ids, &all, b, costs);
                         row_sums_in_order(costs, nb, o);
                         for oj in o.iter_mut() {
                             *oj *= -scale;
                         }
                     })
                 });
-            return nb;
+            return;
         }
         // Screening. Stage 1: every particle on every `stride`-th beam.
-        let first = Beams::select(&ends, (0..nb).step_by(stride));
-        let rest = Beams::select(&ends, (0..nb).filter(|k| k % stride != 0));
+        let first = Beams::select(ends, (0..nb).step_by(stride));
+        let rest = Beams::select(ends, (0..nb).filter(|k| k % stride != 0));
         let (n1, n2) = (first.len(), rest.len());
         let n = out.len();
         let mut c1 = vec![0.0f32; n * n1];
         c1.par_chunks_mut(QUERY_PARTICLES * n1)
             .zip(out.par_chunks_mut(QUERY_PARTICLES))
-            .enumerate()
-            .for_each(|(ci, (c, o))| {
+            .zip(order.par_chunks(QUERY_PARTICLES))
+            .for_each(|((c, o), ids)| {
                 with_scratch(|b, _| {
-                    let ids: Vec<u32> = (0..o.len())
-                        .map(|j| (ci * QUERY_PARTICLES + j) as u32)
-                        .collect();
-                    self.beam_costs(particles, &ids, &first, b, c);
+                    self.beam_costs(particles, ids, &first, b, c);
                     // The stage-1 estimate of the mean cost, kept by the
                     // particles that are screened out.
                     row_sums_in_order(c, n1, o);
@@ -343,27 +362,24 @@ impl ObservationModel for EnmObservation {
             .filter(|v| !v.is_nan())
             .fold(f64::NEG_INFINITY, f64::max);
         if best == f64::NEG_INFINITY {
-            return nb;
+            return;
         }
         let cut = best - self.lambda * margin;
         // Stage 2: the survivors on the remaining beams, then the full mean
         // over all beams in beam order (the same bits as without screening).
         out.par_chunks_mut(QUERY_PARTICLES)
             .zip(c1.par_chunks(QUERY_PARTICLES * n1))
-            .enumerate()
-            .for_each(|(ci, (o, c))| {
+            .zip(order.par_chunks(QUERY_PARTICLES))
+            .for_each(|((o, c), chunk_ids)| {
                 with_scratch(|b, c2| {
-                    let ids: Vec<u32> = (0..o.len())
-                        .filter(|&j| o[j] >= cut)
-                        .map(|j| (ci * QUERY_PARTICLES + j) as u32)
-                        .collect();
-                    if ids.is_empty() {
+                    let js: Vec<usize> = (0..o.len()).filter(|&j| o[j] >= cut).collect();
+                    if js.is_empty() {
                         return;
                     }
+                    let ids: Vec<u32> = js.iter().map(|&j| chunk_ids[j]).collect();
                     c2.resize(ids.len() * n2, 0.0);
                     self.beam_costs(particles, &ids, &rest, b, c2);
-                    for (s, &id) in ids.iter().enumerate() {
-                        let j = id as usize - ci * QUERY_PARTICLES;
+                    for (s, &j) in js.iter().enumerate() {
                         let (a, r) = (&c[j * n1..(j + 1) * n1], &c2[s * n2..(s + 1) * n2]);
                         let mut cost = 0.0f64;
                         // Beam order: beam k is a stage-1 beam when k is
@@ -386,6 +402,73 @@ impl ObservationModel for EnmObservation {
                     }
                 })
             });
+    }
+}
+
+/// Yaw buckets of [`query_order`] over (-pi, pi].
+const YAW_BUCKETS: f64 = 512.0;
+/// Cell size (metres) of the position part of [`query_order`]'s key.
+const ORDER_CELL: f64 = 0.25;
+
+/// The order in which the particles are evaluated: by yaw bucket (of
+/// 2 pi / 512), then by x and y cell (0.25 m), then by index. Particles that
+/// are neighbours in this order have nearly the same beam angles and nearby
+/// end points. With the beam-major query layout of `beam_costs`, the ENM
+/// kernel's groups of 48 queries then hold similar queries, whose ReLU
+/// units tend to be zero together, and the kernel skips inputs that are
+/// zero in the whole group. Measured on the trained `inhouse` model
+/// (active inputs of the second / third PSDF layer, of 22; one query alone
+/// has about 11-13 non-zero): first global updates 20.2 / 18.8 in
+/// particle-major index order, 14.7 / 16.6 in this order; tracking
+/// 18.3 / 17.3 and 12.0 / 12.9. The order changes no result (each
+/// particle's likelihood is computed on its own); it is a deterministic
+/// function of the particle set.
+fn query_order(particles: &ParticleSet) -> Vec<u32> {
+    let n = particles.len();
+    let (mut x0, mut y0) = (f64::INFINITY, f64::INFINITY);
+    for i in 0..n {
+        x0 = x0.min(particles.x[i]);
+        y0 = y0.min(particles.y[i]);
+    }
+    // Saturating float-to-int conversions: NaN gives 0, a huge value the
+    // largest bucket; any key is valid.
+    let field = |v: f64, lo: f64, bits: u32| -> u64 {
+        (((v - lo) / ORDER_CELL) as u64).min((1 << bits) - 1)
+    };
+    let mut keyed: Vec<(u64, u32)> = (0..n)
+        .map(|i| {
+            let yb = (((particles.yaw[i] + PI) * (YAW_BUCKETS / TAU)) as u64)
+                .min(YAW_BUCKETS as u64 - 1);
+            let key =
+                yb << 40 | field(particles.x[i], x0, 20) << 20 | field(particles.y[i], y0, 20);
+            (key, i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
+impl ObservationModel for EnmObservation {
+    fn log_likelihoods(
+        &self,
+        particles: &ParticleSet,
+        scan: &Scan,
+        mount: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        let ends = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        let nb = ends.len();
+        if nb == 0 {
+            return 0;
+        }
+        // Particles are evaluated in `order` (see `query_order`); `sorted[k]`
+        // is the log-likelihood of particle `order[k]`.
+        let order = query_order(particles);
+        let mut sorted = vec![0.0f64; out.len()];
+        self.sorted_log_likelihoods(particles, &ends, &order, &mut sorted);
+        for (&i, v) in order.iter().zip(&sorted) {
+            out[i as usize] = *v;
+        }
         nb
     }
 

@@ -298,3 +298,54 @@ fn enm_screening_is_exact_for_survivors() {
     pool.install(|| screened.log_likelihoods(&p, &scan, &MOUNT, &mut c));
     assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
 }
+
+/// A particle's log-likelihood does not depend on the other particles of the
+/// set or on their order (the model evaluates them in its own order and
+/// writes each result back to its particle): the same bits alone, in the
+/// set, and in the reversed set, with and without screening.
+#[test]
+fn enm_likelihood_of_a_particle_does_not_depend_on_the_set() {
+    let world = World::box_room();
+    let truth = Pose2::new(2.5, 2.0, 0.3);
+    let scan = common::scan(&world, &truth, 1081);
+    let enm = model();
+    let free = EnmFreeSpace::new(enm.clone());
+    let mut rng = mcl::rng::rng_from_seed(12);
+    let mut poses = sample_free_space(&free, 5000, &mut rng).unwrap();
+    for k in 0..40 {
+        let d = 0.003 * k as f64;
+        poses.push(Pose2::new(truth.x - d, truth.y + d, truth.yaw - d));
+    }
+    let set = |ps: &[Pose2]| {
+        let mut p = ParticleSet::default();
+        for q in ps {
+            p.push(*q, 0.0);
+        }
+        p
+    };
+    let forward = set(&poses);
+    let reversed: Vec<Pose2> = poses.iter().rev().copied().collect();
+    let backward = set(&reversed);
+    for obs in [
+        EnmObservation::new(enm.clone()),
+        EnmObservation::new(enm.clone()).with_screening(None),
+    ] {
+        let mut a = vec![0.0; poses.len()];
+        let mut b = vec![0.0; poses.len()];
+        obs.log_likelihoods(&forward, &scan, &MOUNT, &mut a);
+        obs.log_likelihoods(&backward, &scan, &MOUNT, &mut b);
+        let n = poses.len();
+        for k in 0..n {
+            assert_eq!(a[k].to_bits(), b[n - 1 - k].to_bits(), "particle {k}");
+        }
+        // Alone (a set too small to screen), for the particles that get the
+        // exact likelihood in the set: all of them without screening, the
+        // near-truth ones with it.
+        let unscreened = obs.screening.is_none();
+        for k in (0..n).filter(|&k| unscreened && k % 97 == 0 || k >= n - 40) {
+            let mut one = [0.0];
+            obs.log_likelihoods(&set(&poses[k..k + 1]), &scan, &MOUNT, &mut one);
+            assert_eq!(one[0].to_bits(), a[k].to_bits(), "particle {k} alone");
+        }
+    }
+}
