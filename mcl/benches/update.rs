@@ -93,10 +93,15 @@ fn train_enm(g: &GridMap) -> Arc<enm::Enm> {
     Arc::new(enm::train(&scans, &cfg, &mut |_| {}).unwrap().0)
 }
 
-/// Global search: every timed update is the first one after a fresh
-/// `init_global` (setup not timed), so the particles are spread uniformly over
-/// free space as they are during a real global search (after a few updates on
-/// one fixed scan they would collapse onto the truth).
+/// Global search. Every timed update starts from a fresh `init_global`
+/// (setup not timed), so the particles are spread uniformly over free space
+/// as they are during a real global search (after a few updates on one
+/// fixed scan they would collapse onto the truth). With `second`, one more
+/// untimed update comes first and the timed one is the second of the
+/// search: the `n` particles are then resampled onto the hypotheses that
+/// fit the scan, the step that a real global search repeats until it
+/// converges. Screening removes few of those particles, so it measures
+/// nearly the full observation.
 fn run_global(
     c: &mut Criterion,
     name: &str,
@@ -104,6 +109,7 @@ fn run_global(
     obs: Box<dyn ObservationModel>,
     free: Box<dyn mcl::FreeSpace>,
     scan: &Scan,
+    second: bool,
 ) {
     let cfg = FilterConfig {
         n_global: n,
@@ -116,48 +122,13 @@ fn run_global(
             let mut total = Duration::ZERO;
             for _ in 0..iters {
                 f.init_global().unwrap();
+                let mut odom = Pose2::identity();
+                if second {
+                    f.update(odom, scan, Pose2::identity()).unwrap();
+                    odom = Pose2::new(0.02, 0.0, 0.0);
+                }
                 let t = Instant::now();
-                let out = f
-                    .update(Pose2::identity(), scan, Pose2::identity())
-                    .unwrap();
-                total += t.elapsed();
-                black_box(out.updated);
-            }
-            total
-        })
-    });
-}
-
-/// The second update of a global search: setup (not timed) is a fresh
-/// `init_global` and one update, after which the `n` particles are
-/// resampled onto the hypotheses that fit the scan. This is the step that a
-/// real global search repeats until it converges; screening removes few of
-/// these particles, so it measures the full observation.
-fn run_global_second(
-    c: &mut Criterion,
-    name: &str,
-    n: usize,
-    obs: Box<dyn ObservationModel>,
-    free: Box<dyn mcl::FreeSpace>,
-    scan: &Scan,
-) {
-    let cfg = FilterConfig {
-        n_global: n,
-        n_tracking: n,
-        ..Default::default()
-    };
-    let mut f = Filter::new(cfg, obs, free, 1).unwrap();
-    c.bench_function(name, |b| {
-        b.iter_custom(|iters| {
-            let mut total = Duration::ZERO;
-            for _ in 0..iters {
-                f.init_global().unwrap();
-                f.update(Pose2::identity(), scan, Pose2::identity())
-                    .unwrap();
-                let t = Instant::now();
-                let out = f
-                    .update(Pose2::new(0.02, 0.0, 0.0), scan, Pose2::identity())
-                    .unwrap();
+                let out = f.update(odom, scan, Pose2::identity()).unwrap();
                 total += t.elapsed();
                 black_box(out.updated);
             }
@@ -210,15 +181,12 @@ fn bench(c: &mut Criterion) {
     let scan = scan_from(&g, truth);
     let lf = || Box::new(LikelihoodField::new(&g, LikelihoodFieldConfig::default()).unwrap());
     let gfree = || Box::new(GridFreeSpace::new(g.clone(), 0.2).unwrap());
-    run_global(c, "lf_update_80000_global", 80_000, lf(), gfree(), &scan);
-    run_global_second(
-        c,
-        "lf_update_80000_global_second",
-        80_000,
-        lf(),
-        gfree(),
-        &scan,
-    );
+    for (name, second) in [
+        ("lf_update_80000_global", false),
+        ("lf_update_80000_global_second", true),
+    ] {
+        run_global(c, name, 80_000, lf(), gfree(), &scan, second);
+    }
     run_tracking(
         c,
         "lf_update_1000_tracking",
@@ -247,10 +215,10 @@ fn bench(c: &mut Criterion) {
                     .with_screening(scr),
             )
         };
-        let name = format!("enm{tag}_update_80000_global");
-        run_global(c, &name, 80_000, obs(), efree(), &scan);
-        let name = format!("enm{tag}_update_80000_global_second");
-        run_global_second(c, &name, 80_000, obs(), efree(), &scan);
+        for (suffix, second) in [("", false), ("_second", true)] {
+            let name = format!("enm{tag}_update_80000_global{suffix}");
+            run_global(c, &name, 80_000, obs(), efree(), &scan, second);
+        }
         let name = format!("enm{tag}_update_1000_tracking");
         run_tracking(c, &name, 1_000, obs(), efree(), &scan, truth);
         // The observation model alone on a fixed set of 1,000 particles near
