@@ -40,6 +40,41 @@ fn layer_names(net: &Network<f32>) -> Vec<String> {
     names
 }
 
+/// The same safetensors file with its JSON header keys in sorted order, so
+/// that a model's file is the same bytes in every run (the serializer
+/// writes the metadata in hash-map order, which changes from run to run).
+/// The header keeps its length (the same keys and values, reordered; padded
+/// with spaces as the format allows), so the tensor offsets stay valid. Any
+/// unexpected layout is returned unchanged.
+fn canonical_header(mut bytes: Vec<u8>) -> Vec<u8> {
+    let Some(len) = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().unwrap()))
+    else {
+        return bytes;
+    };
+    let Some(end) = usize::try_from(len).ok().and_then(|n| n.checked_add(8)) else {
+        return bytes;
+    };
+    let Some(header) = bytes.get(8..end) else {
+        return bytes;
+    };
+    // serde_json's map is a BTreeMap: keys come out sorted.
+    let Ok(v) = serde_json::from_slice::<serde_json::Value>(header) else {
+        return bytes;
+    };
+    let Ok(sorted) = serde_json::to_vec(&v) else {
+        return bytes;
+    };
+    if sorted.len() > header.len() {
+        return bytes;
+    }
+    let pad = header.len() - sorted.len();
+    bytes[8..end - pad].copy_from_slice(&sorted);
+    bytes[end - pad..end].fill(b' ');
+    bytes
+}
+
 impl Enm {
     /// Writes the model to `path` (safetensors). Writes a temporary file next
     /// to it, then renames, so a crash never leaves a truncated model.
@@ -123,6 +158,7 @@ impl Enm {
             path: path.to_path_buf(),
             source: std::io::Error::other(e.to_string()),
         })?;
+        let bytes = canonical_header(bytes);
         let file_name = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())

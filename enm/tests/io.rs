@@ -161,3 +161,28 @@ fn bad_files_give_clear_errors() {
         "{e}"
     );
 }
+
+/// The same model saved twice gives the same bytes (the header's metadata
+/// keys are written in sorted order, not in hash-map order).
+#[test]
+fn saving_is_byte_for_byte_repeatable() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = model();
+    let mut files = Vec::new();
+    for k in 0..4 {
+        let path = dir.path().join(format!("m{k}.enm.safetensors"));
+        a.save(&path).unwrap();
+        files.push(std::fs::read(&path).unwrap());
+        assert_eq!(all_bits(&Enm::load(&path).unwrap()), all_bits(&a));
+    }
+    for f in &files[1..] {
+        assert!(f == &files[0], "saved files differ");
+    }
+    // The header's keys are in sorted order.
+    let n = u64::from_le_bytes(files[0][..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&files[0][8..8 + n]).unwrap();
+    let meta = header.find("\"__metadata__\"").unwrap();
+    let format = header.find("\"format\"").unwrap();
+    let origin = header.find("\"grid.origin\"").unwrap();
+    assert!(meta < format && format < origin, "{header}");
+}
