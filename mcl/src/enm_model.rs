@@ -217,12 +217,12 @@ impl EnmObservation {
     /// `costs[j * beams.len() + b]`.
     ///
     /// The queries are laid out beam-major (beam `b` of every particle, then
-    /// beam `b + 1`): neighbouring particles of a set are mostly near each
-    /// other (all of them while tracking, and after resampling copies of one
-    /// parent are adjacent), so consecutive queries have similar end points
-    /// and angles, and the ENM kernel's groups skip more zero inputs. Each
-    /// query's result does not depend on its neighbours, so the costs are
-    /// the same bits in any layout.
+    /// beam `b + 1`). The callers pass `ids` in [`query_order`], where
+    /// neighbouring particles have nearly the same yaw and position, so
+    /// consecutive queries have similar end points and angles, and the ENM
+    /// kernel's groups skip more zero inputs. Each query's result does not
+    /// depend on its neighbours, so the costs are the same bits in any
+    /// layout.
     fn beam_costs(
         &self,
         particles: &ParticleSet,
