@@ -14,7 +14,7 @@ use crate::rng::{McRng, uniform, uniform_in};
 pub trait FreeSpace: Send + Sync {
     /// Bounding box [min_x, min_y, max_x, max_y], metres, map frame.
     fn bounds(&self) -> [f64; 4];
-    /// For each map-frame point (xs[i], ys[i]) (metres) writes whether it is
+    /// For each map-frame point (`xs[i]`, `ys[i]`) (metres) writes whether it is
     /// free. All slices have the same length.
     fn free_batch(&self, xs: &[f64], ys: &[f64], out: &mut [bool]);
 }
