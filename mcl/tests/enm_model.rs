@@ -224,6 +224,16 @@ fn enm_tracking_follows_the_robot() {
     assert!(rmse < 0.05, "ENM tracking RMSE {rmse:.3} m");
 }
 
+/// A box-room scan from a fixed true pose, and `n` poses drawn (with `seed`)
+/// uniformly over the ENM's free space: a global-search particle set.
+fn scan_and_free_poses(n: usize, seed: u64) -> (Pose2, Scan, Vec<Pose2>) {
+    let truth = Pose2::new(2.5, 2.0, 0.3);
+    let scan = common::scan(&World::box_room(), &truth, 1081);
+    let free = EnmFreeSpace::new(model());
+    let mut rng = mcl::rng::rng_from_seed(seed);
+    (truth, scan, sample_free_space(&free, n, &mut rng).unwrap())
+}
+
 /// Two-stage screening: every particle that survives stage 1 gets exactly
 /// the unscreened log-likelihood; the others keep their stage-1 estimate,
 /// which lies more than `lambda * margin` below the best one. Most of a
@@ -231,13 +241,8 @@ fn enm_tracking_follows_the_robot() {
 /// on the thread count.
 #[test]
 fn enm_screening_is_exact_for_survivors() {
-    let world = World::box_room();
-    let truth = Pose2::new(2.5, 2.0, 0.3);
-    let scan = common::scan(&world, &truth, 1081);
+    let (truth, scan, poses) = scan_and_free_poses(6000, 11);
     let enm = model();
-    let free = EnmFreeSpace::new(enm.clone());
-    let mut rng = mcl::rng::rng_from_seed(11);
-    let poses = sample_free_space(&free, 6000, &mut rng).unwrap();
     let mut p = ParticleSet::default();
     for q in &poses {
         p.push(*q, 0.0);
@@ -305,13 +310,8 @@ fn enm_screening_is_exact_for_survivors() {
 /// set, and in the reversed set, with and without screening.
 #[test]
 fn enm_likelihood_of_a_particle_does_not_depend_on_the_set() {
-    let world = World::box_room();
-    let truth = Pose2::new(2.5, 2.0, 0.3);
-    let scan = common::scan(&world, &truth, 1081);
+    let (truth, scan, mut poses) = scan_and_free_poses(5000, 12);
     let enm = model();
-    let free = EnmFreeSpace::new(enm.clone());
-    let mut rng = mcl::rng::rng_from_seed(12);
-    let mut poses = sample_free_space(&free, 5000, &mut rng).unwrap();
     for k in 0..40 {
         let d = 0.003 * k as f64;
         poses.push(Pose2::new(truth.x - d, truth.y + d, truth.yaw - d));
