@@ -213,8 +213,8 @@ impl Beams {
 
 impl EnmObservation {
     /// Per-beam costs (metres, exact in f32) of `beams` for the particles
-    /// `ids` (indices into `particles`), written particle-major into
-    /// `costs[j * beams.len() + b]`.
+    /// `ids` (indices into `particles`), written beam-major into
+    /// `costs[b * ids.len() + j]` (the layout of the queries).
     ///
     /// The queries are laid out beam-major (beam `b` of every particle, then
     /// beam `b + 1`). The callers pass `ids` in [`query_order`], where
@@ -278,20 +278,14 @@ impl EnmObservation {
         match (tau, tau32) {
             (Some(t), Some(t32)) => {
                 self.enm.query_batch_truncated(qx, qy, qa, t32, sdf, psdf);
-                for b in 0..nk {
-                    for j in 0..np {
-                        let q = b * np + j;
-                        costs[j * nk + b] = truncated_cost(sdf[q], psdf[q], t, t32);
-                    }
+                for q in 0..m {
+                    costs[q] = truncated_cost(sdf[q], psdf[q], t, t32);
                 }
             }
             _ => {
                 self.enm.query_batch(qx, qy, qa, sdf, psdf);
-                for b in 0..nk {
-                    for j in 0..np {
-                        let q = b * np + j;
-                        costs[j * nk + b] = 0.5 * (sdf[q].abs() + psdf[q].abs());
-                    }
+                for q in 0..m {
+                    costs[q] = 0.5 * (sdf[q].abs() + psdf[q].abs());
                 }
             }
         }
@@ -327,7 +321,7 @@ impl EnmObservation {
                     with_scratch(|b, costs| {
                         costs.resize(o.len() * nb, 0.0);
                         self.beam_costs(particles, ids, &all, b, costs);
-                        row_sums_in_order(costs, nb, o);
+                        sums_in_beam_order(costs, o);
                         for oj in o.iter_mut() {
                             *oj *= -scale;
                         }
@@ -349,7 +343,7 @@ impl EnmObservation {
                     self.beam_costs(particles, ids, &first, b, c);
                     // The stage-1 estimate of the mean cost, kept by the
                     // particles that are screened out.
-                    row_sums_in_order(c, n1, o);
+                    sums_in_beam_order(c, o);
                     for oj in o.iter_mut() {
                         *oj = -self.lambda * *oj / n1 as f64;
                     }
@@ -379,18 +373,21 @@ impl EnmObservation {
                     let ids: Vec<u32> = js.iter().map(|&j| chunk_ids[j]).collect();
                     c2.resize(ids.len() * n2, 0.0);
                     self.beam_costs(particles, &ids, &rest, b, c2);
+                    // Both cost arrays are beam-major: stage-1 beam `ia` of
+                    // chunk particle `j` is `c[ia * np + j]`, remaining beam
+                    // `ir` of survivor `s` is `c2[ir * ns + s]`.
+                    let (np, ns) = (o.len(), ids.len());
                     for (s, &j) in js.iter().enumerate() {
-                        let (a, r) = (&c[j * n1..(j + 1) * n1], &c2[s * n2..(s + 1) * n2]);
                         let mut cost = 0.0f64;
                         // Beam order: beam k is a stage-1 beam when k is
                         // a multiple of `stride` (a counter instead of `%`).
                         let (mut ia, mut ir, mut phase) = (0, 0, 0);
                         for _ in 0..nb {
                             if phase == 0 {
-                                cost += a[ia] as f64;
+                                cost += c[ia * np + j] as f64;
                                 ia += 1;
                             } else {
-                                cost += r[ir] as f64;
+                                cost += c2[ir * ns + s] as f64;
                                 ir += 1;
                             }
                             phase += 1;
@@ -497,33 +494,20 @@ fn with_scratch<R>(f: impl FnOnce(&mut Buffers, &mut Vec<f32>) -> R) -> R {
     })
 }
 
-/// Sum of per-beam costs in beam order, in f64.
-#[inline(always)]
-fn sum_in_order(c: &[f32]) -> f64 {
-    c.iter().fold(0.0f64, |a, &v| a + v as f64)
-}
-
-/// `out[j] = sum_in_order(&c[j * nk..(j + 1) * nk])` for every row `j`:
-/// eight rows at a time, so eight independent addition chains overlap. Each
-/// row is still summed in f64 in ascending order: the same bits as
-/// [`sum_in_order`].
-fn row_sums_in_order(c: &[f32], nk: usize, out: &mut [f64]) {
-    const R: usize = 8;
-    let rows = out.len();
-    let mut j = 0;
-    while j + R <= rows {
-        let block = &c[j * nk..(j + R) * nk];
-        let mut acc = [0.0f64; R];
-        for k in 0..nk {
-            for (r, a) in acc.iter_mut().enumerate() {
-                *a += block[r * nk + k] as f64;
-            }
-        }
-        out[j..j + R].copy_from_slice(&acc);
-        j += R;
+/// `out[j]` = the sum over beams, in ascending beam order and in f64, of
+/// the beam-major costs `c[b * out.len() + j]`: per particle the same
+/// additions in the same order as a sequential loop over its beams, with
+/// the particles side by side (so the loop vectorizes).
+fn sums_in_beam_order(c: &[f32], out: &mut [f64]) {
+    let np = out.len();
+    out.fill(0.0);
+    if np == 0 {
+        return;
     }
-    for (r, o) in out[j..].iter_mut().enumerate() {
-        *o = sum_in_order(&c[(j + r) * nk..(j + r + 1) * nk]);
+    for row in c.chunks_exact(np) {
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o += v as f64;
+        }
     }
 }
 
@@ -595,17 +579,18 @@ mod tests {
     }
 
     #[test]
-    fn row_sums_match_the_sequential_sum() {
+    fn beam_order_sums_match_the_sequential_sum() {
         let nk = 37;
-        let rows = 21; // two blocks of 8 and a tail of 5
-        let c: Vec<f32> = (0..rows * nk)
+        let np = 21;
+        let c: Vec<f32> = (0..np * nk)
             .map(|i| ((i * 7919 % 1000) as f32 * 1.37e-3).sqrt())
             .collect();
-        let mut out = vec![0.0; rows];
-        row_sums_in_order(&c, nk, &mut out);
+        let mut out = vec![0.0; np];
+        sums_in_beam_order(&c, &mut out);
         for (j, o) in out.iter().enumerate() {
-            let want = sum_in_order(&c[j * nk..(j + 1) * nk]);
-            assert_eq!(o.to_bits(), want.to_bits(), "row {j}");
+            // Particle j alone: its beams in order, from 0.0, in f64.
+            let want = (0..nk).fold(0.0f64, |a, b| a + c[b * np + j] as f64);
+            assert_eq!(o.to_bits(), want.to_bits(), "particle {j}");
         }
     }
 }
