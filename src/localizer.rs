@@ -53,8 +53,20 @@ pub struct LocalizerConfig {
     pub tracking_particles: usize,
     /// Beams per update (default: 128 for enm and exact, 60 for the likelihood field).
     pub beams: Option<usize>,
-    /// Kidnap recovery (augmented MCL injection and re-expansion when lost).
+    /// Kidnap recovery: re-expansion to `particles` when the filter is lost
+    /// (and random injection if `injection` is on).
     pub recovery: bool,
+    /// Augmented-MCL random injection at every resampling (with `recovery`).
+    /// Off by default: in rows of identical rooms, an injected particle that
+    /// lands on a look-alike takes over the track before the lost test can
+    /// start a global search (measured on `kidnap_similar_offices`).
+    pub injection: bool,
+    /// Lost when the fast average of the (occlusion-tolerant) likelihood
+    /// falls below this share of the slow one for 10 updates.
+    pub lost_ratio: f64,
+    /// Exponent on the likelihood during global search (1 is the paper; see
+    /// `mcl::FilterConfig::global_tempering`).
+    pub global_tempering: f64,
     /// Start from this pose (x, y, yaw in the map frame) instead of a global search.
     pub initial_pose: Option<[f64; 3]>,
     /// Standard deviations of the initial Gaussian (metres, metres, radians).
@@ -77,6 +89,9 @@ impl Default for LocalizerConfig {
             tracking_particles: 1_000,
             beams: None,
             recovery: true,
+            injection: false,
+            lost_ratio: 0.3,
+            global_tempering: 0.25,
             initial_pose: None,
             initial_std: [0.1, 0.1, 0.05],
             deskew: true,
@@ -182,8 +197,10 @@ impl Localizer {
         let fcfg = FilterConfig {
             n_global: cfg.particles,
             n_tracking: cfg.tracking_particles.min(cfg.particles),
-            inject_random: cfg.recovery,
+            inject_random: cfg.recovery && cfg.injection,
             reexpand: cfg.recovery,
+            lost_ratio: cfg.lost_ratio,
+            global_tempering: cfg.global_tempering,
             ..FilterConfig::default()
         };
         let mut filter = Filter::new(fcfg, obs, free, seed)?;

@@ -407,6 +407,20 @@ fn malformed_scenarios_name_file_line_and_reason() {
             14,
             "after the end",
         ),
+        (
+            "bad_lost_ratio",
+            "[[kidnap]]",
+            "[localizer]\nlost_ratio = 1.5\n\n[[kidnap]]",
+            13,
+            "lost_ratio must be in [0, 1]",
+        ),
+        (
+            "bad_tempering",
+            "[[kidnap]]",
+            "[localizer]\nglobal_tempering = 0.0\n\n[[kidnap]]",
+            13,
+            "global_tempering must be in (0, 1]",
+        ),
     ];
     for (name, from, to, line, reason) in cases {
         let (err, path, _dir) = rejected(name, from, to);

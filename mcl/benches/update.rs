@@ -239,6 +239,13 @@ fn bench(c: &mut Criterion) {
             b.iter(|| black_box(o.log_likelihoods(&p, &scan, &Pose2::identity(), &mut out)))
         });
     }
+    // The occlusion-tolerant health fit, once per update: the beam costs of
+    // one pose and a sphere trace of every beam through the ENM's SDF.
+    let o = EnmObservation::new(enm.clone());
+    let mut terms = Vec::new();
+    c.bench_function("enm_beam_terms_one_pose", |b| {
+        b.iter(|| black_box(o.beam_terms(&truth, &scan, &Pose2::identity(), 0.3, &mut terms)))
+    });
 }
 
 criterion_group!(benches, bench);

@@ -33,7 +33,7 @@ use enm::Enm;
 use rayon::prelude::*;
 use std::f64::consts::{PI, TAU};
 
-use crate::observation::ObservationModel;
+use crate::observation::{BeamTerm, ObservationModel, see_through_beams};
 use crate::particles::ParticleSet;
 use crate::pose::Pose2;
 use crate::scan::{BeamEnds, Scan};
@@ -467,6 +467,44 @@ impl ObservationModel for EnmObservation {
             out[i as usize] = *v;
         }
         nb
+    }
+
+    fn beam_terms(
+        &self,
+        pose: &Pose2,
+        scan: &Scan,
+        mount: &Pose2,
+        margin: f64,
+        out: &mut Vec<BeamTerm>,
+    ) -> bool {
+        out.clear();
+        let ends = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        let nb = ends.len();
+        if nb == 0 {
+            return true;
+        }
+        let mut one = ParticleSet::with_capacity(1);
+        one.push(*pose, 0.0);
+        let beams = Beams::select(&ends, 0..nb);
+        let mut costs = vec![0.0f32; nb];
+        self.beam_costs(&one, &[0], &beams, &mut Buffers::default(), &mut costs);
+        let (mut qx, mut qy, mut sdf) = (Vec::new(), Vec::new(), Vec::new());
+        let through = see_through_beams(pose, mount, &ends, margin, |xs, ys, d| {
+            qx.clear();
+            qy.clear();
+            qx.extend(xs.iter().map(|&v| v as f32));
+            qy.extend(ys.iter().map(|&v| v as f32));
+            sdf.resize(xs.len(), 0.0);
+            self.enm.sdf_batch(&qx, &qy, &mut sdf);
+            for (o, &v) in d.iter_mut().zip(&sdf) {
+                *o = v as f64;
+            }
+        });
+        out.extend(costs.iter().zip(&through).map(|(&c, &t)| BeamTerm {
+            term: -self.lambda * c as f64,
+            see_through: t,
+        }));
+        true
     }
 
     fn name(&self) -> &str {

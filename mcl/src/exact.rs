@@ -8,7 +8,7 @@
 
 use std::sync::Arc;
 
-use crate::observation::{ObservationModel, for_each_chunk};
+use crate::observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_beams};
 use crate::particles::ParticleSet;
 use crate::pose::Pose2;
 use crate::scan::{BeamEnds, Scan};
@@ -85,6 +85,33 @@ impl ObservationModel for ExactObservation {
             }
         });
         beams.len()
+    }
+
+    fn beam_terms(
+        &self,
+        pose: &Pose2,
+        scan: &Scan,
+        mount: &Pose2,
+        margin: f64,
+        out: &mut Vec<BeamTerm>,
+    ) -> bool {
+        out.clear();
+        let beams = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        let through = see_through_beams(pose, mount, &beams, margin, |xs, ys, d| {
+            for ((x, y), o) in xs.iter().zip(ys).zip(d.iter_mut()) {
+                *o = (self.dist)(*x, *y);
+            }
+        });
+        let (s, c) = (libm::sin(pose.yaw), libm::cos(pose.yaw));
+        for ((bx, by), see_through) in beams.x.iter().zip(&beams.y).zip(through) {
+            let ex = pose.x + c * bx - s * by;
+            let ey = pose.y + s * bx + c * by;
+            out.push(BeamTerm {
+                term: -self.lambda * (self.dist)(ex, ey).abs(),
+                see_through,
+            });
+        }
+        true
     }
 
     fn name(&self) -> &str {

@@ -124,8 +124,56 @@ pub struct FilterConfig {
     /// re-expansion (the tracked ones keep the rest); 1 (or 0) gives every
     /// particle the same weight.
     pub reexpand_uniform_mass: f64,
+    /// What drives `w_slow`/`w_fast` and the lost test (see [`Health`]).
+    pub health: Health,
+    /// Exponent on the likelihood while the filter is in the global phase
+    /// (1 is the paper; 0 < beta <= 1). A sharp likelihood (the ENM's
+    /// lambda = 20) gives all the weight of the first update to whichever
+    /// particle happened to land closest to a matching pose, which in a row
+    /// of identical rooms is as likely a look-alike as the truth; tempering
+    /// keeps the look-alikes alive until the scans tell them apart.
+    pub global_tempering: f64,
     /// Pose estimator.
     pub estimate: EstimateConfig,
+}
+
+/// The statistic behind augmented MCL's `w_slow`/`w_fast` averages (random
+/// injection and the lost test).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Health {
+    /// `w_avg` is the weighted mean likelihood of the whole set
+    /// (Probabilistic Robotics 8.3.3), on the model's normalized scale.
+    MeanLikelihood,
+    /// The weighted mean likelihood with the cost of occluded beams
+    /// forgiven, as measured on the heaviest particle. Its per-beam terms
+    /// ([`ObservationModel::beam_terms`]) are split into beams that pass
+    /// through a mapped surface (by more than `margin` metres) and beams
+    /// that end before one. The second kind may end on a person or another
+    /// obstacle missing from the map, so its term counts no worse than
+    /// `short_term`; the first kind cannot, and keeps its full term. `w_avg`
+    /// is multiplied by `exp(tolerant fit - full fit)` of that particle. So
+    /// people walking through the scan do not read as a kidnap, while after
+    /// a kidnap the beams that pass through walls still do. Models without
+    /// beam terms fall back to [`Health::MeanLikelihood`].
+    OcclusionTolerant {
+        /// Metres before the end point within which a surface along the
+        /// beam does not count as passed through (range noise, fit error).
+        margin: f64,
+        /// Floor of the term of a beam that does not pass through a surface
+        /// (normalized log-likelihood, <= 0; for the ENM with lambda = 20,
+        /// -1 is 0.05 m of cost).
+        short_term: f64,
+    },
+}
+
+impl Default for Health {
+    /// Occlusion tolerant, with a 0.3 m margin and a floor of -1.
+    fn default() -> Self {
+        Health::OcclusionTolerant {
+            margin: 0.3,
+            short_term: -1.0,
+        }
+    }
 }
 
 impl Default for FilterConfig {
@@ -145,6 +193,8 @@ impl Default for FilterConfig {
             lost_ratio: 0.1,
             lost_updates: 10,
             reexpand_uniform_mass: 0.5,
+            health: Health::default(),
+            global_tempering: 1.0,
             estimate: EstimateConfig::default(),
         }
     }
@@ -169,6 +219,20 @@ impl FilterConfig {
         }
         if !(self.lost_ratio >= 0.0 && self.lost_ratio <= 1.0) {
             return bad(format!("lost_ratio {} must be in [0, 1]", self.lost_ratio));
+        }
+        if let Health::OcclusionTolerant { margin, short_term } = self.health
+            && !(margin >= 0.0 && margin.is_finite() && short_term <= 0.0)
+        {
+            return bad(format!(
+                "occlusion-tolerant health: margin {margin} must be >= 0 metres and \
+                 short_term {short_term} <= 0"
+            ));
+        }
+        if !(self.global_tempering > 0.0 && self.global_tempering <= 1.0) {
+            return bad(format!(
+                "global_tempering {} must be in (0, 1]",
+                self.global_tempering
+            ));
         }
         let e = &self.estimate;
         if !(e.bin_xy > 0.0 && e.bin_yaw > 0.0) {
@@ -240,6 +304,10 @@ pub struct UpdateStats {
     pub injected: usize,
     /// Weighted mean of the normalized per-particle log-likelihood.
     pub mean_log_likelihood: f64,
+    /// Occlusion-tolerant fit of the heaviest particle, the mean of its
+    /// tolerant beam terms (see [`Health::OcclusionTolerant`]); NaN under
+    /// the other health rules and when the model has no per-beam terms.
+    pub best_fit: f64,
     /// Beams the observation model used.
     pub valid_beams: usize,
     /// Whether resampling ran.
@@ -292,8 +360,10 @@ pub struct UpdateOutcome {
 /// The observation step is:
 ///
 /// 1. (if lost) re-expand to `n_global` particles;
-/// 2. weight: `logw += ln p(scan | pose)`;
-/// 3. average likelihood: `w_avg = sum_i w_i exp(q_i)` where `q_i` is the
+/// 2. weight: `logw += beta * ln p(scan | pose)`, with `beta = global_tempering`
+///    in the global phase and 1 while tracking;
+/// 3. average likelihood: `w_avg = sum_i w_i exp(q_i)` (see [`Health`] for
+///    the occlusion-tolerant correction) where `q_i` is the
 ///    model's normalized log-likelihood (log of a per-beam average
 ///    likelihood, <= 0; for the ENM and exact models `-lambda * mean cost`),
 ///    so `w_avg` is in (0, 1] and never underflows the way the raw
@@ -635,9 +705,31 @@ impl Filter {
             mean_q += libm::exp(self.particles.logw[i]) * q;
             terms.push(self.particles.logw[i] + q);
         }
-        let w_avg = log_sum_exp(&terms)
+        let mut w_avg = log_sum_exp(&terms)
             .map_or(0.0, libm::exp)
             .clamp(0.0, 1.0e300);
+
+        // 4. Weight, normalize; health; count control.
+        let beta = if self.phase == Phase::Global {
+            self.config.global_tempering
+        } else {
+            1.0
+        };
+        for (w, &l) in self.particles.logw.iter_mut().zip(&self.loglik) {
+            *w += beta * l;
+        }
+        self.particles.normalize();
+        let n_eff = self.particles.n_eff();
+        let (best_fit, best_full) = match self.config.health {
+            Health::OcclusionTolerant { margin, short_term } => {
+                self.tolerant_best_fit(scan, &mount, margin, short_term)
+            }
+            Health::MeanLikelihood => (f64::NAN, f64::NAN),
+        };
+        let forgiven = best_fit - best_full;
+        if forgiven > 0.0 {
+            w_avg = (w_avg * libm::exp(forgiven.min(700.0))).clamp(0.0, 1.0e300);
+        }
         if self.w_slow <= 0.0 {
             self.w_slow = w_avg;
             self.w_fast = w_avg;
@@ -645,13 +737,6 @@ impl Filter {
             self.w_slow += self.config.alpha_slow * (w_avg - self.w_slow);
             self.w_fast += self.config.alpha_fast * (w_avg - self.w_fast);
         }
-
-        // 4. Weight, normalize, count control.
-        for (w, &l) in self.particles.logw.iter_mut().zip(&self.loglik) {
-            *w += l;
-        }
-        self.particles.normalize();
-        let n_eff = self.particles.n_eff();
         if let CountPolicy::Paper { converge_std } = self.config.count
             && self.phase == Phase::Global
             && self.particles.len() > self.config.n_tracking
@@ -694,6 +779,7 @@ impl Filter {
         stats.w_fast = self.w_fast;
         stats.injected = injected;
         stats.mean_log_likelihood = mean_q;
+        stats.best_fit = best_fit;
         stats.valid_beams = nb;
         stats.resampled = resample;
         stats.position_std = position_std;
@@ -708,6 +794,46 @@ impl Filter {
             stats,
             timings,
         })
+    }
+
+    /// The occlusion-tolerant and the full fit of the heaviest particle (the
+    /// first of equal weights), see [`Health::OcclusionTolerant`]; NaN when
+    /// the model has no beam terms or no beam was used.
+    fn tolerant_best_fit(
+        &self,
+        scan: &Scan,
+        mount: &Pose2,
+        margin: f64,
+        short_term: f64,
+    ) -> (f64, f64) {
+        let Some(best) = (0..self.particles.len()).reduce(|b, i| {
+            if self.particles.logw[i] > self.particles.logw[b] {
+                i
+            } else {
+                b
+            }
+        }) else {
+            return (f64::NAN, f64::NAN);
+        };
+        let mut terms = Vec::new();
+        if !self
+            .observation
+            .beam_terms(&self.particles.pose(best), scan, mount, margin, &mut terms)
+            || terms.is_empty()
+        {
+            return (f64::NAN, f64::NAN);
+        }
+        let (mut tolerant, mut full) = (0.0, 0.0);
+        for b in &terms {
+            full += b.term;
+            tolerant += if b.see_through {
+                b.term
+            } else {
+                b.term.max(short_term)
+            };
+        }
+        let n = terms.len() as f64;
+        (tolerant / n, full / n)
     }
 
     fn skipped(&self, reason: SkipReason, timings: Timings) -> UpdateOutcome {

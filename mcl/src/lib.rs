@@ -35,7 +35,7 @@ pub use error::MclError;
 pub use estimate::{Estimate, EstimateConfig, EstimatorKind};
 pub use exact::{DistanceFn, ExactObservation};
 pub use filter::{
-    CountPolicy, Filter, FilterConfig, KldConfig, MotionKind, Phase, SkipReason, Timings,
+    CountPolicy, Filter, FilterConfig, Health, KldConfig, MotionKind, Phase, SkipReason, Timings,
     UpdateOutcome, UpdateStats, cholesky_psd,
 };
 pub use free_space::{
@@ -44,7 +44,7 @@ pub use free_space::{
 pub use grid::{DistanceField, GridMap};
 pub use likelihood_field::{LikelihoodField, LikelihoodFieldConfig};
 pub use motion::{MotionModel, OdometryMotionModel, PaperMotionModel, apply_motion};
-pub use observation::{ObservationModel, for_each_chunk};
+pub use observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_beams};
 pub use particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
 pub use pose::{Pose2, wrap_angle};
 pub use resample::{Resampler, SystematicResampler, kld_sample_count};

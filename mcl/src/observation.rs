@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use crate::particles::ParticleSet;
 use crate::pose::Pose2;
 use crate::rng::CHUNK;
-use crate::scan::Scan;
+use crate::scan::{BeamEnds, Scan};
 
 /// Computes per-particle log-likelihoods of a scan.
 pub trait ObservationModel: Send + Sync {
@@ -31,8 +31,102 @@ pub trait ObservationModel: Send + Sync {
         log_lik
     }
 
+    /// Per-beam terms of one pose on the normalized scale: writes one value
+    /// per used beam into `out` (cleared first) such that their mean is
+    /// [`Self::normalized_log_likelihood`] of the pose (for the ENM and exact
+    /// models `-lambda * cost_i`, cost in metres), and whether each beam
+    /// passes through a surface of the map: a surface lies along it more
+    /// than `margin` metres before its end point (found by sphere tracing
+    /// the model's distance field from the laser). Such a beam cannot be
+    /// explained by an obstacle missing from the map, while one that ends
+    /// short of the mapped surface can. Returns `false` (the default) when
+    /// the model has no per-beam decomposition.
+    fn beam_terms(
+        &self,
+        pose: &Pose2,
+        scan: &Scan,
+        mount: &Pose2,
+        margin: f64,
+        out: &mut Vec<BeamTerm>,
+    ) -> bool {
+        let _ = (pose, scan, mount, margin);
+        out.clear();
+        false
+    }
+
     /// A short name for logs and summaries.
     fn name(&self) -> &str;
+}
+
+/// One beam's term of [`ObservationModel::beam_terms`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BeamTerm {
+    /// Normalized log-likelihood contribution (for the ENM: `-lambda * cost`,
+    /// cost in metres).
+    pub term: f64,
+    /// The beam passes through a mapped surface before its end point.
+    pub see_through: bool,
+}
+
+/// Which beams of `ends` (base_link end points of a scan, see
+/// [`BeamEnds`]) pass through a surface of a distance field when the robot
+/// is at `pose` (map frame): sphere tracing from the laser origin (`pose`
+/// composed with `mount`) along each beam finds the field within
+/// `HIT_DISTANCE` (0.02 m) of zero more than `margin` metres before the end
+/// point. `field(xs, ys, out)` evaluates the field (metres) at a batch of
+/// map-frame points. Steps are 0.9 of the field value, clamped to
+/// [0.01, 0.5] m, because learned fields can overestimate and report a large
+/// constant in unknown cells; 0.5 m steps cannot cross a 0.1 m wall unseen
+/// when the field is right near it.
+pub fn see_through_beams(
+    pose: &Pose2,
+    mount: &Pose2,
+    ends: &BeamEnds,
+    margin: f64,
+    mut field: impl FnMut(&[f64], &[f64], &mut [f64]),
+) -> Vec<bool> {
+    const HIT_DISTANCE: f64 = 0.02;
+    const MAX_ITERATIONS: usize = 2000;
+    let laser = pose.compose(mount);
+    let n = ends.len();
+    let mut hit = vec![false; n];
+    let mut t = vec![0.0f64; n];
+    let mut dirs = Vec::with_capacity(n);
+    let mut lengths = Vec::with_capacity(n);
+    for k in 0..n {
+        let a = pose.yaw + ends.angle[k];
+        dirs.push((libm::cos(a), libm::sin(a)));
+        lengths.push(libm::hypot(ends.x[k] - mount.x, ends.y[k] - mount.y) - margin);
+    }
+    let mut active: Vec<usize> = (0..n).filter(|&k| lengths[k] > 0.0).collect();
+    let (mut xs, mut ys, mut d) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..MAX_ITERATIONS {
+        if active.is_empty() {
+            break;
+        }
+        xs.clear();
+        ys.clear();
+        for &k in &active {
+            xs.push(laser.x + t[k] * dirs[k].0);
+            ys.push(laser.y + t[k] * dirs[k].1);
+        }
+        d.clear();
+        d.resize(active.len(), 0.0);
+        field(&xs, &ys, &mut d);
+        let mut j = 0;
+        active.retain(|&k| {
+            let s = d[j];
+            j += 1;
+            if s.is_nan() || s < HIT_DISTANCE {
+                // Near a surface, inside one, or NaN.
+                hit[k] = true;
+                return false;
+            }
+            t[k] += (0.9 * s).clamp(0.01, 0.5);
+            t[k] < lengths[k]
+        });
+    }
+    hit
 }
 
 /// Runs `f(first_index, xs, ys, yaws, out)` over fixed chunks of

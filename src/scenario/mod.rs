@@ -41,8 +41,11 @@
 //! observation = "enm"           # enm | likelihood-field | exact (the --observation flag overrides)
 //! particles = 80000             # global search
 //! tracking_particles = 1000     # after convergence
-//! recovery = true               # augmented MCL injection + re-expansion when lost
-//! # beams, initial_pose = [x, y, yaw], initial_std, deskew, lambda
+//! recovery = true               # re-expansion to `particles` when lost
+//! injection = false             # augmented-MCL random injection (with recovery)
+//! lost_ratio = 0.3              # lost: w_fast < lost_ratio * w_slow for 10 updates
+//! global_tempering = 0.25       # likelihood exponent during global search (1: the paper)
+//! # beams, initial_pose = [x, y, yaw], initial_std, deskew, lambda, screening
 //!
 //! [[kidnap]]                    # teleport at at_s (odometry does not see it)
 //! at_s = 18.0
@@ -99,7 +102,9 @@
 //! a huge dynamic range, so the slow/fast averages of the augmented MCL
 //! swing and trigger random injection and re-expansion while the filter is
 //! right. The ENM and exact models use the paper's per-beam mean inside the
-//! exponential and keep recovery on by default.
+//! exponential and keep recovery on by default. The baseline also keeps
+//! nav2's untempered likelihood during global search
+//! (`localizer.global_tempering` is set to 1 for it).
 //!
 //! ```toml
 //! likelihood_field_recovery = false   # default

@@ -44,6 +44,11 @@ pub struct TimelinePoint {
     /// w_fast / w_slow of the last update (augmented MCL health).
     #[serde(default)]
     pub w_ratio: f64,
+    /// Trimmed fit of the heaviest particle at the last update (normalized
+    /// log-likelihood; see `mcl::Health::TrimmedBest`); NaN, written as
+    /// null, when the model has no per-beam terms.
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub fit: f64,
 }
 
 /// One expectation and whether the run met it.
@@ -186,6 +191,28 @@ pub struct StressResult {
     pub wall_s: f64,
 }
 
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// An `f64` written as JSON `null` when it is not finite (serde_json's own
+/// choice for NaN) and read back from `null` as NaN.
+mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -198,5 +225,31 @@ mod tests {
         assert!((m.std - 3.5f64.sqrt()).abs() < 1e-12);
         assert_eq!(m.n, 4);
         assert!(MeanStd::of(&[]).is_none());
+    }
+
+    #[test]
+    fn a_missing_fit_is_written_as_null_and_read_back_as_nan() {
+        let p = TimelinePoint {
+            t: 1.5,
+            fit: f64::NAN,
+            ..Default::default()
+        };
+        let j = serde_json::to_value(p).unwrap();
+        assert_eq!(j["fit"], serde_json::Value::Null);
+        let back: TimelinePoint = serde_json::from_value(j.clone()).unwrap();
+        assert!(back.fit.is_nan());
+        assert_eq!(back.t, 1.5);
+        let q = TimelinePoint {
+            fit: -0.25,
+            ..Default::default()
+        };
+        let back: TimelinePoint =
+            serde_json::from_value(serde_json::to_value(q).unwrap()).unwrap();
+        assert_eq!(back.fit, -0.25);
+        // Files written before the field existed still load.
+        let mut old = j;
+        old.as_object_mut().unwrap().remove("fit");
+        let back: TimelinePoint = serde_json::from_value(old).unwrap();
+        assert!(back.fit.is_nan());
     }
 }

@@ -327,6 +327,7 @@ pub fn run_one(
                         } else {
                             0.0
                         },
+                        fit: step.stats.best_fit,
                     });
                     frames.push(f);
                 }

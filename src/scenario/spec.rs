@@ -376,6 +376,24 @@ pub fn parse(
             {
                 return cx.err(Some(l.span()), "localizer initial_pose must be finite");
             }
+            if !(c.lost_ratio >= 0.0 && c.lost_ratio <= 1.0) {
+                return cx.err(
+                    Some(l.span()),
+                    format!(
+                        "localizer lost_ratio must be in [0, 1], got {}",
+                        c.lost_ratio
+                    ),
+                );
+            }
+            if !(c.global_tempering > 0.0 && c.global_tempering <= 1.0) {
+                return cx.err(
+                    Some(l.span()),
+                    format!(
+                        "localizer global_tempering must be in (0, 1], got {}",
+                        c.global_tempering
+                    ),
+                );
+            }
             c
         }
         None => LocalizerConfig::default(),

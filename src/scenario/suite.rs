@@ -186,8 +186,10 @@ pub fn effective(sc: &Scenario, s: &RunSettings) -> (Scenario, LocalizerConfig, 
     // off) unless the scenario asks otherwise: with augmented MCL on, the
     // w_slow / w_fast averages of its product-of-beams likelihood fire
     // spuriously and the filter diverges while tracking (see the module docs).
+    // nav2 does not temper its likelihood during global search either.
     if cfg.observation == ObservationKind::LikelihoodField && !sc.likelihood_field_recovery {
         cfg.recovery = false;
+        cfg.global_tempering = 1.0;
     }
     if let Some(p) = s.particles {
         cfg.particles = p;
@@ -529,7 +531,7 @@ mod tests {
     }
 
     #[test]
-    fn the_likelihood_field_runs_without_recovery_unless_asked() {
+    fn the_likelihood_field_runs_with_nav2_defaults_unless_asked() {
         let mut sc = load("box_room_kidnap").unwrap();
         assert!(sc.localizer.recovery);
         let s = RunSettings {
@@ -541,6 +543,7 @@ mod tests {
         };
         let (_, cfg, seeds) = effective(&sc, &s);
         assert!(!cfg.recovery);
+        assert_eq!(cfg.global_tempering, 1.0);
         assert_eq!(cfg.particles, 500);
         assert_eq!(cfg.tracking_particles, 300);
         assert_eq!(seeds, vec![0, 1, 2]);
@@ -551,7 +554,10 @@ mod tests {
             ..s
         };
         sc.likelihood_field_recovery = false;
-        assert!(effective(&sc, &enm).1.recovery);
+        let (_, cfg, _) = effective(&sc, &enm);
+        assert!(cfg.recovery);
+        assert_eq!(cfg.global_tempering, sc.localizer.global_tempering);
+        assert!(cfg.global_tempering < 1.0);
     }
 
     #[test]
