@@ -115,14 +115,7 @@ fn filter_in_twin_rooms_does_not_estimate_a_pose_in_the_wall() {
         let twin = Pose2::new(t.x + 5.0, t.y, t.yaw);
         let near_mode = |p: &Pose2| common::error(p, t).0.min(common::error(p, &twin).0);
         // Weight near each mode, from the particles.
-        let p = f.particles();
-        let w = p.weights();
-        let mass = |m: &Pose2| -> f64 {
-            (0..p.len())
-                .filter(|&i| (p.x[i] - m.x).hypot(p.y[i] - m.y) < 0.5)
-                .map(|i| w[i])
-                .sum()
-        };
+        let mass = |m: &Pose2| common::weight_near(f.particles(), m, 0.5);
         let (ma, mb) = (mass(t), mass(&twin));
         let e = f.estimate();
         if k < 5 || ma + mb < 0.7 {

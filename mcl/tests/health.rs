@@ -94,11 +94,10 @@ fn sphere_tracing_matches_a_dense_march() {
     assert!(through > 50, "only {through} beams pass through walls");
 }
 
-/// Tracks along a circle in the box room; from step 20 to step 80 a person
-/// (unmapped) stands 0.4 m in front of the laser and blocks 15% of the
-/// beams. Returns the worst position error and the number of re-expansions
-/// and injected particles.
-fn occluded_run(health: Health) -> (f64, usize, usize) {
+/// A filter tracking from a known pose along a circle of `steps` poses in
+/// the box room (exact model, 64 beams, fast-reacting averages), with the
+/// world and the path.
+fn tracking_filter(health: Health, steps: usize) -> (Arc<World>, Filter, Vec<Pose2>) {
     let world = Arc::new(World::box_room());
     let cfg = FilterConfig {
         n_global: 20_000,
@@ -111,12 +110,21 @@ fn occluded_run(health: Health) -> (f64, usize, usize) {
     };
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
     let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 5).unwrap();
-    let path = common::circle_path(2.3, 2.5, 1.0, 0.05, 120);
+    let path = common::circle_path(2.3, 2.5, 1.0, 0.05, steps);
     f.init_gaussian(
         path[0],
         Matrix3::from_diagonal(&nalgebra::Vector3::new(0.01, 0.01, 0.003)),
     )
     .unwrap();
+    (world, f, path)
+}
+
+/// Tracks along a circle in the box room; from step 20 to step 80 a person
+/// (unmapped) stands 0.4 m in front of the laser and blocks 15% of the
+/// beams. Returns the worst position error and the number of re-expansions
+/// and injected particles.
+fn occluded_run(health: Health) -> (f64, usize, usize) {
+    let (world, mut f, path) = tracking_filter(health, 120);
     let (mut worst, mut reexpansions, mut injected) = (0.0f64, 0, 0);
     for (k, p) in path.iter().enumerate() {
         let mut scan = common::scan(&world, p, 271);
@@ -156,24 +164,7 @@ fn an_occlusion_tolerant_fit_keeps_an_occluded_track() {
 
 #[test]
 fn an_occlusion_tolerant_fit_still_detects_a_kidnap() {
-    let world = Arc::new(World::box_room());
-    let cfg = FilterConfig {
-        n_global: 20_000,
-        n_tracking: 500,
-        alpha_slow: 0.01,
-        alpha_fast: 0.3,
-        lost_updates: 5,
-        health: TOLERANT,
-        ..Default::default()
-    };
-    let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
-    let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 5).unwrap();
-    let path = common::circle_path(2.3, 2.5, 1.0, 0.05, 140);
-    f.init_gaussian(
-        path[0],
-        Matrix3::from_diagonal(&nalgebra::Vector3::new(0.01, 0.01, 0.003)),
-    )
-    .unwrap();
+    let (world, mut f, path) = tracking_filter(TOLERANT, 140);
     let (mut injected, mut worst_fit) = (0, 0.0f64);
     let mut last = f64::INFINITY;
     for (k, o) in path.iter().enumerate() {

@@ -32,14 +32,7 @@ fn both_rooms_alive(global_tempering: f64, seeds: u64) -> usize {
         }
         let t = path.last().unwrap();
         let twin = Pose2::new(t.x + 5.0, t.y, t.yaw);
-        let p = f.particles();
-        let w = p.weights();
-        let mass = |m: &Pose2| -> f64 {
-            (0..p.len())
-                .filter(|&i| (p.x[i] - m.x).hypot(p.y[i] - m.y) < 0.5)
-                .map(|i| w[i])
-                .sum()
-        };
+        let mass = |m: &Pose2| common::weight_near(f.particles(), m, 0.5);
         alive += (mass(t).min(mass(&twin)) > 0.1) as usize;
     }
     alive

@@ -243,8 +243,7 @@ mod tests {
             fit: -0.25,
             ..Default::default()
         };
-        let back: TimelinePoint =
-            serde_json::from_value(serde_json::to_value(q).unwrap()).unwrap();
+        let back: TimelinePoint = serde_json::from_value(serde_json::to_value(q).unwrap()).unwrap();
         assert_eq!(back.fit, -0.25);
         // Files written before the field existed still load.
         let mut old = j;

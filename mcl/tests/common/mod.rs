@@ -179,3 +179,13 @@ pub fn circle_path(cx: f64, cy: f64, r: f64, ds: f64, steps: usize) -> Vec<Pose2
         .map(|k| circle(cx, cy, r, k as f64 * ds))
         .collect()
 }
+
+/// Total weight of the particles within `radius` metres of `m` (position
+/// only).
+pub fn weight_near(p: &mcl::ParticleSet, m: &Pose2, radius: f64) -> f64 {
+    let w = p.weights();
+    (0..p.len())
+        .filter(|&i| (p.x[i] - m.x).hypot(p.y[i] - m.y) < radius)
+        .map(|i| w[i])
+        .sum()
+}
