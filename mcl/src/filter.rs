@@ -806,13 +806,7 @@ impl Filter {
         margin: f64,
         short_term: f64,
     ) -> (f64, f64) {
-        let Some(best) = (0..self.particles.len()).reduce(|b, i| {
-            if self.particles.logw[i] > self.particles.logw[b] {
-                i
-            } else {
-                b
-            }
-        }) else {
+        let Some(best) = self.particles.heaviest() else {
             return (f64::NAN, f64::NAN);
         };
         let mut terms = Vec::new();

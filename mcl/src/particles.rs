@@ -145,6 +145,19 @@ impl ParticleSet {
         self.logw = pick(&self.logw);
     }
 
+    /// Index of the heaviest particle, the first of equal log-weights (the
+    /// head of [`Self::indices_by_weight`], without the sort); `None` for an
+    /// empty set.
+    pub fn heaviest(&self) -> Option<usize> {
+        (0..self.len()).reduce(|b, i| {
+            if self.logw[i].total_cmp(&self.logw[b]).is_gt() {
+                i
+            } else {
+                b
+            }
+        })
+    }
+
     /// Indices sorted by log-weight, heaviest first; ties keep index order.
     pub fn indices_by_weight(&self) -> Vec<usize> {
         let mut idx: Vec<usize> = (0..self.len()).collect();

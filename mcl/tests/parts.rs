@@ -315,3 +315,18 @@ fn paper_rule_keeps_the_heaviest_particles() {
         assert!((p.x[i] - 2.0).hypot(p.y[i] - 2.0) < 0.3);
     }
 }
+
+#[test]
+fn heaviest_is_the_head_of_the_weight_order() {
+    let mut p = ParticleSet::default();
+    assert_eq!(p.heaviest(), None);
+    for (i, lw) in [-3.0, -1.0, -2.0, -1.0, f64::NEG_INFINITY]
+        .iter()
+        .enumerate()
+    {
+        p.push(Pose2::new(i as f64, 0.0, 0.0), *lw);
+    }
+    // Two particles share the largest weight: the first one wins.
+    assert_eq!(p.heaviest(), Some(1));
+    assert_eq!(p.heaviest(), p.indices_by_weight().first().copied());
+}
