@@ -67,6 +67,10 @@ pub struct LocalizerConfig {
     /// Exponent on the likelihood during global search (1 is the paper; see
     /// `mcl::FilterConfig::global_tempering`).
     pub global_tempering: f64,
+    /// Mode-preserving resampling during global search (see
+    /// `mcl::ModeFloor`): every mode within e^-10 of the heaviest keeps
+    /// particles, and the search shrinks to tracking only once one is left.
+    pub mode_floor: bool,
     /// Start from this pose (x, y, yaw in the map frame) instead of a global search.
     pub initial_pose: Option<[f64; 3]>,
     /// Standard deviations of the initial Gaussian (metres, metres, radians).
@@ -79,6 +83,11 @@ pub struct LocalizerConfig {
     /// global search (see `mcl::Screening`); false evaluates every particle
     /// on every beam.
     pub screening: bool,
+    /// ENM: a beam whose end point lies in open space (SDF at 0.8 of the
+    /// model's open-space plateau or more) costs the full truncation (see
+    /// `mcl::EnmObservation::open_space`); false keeps the plain truncated
+    /// cost.
+    pub open_space: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -92,11 +101,13 @@ impl Default for LocalizerConfig {
             injection: false,
             lost_ratio: 0.3,
             global_tempering: 0.25,
+            mode_floor: true,
             initial_pose: None,
             initial_std: [0.1, 0.1, 0.05],
             deskew: true,
             lambda: 20.0,
             screening: true,
+            open_space: true,
         }
     }
 }
@@ -163,6 +174,9 @@ impl Localizer {
                 let mut o = EnmObservation::new(enm.clone())
                     .with_lambda(cfg.lambda)
                     .with_screening(cfg.screening.then(mcl::Screening::default));
+                if !cfg.open_space {
+                    o = o.with_open_space(None);
+                }
                 if let Some(b) = cfg.beams {
                     o = o.with_max_beams(b);
                 }
@@ -201,6 +215,7 @@ impl Localizer {
             reexpand: cfg.recovery,
             lost_ratio: cfg.lost_ratio,
             global_tempering: cfg.global_tempering,
+            mode_floor: cfg.mode_floor.then(mcl::ModeFloor::default),
             ..FilterConfig::default()
         };
         let mut filter = Filter::new(fcfg, obs, free, seed)?;

@@ -349,6 +349,38 @@ impl Enm {
         );
     }
 
+    /// The level (metres) at which the learned SDF flattens out in open
+    /// space: the 99th percentile of the SDF over the known points of a
+    /// regular 256 x 256 grid over [`Enm::bounds`]. Training supervises the
+    /// SDF as a distance only within the truncation band around surfaces;
+    /// farther out it only learns "free" (a BCE target), so the SDF rises
+    /// with the distance to the nearest surface up to about this level and
+    /// stays there (measured on the shipped worlds' models: 0.39 to 0.46 m).
+    /// `None` when no sampled point is known. A deterministic function of
+    /// the model (about 65,000 SDF queries).
+    pub fn sdf_plateau(&self) -> Option<f32> {
+        const N: usize = 256;
+        let [x0, y0, x1, y1] = self.bounds();
+        let (mut xs, mut ys) = (Vec::with_capacity(N * N), Vec::with_capacity(N * N));
+        for i in 0..N {
+            for j in 0..N {
+                xs.push(x0 + (x1 - x0) * (i as f32 + 0.5) / N as f32);
+                ys.push(y0 + (y1 - y0) * (j as f32 + 0.5) / N as f32);
+            }
+        }
+        let mut sdf = vec![0.0f32; N * N];
+        self.sdf_batch(&xs, &ys, &mut sdf);
+        let mut known: Vec<f32> = sdf
+            .into_iter()
+            .filter(|s| s.is_finite() && *s < UNKNOWN_DISTANCE)
+            .collect();
+        if known.is_empty() {
+            return None;
+        }
+        known.sort_unstable_by(f32::total_cmp);
+        Some(known[(known.len() - 1) * 99 / 100])
+    }
+
     /// Plain scalar reference of one query `(sdf, psdf)` (metres), for tests
     /// and validation of the fast path (agrees within 1e-5).
     pub fn query_reference(&self, x: f32, y: f32, angle: f32) -> (f32, f32) {

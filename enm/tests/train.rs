@@ -91,6 +91,30 @@ fn box_room_reaches_sdf_mae_below_3cm() {
     assert_eq!(last.iteration, 800);
     assert_eq!(report.rays_sampled, 800 * 512);
     assert!(mae < 0.03, "SDF MAE {:.2} cm >= 3 cm", mae * 100.0);
+
+    // The open-space plateau: above the training truncation band, and what
+    // the SDF reads far from every wall; near a wall the SDF is well below.
+    let plateau = enm.sdf_plateau().expect("a trained model has known points");
+    let (mut far, mut nfar) = (0.0f64, 0);
+    for i in 0..400 {
+        let (x, y) = (0.1 + (i % 20) as f64 * 0.4, 0.1 + (i / 20) as f64 * 0.3);
+        if common::sdf(x, y) > 1.0 {
+            far += enm.sdf(x as f32, y as f32) as f64;
+            nfar += 1;
+        }
+    }
+    let far = far / nfar as f64;
+    let near = enm.sdf(0.2, 3.0) as f64 - common::sdf(0.2, 3.0);
+    eprintln!("SDF plateau {plateau:.3} m; mean SDF > 1 m from walls {far:.3} m ({nfar} pts)");
+    assert!(
+        plateau > cfg.truncation && plateau < 1.0,
+        "plateau {plateau}"
+    );
+    assert!(
+        nfar > 10 && (far - plateau as f64).abs() < 0.05,
+        "far {far} plateau {plateau}"
+    );
+    assert!(near.abs() < 0.05, "SDF error {near} m near the wall");
 }
 
 fn few_scans() -> Vec<PosedScan> {

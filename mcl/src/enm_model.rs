@@ -5,23 +5,34 @@
 //! queried at the map-frame end point of the beam along the map-frame beam
 //! direction. The paper's likelihood is
 //! `ln p = -lambda * mean_i (|s_i| + |psdf_i|) / 2`. With a truncation
-//! `tau` (metres; default 1 m, see [`DEFAULT_MAX_COST`]) the per-beam cost is
+//! `tau` (metres; default 1 m, see [`DEFAULT_MAX_COST`]) and an open-space
+//! level `l <= tau` (see below) the per-beam cost is
 //!
-//! - `tau` when `|s_i| >= tau` (whatever the PSDF), and
+//! - `tau` when `|s_i| >= l` (whatever the PSDF), and
 //! - `min((|s_i| + |psdf_i|) / 2, tau)` otherwise,
 //!
-//! and `ln p = -lambda * mean_i cost_i`. Geometrically `|psdf| >= |sdf|` (a
-//! distance along a ray is never shorter than the distance to the nearest
-//! surface), so the first rule is what `min(.., tau)` would give anyway; the
-//! learned PSDF can be smaller than `|s|` at some points, and the rule makes
-//! the cost exactly `tau` there too. That lets the query skip the expensive
-//! PSDF branch for those beams ([`Enm::query_batch_truncated`]). Measured on
-//! a trained `inhouse` model, almost no end point reaches |s| >= 1 m (the
-//! learned SDF flattens out about 0.5 m from surfaces), so only small `tau`
-//! (e.g. 0.3 m: 1.9 -> 2.8 Hz at 80,000 particles) saves time. The truncation
-//! also makes the likelihood robust to obstacles that are not in the map
-//! (one such beam costs at most `tau`), and it equals the paper's likelihood
-//! wherever all beam costs are below `tau`.
+//! and `ln p = -lambda * mean_i cost_i`. The first rule skips the expensive
+//! PSDF branch for those beams ([`Enm::query_batch_truncated`]).
+//!
+//! - With `l = tau` it is what `min(.., tau)` would give anyway, since
+//!   geometrically `|psdf| >= |sdf|` (a distance along a ray is never
+//!   shorter than the distance to the nearest surface); the learned PSDF can
+//!   be smaller than `|s|` at some points, and the rule makes the cost
+//!   exactly `tau` there too.
+//! - Open space: the learned SDF is a distance only near surfaces and
+//!   flattens out at a plateau farther away ([`Enm::sdf_plateau`]; 0.39 to
+//!   0.46 m on the shipped worlds' models). Without the open-space level, a
+//!   beam that ends in the middle of a corridor, metres short of or past the
+//!   wall the map has along it, costs only about 0.36 m. In a row of
+//!   identical rooms such beams (a corridor's end wall seen from a
+//!   look-alike pose) are what tells the poses apart. By default
+//!   `l` is [`OPEN_SPACE_FRACTION`] of the plateau
+//!   ([`EnmObservation::open_space`]).
+//!
+//! The truncation makes the likelihood robust to obstacles that are not in
+//! the map (one such beam costs at most `tau`), and it equals the paper's
+//! likelihood wherever all beam costs are below `tau` and all end points lie
+//! nearer than `l` to a surface.
 //!
 //! lambda = 20, 128 beams evenly decimated over the scan; invalid beams
 //! (NaN, inf, out of range) are skipped.
@@ -42,11 +53,16 @@ use crate::scan::{BeamEnds, Scan};
 /// query buffers in cache; does not change results).
 const QUERY_PARTICLES: usize = 256;
 
-/// Default truncation of the per-beam cost, metres. A trained ENM's SDF
-/// flattens out about 0.5 m from surfaces, so a 1 m cut rarely skips the
-/// PSDF branch; it bounds what one beam on an unmapped obstacle costs, and
-/// equals the paper's likelihood wherever every beam costs less than 1 m.
+/// Default truncation of the per-beam cost, metres. It bounds what one beam
+/// on an unmapped obstacle costs, is what a beam ending in open space costs
+/// (see [`EnmObservation::open_space`]), and equals the paper's cost
+/// wherever an end point lies near a surface and costs less than 1 m.
 pub const DEFAULT_MAX_COST: f64 = 1.0;
+
+/// Share of the model's open-space SDF level ([`Enm::sdf_plateau`]) from
+/// which an end point counts as in open space (see
+/// [`EnmObservation::open_space`]).
+pub const OPEN_SPACE_FRACTION: f64 = 0.8;
 
 /// ENM observation model.
 #[derive(Clone, Debug)]
@@ -63,6 +79,16 @@ pub struct EnmObservation {
     /// Two-stage screening of hopeless particles (see [`Screening`]);
     /// `None` evaluates every particle on every beam.
     pub screening: Option<Screening>,
+    /// Open-space level, metres: with a truncation `tau`, a beam whose end
+    /// point has `|sdf| >=` this value costs the full `tau`. The learned SDF
+    /// is a distance only near surfaces and flattens out at
+    /// [`Enm::sdf_plateau`] in open space, where the plain cost stays near
+    /// `(plateau + psdf) / 2` (about 0.36 m) however far a beam overshoots
+    /// the surfaces around it. Such a beam ends in space the map knows to be
+    /// free, so its cost is the truncation's. Default:
+    /// [`OPEN_SPACE_FRACTION`] of the plateau; `None` (or a value that is
+    /// NaN, not positive, or at least `tau`) gives the plain truncated cost.
+    pub open_space: Option<f64>,
 }
 
 /// Two-stage screening of the particles, for global search.
@@ -138,12 +164,19 @@ impl EnmObservation {
     /// truncation of 1 m ([`DEFAULT_MAX_COST`]).
     pub fn new(enm: Arc<Enm>) -> Self {
         Self {
-            enm,
             lambda: 20.0,
             max_beams: 128,
             max_cost: Some(DEFAULT_MAX_COST),
             screening: Some(Screening::default()),
+            open_space: enm.sdf_plateau().map(|p| OPEN_SPACE_FRACTION * p as f64),
+            enm,
         }
+    }
+
+    /// Sets the open-space level (metres; `None`: the plain truncated cost).
+    pub fn with_open_space(mut self, level: Option<f64>) -> Self {
+        self.open_space = level;
+        self
     }
 
     /// Sets the two-stage screening (`None`: every particle on every beam).
@@ -174,6 +207,15 @@ impl EnmObservation {
     /// The truncation in effect (`None` for NaN or non-positive values).
     fn tau(&self) -> Option<f64> {
         self.max_cost.filter(|t| *t > 0.0)
+    }
+
+    /// The `|sdf|` from which a beam costs `tau` (f32, the test the
+    /// truncated query uses): the open-space level when it is below `tau`.
+    fn full_cost_from(&self, tau: f64) -> f32 {
+        match self.open_space {
+            Some(l) if l > 0.0 && l < tau => l as f32,
+            _ => tau as f32,
+        }
     }
 }
 
@@ -277,9 +319,10 @@ impl EnmObservation {
         let (sdf, psdf) = (&mut buf.sdf[..m], &mut buf.psdf[..m]);
         match (tau, tau32) {
             (Some(t), Some(t32)) => {
-                self.enm.query_batch_truncated(qx, qy, qa, t32, sdf, psdf);
+                let cut = self.full_cost_from(t);
+                self.enm.query_batch_truncated(qx, qy, qa, cut, sdf, psdf);
                 for q in 0..m {
-                    costs[q] = truncated_cost(sdf[q], psdf[q], t, t32);
+                    costs[q] = truncated_cost(sdf[q], psdf[q], t, t32, cut);
                 }
             }
             _ => {
@@ -549,18 +592,19 @@ fn sums_in_beam_order(c: &[f32], out: &mut [f64]) {
     }
 }
 
-/// Per-beam truncated cost (metres): `tau` when `|s| >= tau` (the test is the
-/// one the truncated query uses, in f32), else `min((|s| + |p|) / 2, tau)`.
-/// A NaN SDF or PSDF gives NaN (the filter then rules the particle out).
+/// Per-beam truncated cost (metres): `tau` when `|s| >= cut` (`cut <= tau`,
+/// the test the truncated query uses, in f32), else
+/// `min((|s| + |p|) / 2, tau)`. A NaN SDF or PSDF gives NaN (the filter then
+/// rules the particle out).
 #[inline(always)]
-fn truncated_cost(s: f32, p: f32, tau: f64, tau32: f32) -> f32 {
+fn truncated_cost(s: f32, p: f32, tau: f64, tau32: f32, cut: f32) -> f32 {
     // Written as selects, without early returns, so the loop vectorizes. A
-    // NaN SDF fails `>= tau32` and makes `c` NaN, which is kept.
+    // NaN SDF fails `>= cut` and makes `c` NaN, which is kept.
     let sa = s.abs();
     let c = 0.5 * (sa + p.abs());
     let keep = c.is_nan() | ((c as f64) < tau);
     let c = if keep { c } else { tau32 };
-    if sa >= tau32 { tau32 } else { c }
+    if sa >= cut { tau32 } else { c }
 }
 
 /// Angles (radians) below this magnitude are wrapped by [`wrap_by_shift`].

@@ -12,7 +12,9 @@ use crate::motion::{MotionModel, OdometryMotionModel, PaperMotionModel, apply_mo
 use crate::observation::ObservationModel;
 use crate::particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
 use crate::pose::{Pose2, wrap_angle};
-use crate::resample::{Resampler, SystematicResampler, kld_sample_count};
+use crate::resample::{
+    ModeFloor, Resampler, SystematicResampler, floored_resample, kld_sample_count,
+};
 use crate::rng::{McRng, gaussian, index_below, rng_from_seed, uniform};
 use crate::scan::Scan;
 
@@ -133,6 +135,9 @@ pub struct FilterConfig {
     /// of identical rooms is as likely a look-alike as the truth; tempering
     /// keeps the look-alikes alive until the scans tell them apart.
     pub global_tempering: f64,
+    /// Keep every plausible mode of a global search populated (see
+    /// [`ModeFloor`]); `None` (the default) is plain resampling.
+    pub mode_floor: Option<ModeFloor>,
     /// Pose estimator.
     pub estimate: EstimateConfig,
 }
@@ -195,6 +200,7 @@ impl Default for FilterConfig {
             reexpand_uniform_mass: 0.5,
             health: Health::default(),
             global_tempering: 1.0,
+            mode_floor: None,
             estimate: EstimateConfig::default(),
         }
     }
@@ -232,6 +238,19 @@ impl FilterConfig {
             return bad(format!(
                 "global_tempering {} must be in (0, 1]",
                 self.global_tempering
+            ));
+        }
+        if let Some(m) = &self.mode_floor
+            && !(m.cell > 0.0
+                && m.cell.is_finite()
+                && m.yaw_bin > 0.0
+                && m.yaw_bin.is_finite()
+                && m.log_ratio >= 0.0
+                && m.log_ratio.is_finite())
+        {
+            return bad(format!(
+                "mode floor: cell {} m and yaw bin {} rad must be > 0, log ratio {} >= 0 (all finite)",
+                m.cell, m.yaw_bin, m.log_ratio
             ));
         }
         let e = &self.estimate;
@@ -317,6 +336,9 @@ pub struct UpdateStats {
     pub position_std: f64,
     /// `position_std` below the convergence threshold (the paper's rule).
     pub converged: bool,
+    /// Live bins of the mode floor at this update's resampling (0 without
+    /// a [`ModeFloor`] and while tracking).
+    pub live_bins: usize,
     /// The set was shrunk to the tracking count at this update.
     pub shrunk: bool,
     /// The set was re-expanded to the global count at this update.
@@ -402,6 +424,11 @@ pub struct Filter {
     /// Particles injected at the last resampling (the tail of the set) that
     /// no scan has weighted yet; the estimate leaves them out.
     fresh_tail: usize,
+    /// The last mode-floor resampling found live bins apart (see
+    /// [`ModeFloor`]); holds off the shrink to tracking.
+    modes_apart: bool,
+    /// Live bins at the last mode-floor resampling.
+    live_bins: usize,
     stats: UpdateStats,
     loglik: Vec<f64>,
 }
@@ -448,6 +475,8 @@ impl Filter {
             lost_count: 0,
             lost: false,
             fresh_tail: 0,
+            modes_apart: false,
+            live_bins: 0,
             stats: UpdateStats::default(),
             loglik: Vec::new(),
         })
@@ -596,6 +625,8 @@ impl Filter {
 
     fn reset_regime(&mut self) {
         self.fresh_tail = 0;
+        self.modes_apart = false;
+        self.live_bins = 0;
         self.w_slow = 0.0;
         self.w_fast = 0.0;
         self.lost_count = 0;
@@ -740,6 +771,7 @@ impl Filter {
         if let CountPolicy::Paper { converge_std } = self.config.count
             && self.phase == Phase::Global
             && self.particles.len() > self.config.n_tracking
+            && !self.modes_apart
             && self.particles.position_std() < converge_std
         {
             let mut keep = self.particles.indices_by_weight();
@@ -783,6 +815,7 @@ impl Filter {
         stats.valid_beams = nb;
         stats.resampled = resample;
         stats.position_std = position_std;
+        stats.live_bins = self.live_bins;
         stats.converged = position_std < self.config.converge_std();
         stats.lost = self.lost;
         stats.phase = Some(self.phase);
@@ -868,6 +901,8 @@ impl Filter {
             self.particles.set_uniform();
         }
         self.fresh_tail = 0;
+        self.modes_apart = false;
+        self.live_bins = 0;
         self.phase = Phase::Global;
         self.w_slow = 0.0;
         self.w_fast = 0.0;
@@ -884,6 +919,36 @@ impl Filter {
             _ => self.particles.len(),
         };
         let n_inj = self.injection_count(n_out);
+        self.modes_apart = false;
+        self.live_bins = 0;
+        if let (Phase::Global, Some(floor)) = (self.phase, self.config.mode_floor) {
+            let d = floored_resample(
+                &self.particles,
+                &weights,
+                n_out - n_inj,
+                &floor,
+                self.resampler.as_ref(),
+                &mut self.rng,
+            );
+            self.modes_apart = d.modes_apart;
+            self.live_bins = d.live_bins;
+            self.particles.select(&d.indices);
+            self.particles.logw.copy_from_slice(&d.logw);
+            self.particles.normalize();
+            // Injected particles get the mean weight 1 / n_out.
+            let keep = libm::log((n_out - n_inj) as f64 / n_out as f64);
+            for w in self.particles.logw.iter_mut() {
+                *w += keep;
+            }
+            let before = self.particles.len();
+            self.inject(n_inj)?;
+            let lw = -libm::log(n_out as f64);
+            for w in &mut self.particles.logw[before..] {
+                *w = lw;
+            }
+            self.fresh_tail = n_inj;
+            return Ok(n_inj);
+        }
         let idx = self
             .resampler
             .resample(&weights, n_out - n_inj, &mut self.rng);
@@ -898,6 +963,8 @@ impl Filter {
     /// random order, and the prefix stops once it is as large as the KLD bound
     /// for the number of bins it occupies.
     fn resample_kld(&mut self, weights: &[f64], k: &KldConfig) -> Result<usize, MclError> {
+        self.modes_apart = false;
+        self.live_bins = 0;
         let mut idx = self
             .resampler
             .resample(weights, k.max_particles, &mut self.rng);

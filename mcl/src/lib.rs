@@ -30,7 +30,7 @@ pub mod resample;
 pub mod rng;
 mod scan;
 
-pub use enm_model::{DEFAULT_MAX_COST, EnmObservation, Screening};
+pub use enm_model::{DEFAULT_MAX_COST, EnmObservation, OPEN_SPACE_FRACTION, Screening};
 pub use error::MclError;
 pub use estimate::{Estimate, EstimateConfig, EstimatorKind};
 pub use exact::{DistanceFn, ExactObservation};
@@ -47,7 +47,9 @@ pub use motion::{MotionModel, OdometryMotionModel, PaperMotionModel, apply_motio
 pub use observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_beams};
 pub use particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
 pub use pose::{Pose2, wrap_angle};
-pub use resample::{Resampler, SystematicResampler, kld_sample_count};
+pub use resample::{
+    FlooredDraw, ModeFloor, Resampler, SystematicResampler, floored_resample, kld_sample_count,
+};
 pub use rng::McRng;
 pub use scan::{BeamEnds, Scan};
 

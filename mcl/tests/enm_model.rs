@@ -57,13 +57,16 @@ fn model() -> Arc<Enm> {
 }
 
 /// The model's log-likelihood of one pose from scalar reference queries:
-/// the paper's formula (`tau = None`) or the truncated one. Returns
-/// (log-likelihood, beams, beams whose |sdf| is within 1e-4 m of tau, where
-/// the kernel's and the reference's rounding may pick different branches).
+/// the paper's formula (`tau = None`) or the truncated one, where a beam
+/// costs `tau` from `|sdf| >= open` (the open-space level, when it is below
+/// `tau`). Returns (log-likelihood, beams, beams whose |sdf| is within
+/// 1e-4 m of that threshold, where the kernel's and the reference's
+/// rounding may pick different branches).
 fn reference_log_likelihood(
     scan: &Scan,
     pose: &Pose2,
     tau: Option<f64>,
+    open: Option<f64>,
     lambda: f64,
 ) -> (f64, usize, usize) {
     let laser = pose.compose(&MOUNT);
@@ -81,10 +84,11 @@ fn reference_log_likelihood(
         cost += match tau {
             None => (s + ps) / 2.0,
             Some(t) => {
-                if (s - t).abs() < 1e-4 {
+                let cut = open.filter(|l| *l < t).unwrap_or(t);
+                if (s - cut).abs() < 1e-4 {
                     ambiguous += 1;
                 }
-                if s >= t { t } else { ((s + ps) / 2.0).min(t) }
+                if s >= cut { t } else { ((s + ps) / 2.0).min(t) }
             }
         };
         n += 1;
@@ -95,8 +99,19 @@ fn reference_log_likelihood(
 #[test]
 fn enm_likelihood_prefers_the_true_pose() {
     let world = World::box_room();
-    for tau in [None, Some(1.0), Some(0.3)] {
+    let plateau = model().sdf_plateau().expect("known points") as f64;
+    let level = mcl::OPEN_SPACE_FRACTION * plateau;
+    let mut open_space_beams = 0;
+    for (tau, open) in [
+        (None, Some(level)),
+        (Some(1.0), None),
+        (Some(1.0), Some(level)),
+        (Some(0.3), Some(level)),
+    ] {
         let obs = EnmObservation::new(model()).with_max_cost(tau);
+        // The default level is the documented share of the plateau.
+        assert_eq!(obs.open_space, Some(level));
+        let obs = obs.with_open_space(open);
         for truth in [Pose2::new(2.5, 2.0, 0.3), Pose2::new(6.0, 3.5, -2.0)] {
             let scan = common::scan(&world, &truth, 1081);
             let mut p = ParticleSet::default();
@@ -130,8 +145,15 @@ fn enm_likelihood_prefers_the_true_pose() {
             let mut saturated = 0;
             for (k, l) in out.iter().enumerate() {
                 let (expected, n, ambiguous) =
-                    reference_log_likelihood(&scan, &p.pose(k), tau, 20.0);
+                    reference_log_likelihood(&scan, &p.pose(k), tau, open, 20.0);
                 assert_eq!(n, nb);
+                if tau == Some(1.0) && open.is_some() {
+                    // Beams that the open-space level alone prices at tau.
+                    let (plain, _, _) =
+                        reference_log_likelihood(&scan, &p.pose(k), tau, None, 20.0);
+                    assert!(expected <= plain + 1e-12, "{expected} > {plain}");
+                    open_space_beams += (expected < plain - 1e-9) as usize;
+                }
                 // A beam at the threshold may take the other branch.
                 let slack = ambiguous as f64 * 20.0 * tau.unwrap_or(0.0) / n as f64;
                 assert!(
@@ -153,6 +175,11 @@ fn enm_likelihood_prefers_the_true_pose() {
             }
         }
     }
+    // The far shifts put end points in open space, where the level matters.
+    assert!(
+        open_space_beams >= 2,
+        "{open_space_beams} poses priced by the level"
+    );
 }
 
 #[test]

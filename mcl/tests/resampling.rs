@@ -150,3 +150,110 @@ fn ln_gamma(x: f64) -> f64 {
     }
     0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
 }
+
+/// A set of four clusters 8 m apart (one bin each at the default 1 m /
+/// 30 deg bins) with the given total weights, `per` particles each, the
+/// weights uneven inside each cluster.
+fn clustered_set(masses: &[f64], per: usize) -> (mcl::ParticleSet, Vec<f64>) {
+    let mut ps = mcl::ParticleSet::default();
+    let mut w = Vec::new();
+    for (c, &m) in masses.iter().enumerate() {
+        let uneven: Vec<f64> = (0..per).map(|k| 1.0 + (k % 5) as f64).collect();
+        let total: f64 = uneven.iter().sum();
+        for (k, u) in uneven.iter().enumerate() {
+            let f = k as f64 / per as f64;
+            ps.push(
+                mcl::Pose2::new(8.0 * c as f64 + 0.3 + 0.4 * f, 1.2 + 0.5 * f, 0.1 + 0.2 * f),
+                0.0,
+            );
+            w.push(m * u / total);
+        }
+    }
+    (ps, w)
+}
+
+/// The floored draw keeps every bin within e^-log_ratio of the heaviest
+/// populated, leaves the others to the proportional draw, and carries each
+/// bin's weight over unchanged (importance weights).
+#[test]
+fn mode_floor_keeps_live_bins_populated_with_their_weight() {
+    use mcl::{ModeFloor, floored_resample};
+    let masses = [0.97, 0.03 - 1e-4 - 1e-9, 1e-4, 1e-9];
+    let (ps, w) = clustered_set(&masses, 500);
+    let floor = ModeFloor::default();
+    let n = 2_000;
+    let mut rng = rng_from_seed(3);
+    let d = floored_resample(&ps, &w, n, &floor, &SystematicResampler, &mut rng);
+    assert_eq!(d.indices.len(), n);
+    assert_eq!(d.logw.len(), n);
+    // Bins 0..=2 are within e^-10 (4.5e-5) of the heaviest; bin 3 is not.
+    assert_eq!(d.live_bins, 3);
+    assert!(d.modes_apart, "the live bins are 8 m apart");
+    let total: f64 = d.logw.iter().map(|l| l.exp()).sum();
+    for (c, &m) in masses.iter().enumerate() {
+        let of_c: Vec<usize> = (0..n).filter(|&k| d.indices[k] / 500 == c).collect();
+        let mass: f64 = of_c.iter().map(|&k| d.logw[k].exp()).sum::<f64>() / total;
+        if c < 3 {
+            // Floor: min(400, 2000 / 2 / 3) = 333 extra particles.
+            assert!(of_c.len() >= 333, "bin {c}: {} particles", of_c.len());
+            assert!(
+                (mass - m).abs() < 0.02 * m + 1e-12,
+                "bin {c}: weight {mass} after, {m} before"
+            );
+        } else {
+            assert!(
+                of_c.is_empty(),
+                "bin {c} below the cut got {} particles",
+                of_c.len()
+            );
+        }
+    }
+    // Plain systematic resampling gives the 1e-4 bin one particle at most.
+    let plain = SystematicResampler.resample(&w, n, &mut rng_from_seed(3));
+    assert!(plain.iter().filter(|&&i| i / 500 == 2).count() <= 1);
+    // One cluster: nothing apart, and the draw is deterministic.
+    let (one, w1) = clustered_set(&[1.0], 500);
+    let a = floored_resample(
+        &one,
+        &w1,
+        500,
+        &floor,
+        &SystematicResampler,
+        &mut rng_from_seed(9),
+    );
+    let b = floored_resample(
+        &one,
+        &w1,
+        500,
+        &floor,
+        &SystematicResampler,
+        &mut rng_from_seed(9),
+    );
+    assert_eq!(a, b);
+    assert_eq!(a.live_bins, 1);
+    assert!(!a.modes_apart);
+}
+
+#[test]
+fn bad_mode_floor_is_rejected() {
+    for (cell, yaw_bin, log_ratio) in [
+        (0.0, 0.5, 10.0),
+        (1.0, f64::NAN, 10.0),
+        (1.0, 0.5, -1.0),
+        (f64::INFINITY, 0.5, 10.0),
+    ] {
+        let cfg = mcl::FilterConfig {
+            mode_floor: Some(mcl::ModeFloor {
+                cell,
+                yaw_bin,
+                log_ratio,
+                min_particles: 10,
+            }),
+            ..Default::default()
+        };
+        assert!(
+            cfg.validate().is_err(),
+            "{cell} {yaw_bin} {log_ratio} accepted"
+        );
+    }
+}

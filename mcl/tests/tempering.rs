@@ -5,10 +5,11 @@
 
 mod common;
 
-use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 use common::World;
-use mcl::{ExactObservation, Filter, FilterConfig, Pose2};
+use mcl::{ExactObservation, Filter, FilterConfig, ObservationModel, Pose2};
 
 /// Seeds (of `seeds`) in which both twin rooms still hold at least 10% of
 /// the weight after 10 updates of a global search.
@@ -57,4 +58,122 @@ fn bad_tempering_is_rejected() {
         };
         assert!(cfg.validate().is_err(), "{beta} accepted");
     }
+}
+
+/// A scripted likelihood over the twin rooms: a sharp peak at the true
+/// pose (room A) and one at its twin 5 m to the right (room B). For the
+/// first `even` updates the peaks are equal; for the next `behind` updates
+/// A's is `lead` lower, so the truth falls `behind * lead` nats behind its
+/// look-alike (as when a person hides what tells the rooms apart); after
+/// that B's is `lead` lower and the scans favour the truth.
+struct Scripted {
+    truth: Mutex<Pose2>,
+    updates: AtomicUsize,
+    even: usize,
+    behind: usize,
+    lead: f64,
+    /// Fall-off of each peak, per metre (and per radian).
+    slope: f64,
+}
+
+impl ObservationModel for Scripted {
+    fn log_likelihoods(
+        &self,
+        p: &mcl::ParticleSet,
+        _: &mcl::Scan,
+        _: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        let t = *self.truth.lock().unwrap();
+        let k = self.updates.fetch_add(1, Ordering::SeqCst);
+        let (ha, hb) = if k < self.even {
+            (0.0, 0.0)
+        } else if k < self.even + self.behind {
+            (-self.lead, 0.0)
+        } else {
+            (0.0, -self.lead)
+        };
+        for (i, o) in out.iter_mut().enumerate() {
+            let dyaw = mcl::wrap_angle(p.yaw[i] - t.yaw).abs();
+            let peak = |x: f64| -self.slope * ((p.x[i] - x).hypot(p.y[i] - t.y) + dyaw);
+            *o = (ha + peak(t.x)).max(hb + peak(t.x + 5.0)).max(-60.0);
+        }
+        64
+    }
+
+    fn name(&self) -> &str {
+        "scripted"
+    }
+}
+
+const LEAD: f64 = 5.0;
+const TEMPERING: f64 = 0.25;
+const SLOPE: f64 = 20.0;
+
+/// Whether the filter ends up with the truth in room A after the truth
+/// fell 6.25 nats (tempered) behind its twin during updates 10 to 14.
+fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64) -> bool {
+    let world = Arc::new(World::twin_rooms());
+    let cfg = FilterConfig {
+        n_global: 3_000,
+        n_tracking: 500,
+        mode_floor,
+        inject_random: false,
+        global_tempering: TEMPERING,
+        ..Default::default()
+    };
+    let path = common::circle_path(1.5, 1.7, 0.5, 0.05, 60);
+    let model = Arc::new(Scripted {
+        truth: Mutex::new(path[0]),
+        updates: AtomicUsize::new(0),
+        even: 10,
+        behind: 5,
+        lead: LEAD,
+        slope: SLOPE,
+    });
+    let obs = Shared(model.clone());
+    let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), seed).unwrap();
+    f.init_global().unwrap();
+    for t in &path {
+        *model.truth.lock().unwrap() = *t;
+        f.update(*t, &common::scan(&world, t, 31), common::MOUNT)
+            .unwrap();
+    }
+    let t = path.last().unwrap();
+    common::weight_near(f.particles(), t, 0.5) > 0.9
+}
+
+/// The scripted model behind an `Arc`, so the test can move its truth.
+struct Shared(Arc<Scripted>);
+
+impl ObservationModel for Shared {
+    fn log_likelihoods(
+        &self,
+        p: &mcl::ParticleSet,
+        s: &mcl::Scan,
+        m: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.0.log_likelihoods(p, s, m, out)
+    }
+
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+}
+
+#[test]
+fn mode_floor_lets_a_mode_that_fell_behind_come_back() {
+    let seeds = 0..8u64;
+    let plain = seeds
+        .clone()
+        .filter(|&s| recovers_from_an_unlucky_start(None, s))
+        .count();
+    let floored = seeds
+        .filter(|&s| recovers_from_an_unlucky_start(Some(mcl::ModeFloor::default()), s))
+        .count();
+    assert!(
+        floored >= 7 && plain <= 3,
+        "recovered in {floored}/8 seeds with the floor, {plain}/8 without"
+    );
 }

@@ -73,6 +73,14 @@ pub struct LocalizeArgs {
     /// two-stage screening of hopeless particles; slower, see README).
     #[arg(long)]
     pub no_screening: bool,
+    /// ENM: keep the plain truncated cost for beams that end in open space
+    /// (default: they cost the full truncation, see README).
+    #[arg(long)]
+    pub no_open_space: bool,
+    /// Plain resampling during global search (default: every plausible mode
+    /// keeps particles, see README).
+    #[arg(long)]
+    pub no_mode_floor: bool,
     /// Output MCAP: the input topics plus /mcl/pose and /mcl/particles.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -251,6 +259,8 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         initial_pose: args.initial_pose,
         deskew: !args.no_deskew,
         screening: !args.no_screening,
+        open_space: !args.no_open_space,
+        mode_floor: !args.no_mode_floor,
         ..LocalizerConfig::default()
     };
     let mut loc = Localizer::new(&cfg, &maps, mount, args.seed)?;

@@ -45,7 +45,8 @@
 //! injection = false             # augmented-MCL random injection (with recovery)
 //! lost_ratio = 0.3              # lost: w_fast < lost_ratio * w_slow for 10 updates
 //! global_tempering = 0.25       # likelihood exponent during global search (1: the paper)
-//! # beams, initial_pose = [x, y, yaw], initial_std, deskew, lambda, screening
+//! mode_floor = true             # keep every plausible mode populated during global search
+//! # beams, initial_pose = [x, y, yaw], initial_std, deskew, lambda, screening, open_space
 //!
 //! [[kidnap]]                    # teleport at at_s (odometry does not see it)
 //! at_s = 18.0
@@ -103,8 +104,9 @@
 //! swing and trigger random injection and re-expansion while the filter is
 //! right. The ENM and exact models use the paper's per-beam mean inside the
 //! exponential and keep recovery on by default. The baseline also keeps
-//! nav2's untempered likelihood during global search
-//! (`localizer.global_tempering` is set to 1 for it).
+//! nav2's untempered likelihood and plain resampling during global search
+//! (`localizer.global_tempering` is set to 1 and `localizer.mode_floor` to
+//! false for it).
 //!
 //! ```toml
 //! likelihood_field_recovery = false   # default

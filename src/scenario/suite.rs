@@ -186,10 +186,12 @@ pub fn effective(sc: &Scenario, s: &RunSettings) -> (Scenario, LocalizerConfig, 
     // off) unless the scenario asks otherwise: with augmented MCL on, the
     // w_slow / w_fast averages of its product-of-beams likelihood fire
     // spuriously and the filter diverges while tracking (see the module docs).
-    // nav2 does not temper its likelihood during global search either.
+    // nav2 does not temper its likelihood during global search either, nor
+    // keep modes alive with a floor.
     if cfg.observation == ObservationKind::LikelihoodField && !sc.likelihood_field_recovery {
         cfg.recovery = false;
         cfg.global_tempering = 1.0;
+        cfg.mode_floor = false;
     }
     if let Some(p) = s.particles {
         cfg.particles = p;
@@ -544,6 +546,7 @@ mod tests {
         let (_, cfg, seeds) = effective(&sc, &s);
         assert!(!cfg.recovery);
         assert_eq!(cfg.global_tempering, 1.0);
+        assert!(!cfg.mode_floor);
         assert_eq!(cfg.particles, 500);
         assert_eq!(cfg.tracking_particles, 300);
         assert_eq!(seeds, vec![0, 1, 2]);
@@ -558,6 +561,7 @@ mod tests {
         assert!(cfg.recovery);
         assert_eq!(cfg.global_tempering, sc.localizer.global_tempering);
         assert!(cfg.global_tempering < 1.0);
+        assert!(cfg.mode_floor);
     }
 
     #[test]
