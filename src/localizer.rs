@@ -83,8 +83,9 @@ pub struct LocalizerConfig {
     /// global search (see `mcl::Screening`); false evaluates every particle
     /// on every beam.
     pub screening: bool,
-    /// ENM: a beam whose end point lies in open space (SDF at 0.8 of the
-    /// model's open-space plateau or more) costs the full truncation (see
+    /// ENM, during global search: a beam whose end point lies in open space
+    /// (SDF at 0.8 of the model's open-space plateau or more) costs the full
+    /// truncation (see
     /// `mcl::EnmObservation::open_space`); false keeps the plain truncated
     /// cost.
     pub open_space: bool,

@@ -421,6 +421,20 @@ fn malformed_scenarios_name_file_line_and_reason() {
             13,
             "global_tempering must be in (0, 1]",
         ),
+        (
+            "bad_mode_floor",
+            "[[kidnap]]",
+            "[localizer]\nmode_floor = \"yes\"\n\n[[kidnap]]",
+            14,
+            "expected a boolean",
+        ),
+        (
+            "bad_open_space",
+            "[[kidnap]]",
+            "[localizer]\nopen_space = 1\n\n[[kidnap]]",
+            14,
+            "expected a boolean",
+        ),
     ];
     for (name, from, to, line, reason) in cases {
         let (err, path, _dir) = rejected(name, from, to);

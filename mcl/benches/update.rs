@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use mcl::{
     EnmFreeSpace, EnmObservation, Filter, FilterConfig, GridFreeSpace, GridMap, LikelihoodField,
-    LikelihoodFieldConfig, ObservationModel, Pose2, Scan,
+    LikelihoodFieldConfig, ObservationModel, Pose2, Resampler, Scan,
 };
 
 /// A 20 m x 12 m office-like grid: outer walls and a few inner walls.
@@ -201,18 +201,22 @@ fn bench(c: &mut Criterion) {
     // Default model (per-beam cost truncated at 1 m, two-stage screening),
     // the same without screening, the paper's untruncated likelihood
     // without screening, and a 0.3 m truncation.
+    // and the default without the open-space rule (`_no_open_space`).
     let screen = Some(mcl::Screening::default());
-    for (tag, tau, scr) in [
-        ("", Some(1.0), screen),
-        ("_unscreened", Some(1.0), None),
-        ("_paper", None, None),
-        ("_tau0.3", Some(0.3), screen),
+    let open = EnmObservation::new(enm.clone()).open_space;
+    for (tag, tau, scr, open) in [
+        ("", Some(1.0), screen, open),
+        ("_no_open_space", Some(1.0), screen, None),
+        ("_unscreened", Some(1.0), None, open),
+        ("_paper", None, None, None),
+        ("_tau0.3", Some(0.3), screen, open),
     ] {
         let obs = || {
             Box::new(
                 EnmObservation::new(enm.clone())
                     .with_max_cost(tau)
-                    .with_screening(scr),
+                    .with_screening(scr)
+                    .with_open_space(open),
             )
         };
         for (suffix, second) in [("", false), ("_second", true)] {
@@ -239,6 +243,37 @@ fn bench(c: &mut Criterion) {
             b.iter(|| black_box(o.log_likelihoods(&p, &scan, &Pose2::identity(), &mut out)))
         });
     }
+    // Resampling 80,000 particles of a global search weighted by one scan
+    // (tempered by 0.25, as the localizer does): plain systematic, and with
+    // the mode floor (binning, sorting, one draw per live bin).
+    let mut set = mcl::ParticleSet::default();
+    for p in mcl::sample_free_space(&*efree(), 80_000, &mut mcl::rng::rng_from_seed(8)).unwrap() {
+        set.push(p, 0.0);
+    }
+    let mut ll = vec![0.0; set.len()];
+    EnmObservation::new(enm.clone()).log_likelihoods(&set, &scan, &Pose2::identity(), &mut ll);
+    for (w, l) in set.logw.iter_mut().zip(&ll) {
+        *w = 0.25 * l;
+    }
+    set.normalize();
+    let weights = set.weights();
+    let mut rng = mcl::rng::rng_from_seed(4);
+    c.bench_function("systematic_resample_80000", |b| {
+        b.iter(|| black_box(mcl::SystematicResampler.resample(&weights, 80_000, &mut rng)))
+    });
+    let floor = mcl::ModeFloor::default();
+    c.bench_function("floored_resample_80000", |b| {
+        b.iter(|| {
+            black_box(mcl::floored_resample(
+                &set,
+                &weights,
+                80_000,
+                &floor,
+                &mcl::SystematicResampler,
+                &mut rng,
+            ))
+        })
+    });
     // The occlusion-tolerant health fit, once per update: the beam costs of
     // one pose and a sphere trace of every beam through the ENM's SDF.
     let o = EnmObservation::new(enm.clone());

@@ -25,9 +25,14 @@
 //!   beam that ends in the middle of a corridor, metres short of or past the
 //!   wall the map has along it, costs only about 0.36 m. In a row of
 //!   identical rooms such beams (a corridor's end wall seen from a
-//!   look-alike pose) are what tells the poses apart. By default
-//!   `l` is [`OPEN_SPACE_FRACTION`] of the plateau
-//!   ([`EnmObservation::open_space`]).
+//!   look-alike pose) are what tells the poses apart. So during global
+//!   search ([`ObservationModel::log_likelihoods_global`]) `l` is by default
+//!   [`OPEN_SPACE_FRACTION`] of the plateau ([`EnmObservation::open_space`]);
+//!   while tracking `l = tau`. The open-space step would bias tracking:
+//!   beams that end on a person near a wall cost 1 m or much less depending
+//!   on which side of the level their end points fall (measured on
+//!   `dynamic_people`: 7.6 cm ATE with the level while tracking, against
+//!   3.2 cm without).
 //!
 //! The truncation makes the likelihood robust to obstacles that are not in
 //! the map (one such beam costs at most `tau`), and it equals the paper's
@@ -79,8 +84,9 @@ pub struct EnmObservation {
     /// Two-stage screening of hopeless particles (see [`Screening`]);
     /// `None` evaluates every particle on every beam.
     pub screening: Option<Screening>,
-    /// Open-space level, metres: with a truncation `tau`, a beam whose end
-    /// point has `|sdf| >=` this value costs the full `tau`. The learned SDF
+    /// Open-space level, metres: during global search, with a truncation
+    /// `tau`, a beam whose end point has `|sdf| >=` this value costs the
+    /// full `tau` (see the module docs for why not while tracking). The learned SDF
     /// is a distance only near surfaces and flattens out at
     /// [`Enm::sdf_plateau`] in open space, where the plain cost stays near
     /// `(plateau + psdf) / 2` (about 0.36 m) however far a beam overshoots
@@ -270,6 +276,7 @@ impl EnmObservation {
         particles: &ParticleSet,
         ids: &[u32],
         beams: &Beams,
+        open: bool,
         buf: &mut Buffers,
         costs: &mut [f32],
     ) {
@@ -319,7 +326,7 @@ impl EnmObservation {
         let (sdf, psdf) = (&mut buf.sdf[..m], &mut buf.psdf[..m]);
         match (tau, tau32) {
             (Some(t), Some(t32)) => {
-                let cut = self.full_cost_from(t);
+                let cut = if open { self.full_cost_from(t) } else { t32 };
                 self.enm.query_batch_truncated(qx, qy, qa, cut, sdf, psdf);
                 for q in 0..m {
                     costs[q] = truncated_cost(sdf[q], psdf[q], t, t32, cut);
@@ -343,6 +350,7 @@ impl EnmObservation {
         particles: &ParticleSet,
         ends: &BeamEnds,
         order: &[u32],
+        open: bool,
         out: &mut [f64],
     ) {
         let nb = ends.len();
@@ -363,7 +371,7 @@ impl EnmObservation {
                 .for_each(|(o, ids)| {
                     with_scratch(|b, costs| {
                         costs.resize(o.len() * nb, 0.0);
-                        self.beam_costs(particles, ids, &all, b, costs);
+                        self.beam_costs(particles, ids, &all, open, b, costs);
                         sums_in_beam_order(costs, o);
                         for oj in o.iter_mut() {
                             *oj *= -scale;
@@ -383,7 +391,7 @@ impl EnmObservation {
             .zip(order.par_chunks(QUERY_PARTICLES))
             .for_each(|((c, o), ids)| {
                 with_scratch(|b, _| {
-                    self.beam_costs(particles, ids, &first, b, c);
+                    self.beam_costs(particles, ids, &first, open, b, c);
                     // The stage-1 estimate of the mean cost, kept by the
                     // particles that are screened out.
                     sums_in_beam_order(c, o);
@@ -415,7 +423,7 @@ impl EnmObservation {
                     }
                     let ids: Vec<u32> = js.iter().map(|&j| chunk_ids[j]).collect();
                     c2.resize(ids.len() * n2, 0.0);
-                    self.beam_costs(particles, &ids, &rest, b, c2);
+                    self.beam_costs(particles, &ids, &rest, open, b, c2);
                     // Both cost arrays are beam-major: stage-1 beam `ia` of
                     // chunk particle `j` is `c[ia * np + j]`, remaining beam
                     // `ir` of survivor `s` is `c2[ir * ns + s]`.
@@ -488,12 +496,15 @@ fn query_order(particles: &ParticleSet) -> Vec<u32> {
     keyed.into_iter().map(|(_, i)| i).collect()
 }
 
-impl ObservationModel for EnmObservation {
-    fn log_likelihoods(
+impl EnmObservation {
+    /// The log-likelihoods of all particles, with the open-space level
+    /// (`open`) or without it.
+    fn evaluate(
         &self,
         particles: &ParticleSet,
         scan: &Scan,
         mount: &Pose2,
+        open: bool,
         out: &mut [f64],
     ) -> usize {
         let ends = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
@@ -505,11 +516,35 @@ impl ObservationModel for EnmObservation {
         // is the log-likelihood of particle `order[k]`.
         let order = query_order(particles);
         let mut sorted = vec![0.0f64; out.len()];
-        self.sorted_log_likelihoods(particles, &ends, &order, &mut sorted);
+        self.sorted_log_likelihoods(particles, &ends, &order, open, &mut sorted);
         for (&i, v) in order.iter().zip(&sorted) {
             out[i as usize] = *v;
         }
         nb
+    }
+}
+
+impl ObservationModel for EnmObservation {
+    /// The truncated likelihood without the open-space level (tracking).
+    fn log_likelihoods(
+        &self,
+        particles: &ParticleSet,
+        scan: &Scan,
+        mount: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.evaluate(particles, scan, mount, false, out)
+    }
+
+    /// With the open-space level ([`EnmObservation::open_space`]).
+    fn log_likelihoods_global(
+        &self,
+        particles: &ParticleSet,
+        scan: &Scan,
+        mount: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.evaluate(particles, scan, mount, true, out)
     }
 
     fn beam_terms(
@@ -530,7 +565,14 @@ impl ObservationModel for EnmObservation {
         one.push(*pose, 0.0);
         let beams = Beams::select(&ends, 0..nb);
         let mut costs = vec![0.0f32; nb];
-        self.beam_costs(&one, &[0], &beams, &mut Buffers::default(), &mut costs);
+        self.beam_costs(
+            &one,
+            &[0],
+            &beams,
+            false,
+            &mut Buffers::default(),
+            &mut costs,
+        );
         let (mut qx, mut qy, mut sdf) = (Vec::new(), Vec::new(), Vec::new());
         let through = see_through_beams(pose, mount, &ends, margin, |xs, ys, d| {
             qx.clear();

@@ -701,9 +701,13 @@ impl Filter {
         // 2. Observation.
         let n = self.particles.len();
         self.loglik.resize(n, 0.0);
-        let nb = self
-            .observation
-            .log_likelihoods(&self.particles, scan, &mount, &mut self.loglik);
+        let nb = if self.phase == Phase::Global {
+            self.observation
+                .log_likelihoods_global(&self.particles, scan, &mount, &mut self.loglik)
+        } else {
+            self.observation
+                .log_likelihoods(&self.particles, scan, &mount, &mut self.loglik)
+        };
         timings.observation = t.elapsed();
         if nb > 0 {
             self.fresh_tail = 0;

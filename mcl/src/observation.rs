@@ -21,6 +21,20 @@ pub trait ObservationModel: Send + Sync {
         out: &mut [f64],
     ) -> usize;
 
+    /// [`Self::log_likelihoods`] during global search (the filter's
+    /// [`crate::Phase::Global`]). A model may use a likelihood there that
+    /// tells look-alike poses apart better but would bias tracking; the
+    /// default is the same likelihood.
+    fn log_likelihoods_global(
+        &self,
+        particles: &ParticleSet,
+        scan: &Scan,
+        mount: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.log_likelihoods(particles, scan, mount, out)
+    }
+
     /// Maps a log-likelihood onto the normalized scale used for the
     /// w_slow/w_fast averages and the mean log-likelihood statistic:
     /// the log of a per-beam average likelihood in (0, 1], so that `exp` of it

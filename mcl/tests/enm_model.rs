@@ -129,9 +129,12 @@ fn enm_likelihood_prefers_the_true_pose() {
                     0.0,
                 );
             }
+            // Global search uses the open-space level, tracking does not.
             let mut out = vec![0.0; p.len()];
-            let nb = obs.log_likelihoods(&p, &scan, &MOUNT, &mut out);
+            let nb = obs.log_likelihoods_global(&p, &scan, &MOUNT, &mut out);
             assert!(nb > 100 && nb <= 128, "{nb} beams");
+            let mut track = vec![0.0; p.len()];
+            assert_eq!(obs.log_likelihoods(&p, &scan, &MOUNT, &mut track), nb);
             for k in 1..out.len() {
                 assert!(
                     out[0] > out[k],
@@ -147,6 +150,14 @@ fn enm_likelihood_prefers_the_true_pose() {
                 let (expected, n, ambiguous) =
                     reference_log_likelihood(&scan, &p.pose(k), tau, open, 20.0);
                 assert_eq!(n, nb);
+                let (tracked, _, amb) =
+                    reference_log_likelihood(&scan, &p.pose(k), tau, None, 20.0);
+                let slack_t = amb as f64 * 20.0 * tau.unwrap_or(0.0) / n as f64;
+                assert!(
+                    (track[k] - tracked).abs() < 1e-3 * tracked.abs().max(1.0) + slack_t,
+                    "tau {tau:?}, pose {k}, tracking: {} vs {tracked}",
+                    track[k]
+                );
                 if tau == Some(1.0) && open.is_some() {
                     // Beams that the open-space level alone prices at tau.
                     let (plain, _, _) =

@@ -177,3 +177,98 @@ fn mode_floor_lets_a_mode_that_fell_behind_come_back() {
         "recovered in {floored}/8 seeds with the floor, {plain}/8 without"
     );
 }
+
+/// Counts which likelihood the filter asks for.
+#[derive(Default)]
+struct PhaseProbe {
+    global: AtomicUsize,
+    tracking: AtomicUsize,
+}
+
+impl ObservationModel for PhaseProbe {
+    fn log_likelihoods(
+        &self,
+        _: &mcl::ParticleSet,
+        _: &mcl::Scan,
+        _: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.tracking.fetch_add(1, Ordering::SeqCst);
+        out.fill(0.0);
+        10
+    }
+
+    fn log_likelihoods_global(
+        &self,
+        _: &mcl::ParticleSet,
+        _: &mcl::Scan,
+        _: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.global.fetch_add(1, Ordering::SeqCst);
+        out.fill(0.0);
+        10
+    }
+
+    fn name(&self) -> &str {
+        "probe"
+    }
+}
+
+struct SharedProbe(Arc<PhaseProbe>);
+
+impl ObservationModel for SharedProbe {
+    fn log_likelihoods(
+        &self,
+        p: &mcl::ParticleSet,
+        s: &mcl::Scan,
+        m: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.0.log_likelihoods(p, s, m, out)
+    }
+
+    fn log_likelihoods_global(
+        &self,
+        p: &mcl::ParticleSet,
+        s: &mcl::Scan,
+        m: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.0.log_likelihoods_global(p, s, m, out)
+    }
+
+    fn name(&self) -> &str {
+        "probe"
+    }
+}
+
+#[test]
+fn global_search_asks_for_the_global_likelihood() {
+    let world = Arc::new(World::twin_rooms());
+    let probe = Arc::new(PhaseProbe::default());
+    let cfg = FilterConfig {
+        n_global: 500,
+        n_tracking: 100,
+        ..Default::default()
+    };
+    let mut f = Filter::new(
+        cfg,
+        Box::new(SharedProbe(probe.clone())),
+        Box::new(world.free_space(0.3)),
+        1,
+    )
+    .unwrap();
+    let pose = Pose2::new(1.5, 1.5, 0.0);
+    let scan = common::scan(&world, &pose, 31);
+    f.init_global().unwrap();
+    f.update(pose, &scan, common::MOUNT).unwrap();
+    assert_eq!(probe.global.load(Ordering::SeqCst), 1);
+    assert_eq!(probe.tracking.load(Ordering::SeqCst), 0);
+    f.init_gaussian(pose, nalgebra::Matrix3::identity() * 0.01)
+        .unwrap();
+    f.update(Pose2::new(1.6, 1.5, 0.0), &scan, common::MOUNT)
+        .unwrap();
+    assert_eq!(probe.global.load(Ordering::SeqCst), 1);
+    assert_eq!(probe.tracking.load(Ordering::SeqCst), 1);
+}
