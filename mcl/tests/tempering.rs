@@ -143,10 +143,11 @@ fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64)
     common::weight_near(f.particles(), t, 0.5) > 0.9
 }
 
-/// The scripted model behind an `Arc`, so the test can move its truth.
-struct Shared(Arc<Scripted>);
+/// A model behind an `Arc`, so the test can reach it while the filter
+/// owns the box.
+struct Shared<M>(Arc<M>);
 
-impl ObservationModel for Shared {
+impl<M: ObservationModel> ObservationModel for Shared<M> {
     fn log_likelihoods(
         &self,
         p: &mcl::ParticleSet,
@@ -155,6 +156,16 @@ impl ObservationModel for Shared {
         out: &mut [f64],
     ) -> usize {
         self.0.log_likelihoods(p, s, m, out)
+    }
+
+    fn log_likelihoods_global(
+        &self,
+        p: &mcl::ParticleSet,
+        s: &mcl::Scan,
+        m: &Pose2,
+        out: &mut [f64],
+    ) -> usize {
+        self.0.log_likelihoods_global(p, s, m, out)
     }
 
     fn name(&self) -> &str {
@@ -215,34 +226,6 @@ impl ObservationModel for PhaseProbe {
     }
 }
 
-struct SharedProbe(Arc<PhaseProbe>);
-
-impl ObservationModel for SharedProbe {
-    fn log_likelihoods(
-        &self,
-        p: &mcl::ParticleSet,
-        s: &mcl::Scan,
-        m: &Pose2,
-        out: &mut [f64],
-    ) -> usize {
-        self.0.log_likelihoods(p, s, m, out)
-    }
-
-    fn log_likelihoods_global(
-        &self,
-        p: &mcl::ParticleSet,
-        s: &mcl::Scan,
-        m: &Pose2,
-        out: &mut [f64],
-    ) -> usize {
-        self.0.log_likelihoods_global(p, s, m, out)
-    }
-
-    fn name(&self) -> &str {
-        "probe"
-    }
-}
-
 #[test]
 fn global_search_asks_for_the_global_likelihood() {
     let world = Arc::new(World::twin_rooms());
@@ -254,7 +237,7 @@ fn global_search_asks_for_the_global_likelihood() {
     };
     let mut f = Filter::new(
         cfg,
-        Box::new(SharedProbe(probe.clone())),
+        Box::new(Shared(probe.clone())),
         Box::new(world.free_space(0.3)),
         1,
     )
