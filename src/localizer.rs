@@ -68,8 +68,10 @@ pub struct LocalizerConfig {
     /// `mcl::FilterConfig::global_tempering`).
     pub global_tempering: f64,
     /// Mode-preserving resampling during global search (see
-    /// `mcl::ModeFloor`): every mode within e^-10 of the heaviest keeps
-    /// particles, and the search shrinks to tracking only once one is left.
+    /// `mcl::ModeFloor`): every mode within e^-10 of the heaviest, or whose
+    /// best particle fits the latest scan about as well as the best one,
+    /// keeps particles (jittered by 3 cm and 0.86 deg), and the search
+    /// shrinks to tracking only once one is left.
     pub mode_floor: bool,
     /// Start from this pose (x, y, yaw in the map frame) instead of a global search.
     pub initial_pose: Option<[f64; 3]>,

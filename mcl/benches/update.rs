@@ -266,7 +266,8 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             black_box(mcl::floored_resample(
                 &set,
-                &weights,
+                &set.logw,
+                Some(&ll),
                 80_000,
                 &floor,
                 &mcl::SystematicResampler,

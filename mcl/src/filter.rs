@@ -246,11 +246,16 @@ impl FilterConfig {
                 && m.yaw_bin > 0.0
                 && m.yaw_bin.is_finite()
                 && m.log_ratio >= 0.0
-                && m.log_ratio.is_finite())
+                && m.log_ratio.is_finite()
+                && m.fit_margin.is_none_or(|f| f >= 0.0 && f.is_finite())
+                && m.fit_log_ratio >= 0.0
+                && m.fit_log_ratio.is_finite()
+                && m.roughen.iter().all(|r| *r >= 0.0 && r.is_finite()))
         {
             return bad(format!(
-                "mode floor: cell {} m and yaw bin {} rad must be > 0, log ratio {} >= 0 (all finite)",
-                m.cell, m.yaw_bin, m.log_ratio
+                "mode floor: cell {} m and yaw bin {} rad must be > 0, log ratio {}, fit margin \
+                 {:?}, fit log ratio {} and roughening {:?} >= 0 (all finite)",
+                m.cell, m.yaw_bin, m.log_ratio, m.fit_margin, m.fit_log_ratio, m.roughen
             ));
         }
         let e = &self.estimate;
@@ -431,6 +436,9 @@ pub struct Filter {
     live_bins: usize,
     stats: UpdateStats,
     loglik: Vec<f64>,
+    /// Each particle's normalized log-likelihood of the latest scan (the
+    /// mode floor's fit test).
+    fit: Vec<f64>,
 }
 
 impl std::fmt::Debug for Filter {
@@ -479,6 +487,7 @@ impl Filter {
             live_bins: 0,
             stats: UpdateStats::default(),
             loglik: Vec::new(),
+            fit: Vec::new(),
         })
     }
 
@@ -728,6 +737,7 @@ impl Filter {
         // 3. Average likelihood on the normalized scale.
         let mut terms = Vec::with_capacity(n);
         let mut mean_q = 0.0;
+        self.fit.clear();
         for i in 0..n {
             let q = self
                 .observation
@@ -739,6 +749,7 @@ impl Filter {
             };
             mean_q += libm::exp(self.particles.logw[i]) * q;
             terms.push(self.particles.logw[i] + q);
+            self.fit.push(q);
         }
         let mut w_avg = log_sum_exp(&terms)
             .map_or(0.0, libm::exp)
@@ -926,9 +937,11 @@ impl Filter {
         self.modes_apart = false;
         self.live_bins = 0;
         if let (Phase::Global, Some(floor)) = (self.phase, self.config.mode_floor) {
+            let fit = (self.fit.len() == self.particles.len()).then_some(self.fit.as_slice());
             let d = floored_resample(
                 &self.particles,
-                &weights,
+                &self.particles.logw,
+                fit,
                 n_out - n_inj,
                 &floor,
                 self.resampler.as_ref(),
@@ -938,6 +951,15 @@ impl Filter {
             self.live_bins = d.live_bins;
             self.particles.select(&d.indices);
             self.particles.logw.copy_from_slice(&d.logw);
+            let [sxy, syaw] = floor.roughen;
+            if sxy > 0.0 || syaw > 0.0 {
+                let p = &mut self.particles;
+                for k in 0..p.len() {
+                    p.x[k] += sxy * gaussian(&mut self.rng);
+                    p.y[k] += sxy * gaussian(&mut self.rng);
+                    p.yaw[k] = wrap_angle(p.yaw[k] + syaw * gaussian(&mut self.rng));
+                }
+            }
             self.particles.normalize();
             // Injected particles get the mean weight 1 / n_out.
             let keep = libm::log((n_out - n_inj) as f64 / n_out as f64);

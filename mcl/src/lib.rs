@@ -48,7 +48,8 @@ pub use observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_be
 pub use particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
 pub use pose::{Pose2, wrap_angle};
 pub use resample::{
-    FlooredDraw, ModeFloor, Resampler, SystematicResampler, floored_resample, kld_sample_count,
+    DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, Resampler, SystematicResampler, floored_resample,
+    kld_sample_count,
 };
 pub use rng::McRng;
 pub use scan::{BeamEnds, Scan};

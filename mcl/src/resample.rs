@@ -77,6 +77,23 @@ pub fn kld_sample_count(k: usize, epsilon: f64, z: f64) -> f64 {
 /// (neither the same bin nor a neighbour in x, y or yaw), the search does
 /// not shrink to tracking. At most half of the particles
 /// go to floors (fewer per bin when many bins are live).
+///
+/// With `fit_margin`, a bin within `exp(-fit_log_ratio)` of the heaviest is
+/// also live when its best particle fits the latest scan nearly as well as
+/// the best particle of all: its normalized log-likelihood (the per-beam
+/// mean, see `ObservationModel::normalized_log_likelihood`) is at most
+/// `fit_margin` below the best one. Two rooms that look alike then both
+/// stay live while their accumulated weights drift apart (the weights add up a model
+/// error and the luck of each room's particle placement at every update;
+/// at the paper's lambda of 20 / m a mean beam cost 1 cm worse is 0.2 nats
+/// per update, and in the `inhouse` twin north offices the true room fell
+/// more than 15 nats behind before the robot reached the corridor, while
+/// its best fit stayed within 0.05 nats per beam of the look-alike's), and
+/// the search waits for a scan that tells them apart. The cap on the
+/// weight keeps a pose that fits every scan a little worse from holding
+/// the search forever: along the `long_corridor`, the mirror pose at the
+/// far end fitted within 0.05 nats per beam for tens of seconds while its
+/// weight fell 36 nats behind.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ModeFloor {
     /// Bin size in x and y, metres.
@@ -88,20 +105,44 @@ pub struct ModeFloor {
     pub log_ratio: f64,
     /// Extra particles per live bin.
     pub min_particles: usize,
+    /// A bin is also live while its best particle's normalized
+    /// log-likelihood of the latest scan is at most this far below the best
+    /// particle's (nats per beam; `lambda` times metres of mean beam cost
+    /// for the ENM and exact models) and its weight within
+    /// `exp(-fit_log_ratio)` of the heaviest bin's. `None`: weights only.
+    pub fit_margin: Option<f64>,
+    /// The weight cap of the fit test (nats, at least `log_ratio`).
+    pub fit_log_ratio: f64,
+    /// Standard deviations of the Gaussian jitter the filter adds to every
+    /// particle drawn by the floored resampling (metres in x and y, radians
+    /// in yaw; roughening, Gordon, Salmond & Smith 1993). Copies of one
+    /// particle would otherwise sit on one pose, and a mode whose particles
+    /// all started a little off could not get closer until motion noise
+    /// moved them. All copies get it, so that no mode's fit is blurred more
+    /// than another's; `[0, 0]` is no jitter.
+    pub roughen: [f64; 2],
 }
 
 impl Default for ModeFloor {
-    /// 1 m x 1 m x 30 deg bins, live within e^-10 of the heaviest, 400
-    /// particles each.
+    /// 1 m x 1 m x 30 deg bins, live within e^-10 of the heaviest, or
+    /// within e^-30 and 0.4 nats per beam of the best fit (2 cm of mean beam
+    /// cost at lambda = 20 / m), 400 particles each, jittered by 3 cm and
+    /// 0.86 deg.
     fn default() -> Self {
         Self {
             cell: 1.0,
             yaw_bin: 30f64.to_radians(),
             log_ratio: 10.0,
             min_particles: 400,
+            fit_margin: Some(DEFAULT_FIT_MARGIN),
+            fit_log_ratio: 30.0,
+            roughen: [0.03, 0.015],
         }
     }
 }
+
+/// [`ModeFloor::fit_margin`] by default, nats per beam.
+pub const DEFAULT_FIT_MARGIN: f64 = 0.4;
 
 /// The outcome of [`floored_resample`].
 #[derive(Clone, Debug, PartialEq)]
@@ -112,30 +153,60 @@ pub struct FlooredDraw {
     /// Log-weight of each copy (unnormalized): minus the log of the
     /// expected number of copies per unit weight of its source particle.
     pub logw: Vec<f64>,
-    /// Bins within `exp(-log_ratio)` of the heaviest one.
+    /// Live bins: within `exp(-log_ratio)` of the heaviest one, or within
+    /// `exp(-fit_log_ratio)` and `fit_margin` of the best fit.
     pub live_bins: usize,
     /// A live bin is neither the heaviest bin nor one of its neighbours.
     pub modes_apart: bool,
 }
 
 /// Draws `n` particles with a [`ModeFloor`]: `n - k * live` from all the
-/// `weights` (normalized linear weights of `particles`) and `k` more from
-/// each live bin's own weights, `k = min(min_particles, n / 2 / live)`.
+/// particles in proportion to their weights and `k` more from each live
+/// bin's own weights, `k = min(min_particles, n / 2 / live)`. `logw` are the
+/// particles' log-weights (any common offset); bin weights are summed in log
+/// space, so no bin's weight underflows however far behind it is. `fit` holds each particle's normalized log-likelihood of
+/// the latest scan (used with [`ModeFloor::fit_margin`]; NaN entries never
+/// qualify).
 /// Source particle i has `(n - k live) w_i + k w_i / W_b` expected copies
-/// (W_b the weight of its bin when it is live, else 0), and each copy gets
-/// the weight `1 / ((n - k live) + k / W_b)`, so the expected weight
-/// carried by each source particle stays proportional to `w_i`.
+/// (w normalized, W_b the weight of its bin when it is live, else 0), and
+/// each copy gets the weight `1 / ((n - k live) + k / W_b)`, so the expected
+/// weight carried by each source particle stays proportional to `w_i`.
 /// Deterministic: bins are visited in the order of their keys.
 pub fn floored_resample(
     particles: &ParticleSet,
-    weights: &[f64],
+    logw: &[f64],
+    fit: Option<&[f64]>,
     n: usize,
     floor: &ModeFloor,
     resampler: &dyn Resampler,
     rng: &mut McRng,
 ) -> FlooredDraw {
     use std::f64::consts::{PI, TAU};
-    let m = particles.len().min(weights.len());
+    let m = particles.len().min(logw.len());
+    let empty = FlooredDraw {
+        indices: Vec::new(),
+        logw: Vec::new(),
+        live_bins: 0,
+        modes_apart: false,
+    };
+    // Normalized log-weights (NaN counts as -inf).
+    let clean: Vec<f64> = logw[..m]
+        .iter()
+        .map(|&l| if l.is_nan() { f64::NEG_INFINITY } else { l })
+        .collect();
+    let Some(total) = crate::particles::log_sum_exp(&clean) else {
+        // No particle has a finite weight: an even spread, no floors.
+        let even = vec![1.0; m];
+        let indices = resampler.resample(&even, n, rng);
+        let lw = -libm::log(n.max(1) as f64);
+        return FlooredDraw {
+            logw: vec![lw; indices.len()],
+            indices,
+            ..empty
+        };
+    };
+    let lw: Vec<f64> = clean.iter().map(|&l| l - total).collect();
+    let weights: Vec<f64> = lw.iter().map(|&l| libm::exp(l)).collect();
     let key = |i: usize| -> (i64, i64, i64) {
         let yaw = crate::pose::wrap_angle(particles.yaw[i]) + PI;
         (
@@ -147,12 +218,15 @@ pub fn floored_resample(
     let keys: Vec<(i64, i64, i64)> = (0..m).map(key).collect();
     let mut order: Vec<usize> = (0..m).collect();
     order.sort_by_key(|&i| (keys[i], i));
-    // Bins as ranges of `order`, with their weights.
+    // Bins as ranges of `order`, with their log-weights.
     let mut bins: Vec<(usize, usize, f64)> = Vec::new();
     let mut start = 0;
+    let mut scratch = Vec::new();
     for k in 1..=m {
         if k == m || keys[order[k]] != keys[order[start]] {
-            let mass: f64 = order[start..k].iter().map(|&i| weights[i]).sum();
+            scratch.clear();
+            scratch.extend(order[start..k].iter().map(|&i| lw[i]));
+            let mass = crate::particles::log_sum_exp(&scratch).unwrap_or(f64::NEG_INFINITY);
             bins.push((start, k, mass));
             start = k;
         }
@@ -163,9 +237,34 @@ pub fn floored_resample(
         .fold((0, f64::NEG_INFINITY), |acc, (b, bin)| {
             if bin.2 > acc.1 { (b, bin.2) } else { acc }
         });
-    let cut = heaviest * libm::exp(-floor.log_ratio);
+    let cut = heaviest - floor.log_ratio;
+    let fit_weight_cut = heaviest - floor.fit_log_ratio.max(floor.log_ratio);
+    // Best fit per bin (NaN-free maximum; -inf when none) and its cut.
+    let fit_cut = match (fit, floor.fit_margin) {
+        (Some(f), Some(margin)) if f.len() >= m => {
+            let per_bin: Vec<f64> = bins
+                .iter()
+                .map(|&(s0, s1, _)| {
+                    order[s0..s1]
+                        .iter()
+                        .map(|&i| f[i])
+                        .filter(|q| !q.is_nan())
+                        .fold(f64::NEG_INFINITY, f64::max)
+                })
+                .collect();
+            let top = per_bin.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            Some((per_bin, top - margin))
+        }
+        _ => None,
+    };
     let live: Vec<usize> = (0..bins.len())
-        .filter(|&b| bins[b].2 > 0.0 && bins[b].2 >= cut)
+        .filter(|&b| {
+            let mass = bins[b].2;
+            let by_fit = fit_cut
+                .as_ref()
+                .is_some_and(|(per_bin, c)| per_bin[b] > f64::NEG_INFINITY && per_bin[b] >= *c);
+            mass > f64::NEG_INFINITY && (mass >= cut || (by_fit && mass >= fit_weight_cut))
+        })
         .collect();
     let per_bin = if live.is_empty() {
         0
@@ -182,22 +281,32 @@ pub fn floored_resample(
         })
     };
     let rest = n - per_bin * live.len();
-    // Expected copies per unit weight.
-    let mut per_weight = vec![rest as f64; m];
-    let mut indices = resampler.resample(&weights[..m], rest, rng);
+    // Log of the expected copies per unit weight: ln(rest), or
+    // ln(rest + k / W_b) for the members of a live bin.
+    let ln_rest = if rest > 0 {
+        libm::log(rest as f64)
+    } else {
+        f64::NEG_INFINITY
+    };
+    let mut ln_per_weight = vec![ln_rest; m];
+    let mut indices = resampler.resample(&weights, rest, rng);
     if per_bin > 0 {
+        let ln_k = libm::log(per_bin as f64);
         for &b in &live {
             let (s0, s1, mass) = bins[b];
             let members = &order[s0..s1];
-            let w: Vec<f64> = members.iter().map(|&i| weights[i]).collect();
+            let w: Vec<f64> = members.iter().map(|&i| libm::exp(lw[i] - mass)).collect();
+            let ln_floor = ln_k - mass;
+            let hi = ln_rest.max(ln_floor);
+            let ln_sum = hi + libm::log(libm::exp(ln_rest - hi) + libm::exp(ln_floor - hi));
             for &i in members {
-                per_weight[i] += per_bin as f64 / mass;
+                ln_per_weight[i] = ln_sum;
             }
             let drawn = resampler.resample(&w, per_bin, rng);
             indices.extend(drawn.into_iter().map(|j| members[j]));
         }
     }
-    let logw = indices.iter().map(|&i| -libm::log(per_weight[i])).collect();
+    let logw = indices.iter().map(|&i| -ln_per_weight[i]).collect();
     FlooredDraw {
         indices,
         logw,

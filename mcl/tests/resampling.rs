@@ -183,7 +183,8 @@ fn mode_floor_keeps_live_bins_populated_with_their_weight() {
     let floor = ModeFloor::default();
     let n = 2_000;
     let mut rng = rng_from_seed(3);
-    let d = floored_resample(&ps, &w, n, &floor, &SystematicResampler, &mut rng);
+    let lw: Vec<f64> = w.iter().map(|v| v.ln()).collect();
+    let d = floored_resample(&ps, &lw, None, n, &floor, &SystematicResampler, &mut rng);
     assert_eq!(d.indices.len(), n);
     assert_eq!(d.logw.len(), n);
     // Bins 0..=2 are within e^-10 (4.5e-5) of the heaviest; bin 3 is not.
@@ -213,9 +214,11 @@ fn mode_floor_keeps_live_bins_populated_with_their_weight() {
     assert!(plain.iter().filter(|&&i| i / 500 == 2).count() <= 1);
     // One cluster: nothing apart, and the draw is deterministic.
     let (one, w1) = clustered_set(&[1.0], 500);
+    let l1: Vec<f64> = w1.iter().map(|v| v.ln()).collect();
     let a = floored_resample(
         &one,
-        &w1,
+        &l1,
+        None,
         500,
         &floor,
         &SystematicResampler,
@@ -223,7 +226,8 @@ fn mode_floor_keeps_live_bins_populated_with_their_weight() {
     );
     let b = floored_resample(
         &one,
-        &w1,
+        &l1,
+        None,
         500,
         &floor,
         &SystematicResampler,
@@ -236,24 +240,146 @@ fn mode_floor_keeps_live_bins_populated_with_their_weight() {
 
 #[test]
 fn bad_mode_floor_is_rejected() {
-    for (cell, yaw_bin, log_ratio) in [
-        (0.0, 0.5, 10.0),
-        (1.0, f64::NAN, 10.0),
-        (1.0, 0.5, -1.0),
-        (f64::INFINITY, 0.5, 10.0),
-    ] {
+    let base = mcl::ModeFloor::default();
+    let bad = [
+        mcl::ModeFloor { cell: 0.0, ..base },
+        mcl::ModeFloor {
+            yaw_bin: f64::NAN,
+            ..base
+        },
+        mcl::ModeFloor {
+            log_ratio: -1.0,
+            ..base
+        },
+        mcl::ModeFloor {
+            cell: f64::INFINITY,
+            ..base
+        },
+        mcl::ModeFloor {
+            fit_margin: Some(-0.1),
+            ..base
+        },
+        mcl::ModeFloor {
+            fit_margin: Some(f64::INFINITY),
+            ..base
+        },
+        mcl::ModeFloor {
+            fit_log_ratio: f64::NAN,
+            ..base
+        },
+        mcl::ModeFloor {
+            roughen: [0.01, f64::NAN],
+            ..base
+        },
+        mcl::ModeFloor {
+            roughen: [-0.01, 0.0],
+            ..base
+        },
+    ];
+    for floor in bad {
         let cfg = mcl::FilterConfig {
-            mode_floor: Some(mcl::ModeFloor {
-                cell,
-                yaw_bin,
-                log_ratio,
-                min_particles: 10,
-            }),
+            mode_floor: Some(floor),
             ..Default::default()
         };
-        assert!(
-            cfg.validate().is_err(),
-            "{cell} {yaw_bin} {log_ratio} accepted"
-        );
+        assert!(cfg.validate().is_err(), "{floor:?} accepted");
     }
+    let ok = mcl::FilterConfig {
+        mode_floor: Some(mcl::ModeFloor {
+            fit_margin: None,
+            roughen: [0.0, 0.0],
+            ..base
+        }),
+        ..Default::default()
+    };
+    assert!(ok.validate().is_ok());
+}
+
+/// A bin far behind in weight (25 nats, past the weight test's 10) stays
+/// live while its best particle fits the latest scan within `fit_margin`
+/// of the best one, and keeps its (tiny) weight; without the fit test, with
+/// a fit outside the margin, or past the fit test's weight cap (2,000 nats
+/// here, beyond what linear weights can hold), a bin gets nothing.
+#[test]
+fn mode_floor_keeps_a_bin_that_fits_as_well_while_within_the_cap() {
+    use mcl::{ModeFloor, floored_resample};
+    let (ps, w) = clustered_set(&[0.5, 0.5, 0.5, 0.5], 200);
+    let mut lw: Vec<f64> = w.iter().map(|v| v.ln()).collect();
+    for l in &mut lw[200..400] {
+        *l -= 25.0;
+    }
+    for l in &mut lw[400..600] {
+        *l -= 3_000.0;
+    }
+    for l in &mut lw[600..800] {
+        *l -= 2_000.0;
+    }
+    // Bin 0 fits best (-0.5), bin 1 within 0.3 of it, bin 2 1.0 behind,
+    // bin 3 as well as bin 0 but 2,000 nats behind.
+    let fit: Vec<f64> = (0..800)
+        .map(|i| match i / 200 {
+            0 => -0.5 - 0.001 * (i % 7) as f64,
+            1 => -0.8 - 0.001 * (i % 3) as f64,
+            2 => -1.5,
+            _ => -0.5,
+        })
+        .collect();
+    let floor = ModeFloor {
+        fit_margin: Some(0.4),
+        ..ModeFloor::default()
+    };
+    let n = 1_000;
+    let draw = |floor: &ModeFloor, fit: Option<&[f64]>| {
+        floored_resample(
+            &ps,
+            &lw,
+            fit,
+            n,
+            floor,
+            &SystematicResampler,
+            &mut rng_from_seed(5),
+        )
+    };
+    let d = draw(&floor, Some(&fit));
+    assert_eq!(d.indices.len(), n);
+    assert_eq!(d.live_bins, 2);
+    assert!(d.modes_apart, "bin 1 lies 8 m from the heaviest");
+    let of = |c: usize| (0..n).filter(|&k| d.indices[k] / 200 == c).count();
+    assert!(of(0) >= 250 && of(1) == 250 && of(2) == 0 && of(3) == 0);
+    // The light bin's copies carry its weight: log-sum of its copies'
+    // weights minus the heavy bin's is about -25.
+    let lse = |c: usize| {
+        let v: Vec<f64> = (0..n)
+            .filter(|&k| d.indices[k] / 200 == c)
+            .map(|k| d.logw[k])
+            .collect();
+        mcl::log_sum_exp(&v).unwrap()
+    };
+    let gap = lse(1) - lse(0);
+    assert!((gap + 25.0).abs() < 0.01, "gap {gap}");
+    // A looser cap takes in bin 3.
+    let loose = ModeFloor {
+        fit_log_ratio: 2_500.0,
+        ..floor
+    };
+    let d3 = draw(&loose, Some(&fit));
+    assert_eq!(d3.live_bins, 3);
+    assert_eq!(
+        (0..n).filter(|&k| d3.indices[k] / 200 == 3).count(),
+        n / 2 / 3
+    );
+    // Weights only: the light bins are dead.
+    let plain = draw(&floor, None);
+    assert_eq!(plain.live_bins, 1);
+    assert!(!plain.modes_apart);
+    let off = ModeFloor {
+        fit_margin: None,
+        ..floor
+    };
+    assert_eq!(draw(&off, Some(&fit)).live_bins, 1);
+    // A tighter margin drops bin 1 too.
+    let tight = ModeFloor {
+        fit_margin: Some(0.2),
+        ..floor
+    };
+    assert_eq!(draw(&tight, Some(&fit)).live_bins, 1);
 }

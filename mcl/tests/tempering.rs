@@ -65,13 +65,14 @@ fn bad_tempering_is_rejected() {
 /// first `even` updates the peaks are equal; for the next `behind` updates
 /// A's is `lead` lower, so the truth falls `behind * lead` nats behind its
 /// look-alike (as when a person hides what tells the rooms apart); after
-/// that B's is `lead` lower and the scans favour the truth.
+/// that B's is `flip` lower and the scans favour the truth.
 struct Scripted {
     truth: Mutex<Pose2>,
     updates: AtomicUsize,
     even: usize,
     behind: usize,
     lead: f64,
+    flip: f64,
     /// Fall-off of each peak, per metre (and per radian).
     slope: f64,
 }
@@ -91,7 +92,7 @@ impl ObservationModel for Scripted {
         } else if k < self.even + self.behind {
             (-self.lead, 0.0)
         } else {
-            (0.0, -self.lead)
+            (0.0, -self.flip)
         };
         for (i, o) in out.iter_mut().enumerate() {
             let dyaw = mcl::wrap_angle(p.yaw[i] - t.yaw).abs();
@@ -129,6 +130,7 @@ fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64)
         even: 10,
         behind: 5,
         lead: LEAD,
+        flip: LEAD,
         slope: SLOPE,
     });
     let obs = Shared(model.clone());
@@ -186,6 +188,76 @@ fn mode_floor_lets_a_mode_that_fell_behind_come_back() {
     assert!(
         floored >= 7 && plain <= 3,
         "recovered in {floored}/8 seeds with the floor, {plain}/8 without"
+    );
+}
+
+/// The floor by weights only (no fit test, no jitter).
+fn weights_only() -> mcl::ModeFloor {
+    mcl::ModeFloor {
+        fit_margin: None,
+        roughen: [0.0, 0.0],
+        ..Default::default()
+    }
+}
+
+/// Whether the filter ends in room A after 120 updates in which A's peak is
+/// 0.1 nats lower than B's (untempered: 12 nats in all, past the floor's
+/// weight test) and 20 in which B's is 5 lower. Recovery by re-expansion
+/// is off, so only the particles kept in A can bring it back.
+fn survives_a_long_ambiguity(floor: mcl::ModeFloor, seed: u64) -> bool {
+    let world = Arc::new(World::twin_rooms());
+    let cfg = FilterConfig {
+        n_global: 3_000,
+        n_tracking: 500,
+        mode_floor: Some(floor),
+        inject_random: false,
+        reexpand: false,
+        global_tempering: 1.0,
+        ..Default::default()
+    };
+    let path = common::circle_path(1.5, 1.7, 0.5, 0.05, 145);
+    let model = Arc::new(Scripted {
+        truth: Mutex::new(path[0]),
+        updates: AtomicUsize::new(0),
+        even: 5,
+        behind: 120,
+        lead: 0.1,
+        flip: 5.0,
+        slope: 5.0,
+    });
+    let mut f = Filter::new(
+        cfg,
+        Box::new(Shared(model.clone())),
+        Box::new(world.free_space(0.3)),
+        seed,
+    )
+    .unwrap();
+    f.init_global().unwrap();
+    for t in &path {
+        *model.truth.lock().unwrap() = *t;
+        f.update(*t, &common::scan(&world, t, 31), common::MOUNT)
+            .unwrap();
+    }
+    let t = path.last().unwrap();
+    common::weight_near(f.particles(), t, 0.5) > 0.9
+}
+
+/// Liveness by fit: a room whose best particle fits the scans as well as
+/// the best one (within `fit_margin`) keeps its particles however far its
+/// weight falls behind, and the search waits for the scan that decides.
+#[test]
+fn mode_floor_fit_test_outlasts_a_long_ambiguity() {
+    let seeds = 0..8u64;
+    let by_fit = seeds
+        .clone()
+        .filter(|&s| survives_a_long_ambiguity(mcl::ModeFloor::default(), s))
+        .count();
+    let by_weight = seeds
+        .filter(|&s| survives_a_long_ambiguity(weights_only(), s))
+        .count();
+    assert!(
+        by_fit >= 7 && by_weight <= 2,
+        "room A kept in {by_fit}/8 seeds with the fit test, {by_weight}/8 by weight only"
     );
 }
 
@@ -254,4 +326,45 @@ fn global_search_asks_for_the_global_likelihood() {
         .unwrap();
     assert_eq!(probe.global.load(Ordering::SeqCst), 1);
     assert_eq!(probe.tracking.load(Ordering::SeqCst), 1);
+}
+
+/// Roughening: with the floor's jitter, the copies drawn during global
+/// search spread around their sources (3 cm) instead of stacking on them.
+#[test]
+fn roughening_spreads_the_copies_of_a_global_search() {
+    let world = Arc::new(World::twin_rooms());
+    let pose = common::circle_path(1.5, 1.7, 0.5, 0.05, 1)[0];
+    let after_one_update = |floor: mcl::ModeFloor| {
+        let cfg = FilterConfig {
+            n_global: 2_000,
+            n_tracking: 500,
+            mode_floor: Some(floor),
+            inject_random: false,
+            ..Default::default()
+        };
+        let model = Scripted {
+            truth: Mutex::new(pose),
+            updates: AtomicUsize::new(0),
+            even: usize::MAX,
+            behind: 0,
+            lead: 0.0,
+            flip: 0.0,
+            slope: SLOPE,
+        };
+        let mut f = Filter::new(cfg, Box::new(model), Box::new(world.free_space(0.3)), 4).unwrap();
+        f.init_global().unwrap();
+        f.update(pose, &common::scan(&world, &pose, 31), common::MOUNT)
+            .unwrap();
+        let p = f.particles();
+        let mut poses: Vec<(u64, u64, u64)> = (0..p.len())
+            .map(|i| (p.x[i].to_bits(), p.y[i].to_bits(), p.yaw[i].to_bits()))
+            .collect();
+        poses.sort_unstable();
+        poses.dedup();
+        poses.len()
+    };
+    let stacked = after_one_update(weights_only());
+    let spread = after_one_update(mcl::ModeFloor::default());
+    assert_eq!(spread, 2_000, "every jittered copy has its own pose");
+    assert!(stacked < 1_000, "{stacked} distinct poses without jitter");
 }
