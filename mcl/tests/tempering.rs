@@ -111,28 +111,35 @@ const LEAD: f64 = 5.0;
 const TEMPERING: f64 = 0.25;
 const SLOPE: f64 = 20.0;
 
-/// Whether the filter ends up with the truth in room A after the truth
-/// fell 6.25 nats (tempered) behind its twin during updates 10 to 14.
-fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64) -> bool {
+impl Scripted {
+    fn new(truth: Pose2, even: usize, behind: usize, lead: f64, flip: f64, slope: f64) -> Self {
+        Self {
+            truth: Mutex::new(truth),
+            updates: AtomicUsize::new(0),
+            even,
+            behind,
+            lead,
+            flip,
+            slope,
+        }
+    }
+}
+
+/// Runs a global search over `steps` poses of a circle in room A, with
+/// `model`'s script (3,000 particles, no random injection), and tells
+/// whether the truth ends up in room A (more than 90% of the weight within
+/// 0.5 m).
+fn ends_in_room_a(cfg: FilterConfig, model: Scripted, steps: usize, seed: u64) -> bool {
     let world = Arc::new(World::twin_rooms());
     let cfg = FilterConfig {
         n_global: 3_000,
         n_tracking: 500,
-        mode_floor,
         inject_random: false,
-        global_tempering: TEMPERING,
-        ..Default::default()
+        ..cfg
     };
-    let path = common::circle_path(1.5, 1.7, 0.5, 0.05, 60);
-    let model = Arc::new(Scripted {
-        truth: Mutex::new(path[0]),
-        updates: AtomicUsize::new(0),
-        even: 10,
-        behind: 5,
-        lead: LEAD,
-        flip: LEAD,
-        slope: SLOPE,
-    });
+    let path = common::circle_path(1.5, 1.7, 0.5, 0.05, steps);
+    *model.truth.lock().unwrap() = path[0];
+    let model = Arc::new(model);
     let obs = Shared(model.clone());
     let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), seed).unwrap();
     f.init_global().unwrap();
@@ -143,6 +150,18 @@ fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64)
     }
     let t = path.last().unwrap();
     common::weight_near(f.particles(), t, 0.5) > 0.9
+}
+
+/// Whether the filter ends up with the truth in room A after the truth
+/// fell 6.25 nats (tempered) behind its twin during updates 10 to 14.
+fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64) -> bool {
+    let cfg = FilterConfig {
+        mode_floor,
+        global_tempering: TEMPERING,
+        ..Default::default()
+    };
+    let model = Scripted::new(Pose2::identity(), 10, 5, LEAD, LEAD, SLOPE);
+    ends_in_room_a(cfg, model, 60, seed)
 }
 
 /// A model behind an `Arc`, so the test can reach it while the filter
@@ -205,41 +224,14 @@ fn weights_only() -> mcl::ModeFloor {
 /// weight test) and 20 in which B's is 5 lower. Recovery by re-expansion
 /// is off, so only the particles kept in A can bring it back.
 fn survives_a_long_ambiguity(floor: mcl::ModeFloor, seed: u64) -> bool {
-    let world = Arc::new(World::twin_rooms());
     let cfg = FilterConfig {
-        n_global: 3_000,
-        n_tracking: 500,
         mode_floor: Some(floor),
-        inject_random: false,
         reexpand: false,
         global_tempering: 1.0,
         ..Default::default()
     };
-    let path = common::circle_path(1.5, 1.7, 0.5, 0.05, 145);
-    let model = Arc::new(Scripted {
-        truth: Mutex::new(path[0]),
-        updates: AtomicUsize::new(0),
-        even: 5,
-        behind: 120,
-        lead: 0.1,
-        flip: 5.0,
-        slope: 5.0,
-    });
-    let mut f = Filter::new(
-        cfg,
-        Box::new(Shared(model.clone())),
-        Box::new(world.free_space(0.3)),
-        seed,
-    )
-    .unwrap();
-    f.init_global().unwrap();
-    for t in &path {
-        *model.truth.lock().unwrap() = *t;
-        f.update(*t, &common::scan(&world, t, 31), common::MOUNT)
-            .unwrap();
-    }
-    let t = path.last().unwrap();
-    common::weight_near(f.particles(), t, 0.5) > 0.9
+    let model = Scripted::new(Pose2::identity(), 5, 120, 0.1, 5.0, 5.0);
+    ends_in_room_a(cfg, model, 145, seed)
 }
 
 /// Liveness by fit: a room whose best particle fits the scans as well as
@@ -342,15 +334,7 @@ fn roughening_spreads_the_copies_of_a_global_search() {
             inject_random: false,
             ..Default::default()
         };
-        let model = Scripted {
-            truth: Mutex::new(pose),
-            updates: AtomicUsize::new(0),
-            even: usize::MAX,
-            behind: 0,
-            lead: 0.0,
-            flip: 0.0,
-            slope: SLOPE,
-        };
+        let model = Scripted::new(pose, usize::MAX, 0, 0.0, 0.0, SLOPE);
         let mut f = Filter::new(cfg, Box::new(model), Box::new(world.free_space(0.3)), 4).unwrap();
         f.init_global().unwrap();
         f.update(pose, &common::scan(&world, &pose, 31), common::MOUNT)
