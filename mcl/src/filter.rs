@@ -928,9 +928,10 @@ impl Filter {
 
     /// Resamples the normalized set; returns the number of injected particles.
     fn resample(&mut self) -> Result<usize, MclError> {
-        let weights = self.particles.weights();
         let n_out = match &self.config.count {
-            CountPolicy::Kld(k) => return self.resample_kld(&weights, &k.clone()),
+            CountPolicy::Kld(k) => {
+                return self.resample_kld(&self.particles.weights(), &k.clone());
+            }
             _ => self.particles.len(),
         };
         let n_inj = self.injection_count(n_out);
@@ -975,6 +976,8 @@ impl Filter {
             self.fresh_tail = n_inj;
             return Ok(n_inj);
         }
+        // (The floored draw above works from the log-weights.)
+        let weights = self.particles.weights();
         let idx = self
             .resampler
             .resample(&weights, n_out - n_inj, &mut self.rng);

@@ -1,6 +1,6 @@
 //! Resampling policies and KLD-sampling's sample-size bound.
 
-use crate::particles::ParticleSet;
+use crate::particles::{ParticleSet, log_sum_exp};
 use crate::rng::{McRng, uniform};
 
 /// Draws `n_out` particle indices with probability proportional to the
@@ -83,8 +83,9 @@ pub fn kld_sample_count(k: usize, epsilon: f64, z: f64) -> f64 {
 /// the best particle of all: its normalized log-likelihood (the per-beam
 /// mean, see `ObservationModel::normalized_log_likelihood`) is at most
 /// `fit_margin` below the best one. Two rooms that look alike then both
-/// stay live while their accumulated weights drift apart (the weights add up a model
-/// error and the luck of each room's particle placement at every update;
+/// stay live while their accumulated weights drift apart (the weights add
+/// up a model error and the luck of each room's particle placement at every
+/// update;
 /// at the paper's lambda of 20 / m a mean beam cost 1 cm worse is 0.2 nats
 /// per update, and in the `inhouse` twin north offices the true room fell
 /// more than 15 nats behind before the robot reached the corridor, while
@@ -164,9 +165,9 @@ pub struct FlooredDraw {
 /// particles in proportion to their weights and `k` more from each live
 /// bin's own weights, `k = min(min_particles, n / 2 / live)`. `logw` are the
 /// particles' log-weights (any common offset); bin weights are summed in log
-/// space, so no bin's weight underflows however far behind it is. `fit` holds each particle's normalized log-likelihood of
-/// the latest scan (used with [`ModeFloor::fit_margin`]; NaN entries never
-/// qualify).
+/// space, so no bin's weight underflows however far behind it is. `fit`
+/// holds each particle's normalized log-likelihood of the latest scan (used
+/// with [`ModeFloor::fit_margin`]; NaN entries never qualify).
 /// Source particle i has `(n - k live) w_i + k w_i / W_b` expected copies
 /// (w normalized, W_b the weight of its bin when it is live, else 0), and
 /// each copy gets the weight `1 / ((n - k live) + k / W_b)`, so the expected
@@ -194,7 +195,7 @@ pub fn floored_resample(
         .iter()
         .map(|&l| if l.is_nan() { f64::NEG_INFINITY } else { l })
         .collect();
-    let Some(total) = crate::particles::log_sum_exp(&clean) else {
+    let Some(total) = log_sum_exp(&clean) else {
         // No particle has a finite weight: an even spread, no floors.
         let even = vec![1.0; m];
         let indices = resampler.resample(&even, n, rng);
@@ -226,7 +227,7 @@ pub fn floored_resample(
         if k == m || keys[order[k]] != keys[order[start]] {
             scratch.clear();
             scratch.extend(order[start..k].iter().map(|&i| lw[i]));
-            let mass = crate::particles::log_sum_exp(&scratch).unwrap_or(f64::NEG_INFINITY);
+            let mass = log_sum_exp(&scratch).unwrap_or(f64::NEG_INFINITY);
             bins.push((start, k, mass));
             start = k;
         }
@@ -296,9 +297,7 @@ pub fn floored_resample(
             let (s0, s1, mass) = bins[b];
             let members = &order[s0..s1];
             let w: Vec<f64> = members.iter().map(|&i| libm::exp(lw[i] - mass)).collect();
-            let ln_floor = ln_k - mass;
-            let hi = ln_rest.max(ln_floor);
-            let ln_sum = hi + libm::log(libm::exp(ln_rest - hi) + libm::exp(ln_floor - hi));
+            let ln_sum = log_sum_exp(&[ln_rest, ln_k - mass]).unwrap_or(f64::NEG_INFINITY);
             for &i in members {
                 ln_per_weight[i] = ln_sum;
             }
