@@ -1,6 +1,9 @@
 //! Pose estimates from the particle set: AMCL-like clustering (default) or
 //! the paper's "mean of the best 80 %".
 
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
 use nalgebra::{Matrix3, Vector3};
 
 use crate::grid::floor_i64;
@@ -101,13 +104,25 @@ pub fn bin_keys(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<(i64, i64, i
 
 /// Clusters of connected occupied bins (26-neighbourhood, yaw wrapping).
 /// Returns the cluster label of each particle (0..n_clusters) and the count.
+/// Labels are dense, in ascending order of each cluster's smallest bin key.
 pub fn cluster_labels(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<usize>, usize) {
     let (keys, n_yaw) = bin_keys(p, bin_xy, bin_yaw);
-    let mut bins = keys.clone();
+    // The distinct bins in ascending key order, and each particle's bin.
+    let mut slot: BinMap = BinMap::default();
+    let mut bins: Vec<BinKey> = Vec::new();
+    for k in &keys {
+        slot.entry(*k).or_insert_with(|| {
+            bins.push(*k);
+            0
+        });
+    }
     bins.sort_unstable();
-    bins.dedup();
-    let find_bin = |k: &(i64, i64, i64)| bins.binary_search(k).ok();
-    // Union-find over bins.
+    for (b, k) in bins.iter().enumerate() {
+        slot.insert(*k, b as u32);
+    }
+    // Union-find over bins. Adjacency is symmetric, so the 13 neighbours
+    // that come after a bin in (dx, dy, dt) order give the same partition as
+    // all 26.
     let mut parent: Vec<usize> = (0..bins.len()).collect();
     fn root(parent: &mut [usize], mut i: usize) -> usize {
         while parent[i] != i {
@@ -117,20 +132,13 @@ pub fn cluster_labels(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<usize>
         i
     }
     for (b, &(x, y, t)) in bins.iter().enumerate() {
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dt in -1..=1 {
-                    if dx == 0 && dy == 0 && dt == 0 {
-                        continue;
-                    }
-                    let nt = (t + dt).rem_euclid(n_yaw);
-                    if let Some(o) = find_bin(&(x + dx, y + dy, nt)) {
-                        let (ra, rb) = (root(&mut parent, b), root(&mut parent, o));
-                        if ra != rb {
-                            let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
-                            parent[hi] = lo;
-                        }
-                    }
+        for (dx, dy, dt) in FORWARD_NEIGHBOURS {
+            let nt = (t + dt).rem_euclid(n_yaw);
+            if let Some(&o) = slot.get(&(x + dx, y + dy, nt)) {
+                let (ra, rb) = (root(&mut parent, b), root(&mut parent, o as usize));
+                if ra != rb {
+                    let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                    parent[hi] = lo;
                 }
             }
         }
@@ -149,9 +157,51 @@ pub fn cluster_labels(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<usize>
     }
     let labels = keys
         .iter()
-        .map(|k| bin_label[find_bin(k).unwrap_or(0)])
+        .map(|k| bin_label[slot.get(k).copied().unwrap_or(0) as usize])
         .collect();
     (labels, n)
+}
+
+/// An (x, y, yaw) bin.
+type BinKey = (i64, i64, i64);
+
+/// Bin -> slot lookups (a fast hash: the keys are small integers, and no
+/// result depends on the map's iteration order).
+type BinMap = HashMap<BinKey, u32, BuildHasherDefault<BinHasher>>;
+
+/// The offsets `(dx, dy, dt)` in {-1, 0, 1}^3 that come after (0, 0, 0) in
+/// lexicographic order: one of each pair of opposite neighbours.
+const FORWARD_NEIGHBOURS: [(i64, i64, i64); 13] = {
+    let mut out = [(0, 0, 0); 13];
+    let mut k = 0;
+    let mut code = 14; // (0, 0, 0) is code 13 of 0..27
+    while code < 27 {
+        out[k] = (code / 9 - 1, (code / 3) % 3 - 1, code % 3 - 1);
+        k += 1;
+        code += 1;
+    }
+    out
+};
+
+/// Multiply-rotate hasher for integer keys.
+#[derive(Default)]
+struct BinHasher(u64);
+
+impl Hasher for BinHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.write_u64(*b as u64);
+        }
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(23) ^ v).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
 }
 
 /// Weighted mean (circular for yaw) and covariance of the particles `idx`
@@ -277,4 +327,93 @@ fn mode_pose(p: &ParticleSet, idx: &[usize], w: &[f64], cfg: &EstimateConfig) ->
         })
         .collect();
     weighted_stats(p, &near, w).0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{gaussian, rng_from_seed, uniform};
+
+    /// Brute force: two particles are in one cluster when a chain of
+    /// occupied bins, each within one bin of the next in x, y and (wrapped)
+    /// yaw, joins their bins. Labels are numbered by each cluster's smallest
+    /// bin key.
+    fn labels_by_brute_force(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> Vec<usize> {
+        let (keys, n_yaw) = bin_keys(p, bin_xy, bin_yaw);
+        let mut bins = keys.clone();
+        bins.sort_unstable();
+        bins.dedup();
+        let near = |a: &BinKey, b: &BinKey| {
+            let dt = (a.2 - b.2).rem_euclid(n_yaw);
+            (a.0 - b.0).abs() <= 1 && (a.1 - b.1).abs() <= 1 && (dt <= 1 || dt == n_yaw - 1)
+        };
+        let mut comp = vec![usize::MAX; bins.len()];
+        let mut n = 0;
+        for start in 0..bins.len() {
+            if comp[start] != usize::MAX {
+                continue;
+            }
+            comp[start] = n;
+            let mut stack = vec![start];
+            while let Some(b) = stack.pop() {
+                for o in 0..bins.len() {
+                    if comp[o] == usize::MAX && near(&bins[b], &bins[o]) {
+                        comp[o] = n;
+                        stack.push(o);
+                    }
+                }
+            }
+            n += 1;
+        }
+        keys.iter()
+            .map(|k| comp[bins.binary_search(k).unwrap()])
+            .collect()
+    }
+
+    #[test]
+    fn cluster_labels_match_a_brute_force_flood_fill() {
+        for seed in 0..40u64 {
+            let mut rng = rng_from_seed(seed);
+            let mut p = ParticleSet::default();
+            // A few blobs of different sizes plus scattered particles, some
+            // across the yaw wrap.
+            let blobs = 1 + seed as usize % 5;
+            for b in 0..blobs {
+                let (cx, cy) = (3.0 * b as f64 - 4.0, 1.5 * (b % 3) as f64);
+                let cyaw = std::f64::consts::PI * (1.0 - 0.4 * b as f64);
+                let spread = 0.1 + 0.3 * (seed % 3) as f64;
+                for _ in 0..(50 + 40 * b) {
+                    let yaw = wrap_angle(cyaw + 0.4 * gaussian(&mut rng));
+                    p.push(
+                        Pose2::new(
+                            cx + spread * gaussian(&mut rng),
+                            cy + spread * gaussian(&mut rng),
+                            yaw,
+                        ),
+                        0.0,
+                    );
+                }
+            }
+            for _ in 0..(seed as usize * 3) {
+                let u = |r: &mut crate::rng::McRng| 20.0 * uniform(r) - 10.0;
+                let yaw = std::f64::consts::PI * (2.0 * uniform(&mut rng) - 1.0);
+                p.push(Pose2::new(u(&mut rng), u(&mut rng), yaw), 0.0);
+            }
+            let bin_yaw = [10f64.to_radians(), 2.5, 7.0][seed as usize % 3];
+            let (fast, n) = cluster_labels(&p, 0.5, bin_yaw);
+            let slow = labels_by_brute_force(&p, 0.5, bin_yaw);
+            assert_eq!(fast, slow, "seed {seed}");
+            assert_eq!(n, slow.iter().max().map_or(0, |m| m + 1), "seed {seed}");
+        }
+    }
+
+    #[test]
+    fn forward_neighbours_are_one_of_each_opposite_pair() {
+        let mut all: Vec<(i64, i64, i64)> = FORWARD_NEIGHBOURS.to_vec();
+        all.extend(FORWARD_NEIGHBOURS.iter().map(|&(a, b, c)| (-a, -b, -c)));
+        all.sort_unstable();
+        all.dedup();
+        assert_eq!(all.len(), 26);
+        assert!(!all.contains(&(0, 0, 0)));
+    }
 }

@@ -13,7 +13,7 @@ use crate::observation::ObservationModel;
 use crate::particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
 use crate::pose::{Pose2, wrap_angle};
 use crate::resample::{
-    ModeFloor, Resampler, SystematicResampler, floored_resample, kld_sample_count,
+    ModeFloor, Resampler, SystematicResampler, floored_resample_sized, kld_sample_count,
 };
 use crate::rng::{McRng, gaussian, index_below, rng_from_seed, uniform};
 use crate::scan::Scan;
@@ -61,6 +61,19 @@ impl Default for KldConfig {
             epsilon: 0.05,
             z: 2.326,
         }
+    }
+}
+
+impl KldConfig {
+    /// `1 <= min_particles <= max_particles`, `epsilon > 0`, bins > 0,
+    /// finite `z`.
+    pub fn is_valid(&self) -> bool {
+        self.min_particles >= 1
+            && self.max_particles >= self.min_particles
+            && self.epsilon > 0.0
+            && self.bin_xy > 0.0
+            && self.bin_yaw > 0.0
+            && self.z.is_finite()
     }
 }
 
@@ -138,6 +151,19 @@ pub struct FilterConfig {
     /// Keep every plausible mode of a global search populated (see
     /// [`ModeFloor`]); `None` (the default) is plain resampling.
     pub mode_floor: Option<ModeFloor>,
+    /// With the paper's count rule: bound the particle count of each
+    /// resampling during the global phase by KLD-sampling (Fox 2003,
+    /// Probabilistic Robotics table 8.4), between `min_particles` and
+    /// `max_particles`. The first update still weighs the whole uniform
+    /// set; after it, the set holds as many particles as the spread of the
+    /// belief needs (with the nav2 bounds `epsilon = 0.05`, 99 %: about
+    /// 1,200 for 90 occupied 0.5 m x 10 deg bins, 11,000 for 1,000 bins),
+    /// and grows back when the belief spreads. With a [`ModeFloor`], every
+    /// live bin keeps its full floor on top of that: the draw is
+    /// `max(kld, floors) + floors` particles, `floors = min_particles *
+    /// live bins`. `None` (the default, the paper) keeps `n_global` until
+    /// the shrink to tracking.
+    pub global_kld: Option<KldConfig>,
     /// Pose estimator.
     pub estimate: EstimateConfig,
 }
@@ -201,6 +227,7 @@ impl Default for FilterConfig {
             health: Health::default(),
             global_tempering: 1.0,
             mode_floor: None,
+            global_kld: None,
             estimate: EstimateConfig::default(),
         }
     }
@@ -258,6 +285,15 @@ impl FilterConfig {
                 m.cell, m.yaw_bin, m.log_ratio, m.fit_margin, m.fit_log_ratio, m.roughen
             ));
         }
+        if let Some(k) = &self.global_kld
+            && !k.is_valid()
+        {
+            return bad(format!(
+                "global KLD bound: need 1 <= min ({}) <= max ({}) particles, epsilon {} > 0, \
+                 bins {} m and {} rad > 0, finite z {}",
+                k.min_particles, k.max_particles, k.epsilon, k.bin_xy, k.bin_yaw, k.z
+            ));
+        }
         let e = &self.estimate;
         if !(e.bin_xy > 0.0 && e.bin_yaw > 0.0) {
             return bad("estimate bins must be > 0".into());
@@ -268,14 +304,7 @@ impl FilterConfig {
             {
                 bad("converge_std must be > 0 metres".into())
             }
-            CountPolicy::Kld(k)
-                if !(k.min_particles >= 1
-                    && k.max_particles >= k.min_particles
-                    && k.epsilon > 0.0
-                    && k.bin_xy > 0.0
-                    && k.bin_yaw > 0.0
-                    && k.z.is_finite()) =>
-            {
+            CountPolicy::Kld(k) if !k.is_valid() => {
                 bad("KLD: need 1 <= min <= max particles, epsilon > 0, bins > 0".into())
             }
             _ => Ok(()),
@@ -396,7 +425,8 @@ pub struct UpdateOutcome {
 ///    so `w_avg` is in (0, 1] and never underflows the way the raw
 ///    product of beam likelihoods would; `w_slow`, `w_fast` follow it;
 /// 4. normalize (log-sum-exp), particle-count control (paper rule);
-/// 5. resample (systematic) with augmented-MCL injection;
+/// 5. resample (systematic; during global search with the mode floor and,
+///    with `global_kld`, to a KLD-sized set) with augmented-MCL injection;
 /// 6. lost detection: `w_fast < lost_ratio * w_slow` for `lost_updates`
 ///    consecutive updates (only while below `n_global` particles).
 ///
@@ -702,7 +732,7 @@ impl Filter {
         let mut stats = UpdateStats::default();
         // 1. Re-expansion when lost.
         let t = Instant::now();
-        if self.lost && self.config.reexpand && self.particles.len() < self.config.n_global {
+        if self.lost && self.config.reexpand && self.below_global_set() {
             self.reexpand()?;
             stats.reexpanded = true;
         }
@@ -785,7 +815,7 @@ impl Filter {
         }
         if let CountPolicy::Paper { converge_std } = self.config.count
             && self.phase == Phase::Global
-            && self.particles.len() > self.config.n_tracking
+            && (self.particles.len() > self.config.n_tracking || self.config.global_kld.is_some())
             && !self.modes_apart
             && self.particles.position_std() < converge_std
         {
@@ -807,7 +837,7 @@ impl Filter {
         timings.resample = t.elapsed();
 
         // 6. Lost detection (the averages restart after a shrink).
-        if !stats.shrunk && self.particles.len() < self.config.n_global && self.w_slow > 0.0 {
+        if !stats.shrunk && self.below_global_set() && self.w_slow > 0.0 {
             if self.w_fast < self.config.lost_ratio * self.w_slow {
                 self.lost_count += 1;
             } else {
@@ -928,26 +958,47 @@ impl Filter {
 
     /// Resamples the normalized set; returns the number of injected particles.
     fn resample(&mut self) -> Result<usize, MclError> {
-        let n_out = match &self.config.count {
-            CountPolicy::Kld(k) => {
+        // The KLD bound of a bounded global search (the proportional part of
+        // the draw).
+        let kld = match (&self.config.count, &self.config.global_kld) {
+            (CountPolicy::Kld(k), _) => {
                 return self.resample_kld(&self.particles.weights(), &k.clone());
             }
-            _ => self.particles.len(),
+            (CountPolicy::Paper { .. }, Some(k)) if self.phase == Phase::Global => {
+                let k = k.clone();
+                Some((self.kld_prefix(&self.particles.weights(), &k).len(), k))
+            }
+            _ => None,
         };
-        let n_inj = self.injection_count(n_out);
+        let n_out = kld.as_ref().map_or(self.particles.len(), |k| k.0);
         self.modes_apart = false;
         self.live_bins = 0;
         if let (Phase::Global, Some(floor)) = (self.phase, self.config.mode_floor) {
+            // Random injection is sized on the set before the draw.
+            let fixed = self.particles.len();
+            let n_inj = self.injection_count(fixed);
             let fit = (self.fit.len() == self.particles.len()).then_some(self.fit.as_slice());
-            let d = floored_resample(
+            // With a KLD bound, every live bin keeps its full floor on top of
+            // a proportional draw at least as large as all floors together.
+            let size = |live: usize| match &kld {
+                Some((n, k)) => {
+                    let floors = floor.min_particles.saturating_mul(live);
+                    (*n).max(floors)
+                        .saturating_add(floors)
+                        .clamp(k.min_particles, k.max_particles)
+                }
+                None => fixed,
+            };
+            let d = floored_resample_sized(
                 &self.particles,
                 &self.particles.logw,
                 fit,
-                n_out - n_inj,
+                |live| size(live) - n_inj.min(size(live)),
                 &floor,
                 self.resampler.as_ref(),
                 &mut self.rng,
             );
+            let n_out = d.indices.len() + n_inj;
             self.modes_apart = d.modes_apart;
             self.live_bins = d.live_bins;
             self.particles.select(&d.indices);
@@ -977,6 +1028,7 @@ impl Filter {
             return Ok(n_inj);
         }
         // (The floored draw above works from the log-weights.)
+        let n_inj = self.injection_count(n_out);
         let weights = self.particles.weights();
         let idx = self
             .resampler
@@ -994,6 +1046,22 @@ impl Filter {
     fn resample_kld(&mut self, weights: &[f64], k: &KldConfig) -> Result<usize, MclError> {
         self.modes_apart = false;
         self.live_bins = 0;
+        let mut idx = self.kld_prefix(weights, k);
+        let n_inj = self.injection_count(idx.len());
+        idx.truncate(idx.len() - n_inj);
+        idx.sort_unstable();
+        self.particles.select(&idx);
+        self.inject(n_inj)?;
+        self.particles.set_uniform();
+        self.fresh_tail = n_inj;
+        Ok(n_inj)
+    }
+
+    /// The KLD-sampling draw: a systematic sample of `max_particles` from
+    /// `weights`, visited in a random order; the prefix that is as large as
+    /// the KLD bound for the number of bins it occupies (at least
+    /// `min_particles`).
+    fn kld_prefix(&mut self, weights: &[f64], k: &KldConfig) -> Vec<usize> {
         let mut idx = self
             .resampler
             .resample(weights, k.max_particles, &mut self.rng);
@@ -1013,14 +1081,15 @@ impl Filter {
             }
         }
         idx.truncate(take.clamp(k.min_particles.min(idx.len()), k.max_particles));
-        let n_inj = self.injection_count(idx.len());
-        idx.truncate(idx.len() - n_inj);
-        idx.sort_unstable();
-        self.particles.select(&idx);
-        self.inject(n_inj)?;
-        self.particles.set_uniform();
-        self.fresh_tail = n_inj;
-        Ok(n_inj)
+        idx
+    }
+
+    /// Whether the set is below the full global set (tracking, or a
+    /// KLD-bounded global search that has not shrunk yet counts as the
+    /// search): lost detection and re-expansion apply only then.
+    fn below_global_set(&self) -> bool {
+        let searching = self.phase == Phase::Global && self.config.global_kld.is_some();
+        !searching && self.particles.len() < self.config.n_global
     }
 
     /// Augmented MCL: stochastic rounding of max(0, 1 - w_fast/w_slow) * n.

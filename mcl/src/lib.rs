@@ -49,7 +49,7 @@ pub use particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
 pub use pose::{Pose2, wrap_angle};
 pub use resample::{
     DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, Resampler, SystematicResampler, floored_resample,
-    kld_sample_count,
+    floored_resample_sized, kld_sample_count,
 };
 pub use rng::McRng;
 pub use scan::{BeamEnds, Scan};

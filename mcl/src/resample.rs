@@ -182,6 +182,20 @@ pub fn floored_resample(
     resampler: &dyn Resampler,
     rng: &mut McRng,
 ) -> FlooredDraw {
+    floored_resample_sized(particles, logw, fit, |_| n, floor, resampler, rng)
+}
+
+/// [`floored_resample`] with the draw size a function of the number of
+/// live bins (`size(live)` particles in all).
+pub fn floored_resample_sized(
+    particles: &ParticleSet,
+    logw: &[f64],
+    fit: Option<&[f64]>,
+    size: impl Fn(usize) -> usize,
+    floor: &ModeFloor,
+    resampler: &dyn Resampler,
+    rng: &mut McRng,
+) -> FlooredDraw {
     use std::f64::consts::{PI, TAU};
     let m = particles.len().min(logw.len());
     let empty = FlooredDraw {
@@ -197,6 +211,7 @@ pub fn floored_resample(
         .collect();
     let Some(total) = log_sum_exp(&clean) else {
         // No particle has a finite weight: an even spread, no floors.
+        let n = size(0);
         let even = vec![1.0; m];
         let indices = resampler.resample(&even, n, rng);
         let lw = -libm::log(n.max(1) as f64);
@@ -267,6 +282,7 @@ pub fn floored_resample(
             mass > f64::NEG_INFINITY && (mass >= cut || (by_fit && mass >= fit_weight_cut))
         })
         .collect();
+    let n = size(live.len());
     let per_bin = if live.is_empty() {
         0
     } else {

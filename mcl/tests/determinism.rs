@@ -45,6 +45,20 @@ fn one_and_two_threads_give_identical_results() {
             selective_resampling: true,
             ..Default::default()
         },
+        // The localizer's global search: tempering, mode floor with
+        // roughening, KLD-bounded count.
+        FilterConfig {
+            n_global: 9000,
+            n_tracking: 300,
+            global_tempering: 0.25,
+            mode_floor: Some(mcl::ModeFloor::default()),
+            global_kld: Some(KldConfig {
+                min_particles: 300,
+                max_particles: 9000,
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
     ];
     for cfg in cfgs {
         let (t1, p1) = run(1, cfg.clone());

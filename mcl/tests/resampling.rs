@@ -383,3 +383,27 @@ fn mode_floor_keeps_a_bin_that_fits_as_well_while_within_the_cap() {
     };
     assert_eq!(draw(&tight, Some(&fit)).live_bins, 1);
 }
+
+/// The sized draw lets its size follow the number of live bins: with room
+/// for full floors, each live bin gets all `min_particles` of its floor.
+#[test]
+fn a_sized_floored_draw_gives_every_live_bin_its_full_floor() {
+    use mcl::{ModeFloor, floored_resample_sized};
+    let masses = [0.97, 0.03 - 1e-4 - 1e-9, 1e-4, 1e-9];
+    let (ps, w) = clustered_set(&masses, 500);
+    let floor = ModeFloor::default();
+    let lw: Vec<f64> = w.iter().map(|v| v.ln()).collect();
+    let seen = std::cell::Cell::new(usize::MAX);
+    let size = |live: usize| {
+        seen.set(live);
+        300 + 2 * floor.min_particles * live
+    };
+    let mut rng = rng_from_seed(3);
+    let d = floored_resample_sized(&ps, &lw, None, size, &floor, &SystematicResampler, &mut rng);
+    assert_eq!(seen.get(), 3, "the size is asked for the live-bin count");
+    assert_eq!(d.indices.len(), 300 + 2 * 400 * 3);
+    for c in 0..3 {
+        let n = d.indices.iter().filter(|&&i| i / 500 == c).count();
+        assert!(n >= 400, "live bin {c}: {n} particles");
+    }
+}
