@@ -91,6 +91,12 @@ pub struct LocalizerConfig {
     /// `mcl::EnmObservation::open_space`); false keeps the plain truncated
     /// cost.
     pub open_space: bool,
+    /// During global search, bound the particle count of every resampling by
+    /// KLD-sampling (between `tracking_particles` and `particles`; see
+    /// `mcl::FilterConfig::global_kld`): the first update weighs all
+    /// `particles`, later ones only as many as the belief's spread needs.
+    /// False keeps `particles` until the shrink to tracking (the paper).
+    pub kld_search: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -111,6 +117,7 @@ impl Default for LocalizerConfig {
             lambda: 20.0,
             screening: true,
             open_space: true,
+            kld_search: true,
         }
     }
 }
@@ -165,6 +172,18 @@ pub struct Localizer {
 impl Localizer {
     /// Builds and initializes the filter. `mount` is base_link -> laser.
     pub fn new(cfg: &LocalizerConfig, maps: &MapInputs, mount: Pose2, seed: u64) -> Result<Self> {
+        Self::new_with(cfg, maps, mount, seed, |_| {})
+    }
+
+    /// [`Localizer::new`] with the filter configuration that `cfg` gives
+    /// changed by `edit` (for benchmarks, e.g. a fixed particle count).
+    pub fn new_with(
+        cfg: &LocalizerConfig,
+        maps: &MapInputs,
+        mount: Pose2,
+        seed: u64,
+        edit: impl FnOnce(&mut FilterConfig),
+    ) -> Result<Self> {
         if cfg.particles == 0 || cfg.tracking_particles == 0 {
             bail!("particle counts must be at least 1");
         }
@@ -211,7 +230,7 @@ impl Localizer {
                 (Box::new(o), Box::new(FnFreeSpace::new(ex.bounds, ex.free)))
             }
         };
-        let fcfg = FilterConfig {
+        let mut fcfg = FilterConfig {
             n_global: cfg.particles,
             n_tracking: cfg.tracking_particles.min(cfg.particles),
             inject_random: cfg.recovery && cfg.injection,
@@ -219,8 +238,14 @@ impl Localizer {
             lost_ratio: cfg.lost_ratio,
             global_tempering: cfg.global_tempering,
             mode_floor: cfg.mode_floor.then(mcl::ModeFloor::default),
+            global_kld: cfg.kld_search.then(|| mcl::KldConfig {
+                min_particles: cfg.tracking_particles.min(cfg.particles),
+                max_particles: cfg.particles,
+                ..mcl::KldConfig::default()
+            }),
             ..FilterConfig::default()
         };
+        edit(&mut fcfg);
         let mut filter = Filter::new(fcfg, obs, free, seed)?;
         match cfg.initial_pose {
             Some([x, y, yaw]) => {

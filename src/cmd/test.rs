@@ -20,8 +20,8 @@ pub struct TestArgs {
     /// Run shard K of N (1 <= K <= N): the sorted scenario names dealt round-robin.
     #[arg(long, value_parser = suite::parse_shard)]
     pub shard: Option<(usize, usize)>,
-    /// Number of seeds per scenario (default: each scenario's).
-    #[arg(long)]
+    /// Number of seeds per scenario, 1 to 10000 (default: each scenario's).
+    #[arg(long, value_parser = crate::cli::seed_count)]
     pub seeds: Option<usize>,
     /// Observation model for every scenario (default: each scenario's).
     #[arg(long, value_enum)]
@@ -56,6 +56,14 @@ pub fn run(args: TestArgs) -> Result<()> {
         .iter()
         .map(|n| suite::load(n))
         .collect::<Result<Vec<_>>>()?;
+    // So do unusable outputs: the results directory (created) and the JUnit file.
+    crate::outputs::prepare_dirs(&[], &[&args.out])?;
+    if let Some(j) = &args.junit {
+        if let Some(p) = j.parent().filter(|p| !p.as_os_str().is_empty()) {
+            crate::outputs::prepare_dirs(&[], &[p])?;
+        }
+        crate::outputs::check_files(&[], &[j])?;
+    }
     let settings = RunSettings {
         observation: args.observation,
         seeds: args.seeds,
@@ -88,11 +96,15 @@ pub fn run(args: TestArgs) -> Result<()> {
             .with_context(|| format!("writing {}", j.display()))?;
     }
     let failed = result.scenarios.iter().filter(|s| !s.passed).count();
+    let simulated: f64 = result.scenarios.iter().map(|s| s.simulated_s).sum();
     println!(
-        "{} of {} scenarios passed in {:.1} s; results in {}",
+        "{} of {} scenarios passed in {:.1} s of wall time ({:.0} simulated s, {:.2}x real time); \
+         results in {}",
         result.scenarios.len() - failed,
         result.scenarios.len(),
         result.wall_s,
+        simulated,
+        simulated / result.wall_s.max(1e-9),
         args.out.display()
     );
     if failed > 0 {

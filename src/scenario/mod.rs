@@ -46,6 +46,7 @@
 //! lost_ratio = 0.3              # lost: w_fast < lost_ratio * w_slow for 10 updates
 //! global_tempering = 0.25       # likelihood exponent during global search (1: the paper)
 //! mode_floor = true             # keep every plausible mode populated during global search
+//! kld_search = true             # after the first update, KLD-sized search (+ mode floors)
 //! # beams, initial_pose = [x, y, yaw], initial_std, deskew, lambda, screening, open_space
 //!
 //! [[kidnap]]                    # teleport at at_s (odometry does not see it)

@@ -145,6 +145,24 @@ pub struct ScenarioSummary {
     /// success_rate_min from the scenario, if any, and the other scenario-level checks.
     pub checks: Vec<Check>,
     pub passed: bool,
+    /// Wall seconds of the scenario's runs (all seeds; mapping and training
+    /// excluded).
+    #[serde(default)]
+    pub wall_s: f64,
+    /// Simulated seconds of those runs (duration times seeds).
+    #[serde(default)]
+    pub simulated_s: f64,
+}
+
+impl ScenarioSummary {
+    /// Simulated seconds per wall second (0 when unknown).
+    pub fn x_real_time(&self) -> f64 {
+        if self.wall_s > 0.0 {
+            self.simulated_s / self.wall_s
+        } else {
+            0.0
+        }
+    }
 }
 
 /// `enmbench test` over a suite (or one shard of it).

@@ -1,0 +1,57 @@
+//! `enmbench bench --quick`: every figure of the benchmark is measured and
+//! written as JSON (the quick run only shows that each part runs; speed
+//! figures belong to the full benchmark, not to a test).
+
+use std::process::Command;
+
+#[test]
+fn the_quick_benchmark_writes_every_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_enmbench"))
+        .args(["bench", "--quick", "--out", out.to_str().unwrap()])
+        .env("ENMBENCH_CACHE", dir.path().join("cache"))
+        .output()
+        .expect("run enmbench");
+    assert!(
+        o.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("FMA peak"), "{stdout}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let positive = |p: &str| {
+        let x = v.pointer(p).and_then(|x| x.as_f64());
+        assert!(
+            x.is_some_and(|x| x > 0.0 && x.is_finite()),
+            "{p}: {x:?} in {v:#}"
+        );
+    };
+    if std::arch::is_x86_feature_detected!("avx2") {
+        positive("/machine/fma_peak_gflops/avx2_gflops");
+    }
+    positive("/simulation/x_real_time");
+    positive("/simulation/rays_per_s");
+    assert_eq!(
+        v.pointer("/simulation/beams").and_then(|b| b.as_u64()),
+        Some(1081)
+    );
+    positive("/training/seconds");
+    positive("/enm_queries/network_per_s");
+    positive("/enm_queries/network_truncated_1m_per_s");
+    for model in ["enm", "likelihood_field"] {
+        for f in [
+            "global_first_hz",
+            "global_steady_hz",
+            "tracking_hz",
+            "search_hz",
+        ] {
+            positive(&format!("/filter/{model}/{f}"));
+        }
+        positive(&format!("/filter/{model}/global_particles"));
+        positive(&format!("/filter/{model}/search_particles_median"));
+    }
+    positive("/filter/enm/global_steady_paper_equivalent_share_of_peak");
+}
