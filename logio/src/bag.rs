@@ -3,20 +3,28 @@
 //! Files use profile `ros2`, schema encoding `ros2msg` (full `.msg` text with dependencies,
 //! as rosbag2 writes it) and message encoding `cdr`, so `ros2 bag play`, Foxglove and the
 //! `mcap` tools read them.
+//!
+//! The reader ([`BagReader`], in `bag/reader.rs`) parses MCAP itself (`bag/records.rs`) so
+//! that every size taken from a file is bounded before it is allocated, checks every chunk's
+//! CRC, and reads around damage (`bag/scan.rs`).
+
+mod reader;
+mod records;
+mod scan;
+
+pub use reader::{BagReader, MAX_RECORD_BYTES, MAX_RECORD_BYTES_ENV, Messages, ReadOptions};
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::records::MessageHeader;
-use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
-use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
-use mcap::{Compression, Summary, WriteOptions};
+use mcap::{Compression, WriteOptions};
 
 use crate::cdr::CdrWriter;
 use crate::error::LogError;
+use crate::fsutil::{OutputFile, PendingFile};
 use crate::msg::{RosMessage, same_type_name};
 
 /// The 8 bytes every MCAP file starts (and ends) with.
@@ -68,17 +76,18 @@ struct WriterChannel {
 /// Writes a ROS 2 MCAP file: chunked, zstd-compressed, with a summary and indexes so readers
 /// can seek.
 ///
-/// Safety: data goes to a temporary file next to the target, which is renamed over the target
-/// only by [`BagWriter::finish`]. A failure, a panic or a crash before that leaves the target
-/// untouched (an existing file keeps its old content) and the temporary file is removed when
-/// the writer is dropped.
+/// Safety: the output follows the rules of [`crate::fsutil`]: data goes to a temporary file
+/// next to the target (next to a symbolic link's target), which is renamed over it only by
+/// [`BagWriter::finish`]. A failure, a panic or a crash before that leaves the target untouched
+/// (an existing file keeps its old content) and the temporary file is removed when the writer
+/// is dropped. A device or FIFO (`/dev/null`, a pipe) is written directly, without seeking.
 ///
 /// Determinism: the file holds no wall-clock time; the same calls give identical bytes
 /// (compression runs single-threaded for that reason).
 pub struct BagWriter {
-    writer: Option<mcap::Writer<BufWriter<File>>>,
+    writer: Option<mcap::Writer<BufWriter<OutputFile>>>,
     path: PathBuf,
-    tmp_path: PathBuf,
+    tmp_path: Option<PathBuf>,
     channels: HashMap<String, WriterChannel>,
     scratch: CdrWriter,
     message_count: u64,
@@ -94,16 +103,22 @@ impl std::fmt::Debug for BagWriter {
     }
 }
 
-fn tmp_path_for(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out.mcap".to_string());
-    let tmp_name = format!(".{name}.{}.tmp", std::process::id());
-    match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.join(tmp_name),
-        _ => PathBuf::from(tmp_name),
+/// The OS error code (e.g. `ENOSPC`) at the bottom of an error chain, if any.
+fn os_error_code(e: &(dyn std::error::Error + 'static)) -> Option<i32> {
+    let mut cur = Some(e);
+    while let Some(err) = cur {
+        if let Some(io) = err.downcast_ref::<std::io::Error>() {
+            if let Some(code) = io.raw_os_error() {
+                return Some(code);
+            }
+            if let Some(inner) = io.get_ref() {
+                cur = Some(inner);
+                continue;
+            }
+        }
+        cur = err.source();
     }
+    None
 }
 
 /// Chunk compression of a bag.
@@ -138,7 +153,7 @@ impl BagWriter {
     /// [`BagOptions::default`].
     ///
     /// Fails at once with [`LogError::Create`] if the directory does not exist or is not
-    /// writable, or if `path` is a directory.
+    /// writable, or if `path` is a directory or a read-only file.
     pub fn create(path: impl AsRef<Path>) -> Result<Self, LogError> {
         Self::create_with(path, BagOptions::default())
     }
@@ -146,23 +161,13 @@ impl BagWriter {
     /// Like [`BagWriter::create`] with explicit options.
     pub fn create_with(path: impl AsRef<Path>, opts: BagOptions) -> Result<Self, LogError> {
         let path = path.as_ref().to_path_buf();
-        if path.is_dir() {
-            return Err(LogError::Create {
-                path,
-                source: std::io::Error::other(
-                    "the path is a directory; give a file name such as run.mcap",
-                ),
-            });
-        }
-        let tmp_path = tmp_path_for(&path);
-        let file = File::create(&tmp_path).map_err(|source| LogError::Create {
-            path: path.clone(),
-            source,
-        })?;
+        let file = OutputFile::create(&path)?;
+        let tmp_path = file.temp_path().map(Path::to_path_buf);
         let options = WriteOptions::new()
             .profile("ros2")
             .library(LIBRARY)
             .compression_threads(0)
+            .disable_seeking(file.is_direct())
             .chunk_size(Some(opts.chunk_size.max(1024)));
         let options = match opts.compression {
             BagCompression::None => options.compression(None),
@@ -170,13 +175,13 @@ impl BagWriter {
                 .compression(Some(Compression::Zstd))
                 .compression_level(level.max(1)),
         };
-        let writer = match options.create(BufWriter::with_capacity(1 << 20, file)) {
-            Ok(w) => w,
-            Err(source) => {
-                let _ = std::fs::remove_file(&tmp_path);
-                return Err(LogError::Mcap { path, source });
-            }
-        };
+        // On failure the OutputFile is dropped, which removes the temporary file.
+        let writer = options
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|source| LogError::Mcap {
+                path: path.clone(),
+                source,
+            })?;
         Ok(Self {
             writer: Some(writer),
             path,
@@ -198,13 +203,20 @@ impl BagWriter {
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> LogError {
+        // A failed write (a full disk or device) reads best as the plain OS error.
+        if let Some(code) = os_error_code(&source) {
+            return LogError::Io {
+                path: self.path.clone(),
+                source: std::io::Error::from_raw_os_error(code),
+            };
+        }
         LogError::Mcap {
             path: self.path.clone(),
             source,
         }
     }
 
-    fn inner(&mut self) -> &mut mcap::Writer<BufWriter<File>> {
+    fn inner(&mut self) -> &mut mcap::Writer<BufWriter<OutputFile>> {
         self.writer
             .as_mut()
             .expect("BagWriter is only without an inner writer after finish() consumed it")
@@ -353,42 +365,33 @@ impl BagWriter {
     }
 
     /// Writes the summary and indexes, flushes to disk and renames the file into place.
-    pub fn finish(mut self) -> Result<(), LogError> {
+    pub fn finish(self) -> Result<(), LogError> {
+        self.finish_pending()?.commit()
+    }
+
+    /// Like [`BagWriter::finish`] but leaves the complete file under its temporary name, so
+    /// that several outputs of one run can be put in place together with
+    /// [`PendingFile::commit`]; dropping the [`PendingFile`] discards the bag.
+    pub fn finish_pending(mut self) -> Result<PendingFile, LogError> {
         let mut writer = self
             .writer
             .take()
             .expect("BagWriter is only without an inner writer after finish() consumed it");
-        let result = (|| {
-            writer.finish().map_err(|e| self.mcap_err(e))?;
-            let buf = writer.into_inner();
-            let file = buf.into_inner().map_err(|e| LogError::Io {
-                path: self.tmp_path.clone(),
-                source: e.into_error(),
-            })?;
-            file.sync_all().map_err(|source| LogError::Io {
-                path: self.tmp_path.clone(),
-                source,
-            })?;
-            drop(file);
-            std::fs::rename(&self.tmp_path, &self.path).map_err(|source| LogError::Create {
-                path: self.path.clone(),
-                source,
-            })
-        })();
-        if result.is_err() {
-            let _ = std::fs::remove_file(&self.tmp_path);
-        }
-        result
+        // On an error the OutputFile is dropped with the writer: its temporary file goes too.
+        writer.finish().map_err(|e| self.mcap_err(e))?;
+        let file = writer.into_inner().into_inner().map_err(|e| LogError::Io {
+            path: self.path.clone(),
+            source: e.into_error(),
+        })?;
+        file.finish()
     }
 }
 
 impl Drop for BagWriter {
     fn drop(&mut self) {
-        if let Some(w) = self.writer.take() {
-            // not finished: discard the partial file, leave the target alone
-            drop(w);
-            let _ = std::fs::remove_file(&self.tmp_path);
-        }
+        // Not finished: dropping the writer drops its OutputFile, which removes the partial
+        // temporary file and leaves the target alone.
+        drop(self.writer.take());
     }
 }
 
@@ -460,563 +463,5 @@ impl RawMessage {
             log_time_ns: self.log_time_ns,
             source,
         })
-    }
-}
-
-enum Source {
-    /// A complete file with chunk indexes: messages are streamed from disk.
-    Indexed(Box<Summary>),
-    /// A file without usable indexes (truncated, or written unchunked): messages were read
-    /// linearly at open and are held in memory, sorted by log time.
-    Memory(Vec<RawMessage>),
-}
-
-/// Reads a ROS 2 MCAP bag.
-///
-/// A complete file is read through its summary and chunk indexes. A file without a summary —
-/// typically one cut short by a crash — is read from the start instead: every message up to
-/// the damage is kept (in memory), [`BagReader::is_partial`] is true and
-/// [`BagReader::warnings`] says what happened. If not even one message can be recovered,
-/// [`BagReader::open`] fails with [`LogError::Damaged`].
-pub struct BagReader {
-    path: PathBuf,
-    topics: Vec<Arc<TopicInfo>>,
-    source: Source,
-    warnings: Vec<String>,
-    partial: bool,
-}
-
-impl std::fmt::Debug for BagReader {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("BagReader")
-            .field("path", &self.path)
-            .field("topics", &self.topics)
-            .field("warnings", &self.warnings)
-            .field("partial", &self.partial)
-            .finish_non_exhaustive()
-    }
-}
-
-fn describe_non_mcap(head: &[u8]) -> String {
-    if head.is_empty() {
-        "the file is empty".to_string()
-    } else if head.starts_with(b"SQLite format 3") {
-        "it is a SQLite database (a rosbag2 .db3 bag?); convert it with `ros2 bag convert` to the mcap storage".to_string()
-    } else if head.starts_with(b"#ROSBAG") {
-        "it is a ROS 1 bag; convert it to ROS 2 MCAP first (e.g. with the `rosbags-convert` tool)"
-            .to_string()
-    } else if head.len() < MCAP_MAGIC.len() && MCAP_MAGIC.starts_with(head) {
-        format!("the file is only {} byte(s) long", head.len())
-    } else {
-        let shown: Vec<String> = head.iter().take(8).map(|b| format!("{b:02x}")).collect();
-        format!(
-            "it starts with bytes {} instead of the MCAP magic 89 4d 43 41 50 30 0d 0a",
-            shown.join(" ")
-        )
-    }
-}
-
-fn read_summary(file: &mut File) -> mcap::McapResult<Option<Summary>> {
-    let mut reader = SummaryReader::new();
-    while let Some(event) = reader.next_event() {
-        match event? {
-            SummaryReadEvent::ReadRequest(n) => {
-                let read = file.read(reader.insert(n))?;
-                reader.notify_read(read);
-            }
-            SummaryReadEvent::SeekRequest(to) => {
-                let pos = file.seek(to)?;
-                reader.notify_seeked(pos);
-            }
-        }
-    }
-    Ok(reader.finish())
-}
-
-fn topic_info(ch: &mcap::Channel<'_>, count: u64) -> TopicInfo {
-    let (type_name, schema_encoding, schema_data) = match &ch.schema {
-        Some(s) => (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
-        None => (String::new(), String::new(), Vec::new()),
-    };
-    TopicInfo {
-        channel_id: ch.id,
-        topic: ch.topic.clone(),
-        type_name,
-        message_encoding: ch.message_encoding.clone(),
-        schema_encoding,
-        schema_data,
-        metadata: ch.metadata.clone(),
-        message_count: count,
-    }
-}
-
-impl BagReader {
-    /// Opens a bag. `path` may also be a rosbag2 directory holding exactly one `.mcap` file.
-    pub fn open(path: impl AsRef<Path>) -> Result<Self, LogError> {
-        let mut path = path.as_ref().to_path_buf();
-        if path.is_dir() {
-            path = Self::single_mcap_in(&path)?;
-        }
-        let open_err = |source| LogError::Open {
-            path: path.clone(),
-            source,
-        };
-        let mut file = File::open(&path).map_err(open_err)?;
-        let mut head = Vec::with_capacity(16);
-        (&mut file)
-            .take(16)
-            .read_to_end(&mut head)
-            .map_err(|source| LogError::Io {
-                path: path.clone(),
-                source,
-            })?;
-        if !head.starts_with(MCAP_MAGIC) {
-            return Err(LogError::NotMcap {
-                path,
-                detail: describe_non_mcap(&head),
-            });
-        }
-
-        let summary = read_summary(&mut file);
-        let mut warnings = Vec::new();
-        match summary {
-            Ok(Some(summary)) if !summary.chunk_indexes.is_empty() => {
-                drop(file);
-                Self::from_summary(path, summary)
-            }
-            Ok(_) => Self::linear(path, warnings),
-            Err(e) => {
-                warnings.push(format!(
-                    "{}: no readable summary ({e}); the file is probably truncated, reading it from the start",
-                    path.display()
-                ));
-                Self::linear(path, warnings)
-            }
-        }
-    }
-
-    fn single_mcap_in(dir: &Path) -> Result<PathBuf, LogError> {
-        let entries = std::fs::read_dir(dir).map_err(|source| LogError::Open {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-        let mut found: Vec<PathBuf> = entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-            .collect();
-        found.sort();
-        match found.len() {
-            1 => Ok(found.remove(0)),
-            0 => Err(LogError::NotMcap {
-                path: dir.to_path_buf(),
-                detail: "it is a directory without any .mcap file".to_string(),
-            }),
-            _ => Err(LogError::NotMcap {
-                path: dir.to_path_buf(),
-                detail: format!(
-                    "it is a directory with {} .mcap files; pass one of them",
-                    found.len()
-                ),
-            }),
-        }
-    }
-
-    fn from_summary(path: PathBuf, summary: Summary) -> Result<Self, LogError> {
-        let counts: Option<BTreeMap<u16, u64>> = summary
-            .stats
-            .as_ref()
-            .map(|s| s.channel_message_counts.clone());
-        let mut ids: Vec<u16> = summary.channels.keys().copied().collect();
-        ids.sort_unstable();
-        let mut topics: Vec<TopicInfo> = ids
-            .iter()
-            .map(|id| {
-                let ch = &summary.channels[id];
-                let n = counts
-                    .as_ref()
-                    .and_then(|c| c.get(id).copied())
-                    .unwrap_or(0);
-                topic_info(ch, n)
-            })
-            .collect();
-        if counts.is_none() {
-            // no statistics record: count by reading the message indexes' messages
-            let mut per_channel: BTreeMap<u16, u64> = BTreeMap::new();
-            let mut it = Messages::indexed(&path, &summary, None, &HashMap::new())?;
-            while let Some(item) = it.next_header() {
-                let (header, _) = item?;
-                *per_channel.entry(header.channel_id).or_default() += 1;
-            }
-            for t in &mut topics {
-                t.message_count = per_channel.get(&t.channel_id).copied().unwrap_or(0);
-            }
-        }
-        topics.sort_by(|a, b| (&a.topic, a.channel_id).cmp(&(&b.topic, b.channel_id)));
-        Ok(Self {
-            path,
-            topics: topics.into_iter().map(Arc::new).collect(),
-            source: Source::Indexed(Box::new(summary)),
-            warnings: Vec::new(),
-            partial: false,
-        })
-    }
-
-    fn linear(path: PathBuf, mut warnings: Vec<String>) -> Result<Self, LogError> {
-        let file = File::open(&path).map_err(|source| LogError::Open {
-            path: path.clone(),
-            source,
-        })?;
-        let mut channels: BTreeMap<u16, Arc<TopicInfo>> = BTreeMap::new();
-        let mut counts: BTreeMap<u16, u64> = BTreeMap::new();
-        let mut raw: Vec<(u16, u64, u64, u32, Vec<u8>)> = Vec::new();
-        let mut failure = None;
-        for m in mcap::io::MessageReader::new(BufReader::new(file)) {
-            match m {
-                Ok(m) => {
-                    let id = m.channel.id;
-                    channels
-                        .entry(id)
-                        .or_insert_with(|| Arc::new(topic_info(&m.channel, 0)));
-                    *counts.entry(id).or_default() += 1;
-                    raw.push((
-                        id,
-                        m.log_time,
-                        m.publish_time,
-                        m.sequence,
-                        m.data.into_owned(),
-                    ));
-                }
-                Err(e) => {
-                    failure = Some(e);
-                    break;
-                }
-            }
-        }
-        let mut partial = false;
-        if let Some(e) = failure {
-            if raw.is_empty() {
-                return Err(LogError::Damaged {
-                    path,
-                    detail: e.to_string(),
-                });
-            }
-            partial = true;
-            warnings.push(format!(
-                "{}: the file is truncated or damaged ({e}); using the {} message(s) before that point",
-                path.display(),
-                raw.len()
-            ));
-        }
-        // attach final counts
-        let channels: BTreeMap<u16, Arc<TopicInfo>> = channels
-            .into_iter()
-            .map(|(id, t)| {
-                let mut t = (*t).clone();
-                t.message_count = counts.get(&id).copied().unwrap_or(0);
-                (id, Arc::new(t))
-            })
-            .collect();
-        let mut msgs: Vec<RawMessage> = raw
-            .into_iter()
-            .map(|(id, log, publish, seq, data)| RawMessage {
-                channel: channels[&id].clone(),
-                log_time_ns: log,
-                publish_time_ns: publish,
-                sequence: seq,
-                data,
-            })
-            .collect();
-        msgs.sort_by_key(|m| m.log_time_ns); // stable: file order among equal times
-        let mut topics: Vec<Arc<TopicInfo>> = channels.into_values().collect();
-        topics.sort_by(|a, b| (&a.topic, a.channel_id).cmp(&(&b.topic, b.channel_id)));
-        Ok(Self {
-            path,
-            topics,
-            source: Source::Memory(msgs),
-            warnings,
-            partial,
-        })
-    }
-
-    /// Path of the file read.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    /// All channels, sorted by topic name.
-    pub fn topics(&self) -> &[Arc<TopicInfo>] {
-        &self.topics
-    }
-
-    /// The first channel named `topic`, if any.
-    pub fn topic(&self, topic: &str) -> Option<&TopicInfo> {
-        self.topics.iter().find(|t| t.topic == topic).map(|t| &**t)
-    }
-
-    /// Total number of messages.
-    pub fn message_count(&self) -> u64 {
-        self.topics.iter().map(|t| t.message_count).sum()
-    }
-
-    /// True if the file was damaged and only the messages before the damage are available.
-    pub fn is_partial(&self) -> bool {
-        self.partial
-    }
-
-    /// Problems met while opening (empty for a sound file).
-    pub fn warnings(&self) -> &[String] {
-        &self.warnings
-    }
-
-    /// A human-readable list of the topics, one per line: name, type, message count.
-    pub fn describe_topics(&self) -> String {
-        if self.topics.is_empty() {
-            return "(no topics)".to_string();
-        }
-        self.topics
-            .iter()
-            .map(|t| {
-                format!(
-                    "  {}  [{}]  {} message(s)",
-                    t.topic,
-                    if t.type_name.is_empty() {
-                        "no schema"
-                    } else {
-                        &t.type_name
-                    },
-                    t.message_count
-                )
-            })
-            .collect::<Vec<_>>()
-            .join("\n")
-    }
-
-    /// Returns the channel `topic`, or an error listing the topics that do exist. With
-    /// `expected_type` (e.g. `Some("sensor_msgs/msg/LaserScan")`) the type is checked too.
-    pub fn require_topic(
-        &self,
-        topic: &str,
-        expected_type: Option<&str>,
-    ) -> Result<&TopicInfo, LogError> {
-        let Some(info) = self.topic(topic) else {
-            return Err(LogError::TopicNotFound {
-                wanted: topic.to_string(),
-                path: self.path.clone(),
-                available: format!("\n{}", self.describe_topics()),
-            });
-        };
-        if let Some(expected) = expected_type
-            && !same_type_name(&info.type_name, expected)
-        {
-            return Err(LogError::WrongType {
-                topic: topic.to_string(),
-                actual: info.type_name.clone(),
-                expected: expected.to_string(),
-            });
-        }
-        Ok(info)
-    }
-
-    /// All messages in log-time order (ties in file order).
-    pub fn messages(&self) -> Result<Messages, LogError> {
-        self.messages_filtered(None)
-    }
-
-    /// Messages on the given topics, in log-time order. Unknown topic names are an error that
-    /// lists the existing topics.
-    pub fn messages_on(&self, topics: &[&str]) -> Result<Messages, LogError> {
-        for t in topics {
-            self.require_topic(t, None)?;
-        }
-        self.messages_filtered(Some(topics))
-    }
-
-    fn messages_filtered(&self, topics: Option<&[&str]>) -> Result<Messages, LogError> {
-        match &self.source {
-            Source::Indexed(summary) => {
-                let by_id: HashMap<u16, Arc<TopicInfo>> = self
-                    .topics
-                    .iter()
-                    .map(|t| (t.channel_id, t.clone()))
-                    .collect();
-                Messages::indexed(&self.path, summary, topics, &by_id)
-            }
-            Source::Memory(msgs) => {
-                let selected: Vec<RawMessage> = msgs
-                    .iter()
-                    .filter(|m| topics.is_none_or(|ts| ts.contains(&m.topic())))
-                    .cloned()
-                    .collect();
-                Ok(Messages {
-                    inner: MessagesInner::Memory(selected.into_iter()),
-                    done: false,
-                })
-            }
-        }
-    }
-
-    /// Reads and decodes every message on `topic` as `M`: `(log_time_ns, message)` pairs in
-    /// log-time order. Errors name the topic and list the existing ones if it is missing.
-    pub fn read_topic<M: RosMessage>(&self, topic: &str) -> Result<Vec<(u64, M)>, LogError> {
-        self.require_topic(topic, Some(M::TYPE_NAME))?;
-        let mut out = Vec::new();
-        for m in self.messages_on(&[topic])? {
-            let m = m?;
-            out.push((m.log_time_ns, m.decode::<M>()?));
-        }
-        Ok(out)
-    }
-}
-
-enum MessagesInner {
-    Indexed {
-        path: PathBuf,
-        file: File,
-        reader: Box<IndexedReader>,
-        channels: HashMap<u16, Arc<TopicInfo>>,
-        buf: Vec<u8>,
-    },
-    Memory(std::vec::IntoIter<RawMessage>),
-}
-
-/// Iterator over a bag's messages in log-time order. Stops after the first error.
-pub struct Messages {
-    inner: MessagesInner,
-    done: bool,
-}
-
-enum Step {
-    Read(u64, usize),
-    Done,
-}
-
-impl Messages {
-    fn indexed(
-        path: &Path,
-        summary: &Summary,
-        topics: Option<&[&str]>,
-        channels: &HashMap<u16, Arc<TopicInfo>>,
-    ) -> Result<Self, LogError> {
-        let mut options = IndexedReaderOptions::new();
-        if let Some(ts) = topics {
-            options = options.include_topics(ts.iter().map(|s| s.to_string()));
-        }
-        let reader =
-            IndexedReader::new_with_options(summary, options).map_err(|source| LogError::Mcap {
-                path: path.to_path_buf(),
-                source,
-            })?;
-        let file = File::open(path).map_err(|source| LogError::Open {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Ok(Self {
-            inner: MessagesInner::Indexed {
-                path: path.to_path_buf(),
-                file,
-                reader: Box::new(reader),
-                channels: channels.clone(),
-                buf: Vec::new(),
-            },
-            done: false,
-        })
-    }
-
-    fn next_header(&mut self) -> Option<Result<(MessageHeader, Vec<u8>), LogError>> {
-        if self.done {
-            return None;
-        }
-        let MessagesInner::Indexed {
-            path,
-            file,
-            reader,
-            buf,
-            ..
-        } = &mut self.inner
-        else {
-            return None;
-        };
-        loop {
-            let step = match reader.next_event() {
-                None => Step::Done,
-                Some(Err(source)) => {
-                    self.done = true;
-                    return Some(Err(LogError::Mcap {
-                        path: path.clone(),
-                        source,
-                    }));
-                }
-                Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
-                    Step::Read(offset, length)
-                }
-                Some(Ok(IndexedReadEvent::Message { header, data })) => {
-                    return Some(Ok((header, data.to_vec())));
-                }
-            };
-            match step {
-                Step::Done => {
-                    self.done = true;
-                    return None;
-                }
-                Step::Read(offset, length) => {
-                    let io = (|| -> std::io::Result<()> {
-                        file.seek(SeekFrom::Start(offset))?;
-                        buf.resize(length, 0);
-                        file.read_exact(buf)
-                    })();
-                    if let Err(source) = io {
-                        self.done = true;
-                        return Some(Err(LogError::Io {
-                            path: path.clone(),
-                            source,
-                        }));
-                    }
-                    if let Err(source) = reader.insert_chunk_record_data(offset, buf) {
-                        self.done = true;
-                        return Some(Err(LogError::Mcap {
-                            path: path.clone(),
-                            source,
-                        }));
-                    }
-                }
-            }
-        }
-    }
-}
-
-impl Iterator for Messages {
-    type Item = Result<RawMessage, LogError>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.done {
-            return None;
-        }
-        if let MessagesInner::Memory(it) = &mut self.inner {
-            return it.next().map(Ok);
-        }
-        let (header, data) = match self.next_header()? {
-            Ok(x) => x,
-            Err(e) => return Some(Err(e)),
-        };
-        let MessagesInner::Indexed { path, channels, .. } = &self.inner else {
-            return None;
-        };
-        let Some(channel) = channels.get(&header.channel_id).cloned() else {
-            self.done = true;
-            return Some(Err(LogError::Damaged {
-                path: path.clone(),
-                detail: format!(
-                    "a message refers to channel {} which the summary does not define",
-                    header.channel_id
-                ),
-            }));
-        };
-        Some(Ok(RawMessage {
-            channel,
-            log_time_ns: header.log_time,
-            publish_time_ns: header.publish_time,
-            sequence: header.sequence,
-            data,
-        }))
     }
 }

@@ -9,12 +9,28 @@
 //! - a sequence (`T[]`) is a `u32` element count followed by the elements;
 //! - a fixed array (`T[N]`) is the N elements without a count.
 //!
-//! Decoding never panics: short or garbage input gives a [`CdrError`].
+//! Decoding never panics: short or garbage input gives a [`CdrError`]. Every length read from
+//! the input is checked against the bytes that remain and against a limit
+//! ([`MAX_SEQUENCE_LEN`], [`MAX_STRING_LEN`]; see [`CdrReader::with_limits`]) before anything is
+//! allocated, and a sequence never reserves more than [`MAX_PREALLOC_BYTES`] up front, so a
+//! corrupt count costs no more memory than the elements actually decoded.
 
 use thiserror::Error;
 
 /// Length of the encapsulation header that starts every CDR message.
 pub const ENCAPSULATION_LEN: usize = 4;
+
+/// Default limit on the element count of one sequence (`T[]`): 2^28 (268 435 456) elements,
+/// e.g. 1 GiB of `float32`. Raise it with [`CdrReader::with_limits`].
+pub const MAX_SEQUENCE_LEN: usize = 1 << 28;
+
+/// Default limit on the length of one string, in bytes (NUL included): 64 MiB. Raise it with
+/// [`CdrReader::with_limits`].
+pub const MAX_STRING_LEN: usize = 1 << 26;
+
+/// Most bytes a sequence reserves before its elements are decoded (64 KiB); longer sequences
+/// grow as elements arrive.
+pub const MAX_PREALLOC_BYTES: usize = 1 << 16;
 
 /// Errors from decoding a CDR buffer.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -46,6 +62,22 @@ pub enum CdrError {
         offset: usize,
         /// What is wrong.
         reason: &'static str,
+    },
+    /// A sequence or string is longer than the decoder's limit.
+    #[error(
+        "CDR {what} at offset {offset} claims a length of {len}, above the decoder's limit of {limit} (logio::cdr::{constant}); if the message really is that large, decode it with CdrReader::with_limits"
+    )]
+    LimitExceeded {
+        /// `"sequence"` (length in elements) or `"string"` (length in bytes).
+        what: &'static str,
+        /// Offset of the length field.
+        offset: usize,
+        /// Claimed length.
+        len: u32,
+        /// Limit in force.
+        limit: usize,
+        /// Name of the constant holding the default limit.
+        constant: &'static str,
     },
     /// A sequence claims more elements than the remaining bytes could hold.
     #[error(
@@ -214,6 +246,8 @@ pub struct CdrReader<'a> {
     data: &'a [u8],
     pos: usize,
     big_endian: bool,
+    max_sequence_len: usize,
+    max_string_len: usize,
 }
 
 macro_rules! read_prim {
@@ -247,7 +281,17 @@ impl<'a> CdrReader<'a> {
             data: &bytes[ENCAPSULATION_LEN..],
             pos: 0,
             big_endian,
+            max_sequence_len: MAX_SEQUENCE_LEN,
+            max_string_len: MAX_STRING_LEN,
         })
+    }
+
+    /// Replaces the limits [`MAX_SEQUENCE_LEN`] (elements per sequence) and [`MAX_STRING_LEN`]
+    /// (bytes per string, NUL included). Lengths are still checked against the bytes left.
+    pub fn with_limits(mut self, max_sequence_len: usize, max_string_len: usize) -> Self {
+        self.max_sequence_len = max_sequence_len;
+        self.max_string_len = max_string_len;
+        self
     }
 
     /// True if the message is big-endian.
@@ -330,12 +374,21 @@ impl<'a> CdrReader<'a> {
     read_prim!(read_f32, f32, 4, "Reads a `float32`.");
     read_prim!(read_f64, f64, 8, "Reads a `float64`.");
 
-    /// Reads a sequence count and checks that `count * min_size` bytes can still follow, so a
-    /// garbage count can never trigger a huge allocation.
+    /// Reads a sequence count and checks it against the limit and that `count * min_size`
+    /// bytes can still follow, so a garbage count can never trigger a huge allocation.
     pub fn read_len(&mut self, min_size: usize) -> Result<usize, CdrError> {
         self.align(4)?;
         let offset = self.pos;
         let count = self.read_u32()?;
+        if count as usize > self.max_sequence_len {
+            return Err(CdrError::LimitExceeded {
+                what: "sequence",
+                offset,
+                len: count,
+                limit: self.max_sequence_len,
+                constant: "MAX_SEQUENCE_LEN",
+            });
+        }
         let min_size = min_size.max(1);
         let available = self.remaining();
         if (count as usize).saturating_mul(min_size) > available {
@@ -355,9 +408,19 @@ impl<'a> CdrReader<'a> {
     pub fn read_string(&mut self) -> Result<String, CdrError> {
         self.align(4)?;
         let offset = self.pos;
-        let len = self.read_u32()? as usize;
+        let len32 = self.read_u32()?;
+        let len = len32 as usize;
         if len == 0 {
             return Ok(String::new());
+        }
+        if len > self.max_string_len {
+            return Err(CdrError::LimitExceeded {
+                what: "string",
+                offset,
+                len: len32,
+                limit: self.max_string_len,
+                constant: "MAX_STRING_LEN",
+            });
         }
         let bytes = self.take(len)?;
         let (body, last) = bytes.split_at(len - 1);
@@ -449,7 +512,9 @@ impl<T: CdrCodec> CdrCodec for Vec<T> {
     }
     fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
         let n = r.read_len(T::MIN_WIRE_SIZE)?;
-        let mut out = Vec::with_capacity(n);
+        // in memory an element can be larger than on the wire (a String is 24 bytes, its
+        // shortest encoding 4): reserve a bounded amount and let real elements grow the rest
+        let mut out = Vec::with_capacity(n.min(MAX_PREALLOC_BYTES / size_of::<T>().max(1)));
         for _ in 0..n {
             out.push(T::read_cdr(r)?);
         }
@@ -513,7 +578,24 @@ mod tests {
         let mut r = CdrReader::new(&b).unwrap();
         assert!(matches!(
             Vec::<f64>::read_cdr(&mut r),
-            Err(CdrError::SequenceTooLong { .. })
+            Err(CdrError::LimitExceeded {
+                what: "sequence",
+                limit: MAX_SEQUENCE_LEN,
+                ..
+            })
+        ));
+        // under the limit but more than the bytes left
+        let mut b = vec![0, 1, 0, 0];
+        b.extend_from_slice(&1000u32.to_le_bytes());
+        b.extend_from_slice(&[0; 16]);
+        let mut r = CdrReader::new(&b).unwrap();
+        assert!(matches!(
+            Vec::<f64>::read_cdr(&mut r),
+            Err(CdrError::SequenceTooLong {
+                count: 1000,
+                available: 16,
+                ..
+            })
         ));
     }
 

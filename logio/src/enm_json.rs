@@ -7,6 +7,9 @@
 //!                "range_reading": [r0, r1, ...] } ] }
 //! ```
 //!
+//! `odom_reading` may be absent (the original training loader reads only `pose_gt` and
+//! `range_reading`). Reading checks the beam geometry ([`EnmDataset::validate`]).
+//!
 //! Units: seconds, metres, radians. `pose_gt` is the true pose of `base_link` in `map`,
 //! `odom_reading` the odometry pose of `base_link` in `odom`; beam `i` points at
 //! `angle_min + i * angle_res` in the laser frame.
@@ -21,6 +24,9 @@ use std::path::Path;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::error::LogError;
+
+/// Most beams per scan a dataset may declare (as the simulator's LiDAR).
+pub const MAX_BEAMS: usize = 100_000;
 
 /// The whole dataset: beam geometry and the scans.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,7 +53,10 @@ pub struct EnmScan {
     /// True pose of `base_link` in `map`: [x (m), y (m), yaw (rad)].
     pub pose_gt: [f64; 3],
     /// Odometry pose of `base_link` in `odom`: [x (m), y (m), yaw (rad)].
-    pub odom_reading: [f64; 3],
+    /// Optional on read: the original training loader uses only `pose_gt`
+    /// and `range_reading`, and files without odometry are valid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odom_reading: Option<[f64; 3]>,
     /// Ranges (m), `num_beams` of them; 0.0 marks a dropped (invalid / no-return) beam.
     #[serde(serialize_with = "ser_ranges", deserialize_with = "de_ranges")]
     pub range_reading: Vec<f32>,
@@ -73,7 +82,7 @@ impl EnmScan {
         Self {
             timestamp,
             pose_gt,
-            odom_reading,
+            odom_reading: Some(odom_reading),
             range_reading: ranges.to_vec(),
         }
     }
@@ -85,17 +94,53 @@ impl EnmDataset {
         self.angle_min + i as f64 * self.angle_res
     }
 
-    /// Checks that every scan has `num_beams` ranges and the geometry is finite.
+    /// Checks the beam geometry and every scan: `angle_min`, `angle_max`,
+    /// `angle_res` and `max_range` finite; `angle_res > 0`; `max_range > 0`;
+    /// `1 <= num_beams <= MAX_BEAMS`; the beams spanning the field of view
+    /// (`angle_min + (num_beams - 1) * angle_res` within one `angle_res` of
+    /// `angle_max`); each scan with `num_beams` ranges and finite poses.
     pub fn validate(&self) -> Result<(), LogError> {
-        let geom = [
-            self.angle_min,
-            self.angle_max,
-            self.angle_res,
-            self.max_range,
-        ];
-        if geom.iter().any(|v| !v.is_finite()) {
-            return Err(LogError::Invalid(
-                "ENM dataset has a non-finite angle_min/angle_max/angle_res/max_range".into(),
+        let bad = |m: String| Err(LogError::Invalid(format!("ENM dataset: {m}")));
+        for (name, v) in [
+            ("angle_min", self.angle_min),
+            ("angle_max", self.angle_max),
+            ("angle_res", self.angle_res),
+            ("max_range", self.max_range),
+        ] {
+            if !v.is_finite() {
+                return bad(format!("{name} must be a finite number, got {v}"));
+            }
+        }
+        if self.angle_res <= 0.0 {
+            return bad(format!(
+                "angle_res must be > 0 rad (the angle between beams), got {}",
+                self.angle_res
+            ));
+        }
+        if self.max_range <= 0.0 {
+            return bad(format!("max_range must be > 0 m, got {}", self.max_range));
+        }
+        if self.num_beams == 0 || self.num_beams > MAX_BEAMS {
+            return bad(format!(
+                "num_beams must be between 1 and {MAX_BEAMS} (logio::enm_json::MAX_BEAMS), got {}",
+                self.num_beams
+            ));
+        }
+        let last = self.angle_min + (self.num_beams - 1) as f64 * self.angle_res;
+        if (last - self.angle_max).abs() > self.angle_res + 1e-6 {
+            return bad(format!(
+                "angle_min ({}) + (num_beams - 1) ({}) x angle_res ({}) = {last:.6} rad, but \
+                 angle_max is {} rad: the beam geometry is inconsistent (angle_res should be \
+                 about {:.6} rad)",
+                self.angle_min,
+                self.num_beams - 1,
+                self.angle_res,
+                self.angle_max,
+                if self.num_beams > 1 {
+                    (self.angle_max - self.angle_min) / (self.num_beams - 1) as f64
+                } else {
+                    self.angle_res
+                }
             ));
         }
         for (i, s) in self.scans.iter().enumerate() {
@@ -110,7 +155,7 @@ impl EnmDataset {
             let vals = s
                 .pose_gt
                 .iter()
-                .chain(&s.odom_reading)
+                .chain(s.odom_reading.iter().flatten())
                 .chain([&s.timestamp]);
             if vals.clone().any(|v| !v.is_finite()) {
                 return Err(LogError::Invalid(format!(
@@ -166,5 +211,79 @@ impl EnmDataset {
         })?;
         ds.validate()?;
         Ok(ds)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A two-scan dataset of 3 beams from -0.1 to 0.1 rad, with `edit`
+    /// applied to its JSON object.
+    fn json_with(edit: impl Fn(&mut serde_json::Value)) -> String {
+        let mut v = serde_json::json!({
+            "num_beams": 3, "angle_min": -0.1, "angle_max": 0.1, "angle_res": 0.1,
+            "max_range": 30.0,
+            "scans": [
+                {"timestamp": 0.0, "pose_gt": [0, 0, 0], "odom_reading": [0, 0, 0],
+                 "range_reading": [1.0, 2.0, 3.0]},
+                {"timestamp": 0.1, "pose_gt": [0.1, 0, 0], "odom_reading": [0.1, 0, 0],
+                 "range_reading": [1.0, 2.0, 3.0]}
+            ]
+        });
+        edit(&mut v);
+        v.to_string()
+    }
+
+    #[test]
+    fn a_consistent_dataset_parses() {
+        let d = EnmDataset::from_json_str(&json_with(|_| {})).unwrap();
+        assert_eq!(d.scans.len(), 2);
+        assert_eq!(d.scans[1].odom_reading, Some([0.1, 0.0, 0.0]));
+    }
+
+    #[test]
+    fn scans_without_odom_reading_are_accepted_and_written_without_it() {
+        let text = json_with(|v| {
+            for s in v["scans"].as_array_mut().unwrap() {
+                s.as_object_mut().unwrap().remove("odom_reading");
+            }
+        });
+        let d = EnmDataset::from_json_str(&text).unwrap();
+        assert!(d.scans.iter().all(|s| s.odom_reading.is_none()));
+        assert_eq!(d.scans[0].pose_gt, [0.0, 0.0, 0.0]);
+        let back = d.to_json_string().unwrap();
+        assert!(!back.contains("odom_reading"), "{back}");
+        assert_eq!(EnmDataset::from_json_str(&back).unwrap(), d);
+    }
+
+    #[test]
+    fn a_bad_angle_res_is_rejected_with_the_reason() {
+        for (res, needle) in [
+            (serde_json::json!(0.0), "angle_res must be > 0"),
+            (serde_json::json!(-0.1), "angle_res must be > 0"),
+            (serde_json::json!(0.3), "inconsistent"),
+            (serde_json::json!(0.001), "inconsistent"),
+        ] {
+            let text = json_with(|v| v["angle_res"] = res.clone());
+            let e = EnmDataset::from_json_str(&text).unwrap_err().to_string();
+            assert!(e.contains(needle), "angle_res {res}: {e}");
+        }
+        // Non-finite numbers are not JSON; a huge one overflows to infinity.
+        let text = json_with(|_| {}).replace("\"angle_res\":0.1", "\"angle_res\":1e999");
+        assert!(EnmDataset::from_json_str(&text).is_err());
+    }
+
+    #[test]
+    fn other_bad_geometry_is_rejected() {
+        for (key, value, needle) in [
+            ("num_beams", serde_json::json!(0), "num_beams"),
+            ("num_beams", serde_json::json!(1_000_000), "num_beams"),
+            ("max_range", serde_json::json!(0.0), "max_range"),
+        ] {
+            let text = json_with(|v| v[key] = value.clone());
+            let e = EnmDataset::from_json_str(&text).unwrap_err().to_string();
+            assert!(e.contains(needle), "{key} = {value}: {e}");
+        }
     }
 }

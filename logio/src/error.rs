@@ -63,6 +63,19 @@ pub enum LogError {
         /// What failed.
         detail: String,
     },
+    /// A chunk that was sound when the bag was opened could not be read again.
+    #[error(
+        "{}: the chunk at byte {offset} was readable when the file was opened but not now ({detail}); was the file changed or replaced while it was being read? Open it again",
+        path.display()
+    )]
+    ChunkChanged {
+        /// Input path.
+        path: PathBuf,
+        /// File offset of the chunk record.
+        offset: u64,
+        /// What failed.
+        detail: String,
+    },
     /// A topic was first written with one type and then with another.
     #[error("topic {topic} was registered with type {existing}, cannot also write {new} on it")]
     TopicTypeConflict {

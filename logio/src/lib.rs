@@ -9,19 +9,22 @@
 //!   decoding, a documented fallback for truncated files);
 //! - [`tum`] — TUM trajectories (`t x y z qx qy qz qw`);
 //! - [`enm_json`] — the original ENM-MCL JSON dataset layout;
-//! - [`planar`] — yaw <-> quaternion and other planar helpers (bit-identical via `libm`).
+//! - [`planar`] — yaw <-> quaternion and other planar helpers (bit-identical via `libm`);
+//! - [`fsutil`] — how every output is written without destroying data (temporary sibling and
+//!   rename, devices and FIFOs written through, symbolic links kept, no temporary file left).
 
 pub mod bag;
 pub mod cdr;
 pub mod enm_json;
 pub mod error;
-mod fsutil;
+pub mod fsutil;
 pub mod msg;
 pub mod planar;
 pub mod tum;
 
 pub use bag::{
-    BagCompression, BagOptions, BagReader, BagWriter, Messages, Qos, RawMessage, TopicInfo,
+    BagCompression, BagOptions, BagReader, BagWriter, Messages, Qos, RawMessage, ReadOptions,
+    TopicInfo,
 };
 pub use cdr::{CdrError, CdrReader, CdrWriter};
 pub use enm_json::{EnmDataset, EnmScan};
