@@ -37,6 +37,12 @@ pub enum Command {
     Compare(crate::cmd::compare::CompareArgs),
     /// Sweep particle budgets and random-kidnap rates on a scenario.
     Stress(crate::cmd::stress::StressArgs),
+    /// Track for hours in the loop (default: one hour of inhouse): flat peak RSS, never lost.
+    Soak(crate::cmd::soak::SoakArgs),
+    /// Measure the speed figures (FMA peak, ENM queries, filter rates, simulator, training) as JSON.
+    Bench(crate::cmd::bench::BenchArgs),
+    /// Fuzz a file reader (world, map, scenario, MCAP, ENM-JSON, model, TUM) with mutated seeds.
+    Fuzz(crate::cmd::fuzz::FuzzArgs),
 }
 
 /// Arguments of `enmbench simulate`.
@@ -49,8 +55,8 @@ pub struct SimulateArgs {
     /// TOML file.
     #[arg(long, default_value = "mapping")]
     pub route: String,
-    /// Simulated duration, seconds.
-    #[arg(long, allow_negative_numbers = true)]
+    /// Simulated duration, seconds (at most 1e6).
+    #[arg(long, allow_negative_numbers = true, value_parser = duration_arg)]
     pub duration: f64,
     /// Seed for every random process (sensor noise, odometry slip, dropouts).
     #[arg(long, default_value_t = 0)]
@@ -147,4 +153,41 @@ pub struct TrainArgs {
     /// Base frame of the pose topic; the laser offset is looked up from it in /tf_static.
     #[arg(long, default_value = "base_link")]
     pub base_frame: String,
+}
+
+/// `--duration` (seconds): a number no longer than
+/// [`crate::scenario::spec::MAX_DURATION_S`]. Zero, negative and NaN values
+/// pass here; the command rejects them with its own message.
+pub fn duration_arg(s: &str) -> Result<f64, String> {
+    let d: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    if d > crate::scenario::spec::MAX_DURATION_S {
+        return Err(format!(
+            "{} s is longer than the maximum of {} s",
+            sim::world::compact(d),
+            sim::world::compact(crate::scenario::spec::MAX_DURATION_S)
+        ));
+    }
+    Ok(d)
+}
+
+/// `--seeds`: a count from 1 to [`crate::scenario::spec::MAX_SEEDS`] (the
+/// same cap as a scenario file's `seeds`).
+pub fn seed_count(s: &str) -> Result<usize, String> {
+    let max = crate::scenario::spec::MAX_SEEDS;
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        _ => Err(format!("give a number of seeds from 1 to {max}")),
+    }
+}
+
+/// A particle count from 1 to [`crate::scenario::spec::MAX_PARTICLES`].
+pub fn particle_count(s: &str) -> Result<usize, String> {
+    let max = crate::scenario::spec::MAX_PARTICLES;
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        _ => Err(format!("give a particle count from 1 to {max}")),
+    }
 }

@@ -1,7 +1,7 @@
 //! Posed scans for ENM training, from ROS 2 MCAP logs or ENM-MCL JSON.
 
 use crate::logs::{PoseTrack, beam_stamp, laser_mount, read_pose_track, read_scans};
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use enm::PosedScan;
 use logio::{BagReader, EnmDataset};
 use std::path::Path;
@@ -46,8 +46,17 @@ pub fn load(path: &Path, opts: &DatasetOptions) -> Result<LoadedScans> {
     }
 }
 
+/// A library error as one message. `logio` errors show their cause in
+/// their own text and also keep it as their source, so the chain that
+/// `main` prints would repeat it ("X: reason: reason").
+fn whole(e: logio::LogError) -> anyhow::Error {
+    anyhow!("{e}")
+}
+
 fn load_enm_json(path: &Path) -> Result<LoadedScans> {
-    let data = EnmDataset::load(path)?;
+    let data = EnmDataset::load(path)
+        .map_err(whole)
+        .with_context(|| format!("reading the ENM-MCL JSON dataset {}", path.display()))?;
     let scans = data
         .scans
         .iter()
@@ -71,7 +80,7 @@ fn load_enm_json(path: &Path) -> Result<LoadedScans> {
 }
 
 fn load_mcap(path: &Path, opts: &DatasetOptions) -> Result<LoadedScans> {
-    let bag = BagReader::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let bag = BagReader::open(path).map_err(whole)?;
     for w in bag.warnings() {
         eprintln!("warning: {}: {w}", path.display());
     }

@@ -18,7 +18,7 @@ pub const BASE_FRAME: &str = "base_link";
 pub const LASER_FRAME: &str = "laser";
 
 /// Resolution of the recorded `/map`, metres per cell.
-pub const MAP_RESOLUTION: f64 = 0.05;
+pub const MAP_RESOLUTION: f64 = sim::world::MAP_RESOLUTION;
 
 /// Converts a simulator pose into an mcl pose (both are plain x, y, yaw).
 pub fn to_mcl(p: Pose2) -> mcl::Pose2 {
@@ -91,7 +91,7 @@ pub fn scan_msg(s: &sim::LaserScan) -> LaserScan {
 /// Exact rasterization of the world's static geometry (people left out).
 pub fn map_msg(world: &World, stamp_ns: u64) -> OccupancyGrid {
     let (lo, hi) = world.geometry.bounds();
-    let margin = sim::DVec2::splat(0.5);
+    let margin = sim::DVec2::splat(sim::world::MAP_MARGIN);
     let grid = world
         .geometry
         .rasterize(MAP_RESOLUTION, (lo - margin, hi + margin));
@@ -251,5 +251,11 @@ impl Recorder {
     pub fn finish(self) -> Result<()> {
         self.bag.finish()?;
         Ok(())
+    }
+
+    /// Closes the file but leaves it under its temporary name, to be put in
+    /// place together with the other outputs of the run.
+    pub fn finish_pending(self) -> Result<logio::fsutil::PendingFile> {
+        Ok(self.bag.finish_pending()?)
     }
 }

@@ -262,6 +262,64 @@ fn bad_files_are_skipped_with_a_warning() {
 }
 
 #[test]
+fn corrupt_metrics_files_are_each_named_with_the_reason_and_the_rest_reported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let res = tmp.path().join("results");
+    write_scenario(&res, "circle_kidnap", &two_seeds(), true);
+    let seed_dir = |k: u64| res.join(format!("circle_kidnap/enm/seed-{k}"));
+    let full = serde_json::to_string(&run_record("circle_kidnap", 20, None, true)).unwrap();
+    let write = |k: u64, bytes: &[u8]| {
+        std::fs::create_dir_all(seed_dir(k)).unwrap();
+        std::fs::write(seed_dir(k).join("metrics.json"), bytes).unwrap();
+    };
+    // Cut in the middle, not UTF-8, and a directory in place of the file.
+    write(20, &full.as_bytes()[..full.len() / 2]);
+    write(21, &[0xff, 0xfe, 0x00]);
+    std::fs::create_dir_all(seed_dir(22).join("metrics.json")).unwrap();
+    // Parses, but its values are nonsense.
+    let edited = |k: u64, edit: &dyn Fn(&mut Value)| {
+        let mut r = run_record("circle_kidnap", k, None, true);
+        edit(&mut r);
+        write(k, serde_json::to_string(&r).unwrap().as_bytes());
+    };
+    edited(23, &|r| r["timeline"] = json!([]));
+    edited(24, &|r| r["timeline"][7]["est"] = json!([1e300, 2.0, 0.0]));
+    edited(25, &|r| r["duration_s"] = json!(-3.0));
+    edited(26, &|r| r["timeline"][9]["t"] = json!(-1.0));
+    let out = tmp.path().join("r.html");
+    let o = enmbench(&["report", s(&res), "--out", s(&out)]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    for (k, reason) in [
+        (20, "EOF"),
+        (21, "UTF-8"),
+        (22, "directory"),
+        (23, "timeline is empty"),
+        (24, "estimate"),
+        (25, "duration_s"),
+        (26, "timeline point 10"),
+    ] {
+        let name = format!("seed-{k}/metrics.json");
+        let line = stderr
+            .lines()
+            .find(|l| l.contains(&name))
+            .unwrap_or_else(|| panic!("no warning names {name}:\n{stderr}"));
+        assert!(
+            line.starts_with("warning: skipped") && line.contains(reason),
+            "expected `{reason}` in: {line}"
+        );
+    }
+    // The two good runs are still reported.
+    let html = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(svgs(&html).len(), 4);
+    assert!(stdout_of(&o).contains("2 run(s)"), "{}", stdout_of(&o));
+}
+
+fn stdout_of(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
 fn empty_or_missing_directories_are_clear_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let empty = tmp.path().join("empty");

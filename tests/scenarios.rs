@@ -435,6 +435,69 @@ fn malformed_scenarios_name_file_line_and_reason() {
             14,
             "expected a boolean",
         ),
+        (
+            "kidnap_outside_the_world",
+            "to = [4.0, 2.0, 1.0]",
+            "to = [40.0, 2.0, 1.0]",
+            15,
+            "kidnap target (40, 2, 1) is outside world `box_room`",
+        ),
+        (
+            "start_outside_the_world",
+            "route = \"square\"",
+            "route = \"square\"\nstart = [-30.0, 2.0, 0.0]",
+            12,
+            "robot start (-30, 2, 0) is outside world `box_room`",
+        ),
+        (
+            "tracking_above_particles",
+            "[[kidnap]]",
+            "[localizer]\nparticles = 500\ntracking_particles = 1000\n\n[[kidnap]]",
+            15,
+            "tracking_particles = 1000 is more than particles = 500",
+        ),
+        (
+            "too_many_particles",
+            "[[kidnap]]",
+            "[localizer]\nparticles = 20000000\n\n[[kidnap]]",
+            14,
+            "more than the limit of 10000000",
+        ),
+        (
+            "more_beams_than_a_scan",
+            "[[kidnap]]",
+            "[localizer]\nbeams = 100000\n\n[[kidnap]]",
+            14,
+            "beams = 100000 is more than the",
+        ),
+        (
+            "initial_pose_in_a_wall",
+            "[[kidnap]]",
+            "[localizer]\ninitial_pose = [0.0, 2.0, 0.0]\n\n[[kidnap]]",
+            14,
+            "initial_pose (0, 2, 0) is inside a wall",
+        ),
+        (
+            "initial_pose_outside",
+            "[[kidnap]]",
+            "[localizer]\ninitial_pose = [9.0, 2.0, 0.0]\n\n[[kidnap]]",
+            14,
+            "initial_pose (9, 2, 0) is outside world",
+        ),
+        (
+            "absurd_duration",
+            "duration_s = 20.0",
+            "duration_s = 1e308",
+            2,
+            "duration_s = 1e308 s is longer than the maximum of 1000000 s",
+        ),
+        (
+            "absurd_mapping_duration",
+            "duration_s = 60.0",
+            "duration_s = 2e6",
+            6,
+            "mapping duration_s = 2000000 s is longer than the maximum",
+        ),
     ];
     for (name, from, to, line, reason) in cases {
         let (err, path, _dir) = rejected(name, from, to);
@@ -447,7 +510,58 @@ fn malformed_scenarios_name_file_line_and_reason() {
             err.contains(reason),
             "{name}: expected `{reason}` in:\n{err}"
         );
+        // Numbers are printed compactly (never 1e308 as 309 digits).
+        assert!(!err.contains("0000000000"), "{name}: {err}");
     }
+}
+
+#[test]
+fn cli_seed_counts_are_capped_like_scenario_files() {
+    let out = tempfile::tempdir().unwrap();
+    let out = out.path().to_str().unwrap();
+    for args in [
+        vec!["run", "box_room_global", "--seeds", "100000", "--out", out],
+        vec!["run", "box_room_global", "--seeds", "0", "--out", out],
+        vec!["test", "box_room_global", "--seeds", "10001", "--out", out],
+        vec![
+            "compare",
+            "box_room_global",
+            "--seeds",
+            "100000",
+            "--out",
+            out,
+        ],
+        vec![
+            "stress",
+            "box_room_global",
+            "--seeds",
+            "100000",
+            "--out",
+            out,
+        ],
+    ] {
+        let o = enmbench(&args, &[]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        assert!(err.contains("from 1 to 10000"), "{args:?}: {err}");
+    }
+    let o = enmbench(
+        &[
+            "stress",
+            "box_room_global",
+            "--particles",
+            "5000,100000000",
+            "--out",
+            out,
+        ],
+        &[],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("from 1 to 10000000"),
+        "{}",
+        text(&o)
+    );
 }
 
 /// metrics.json without the wall-clock fields.

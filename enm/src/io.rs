@@ -28,6 +28,10 @@ use std::path::Path;
 /// Format version written (and the only one read) by this build.
 pub const FORMAT_VERSION: u32 = 1;
 
+/// Most SDF (and, separately, PSDF) hidden layers a model file may declare
+/// (the paper uses 3); checked before any layer is allocated.
+pub const MAX_LAYERS: usize = 64;
+
 fn bytes_of(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
@@ -76,10 +80,28 @@ fn canonical_header(mut bytes: Vec<u8>) -> Vec<u8> {
 }
 
 impl Enm {
-    /// Writes the model to `path` (safetensors). Writes a temporary file next
-    /// to it, then renames, so a crash never leaves a truncated model.
+    /// Writes the model to `path` (safetensors) by the rules of
+    /// [`crate::fsutil`]: a temporary file next to it (next to a symbolic
+    /// link's target), synced, then renamed, so a crash never leaves a
+    /// truncated model; devices are written directly; directories and
+    /// read-only files are refused.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), EnmError> {
         let path = path.as_ref();
+        let bytes = self.serialize(path)?;
+        crate::fsutil::write_file(path, &bytes).map_err(|source| EnmError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// The bytes [`Enm::save`] writes (safetensors), for callers that put
+    /// the file in place themselves.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, EnmError> {
+        self.serialize(Path::new("<model in memory>"))
+    }
+
+    /// Serializes the model; `path` only names it in error messages.
+    fn serialize(&self, path: &Path) -> Result<Vec<u8>, EnmError> {
         let net = &self.net;
         let g = &net.geom;
         let mut meta = HashMap::new();
@@ -158,27 +180,17 @@ impl Enm {
             path: path.to_path_buf(),
             source: std::io::Error::other(e.to_string()),
         })?;
-        let bytes = canonical_header(bytes);
-        let file_name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "model".into());
-        let tmp = path.with_file_name(format!(".{file_name}.tmp-{}", std::process::id()));
-        let io_err = |source| EnmError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        std::fs::write(&tmp, &bytes).map_err(io_err)?;
-        if let Err(e) = std::fs::rename(&tmp, path) {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(io_err(e));
-        }
-        Ok(())
+        Ok(canonical_header(bytes))
     }
 
     /// Reads a model written by [`Enm::save`]. Never panics on bad files: a
     /// file that is not safetensors, another format version, missing
-    /// metadata, a missing tensor or a wrong shape give a clear error.
+    /// metadata, a missing tensor, a wrong shape, a non-finite value in any
+    /// tensor, or metadata that contradicts the tensors or the model
+    /// configuration (`grid.shape`, `grid.origin`, `grid.resolution`,
+    /// `layer_sizes`, `pe_bands`, `layer_norm_eps`, `unknown_distance`, and a
+    /// grid that does not match `model_config.bounds`) give a clear error
+    /// naming the file and the tensor or key.
     pub fn load(path: impl AsRef<Path>) -> Result<Enm, EnmError> {
         let path = path.as_ref();
         let bytes = std::fs::read(path).map_err(|source| EnmError::Io {
@@ -235,6 +247,17 @@ impl Enm {
             key: "model_config".into(),
             reason: e.to_string(),
         })?;
+        if config.sdf_layers > MAX_LAYERS || config.psdf_layers > MAX_LAYERS {
+            return Err(EnmError::BadMetadata {
+                path: p(),
+                key: "model_config".into(),
+                reason: format!(
+                    "has {} SDF and {} PSDF hidden layers; a model file may have at most \
+                     {MAX_LAYERS} of each (enm::io::MAX_LAYERS)",
+                    config.sdf_layers, config.psdf_layers
+                ),
+            });
+        }
         let ox = num("grid.origin_x")?;
         let oy = num("grid.origin_y")?;
         let res = num("grid.resolution")?;
@@ -246,7 +269,62 @@ impl Enm {
                 reason: "grid origin/resolution must be finite, resolution > 0".into(),
             });
         }
+        let contradicts = |key: &str, reason: String| EnmError::BadMetadata {
+            path: p(),
+            key: key.into(),
+            reason,
+        };
+        let close = |a: f32, b: f32| (a - b).abs() <= 1e-6 * (1.0 + a.abs().max(b.abs()));
+        if !close(config.grid_res, res) {
+            return Err(contradicts(
+                "grid.resolution",
+                format!(
+                    "({res} m) contradicts model_config.grid_res ({} m)",
+                    config.grid_res
+                ),
+            ));
+        }
+        if !(ln_eps.is_finite() && ln_eps > 0.0 && close(ln_eps, config.layer_norm_eps)) {
+            return Err(contradicts(
+                "layer_norm_eps",
+                format!(
+                    "({ln_eps}) must be > 0 and equal model_config.layer_norm_eps ({})",
+                    config.layer_norm_eps
+                ),
+            ));
+        }
+        if let Some(o) = meta.get("grid.origin") {
+            let parsed: Option<[f32; 2]> = serde_json::from_str(o).ok();
+            if !parsed.is_some_and(|[x, y]| close(x, ox) && close(y, oy)) {
+                return Err(contradicts(
+                    "grid.origin",
+                    format!("({o}) contradicts grid.origin_x / grid.origin_y ({ox}, {oy})"),
+                ));
+            }
+        }
         let shape = config.shape();
+        if let Some(b) = meta.get("pe_bands")
+            && b.parse::<usize>().ok() != Some(shape.pe_bands)
+        {
+            return Err(contradicts(
+                "pe_bands",
+                format!(
+                    "({b}) contradicts model_config.pe_bands ({})",
+                    shape.pe_bands
+                ),
+            ));
+        }
+        if let Some(u) = meta.get("unknown_distance")
+            && u.parse::<f32>().ok() != Some(UNKNOWN_DISTANCE)
+        {
+            return Err(contradicts(
+                "unknown_distance",
+                format!(
+                    "({u} m) differs from the {UNKNOWN_DISTANCE} m this build predicts in unknown \
+                     space; the model was written by an incompatible version"
+                ),
+            ));
+        }
         let feat = st
             .tensor("grid.features")
             .map_err(|_| EnmError::MissingTensor {
@@ -262,8 +340,71 @@ impl Enm {
                 found: format!("shape {fs:?}"),
             });
         }
+        if let Some(g) = meta.get("grid.shape") {
+            let parsed: Option<Vec<usize>> = serde_json::from_str(g).ok();
+            if parsed.as_deref() != Some(fs) {
+                return Err(contradicts(
+                    "grid.shape",
+                    format!("({g}) contradicts tensor 'grid.features' of shape {fs:?}"),
+                ));
+            }
+        }
         let geom = GridGeom::new([ox, oy], res, fs[1], fs[0]);
+        let far = [
+            ox as f64 + res as f64 * (fs[1] - 1) as f64,
+            oy as f64 + res as f64 * (fs[0] - 1) as f64,
+        ];
+        if !far
+            .iter()
+            .all(|v| v.is_finite() && v.abs() < f32::MAX as f64)
+        {
+            return Err(EnmError::BadTensor {
+                path: p(),
+                name: "grid.features".into(),
+                expected: "a grid whose far corner is a finite f32 map position".into(),
+                found: format!("shape {fs:?} at resolution {res} m from ({ox}, {oy})"),
+            });
+        }
+        if let Some(b) = config.bounds {
+            let want = config.geometry_for(b).map_err(|e| {
+                contradicts(
+                    "model_config",
+                    format!("bounds {b:?} give an unusable grid: {e}"),
+                )
+            })?;
+            let origin_ok = close(want.origin[0], ox) && close(want.origin[1], oy);
+            if !(origin_ok && want.nx == fs[1] && want.ny == fs[0]) {
+                return Err(EnmError::BadTensor {
+                    path: p(),
+                    name: "grid.features".into(),
+                    expected: format!(
+                        "{} x {} corners from ({}, {}) for model_config.bounds {b:?} at {} m",
+                        want.ny, want.nx, want.origin[0], want.origin[1], want.res
+                    ),
+                    found: format!("{} x {} corners from ({ox}, {oy})", fs[0], fs[1]),
+                });
+            }
+        }
         let mut net = Network::<f32>::zeros(shape, geom, ln_eps as f64);
+        if let Some(ls) = meta.get("layer_sizes") {
+            let sizes = |ls: &[Linear<f32>], head: &Linear<f32>| -> Vec<[usize; 2]> {
+                ls.iter()
+                    .chain(std::iter::once(head))
+                    .map(|l| [l.n_in, l.n_out])
+                    .collect()
+            };
+            let want = serde_json::json!({
+                "sdf": sizes(&net.sdf, &net.sdf_head),
+                "psdf": sizes(&net.psdf, &net.psdf_head),
+            });
+            let found: Option<serde_json::Value> = serde_json::from_str(ls).ok();
+            if found.as_ref() != Some(&want) {
+                return Err(contradicts(
+                    "layer_sizes",
+                    format!("({ls}) contradicts model_config, which gives {want}"),
+                ));
+            }
+        }
         let read = |name: &str, expected: &[usize]| -> Result<Vec<f32>, EnmError> {
             let t = st.tensor(name).map_err(|_| EnmError::MissingTensor {
                 path: p(),
@@ -277,10 +418,27 @@ impl Enm {
                     found: format!("{:?} {:?}", t.dtype(), t.shape()),
                 });
             }
-            Ok(t.data()
+            let v: Vec<f32> = t
+                .data()
                 .chunks_exact(4)
                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect())
+                .collect();
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                let bad = v.iter().filter(|x| !x.is_finite()).count();
+                return Err(EnmError::BadTensor {
+                    path: p(),
+                    name: name.into(),
+                    expected: "finite values only (the model is corrupt or training diverged: \
+                               re-train it)"
+                        .into(),
+                    found: format!(
+                        "{bad} non-finite value(s) of {}, the first ({}) at element {i}",
+                        v.len(),
+                        v[i]
+                    ),
+                });
+            }
+            Ok(v)
         };
         net.features = read("grid.features", &[fs[0], fs[1], shape.feature_dim])?;
         let names = layer_names(&net);

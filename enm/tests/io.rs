@@ -186,3 +186,104 @@ fn saving_is_byte_for_byte_repeatable() {
     let origin = header.find("\"grid.origin\"").unwrap();
     assert!(meta < format && format < origin, "{header}");
 }
+
+/// Loads `bad` and returns the error and its message (which must name the file).
+fn load_err(bad: &std::path::Path) -> (EnmError, String) {
+    let e = Enm::load(bad).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains(&bad.display().to_string()), "{msg}");
+    (e, msg)
+}
+
+fn set_f32(t: &mut [(String, Vec<usize>, Vec<u8>)], name: &str, index: usize, v: f32) {
+    let w = t.iter_mut().find(|x| x.0 == name).unwrap();
+    w.2[index * 4..index * 4 + 4].copy_from_slice(&v.to_le_bytes());
+}
+
+#[test]
+fn non_finite_weights_are_rejected_naming_the_tensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.safetensors");
+    model().save(&good).unwrap();
+    let bad = dir.path().join("bad.safetensors");
+    for (name, index, v) in [
+        ("sdf.0.weight", 3, f32::NAN),
+        ("psdf.head.bias", 0, f32::INFINITY),
+        ("grid.features", 77, f32::NEG_INFINITY),
+    ] {
+        rewrite(&good, &bad, |t, _| set_f32(t, name, index, v));
+        let (e, msg) = load_err(&bad);
+        assert!(
+            matches!(&e, EnmError::BadTensor { name: n, .. } if n == name),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("non-finite") && msg.contains(&format!("element {index}")),
+            "{msg}"
+        );
+    }
+}
+
+#[test]
+fn metadata_that_contradicts_the_tensors_is_rejected_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.safetensors");
+    model().save(&good).unwrap();
+    let bad = dir.path().join("bad.safetensors");
+    let config_with = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut c = serde_json::to_value(ModelConfig::default()).unwrap();
+        edit(&mut c);
+        c.to_string()
+    };
+    let cases: Vec<(&str, String, &str)> = vec![
+        ("grid.shape", "[18, 26, 4]".into(), "grid.shape"),
+        ("grid.origin", "[5.0, -0.5]".into(), "grid.origin"),
+        ("pe_bands", "3".into(), "pe_bands"),
+        (
+            "layer_sizes",
+            r#"{"sdf":[[4,4],[4,4],[4,1]],"psdf":[[22,22],[22,1]]}"#.into(),
+            "layer_sizes",
+        ),
+        (
+            "model_config",
+            config_with(&|c| c["grid_res"] = serde_json::json!(0.2)),
+            "grid.resolution",
+        ),
+        (
+            "model_config",
+            config_with(&|c| c["sdf_layers"] = serde_json::json!(1_000_000_000u64)),
+            "model_config",
+        ),
+    ];
+    for (key, value, blamed) in cases {
+        rewrite(&good, &bad, |_, m| {
+            m.insert(key.into(), value.clone());
+        });
+        let (e, msg) = load_err(&bad);
+        assert!(
+            matches!(&e, EnmError::BadMetadata { key: k, .. } if k == blamed),
+            "{key} = {value}: {msg}"
+        );
+    }
+    // A grid that does not cover the bounds the configuration names.
+    rewrite(&good, &bad, |_, m| {
+        m.insert(
+            "model_config".into(),
+            config_with(&|c| c["bounds"] = serde_json::json!([-1.0, -0.5, 10.0, 10.0])),
+        );
+    });
+    let (e, msg) = load_err(&bad);
+    assert!(
+        matches!(&e, EnmError::BadTensor { name, .. } if name == "grid.features"),
+        "{msg}"
+    );
+    assert!(msg.contains("bounds"), "{msg}");
+    // The matching bounds load: the model's grid is 25 x 18 corners from (-1, -0.5).
+    rewrite(&good, &bad, |_, m| {
+        m.insert(
+            "model_config".into(),
+            config_with(&|c| c["bounds"] = serde_json::json!([-1.0, -0.5, 1.35, 1.15])),
+        );
+    });
+    Enm::load(&bad).unwrap();
+}

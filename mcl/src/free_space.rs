@@ -17,6 +17,15 @@ pub trait FreeSpace: Send + Sync {
     /// For each map-frame point (`xs[i]`, `ys[i]`) (metres) writes whether it is
     /// free. All slices have the same length.
     fn free_batch(&self, xs: &[f64], ys: &[f64], out: &mut [bool]);
+    /// The error when `attempts` candidates inside the bounds were all
+    /// rejected. The default blames the map ([`MclError::NoFreeSpace`]);
+    /// samplers that know better say why.
+    fn no_free_space(&self, attempts: usize) -> MclError {
+        MclError::NoFreeSpace {
+            attempts,
+            bounds: self.bounds(),
+        }
+    }
 }
 
 /// Candidates drawn per rejection-sampling round.
@@ -25,7 +34,8 @@ const BATCH: usize = 4096;
 /// Draws `n` map-frame poses uniformly over free space (rejection sampling in
 /// the bounds) with yaw uniform in [-pi, pi). Candidates come from `rng` in a
 /// fixed order, so the result depends only on the RNG state. Fails with
-/// [`MclError::NoFreeSpace`] if nothing is accepted after a million
+/// [`FreeSpace::no_free_space`] (for an ENM: [`MclError::EnmNoFreeSpace`],
+/// naming the model's SDF range) if nothing is accepted after a million
 /// candidates or if acceptance is too rare to finish.
 pub fn sample_free_space(
     free: &dyn FreeSpace,
@@ -48,10 +58,7 @@ pub fn sample_free_space(
     let mut attempts = 0usize;
     while out.len() < n {
         if attempts >= limit || (attempts >= 1_000_000 && out.is_empty()) {
-            return Err(MclError::NoFreeSpace {
-                attempts,
-                bounds: b,
-            });
+            return Err(free.no_free_space(attempts));
         }
         for i in 0..BATCH {
             xs[i] = uniform_in(rng, b[0], b[2]);
@@ -92,9 +99,41 @@ impl EnmFreeSpace {
     }
 }
 
+/// Probe points per axis of [`EnmFreeSpace`]'s diagnosis.
+const ENM_PROBE: usize = 256;
+
 impl FreeSpace for EnmFreeSpace {
     fn bounds(&self) -> [f64; 4] {
         self.enm.bounds().map(|v| v as f64)
+    }
+
+    /// [`MclError::EnmNoFreeSpace`] with the largest known SDF over a
+    /// 256 x 256 probe of the grid (a deterministic function of the model).
+    fn no_free_space(&self, attempts: usize) -> MclError {
+        let [x0, y0, x1, y1] = self.enm.bounds();
+        let n = ENM_PROBE;
+        let (mut xs, mut ys) = (Vec::with_capacity(n * n), Vec::with_capacity(n * n));
+        for i in 0..n {
+            for j in 0..n {
+                xs.push(x0 + (x1 - x0) * (i as f32 + 0.5) / n as f32);
+                ys.push(y0 + (y1 - y0) * (j as f32 + 0.5) / n as f32);
+            }
+        }
+        let mut sdf = vec![0f32; n * n];
+        self.enm.sdf_batch(&xs, &ys, &mut sdf);
+        let known: Vec<f32> = sdf
+            .into_iter()
+            .filter(|s| s.is_finite() && *s < enm::UNKNOWN_DISTANCE)
+            .collect();
+        MclError::EnmNoFreeSpace {
+            attempts,
+            bounds: self.bounds(),
+            min_sdf: self.min_sdf,
+            max_sdf: self.max_sdf,
+            probe: n,
+            largest_sdf: known.iter().copied().reduce(f32::max),
+            known_fraction: known.len() as f64 / (n * n) as f64,
+        }
     }
 
     fn free_batch(&self, xs: &[f64], ys: &[f64], out: &mut [bool]) {
@@ -188,5 +227,94 @@ impl FreeSpace for FnFreeSpace {
         for i in 0..xs.len() {
             out[i] = (self.pred)(xs[i], ys[i]);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::rng_from_seed;
+    use enm::ModelConfig;
+    use enm::net::{GridGeom, Network};
+
+    /// A 4 m x 3 m ENM (paper sizes) that predicts `sdf` metres everywhere
+    /// in its grid: every corner has features, the MLP weights are zero and
+    /// the SDF head's bias is `sdf`. `known = false` leaves the grid empty
+    /// (unknown everywhere).
+    fn flat_model(sdf: f32, known: bool) -> Arc<Enm> {
+        let config = ModelConfig::default();
+        let geom = GridGeom::new([0.0, 0.0], 0.1, 41, 31);
+        let mut net = Network::<f32>::zeros(config.shape(), geom, 1e-5);
+        if known {
+            for (k, v) in net.features.iter_mut().enumerate() {
+                *v = (k % 4) as f32;
+            }
+        }
+        net.sdf_head.b[0] = sdf;
+        Arc::new(Enm::from_network(config, net, String::new(), String::new()))
+    }
+
+    #[test]
+    fn an_enm_that_never_reaches_the_free_band_is_blamed_with_its_largest_sdf() {
+        let free = EnmFreeSpace::new(flat_model(0.12, true));
+        let e = sample_free_space(&free, 10, &mut rng_from_seed(1)).unwrap_err();
+        match &e {
+            MclError::EnmNoFreeSpace {
+                largest_sdf: Some(s),
+                known_fraction,
+                ..
+            } => {
+                assert!((s - 0.12).abs() < 1e-4, "{e}");
+                assert!(*known_fraction > 0.9, "{e}");
+            }
+            other => panic!("expected EnmNoFreeSpace, got {other:?}"),
+        }
+        let msg = e.to_string();
+        for needle in [
+            "ENM",
+            "0.35..1 m",
+            "largest known SDF 0.120 m",
+            "train longer",
+            "mapping run",
+        ] {
+            assert!(msg.contains(needle), "expected `{needle}` in: {msg}");
+        }
+        assert!(!msg.contains("check that the map has free cells"), "{msg}");
+    }
+
+    #[test]
+    fn an_enm_with_no_known_space_says_so() {
+        let free = EnmFreeSpace::new(flat_model(0.5, false));
+        let e = sample_free_space(&free, 10, &mut rng_from_seed(1)).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                MclError::EnmNoFreeSpace {
+                    largest_sdf: None,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("no point is known"), "{e}");
+    }
+
+    #[test]
+    fn an_enm_inside_the_band_gives_poses_in_its_grid() {
+        let free = EnmFreeSpace::new(flat_model(0.5, true));
+        let poses = sample_free_space(&free, 50, &mut rng_from_seed(1)).unwrap();
+        assert_eq!(poses.len(), 50);
+        assert!(
+            poses
+                .iter()
+                .all(|p| (0.0..=4.0).contains(&p.x) && (0.0..=3.0).contains(&p.y))
+        );
+    }
+
+    #[test]
+    fn other_samplers_still_blame_the_map() {
+        let none = FnFreeSpace::new([0.0, 0.0, 1.0, 1.0], Arc::new(|_, _| false));
+        let e = sample_free_space(&none, 1, &mut rng_from_seed(1)).unwrap_err();
+        assert!(matches!(e, MclError::NoFreeSpace { .. }), "{e}");
     }
 }

@@ -9,6 +9,11 @@
 use crate::geometry::{Shape, StaticGeometry};
 use rapier2d::glamx::DVec2;
 
+/// Most rooms of one `office_row` (per side).
+pub const MAX_ROOMS: usize = 1000;
+/// Most pillars of one `corridor`.
+pub const MAX_PILLARS: usize = 10_000;
+
 /// Solids and a mapping tour produced by a generator (`map` frame).
 #[derive(Clone, Debug, Default)]
 pub struct Generated {
@@ -85,8 +90,12 @@ impl OfficeRow {
         if self.count == 0 {
             return Err("count must be at least 1".into());
         }
-        if self.count > 1000 {
-            return Err(format!("count must be at most 1000, got {}", self.count));
+        if self.count > MAX_ROOMS {
+            return Err(format!(
+                "count must be at most {MAX_ROOMS} rooms (sim::generators::MAX_ROOMS), got {}; \
+                 use several [[office_row]] entries for more",
+                self.count
+            ));
         }
         if self.door_width + 2.0 * t >= self.room_width {
             return Err(format!(
@@ -221,8 +230,17 @@ impl Corridor {
         if self.width <= self.wall_thickness {
             return Err("width must exceed wall_thickness".into());
         }
-        if self.length / self.pillar_spacing.max(1e-3) > 10_000.0 {
-            return Err("pillar_spacing is too small for this length".into());
+        if self.pillar_spacing > 0.0 {
+            let pillars = self.length / self.pillar_spacing;
+            if pillars > MAX_PILLARS as f64 {
+                return Err(format!(
+                    "pillar_spacing {} m along a length of {} m gives {} pillars, more than the \
+                     limit of {MAX_PILLARS} (sim::generators::MAX_PILLARS); increase pillar_spacing",
+                    crate::world::compact(self.pillar_spacing),
+                    crate::world::compact(self.length),
+                    crate::world::compact(pillars.floor())
+                ));
+            }
         }
         Ok(())
     }
@@ -287,7 +305,10 @@ fn positive(name: &str, v: f64) -> Result<(), String> {
     if v > 0.0 && v.is_finite() {
         Ok(())
     } else {
-        Err(format!("{name} must be > 0 m, got {v}"))
+        Err(format!(
+            "{name} must be > 0 m, got {}",
+            crate::world::compact(v)
+        ))
     }
 }
 

@@ -270,6 +270,18 @@ const PRIM_LEAF: usize = 4;
 const SHAPE_LEAF: usize = 2;
 /// Polygon edges longer than this (metres) enter the ray BVH as pieces.
 const PRIM_SPLIT_LENGTH: f64 = 1.0;
+/// Most polygon-edge pieces the ray structures are built from. Edges are
+/// normally split into pieces of at most [`PRIM_SPLIT_LENGTH`] (1 m); when
+/// the world's edges add up to more than this many pieces, every piece is
+/// made proportionally longer so that the count stays within the limit
+/// plus one piece per edge (ray casts stay exact, only less local). A
+/// million pieces are 1,000 km of walls; a 500 m x 500 m office floor has
+/// a few tens of km.
+pub const MAX_EDGE_PIECES: usize = 1_000_000;
+/// Most cells any rasterization allocates (one byte each): 250 million,
+/// e.g. a 790 m x 790 m floor at 0.05 m per cell (a 500 m x 500 m floor is
+/// 100 million).
+pub const MAX_RASTER_CELLS: usize = 250_000_000;
 /// Tolerance on the edge parameter of a ray hit, so that rounding can never
 /// open a gap between two pieces of an edge or at a polygon vertex (the
 /// resulting overshoot is below 1e-12 of an edge piece, i.e. < 1e-12 m).
@@ -297,6 +309,7 @@ impl StaticGeometry {
         };
         let pad = 1e-9 * scale;
 
+        let split = edge_split_length(&shapes);
         let mut raw = Vec::new();
         for s in &shapes {
             match s {
@@ -306,8 +319,7 @@ impl StaticGeometry {
                         let b = v[(i + 1) % v.len()];
                         // Long edges are split into pieces that share exact
                         // end points, so that BVH boxes stay local.
-                        let pieces =
-                            ((b - a).length() / PRIM_SPLIT_LENGTH).ceil().max(1.0) as usize;
+                        let pieces = edge_pieces((b - a).length(), split);
                         let at = |k: usize| {
                             if k == pieces {
                                 b
@@ -800,27 +812,26 @@ impl StaticGeometry {
     /// cells that only touch a solid along their border stay free (0).
     /// The grid has `ceil((max - min) / resolution)` cells per axis, with its
     /// origin at `bounds.0`. A non-positive or non-finite resolution, or
-    /// empty bounds, give a 0 x 0 grid.
-    pub fn rasterize(&self, resolution: f64, bounds: (DVec2, DVec2)) -> OccupancyGrid {
-        let (min, max) = bounds;
-        let size = max - min;
-        let ok = resolution > 0.0
-            && resolution.is_finite()
-            && min.is_finite()
-            && max.is_finite()
-            && size.x > 0.0
-            && size.y > 0.0;
-        if !ok {
-            return OccupancyGrid {
+    /// empty bounds, give a 0 x 0 grid. A grid of more than
+    /// [`MAX_RASTER_CELLS`] cells is never allocated: it is an error
+    /// (worlds are checked at load for their `/map` at
+    /// [`crate::world::MAP_RESOLUTION`]; see [`raster_size`]).
+    pub fn try_rasterize(
+        &self,
+        resolution: f64,
+        bounds: (DVec2, DVec2),
+    ) -> Result<OccupancyGrid, RasterTooLarge> {
+        let (min, _) = bounds;
+        let (width, height) = raster_size(resolution, bounds)?;
+        if width == 0 {
+            return Ok(OccupancyGrid {
                 resolution,
                 origin: min,
                 width: 0,
                 height: 0,
                 data: Vec::new(),
-            };
+            });
         }
-        let width = (size.x / resolution - 1e-9).ceil().max(1.0) as usize;
-        let height = (size.y / resolution - 1e-9).ceil().max(1.0) as usize;
         let mut data = vec![0i8; width * height];
         const EPS: f64 = 1e-9;
         for s in &self.shapes {
@@ -848,13 +859,28 @@ impl StaticGeometry {
                 }
             }
         }
-        OccupancyGrid {
+        Ok(OccupancyGrid {
             resolution,
             origin: min,
             width,
             height,
             data,
-        }
+        })
+    }
+
+    /// [`StaticGeometry::try_rasterize`] for grids known to fit (such as the
+    /// `/map` of a loaded world at [`crate::world::MAP_RESOLUTION`]): a grid
+    /// over the [`MAX_RASTER_CELLS`] limit comes back empty (0 x 0) instead
+    /// of being allocated; use `try_rasterize` to learn why.
+    pub fn rasterize(&self, resolution: f64, bounds: (DVec2, DVec2)) -> OccupancyGrid {
+        self.try_rasterize(resolution, bounds)
+            .unwrap_or_else(|_| OccupancyGrid {
+                resolution,
+                origin: bounds.0,
+                width: 0,
+                height: 0,
+                data: Vec::new(),
+            })
     }
 
     /// Sample a pose uniformly in `bounds` (min, max; metres) whose position
@@ -879,6 +905,93 @@ impl StaticGeometry {
         }
         None
     }
+}
+
+/// Pieces an edge of `len` metres is split into at `split` metres per
+/// piece: at least one; a non-finite length (never produced by validated
+/// shapes) is one piece.
+fn edge_pieces(len: f64, split: f64) -> usize {
+    if len.is_finite() {
+        (len / split).ceil().max(1.0) as usize
+    } else {
+        1
+    }
+}
+
+/// Piece length (metres) for the edges of `shapes`: [`PRIM_SPLIT_LENGTH`],
+/// or longer when that would give more than [`MAX_EDGE_PIECES`] pieces.
+fn edge_split_length(shapes: &[Shape]) -> f64 {
+    let mut total = 0.0f64;
+    for s in shapes {
+        if let Shape::Polygon(v) = s {
+            for i in 0..v.len() {
+                let len = (v[(i + 1) % v.len()] - v[i]).length();
+                if len.is_finite() {
+                    total += len;
+                }
+            }
+        }
+    }
+    let pieces = total / PRIM_SPLIT_LENGTH;
+    if pieces > MAX_EDGE_PIECES as f64 {
+        PRIM_SPLIT_LENGTH * pieces / MAX_EDGE_PIECES as f64
+    } else {
+        PRIM_SPLIT_LENGTH
+    }
+}
+
+/// A raster that would exceed [`MAX_RASTER_CELLS`].
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error(
+    "the area spans {} x {} m; at {} m per cell the grid would have {} cells, more than the \
+     limit of {} (sim::geometry::MAX_RASTER_CELLS)",
+    crate::world::compact(size.x),
+    crate::world::compact(size.y),
+    crate::world::compact(*resolution),
+    crate::world::compact(*cells),
+    crate::world::compact(MAX_RASTER_CELLS as f64)
+)]
+pub struct RasterTooLarge {
+    /// Width and height of the area, metres.
+    pub size: DVec2,
+    /// Cell size, metres.
+    pub resolution: f64,
+    /// Cells the grid would have.
+    pub cells: f64,
+}
+
+/// Grid size (columns, rows) of a rasterization with cell size `resolution`
+/// (metres) over `bounds` (min, max), as [`StaticGeometry::rasterize`]
+/// builds it: `ceil((max - min) / resolution)` cells per axis, at least one.
+/// `Ok((0, 0))` for a non-positive or non-finite resolution or empty or
+/// non-finite bounds; an error when the grid would have more than
+/// [`MAX_RASTER_CELLS`] cells.
+pub fn raster_size(
+    resolution: f64,
+    bounds: (DVec2, DVec2),
+) -> Result<(usize, usize), RasterTooLarge> {
+    let (min, max) = bounds;
+    let size = max - min;
+    let ok = resolution > 0.0
+        && resolution.is_finite()
+        && min.is_finite()
+        && max.is_finite()
+        && size.x > 0.0
+        && size.y > 0.0;
+    if !ok {
+        return Ok((0, 0));
+    }
+    let w = (size.x / resolution - 1e-9).ceil().max(1.0);
+    let h = (size.y / resolution - 1e-9).ceil().max(1.0);
+    let cells = w * h;
+    if cells.is_nan() || cells > MAX_RASTER_CELLS as f64 {
+        return Err(RasterTooLarge {
+            size,
+            resolution,
+            cells,
+        });
+    }
+    Ok((w as usize, h as usize))
 }
 
 /// A node of the ray BVH with both children's boxes inline. `count[c] > 0`

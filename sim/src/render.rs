@@ -1,13 +1,12 @@
 //! Top-down PNG rendering of a world (`map` frame, y up).
 
 use crate::geometry::SolidKind;
-use crate::world::{World, WorldError};
+use crate::world::{World, WorldError, compact};
 use image::{ImageFormat, Rgb, RgbImage};
 use rapier2d::glamx::DVec2;
 use std::path::Path;
 
-/// Largest image we agree to write, pixels.
-const MAX_PIXELS: f64 = 64.0e6;
+use crate::world::MAX_RENDER_PIXELS as MAX_PIXELS;
 /// Border around the drawn content, metres.
 const MARGIN: f64 = 0.5;
 
@@ -104,11 +103,23 @@ pub(crate) fn render_world(world: &World, path: &Path, ppm: f64) -> Result<(), W
     }
     min -= DVec2::splat(MARGIN);
     max += DVec2::splat(MARGIN);
-    let size = (max - min) * ppm;
-    if size.x * size.y > MAX_PIXELS {
+    let extent = max - min;
+    let size = extent * ppm;
+    let pixels = size.x.ceil().max(1.0) * size.y.ceil().max(1.0);
+    if pixels.is_nan() || pixels > MAX_PIXELS {
+        let most = (MAX_PIXELS / (extent.x * extent.y)).sqrt();
         return Err(fail(format!(
-            "{:.0} x {:.0} pixels is too large; lower the pixels per metre",
-            size.x, size.y
+            "the world spans {} x {} m; at {} pixels per metre the image would have {} x {} = {} \
+             pixels, more than the limit of {} (sim::world::MAX_RENDER_PIXELS); use at most {} pixels \
+             per metre",
+            compact(extent.x),
+            compact(extent.y),
+            compact(ppm),
+            compact(size.x.ceil()),
+            compact(size.y.ceil()),
+            compact(pixels),
+            compact(MAX_PIXELS),
+            compact((most * 1000.0).floor() / 1000.0)
         )));
     }
     let (w, h) = (size.x.ceil().max(1.0) as u32, size.y.ceil().max(1.0) as u32);

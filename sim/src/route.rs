@@ -10,7 +10,7 @@
 
 use crate::geometry::{Pose2, StaticGeometry};
 use crate::robot::wrap_angle;
-use crate::world::World;
+use crate::world::{MAX_COORDINATE, World, compact};
 use rapier2d::glamx::DVec2;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -35,6 +35,18 @@ pub enum RouteError {
     /// A waypoint is NaN or infinite.
     #[error("route `{name}` waypoint {index} is not finite: ({x}, {y})")]
     NonFinite {
+        name: String,
+        index: usize,
+        x: f64,
+        y: f64,
+    },
+    /// A waypoint lies farther than [`MAX_COORDINATE`] metres from the
+    /// origin on an axis.
+    #[error(
+        "route `{name}` waypoint {index} ({}, {}) lies beyond the world limit of {} m from the origin on either axis (sim::world::MAX_COORDINATE); waypoints are metres in the map frame: check the value",
+        compact(*x), compact(*y), compact(MAX_COORDINATE)
+    )]
+    OutOfRange {
         name: String,
         index: usize,
         x: f64,
@@ -85,7 +97,8 @@ pub struct Route {
 }
 
 impl Route {
-    /// A route from points, checked for emptiness and finiteness.
+    /// A route from points, checked for emptiness, finiteness and range
+    /// (each coordinate within [`MAX_COORDINATE`] metres of the origin).
     pub fn new(name: &str, waypoints: Vec<DVec2>, looped: bool) -> Result<Self, RouteError> {
         if waypoints.is_empty() {
             return Err(RouteError::Empty {
@@ -95,6 +108,14 @@ impl Route {
         for (index, p) in waypoints.iter().enumerate() {
             if !p.is_finite() {
                 return Err(RouteError::NonFinite {
+                    name: name.to_string(),
+                    index,
+                    x: p.x,
+                    y: p.y,
+                });
+            }
+            if p.x.abs() > MAX_COORDINATE || p.y.abs() > MAX_COORDINATE {
+                return Err(RouteError::OutOfRange {
                     name: name.to_string(),
                     index,
                     x: p.x,
@@ -202,24 +223,45 @@ pub(crate) fn check_segment(
     if geometry.segment_clear(a, b, clearance) {
         return Ok(());
     }
-    let len = a.distance(b);
-    let n = ((len / 0.01).ceil() as usize).max(1);
-    let mut at = a;
-    for k in 0..=n {
-        let p = a.lerp(b, k as f64 / n as f64);
-        if !geometry.is_free(p, clearance) {
-            at = p;
-            break;
-        }
-    }
     Err(RouteError::ThroughWall {
         name: name.to_string(),
         segment,
         from: a,
         to: b,
-        at,
+        at: first_blocked(geometry, a, b, clearance),
         clearance,
     })
+}
+
+/// Most halvings [`first_blocked`] makes: 64 reach below the spacing of
+/// `f64` fractions of the segment, so the work per segment is bounded
+/// whatever its length.
+const MAX_BISECTIONS: usize = 64;
+
+/// First point of the blocked segment `a -> b` closer than `clearance`
+/// metres to a solid, to within 0.1 mm (or the 64th halving of the
+/// segment). A prefix of a clear segment is clear, so the clear fraction is
+/// bisected: at most [`MAX_BISECTIONS`] segment queries, never a walk at a
+/// fixed step (which a segment of 10^30 m would make endless).
+fn first_blocked(geometry: &StaticGeometry, a: DVec2, b: DVec2, clearance: f64) -> DVec2 {
+    if !geometry.is_free(a, clearance) {
+        return a;
+    }
+    let len = a.distance(b);
+    // Fractions of the segment: [a, lerp(lo)] is clear, [a, lerp(hi)] is not.
+    let (mut lo, mut hi) = (0.0_f64, 1.0_f64);
+    for _ in 0..MAX_BISECTIONS {
+        if (hi - lo) * len <= 1e-4 {
+            break;
+        }
+        let mid = 0.5 * (lo + hi);
+        if geometry.segment_clear(a, a.lerp(b, mid), clearance) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    a.lerp(b, hi)
 }
 
 /// Parameters of the pure-pursuit follower.

@@ -78,6 +78,15 @@
 //! must be convex and non-degenerate; the start must keep
 //! [`START_CLEARANCE`] from solids; route and mapping-route waypoints must
 //! keep [`WAYPOINT_CLEARANCE`]; people's waypoints must be outside solids.
+//!
+//! Limits (checked before anything is allocated from them): coordinates
+//! within [`MAX_COORDINATE`] (1,000 km) and solids within twice that; the
+//! world's `/map` at [`MAP_RESOLUTION`] (0.05 m) within
+//! [`crate::geometry::MAX_RASTER_CELLS`] (250 million cells, about
+//! 790 m x 790 m); generators within [`generators::MAX_ROOMS`] rooms and
+//! [`generators::MAX_PILLARS`] pillars; imported maps within
+//! [`map_import::MAX_MAP_PIXELS`] pixels and [`map_import::MAX_MAP_RECTS`]
+//! rectangles; renders within [`MAX_RENDER_PIXELS`].
 
 use crate::generators::{self, Corridor, OfficeRow, Placement, Sides};
 use crate::geometry::{Pose2, Shape, SolidKind, StaticGeometry};
@@ -100,6 +109,51 @@ pub const AUTO_TOUR_CLEARANCE: f64 = 0.35;
 /// Coverage radius (metres) of automatic tours: every reachable free grid
 /// point comes within this distance of the tour's walk.
 pub const AUTO_TOUR_RADIUS: f64 = 1.5;
+
+/// Largest absolute map-frame coordinate accepted in a world, metres: every
+/// point, centre, origin and waypoint must lie within 1,000 km of the origin
+/// on both axes, and every solid (a wall with its thickness, a box with its
+/// size, a disc with its radius, ...) within twice that. Real buildings are
+/// far smaller; the `/map` limit ([`MAP_RESOLUTION`]) is the tighter one
+/// for their area.
+pub const MAX_COORDINATE: f64 = 1e6;
+/// Cell size of the `/map` occupancy grid that every recording carries,
+/// metres. A world must rasterize at this resolution within
+/// [`crate::geometry::MAX_RASTER_CELLS`] cells (including
+/// [`MAP_MARGIN`]), which is checked when it is loaded.
+pub const MAP_RESOLUTION: f64 = 0.05;
+/// Free border around the solids' bounds in the `/map` grid, metres.
+pub const MAP_MARGIN: f64 = 0.5;
+/// Largest image [`World::render_png`] writes, pixels: 64 million, e.g.
+/// 8000 x 8000 (a 200 m x 200 m floor at 40 pixels per metre).
+pub const MAX_RENDER_PIXELS: f64 = 64.0e6;
+
+/// A number as short text for messages: up to 6 significant digits, in
+/// exponent form (`4e14`, `1e308`) beyond 1e7 or below 1e-4.
+pub fn compact(v: f64) -> String {
+    if !v.is_finite() || v == 0.0 {
+        return format!("{v}");
+    }
+    let a = v.abs();
+    if (1e-4..1e7).contains(&a) {
+        let digits = (5 - a.log10().floor() as i32).clamp(0, 9) as usize;
+        let s = format!("{v:.digits$}");
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    } else {
+        let s = format!("{v:.5e}");
+        let (m, e) = s.split_once('e').unwrap_or((&s, "0"));
+        let m = if m.contains('.') {
+            m.trim_end_matches('0').trim_end_matches('.')
+        } else {
+            m
+        };
+        format!("{m}e{e}")
+    }
+}
 
 /// Error loading or validating a world.
 #[derive(Debug, thiserror::Error)]
@@ -127,13 +181,10 @@ pub enum WorldError {
         "unknown world `{name}`: built-in worlds are {available}; or pass the path of a .toml world file or a map_server .yaml map"
     )]
     UnknownWorld { name: String, available: String },
-    /// A file could not be read.
-    #[error("cannot read `{path}`: {source}")]
-    Io {
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
+    /// A file could not be read. The message includes the reason (it is not
+    /// kept as a separate source, so that chains print it once).
+    #[error("cannot read `{path}`: {reason}")]
+    Io { path: String, reason: String },
     /// The PNG could not be rendered or written.
     #[error("cannot render `{path}`: {message}")]
     Render { path: String, message: String },
@@ -251,7 +302,10 @@ enum Source {
 }
 
 impl Source {
-    fn read(&self, rel: &str) -> Result<(Vec<u8>, Source), String> {
+    /// Reads `rel` with at most `limit` bytes from disk (regular files only,
+    /// see [`map_import::read_bounded`]); also returns where files it
+    /// references come from.
+    fn read(&self, rel: &str, limit: u64) -> Result<(Vec<u8>, Source), String> {
         match self {
             Source::Builtin => BUILTIN_FILES
                 .iter()
@@ -260,8 +314,7 @@ impl Source {
                 .ok_or_else(|| format!("built-in file `{rel}` does not exist")),
             Source::Dir(dir) => {
                 let p = dir.join(rel);
-                let bytes =
-                    std::fs::read(&p).map_err(|e| format!("cannot read `{}`: {e}", p.display()))?;
+                let bytes = map_import::read_bounded(&p, limit)?;
                 let parent = p.parent().map(Path::to_path_buf).unwrap_or_default();
                 Ok((bytes, Source::Dir(parent)))
             }
@@ -474,6 +527,82 @@ impl Ctx<'_> {
     }
 }
 
+impl Ctx<'_> {
+    /// Checks that a point of the file is finite and within
+    /// [`MAX_COORDINATE`]; `what` names the element, `label` the point.
+    fn coord(&self, span: Spn, what: &str, label: &str, p: P2) -> Result<(), WorldError> {
+        if !finite_all(&p) {
+            return self.err(
+                span,
+                format!(
+                    "{what}: {label} [{}, {}] is not a finite number",
+                    compact(p[0]),
+                    compact(p[1])
+                ),
+            );
+        }
+        if p.iter().any(|v| v.abs() > MAX_COORDINATE) {
+            return self.err(
+                span,
+                format!(
+                    "{what}: {label} [{}, {}] lies beyond the world limit of {} m from the origin \
+                     on either axis (sim::world::MAX_COORDINATE); coordinates are metres in the map \
+                     frame: check the value",
+                    compact(p[0]),
+                    compact(p[1]),
+                    compact(MAX_COORDINATE)
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    /// [`Ctx::coord`] for each point of a list (`point 1`, `point 2`, ...).
+    fn coords(&self, span: Spn, what: &str, pts: &[P2]) -> Result<(), WorldError> {
+        for (i, p) in pts.iter().enumerate() {
+            self.coord(span.clone(), what, &format!("point {}", i + 1), *p)?;
+        }
+        Ok(())
+    }
+
+    /// Checks that the solids an element produced stay within
+    /// [`MAX_COORDINATE`]; `hint` says which values to check.
+    fn extent(
+        &self,
+        span: Spn,
+        what: &str,
+        shapes: &[Shape],
+        hint: &str,
+    ) -> Result<(), WorldError> {
+        let b = shapes
+            .iter()
+            .fold(crate::bvh::Aabb::EMPTY, |b, s| b.union(s.aabb()));
+        if shapes.is_empty() {
+            return Ok(());
+        }
+        let limit = 2.0 * MAX_COORDINATE;
+        let inside = b.min.is_finite()
+            && b.max.is_finite()
+            && b.min.min_element() >= -limit
+            && b.max.max_element() <= limit;
+        if !inside {
+            return self.err(
+                span,
+                format!(
+                    "{what} reaches from [{}, {}] to [{}, {}] m, beyond the limit of {} m from the \
+                     origin on either axis for solids (twice sim::world::MAX_COORDINATE): {hint}",
+                    compact(b.min.x),
+                    compact(b.min.y),
+                    compact(b.max.x),
+                    compact(b.max.y),
+                    compact(limit)
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
 fn finite_all(vals: &[f64]) -> bool {
     vals.iter().all(|x| x.is_finite())
 }
@@ -507,7 +636,11 @@ impl World {
             if looks_like_path {
                 return Err(WorldError::Io {
                     path: name_or_path.to_string(),
-                    source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such world file"),
+                    reason: if path.is_dir() {
+                        "it is a directory, not a world file".into()
+                    } else {
+                        "no such file; pass a .toml world file, a map_server .yaml map or a built-in name".into()
+                    },
                 });
             }
             return Err(WorldError::UnknownWorld {
@@ -515,9 +648,9 @@ impl World {
                 available: BUILTIN_NAMES.join(", "),
             });
         }
-        let text = std::fs::read_to_string(path).map_err(|source| WorldError::Io {
+        let text = std::fs::read_to_string(path).map_err(|e| WorldError::Io {
             path: name_or_path.to_string(),
-            source,
+            reason: e.to_string(),
         })?;
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         let stem = path
@@ -606,10 +739,9 @@ impl World {
                     format!("{what}: a closed wall needs at least 3 points"),
                 );
             }
+            ctx.coords(ctx.at_key(span.clone(), "points"), &what, &w.points)?;
             let pts: Vec<DVec2> = w.points.iter().map(|&p| v(p)).collect();
-            if pts.iter().any(|p| !p.is_finite()) {
-                return ctx.err(span, format!("{what}: coordinates must be finite"));
-            }
+            let first = shapes.len();
             let n = pts.len();
             let segs = if w.closed { n } else { n - 1 };
             for i in 0..segs {
@@ -625,17 +757,30 @@ impl World {
                             format!(
                                 "{what}: segment {} has zero length (repeated point [{}, {}])",
                                 i + 1,
-                                a.x,
-                                a.y
+                                compact(a.x),
+                                compact(a.y)
                             ),
                         );
                     }
                 }
             }
+            ctx.extent(
+                ctx.at_key(span, "thickness"),
+                &what,
+                &shapes[first..],
+                "check its thickness",
+            )?;
         }
         for (k, b) in spec.boxes.iter().enumerate() {
             let span = Some(b.span());
             let b = b.get_ref();
+            let what = format!("box #{}", k + 1);
+            ctx.coord(
+                ctx.at_key(span.clone(), "center"),
+                &what,
+                "center",
+                b.center,
+            )?;
             if !finite_all(&[b.center[0], b.center[1], b.rotation, b.size[0], b.size[1]]) {
                 return ctx.err(span, format!("box #{}: values must be finite", k + 1));
             }
@@ -645,24 +790,49 @@ impl World {
                     format!("box #{}: size must be > 0 m, got {:?}", k + 1, b.size),
                 );
             }
-            shapes.push(Shape::oriented_box(v(b.center), v(b.size), b.rotation));
+            let shape = Shape::oriented_box(v(b.center), v(b.size), b.rotation);
+            ctx.extent(
+                ctx.at_key(span, "size"),
+                &what,
+                std::slice::from_ref(&shape),
+                "check its size",
+            )?;
+            shapes.push(shape);
             kinds.push(SolidKind::Furniture);
         }
         for (k, c) in spec.circle.iter().enumerate() {
             let span = Some(c.span());
             let c = c.get_ref();
+            let what = format!("circle #{}", k + 1);
+            ctx.coord(
+                ctx.at_key(span.clone(), "center"),
+                &what,
+                "center",
+                c.center,
+            )?;
             let s = Shape::Circle {
                 center: v(c.center),
                 radius: c.radius,
             };
             if let Err(e) = s.validate() {
-                return ctx.err(span, format!("circle #{}: {e}", k + 1));
+                return ctx.err(span, format!("{what}: {e}"));
             }
+            ctx.extent(
+                ctx.at_key(span, "radius"),
+                &what,
+                std::slice::from_ref(&s),
+                "check its radius",
+            )?;
             shapes.push(s);
             kinds.push(SolidKind::Furniture);
         }
         for (k, p) in spec.polygon.iter().enumerate() {
             let span = Some(p.span());
+            ctx.coords(
+                ctx.at_key(span.clone(), "points"),
+                &format!("polygon #{}", k + 1),
+                &p.get_ref().points,
+            )?;
             let mut pts: Vec<DVec2> = p.get_ref().points.iter().map(|&p| v(p)).collect();
             if pts.len() >= 3 && crate::geometry::polygon_area(&pts) < 0.0 {
                 pts.reverse();
@@ -695,16 +865,29 @@ impl World {
                 },
                 closed_ends: o.closed_ends,
             };
-            if !finite_all(&[o.origin[0], o.origin[1], o.rotation]) {
+            let what = format!("office_row #{}", k + 1);
+            ctx.coord(
+                ctx.at_key(span.clone(), "origin"),
+                &what,
+                "origin",
+                o.origin,
+            )?;
+            if !o.rotation.is_finite() {
                 return ctx.err(
-                    span,
-                    format!("office_row #{}: origin and rotation must be finite", k + 1),
+                    ctx.at_key(span, "rotation"),
+                    format!("{what}: rotation must be finite, got {}", o.rotation),
                 );
             }
             if let Err(e) = g.validate() {
-                return ctx.err(span, format!("office_row #{}: {e}", k + 1));
+                return ctx.err(span, format!("{what}: {e}"));
             }
             let out = g.generate();
+            ctx.extent(
+                span,
+                &what,
+                &out.walls,
+                "check count, room_size and corridor_width",
+            )?;
             push_generated(&mut shapes, &mut kinds, &mut tours, out);
         }
         for (k, c) in spec.corridor.iter().enumerate() {
@@ -722,21 +905,29 @@ impl World {
                 pillar_size: v(c.pillar_size),
                 closed_ends: c.closed_ends,
             };
-            if !finite_all(&[c.origin[0], c.origin[1], c.rotation]) {
+            let what = format!("corridor #{}", k + 1);
+            ctx.coord(
+                ctx.at_key(span.clone(), "origin"),
+                &what,
+                "origin",
+                c.origin,
+            )?;
+            if !c.rotation.is_finite() {
                 return ctx.err(
-                    span,
-                    format!("corridor #{}: origin and rotation must be finite", k + 1),
+                    ctx.at_key(span, "rotation"),
+                    format!("{what}: rotation must be finite, got {}", c.rotation),
                 );
             }
             if let Err(e) = g.validate() {
-                return ctx.err(span, format!("corridor #{}: {e}", k + 1));
+                return ctx.err(span, format!("{what}: {e}"));
             }
             let out = g.generate();
+            ctx.extent(span, &what, &out.walls, "check length and width")?;
             push_generated(&mut shapes, &mut kinds, &mut tours, out);
         }
         if let Some(map) = &spec.map {
             let (data, src2) = src
-                .read(map.get_ref())
+                .read(map.get_ref(), map_import::MAX_MAP_YAML_BYTES as u64)
                 .or_else(|e| ctx.err(Some(map.span()), e))?;
             let yaml = String::from_utf8(data).or_else(|_| {
                 ctx.err(
@@ -772,12 +963,10 @@ impl World {
                     format!("{what}: start_time must be >= 0 s, got {}", p.start_time),
                 );
             }
-            if p.path.is_empty() || p.path.iter().any(|q| !finite_all(q)) {
-                return ctx.err(
-                    span,
-                    format!("{what}: path needs at least one finite point"),
-                );
+            if p.path.is_empty() {
+                return ctx.err(span, format!("{what}: path needs at least one point"));
             }
+            ctx.coords(ctx.at_key(span.clone(), "path"), &what, &p.path)?;
             people.push((
                 span,
                 Person {
@@ -788,6 +977,22 @@ impl World {
                     looped: p.looped,
                 },
             ));
+        }
+        for (name, r) in &spec.routes {
+            ctx.coords(Some(r.span()), &format!("route `{name}`"), r.get_ref())?;
+        }
+        if let Some(r) = &spec.mapping_route {
+            ctx.coords(Some(r.span()), "mapping_route", r.get_ref())?;
+        }
+        if let Some(st) = &spec.start {
+            let [x, y, yaw] = *st.get_ref();
+            ctx.coord(Some(st.span()), "start", "position", [x, y])?;
+            if !yaw.is_finite() {
+                return ctx.err(
+                    Some(st.span()),
+                    format!("start: yaw must be finite, got {yaw}"),
+                );
+            }
         }
         let mut routes = BTreeMap::new();
         for (name, r) in &spec.routes {
@@ -858,14 +1063,27 @@ fn import_shapes(
     file: &str,
     src: &Source,
 ) -> Result<(Vec<Shape>, Vec<SolidKind>), WorldError> {
-    let load = |rel: &str| src.read(rel).map(|(b, _)| b);
-    let m = map_import::import_map(yaml, &load).map_err(|message| WorldError::Validation {
+    let load = |rel: &str| {
+        src.read(rel, map_import::MAX_MAP_IMAGE_BYTES)
+            .map(|(b, _)| b)
+    };
+    let m = map_import::import_map(yaml, &load).map_err(|e| WorldError::Validation {
         file: file.to_string(),
-        line: None,
-        message,
+        line: e.key.and_then(|k| yaml_key_line(yaml, k)),
+        message: e.message,
     })?;
     let n = m.rects.len();
     Ok((m.rects, vec![SolidKind::MapCell; n]))
+}
+
+/// 1-based line of the first top-level `key:` of a YAML text.
+fn yaml_key_line(yaml: &str, key: &str) -> Option<usize> {
+    yaml.lines()
+        .position(|l| {
+            l.strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with(':'))
+        })
+        .map(|i| i + 1)
 }
 
 type Spn = Option<std::ops::Range<usize>>;
@@ -887,6 +1105,7 @@ fn finish(
             "the world has no walls or obstacles: add [[wall]], [[box]], a generator or a map",
         );
     }
+    check_map_size(ctx, &shapes)?;
     let geometry = StaticGeometry::with_kinds(shapes, kinds);
     let check_points = |what: &str,
                         span: &Spn,
@@ -953,7 +1172,27 @@ fn finish(
             Some((_, t)) if !t.is_empty() => pose_along(t),
             _ => match most_open_point(&geometry) {
                 Some(p) => Pose2::new(p.x, p.y, 0.0),
-                None => return ctx.err(None, "no free start found: add `start = [x, y, yaw]`"),
+                None if start_search_points(&geometry) > START_SEARCH_MAX_POINTS => {
+                    let (lo, hi) = geometry.bounds();
+                    return ctx.err(
+                        None,
+                        format!(
+                            "the world ({} x {} m) is too large to search for a start pose on a \
+                             0.25 m grid (more than {} points): add `start = [x, y, yaw]`",
+                            compact(hi.x - lo.x),
+                            compact(hi.y - lo.y),
+                            compact(START_SEARCH_MAX_POINTS as f64)
+                        ),
+                    );
+                }
+                None => {
+                    return ctx.err(
+                        None,
+                        format!(
+                            "no free start found: no point keeps {START_CLEARANCE} m from every solid; add `start = [x, y, yaw]`"
+                        ),
+                    );
+                }
             },
         },
     };
@@ -986,6 +1225,35 @@ fn finish(
     })
 }
 
+/// Checks that the `/map` of a world with `shapes` (at [`MAP_RESOLUTION`],
+/// with [`MAP_MARGIN`]) fits in [`crate::geometry::MAX_RASTER_CELLS`].
+fn check_map_size(ctx: &Ctx, shapes: &[Shape]) -> Result<(), WorldError> {
+    let b = shapes
+        .iter()
+        .fold(crate::bvh::Aabb::EMPTY, |b, s| b.union(s.aabb()));
+    let m = DVec2::splat(MAP_MARGIN);
+    match crate::geometry::raster_size(MAP_RESOLUTION, (b.min - m, b.max + m)) {
+        Ok(_) => Ok(()),
+        Err(e) => ctx.err(
+            None,
+            format!(
+                "the world spans {} x {} m (solids from [{}, {}] to [{}, {}]); at {MAP_RESOLUTION} m \
+                 per cell the /map occupancy grid of its recordings would have {} cells, more than \
+                 the limit of {} (sim::geometry::MAX_RASTER_CELLS, about 790 m x 790 m); make the \
+                 world smaller",
+                compact(b.max.x - b.min.x),
+                compact(b.max.y - b.min.y),
+                compact(b.min.x),
+                compact(b.min.y),
+                compact(b.max.x),
+                compact(b.max.y),
+                compact(e.cells),
+                compact(crate::geometry::MAX_RASTER_CELLS as f64)
+            ),
+        ),
+    }
+}
+
 /// Pose at the first waypoint, facing the second (yaw 0 if there is none).
 fn pose_along(t: &[DVec2]) -> Pose2 {
     let yaw = t
@@ -996,16 +1264,29 @@ fn pose_along(t: &[DVec2]) -> Pose2 {
     Pose2::new(t[0].x, t[0].y, yaw)
 }
 
+/// Grid spacing of the automatic start search, metres.
+const START_SEARCH_STEP: f64 = 0.25;
+/// Most grid points the automatic start search visits.
+const START_SEARCH_MAX_POINTS: usize = 4_000_000;
+
+/// Grid points the automatic start search would visit.
+fn start_search_points(g: &StaticGeometry) -> usize {
+    let (min, max) = g.bounds();
+    let nx = ((max.x - min.x) / START_SEARCH_STEP) as usize;
+    let ny = ((max.y - min.y) / START_SEARCH_STEP) as usize;
+    nx.saturating_mul(ny)
+}
+
 /// The point of a 0.25 m grid over the bounds that is farthest from every
 /// solid while enclosed (used as the start of map-only worlds): points with
 /// a ray that escapes in one of 8 directions are only used when no enclosed
 /// point exists, so that the start is inside the mapped building.
 fn most_open_point(g: &StaticGeometry) -> Option<DVec2> {
     let (min, max) = g.bounds();
-    let step = 0.25;
+    let step = START_SEARCH_STEP;
     let nx = ((max.x - min.x) / step) as usize;
     let ny = ((max.y - min.y) / step) as usize;
-    if nx.saturating_mul(ny) > 4_000_000 {
+    if start_search_points(g) > START_SEARCH_MAX_POINTS {
         return None;
     }
     let diag = (max - min).length();

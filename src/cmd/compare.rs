@@ -23,8 +23,8 @@ pub struct CompareArgs {
         default_value = "enm,likelihood-field,exact"
     )]
     pub observation: Vec<ObservationKind>,
-    /// Number of seeds (default: each scenario's).
-    #[arg(long)]
+    /// Number of seeds, 1 to 10000 (default: each scenario's).
+    #[arg(long, value_parser = crate::cli::seed_count)]
     pub seeds: Option<usize>,
     /// Results directory (compare.md and compare.csv go here too).
     #[arg(long, default_value = "results")]
@@ -85,6 +85,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
         .iter()
         .map(|n| suite::load(n))
         .collect::<Result<Vec<_>>>()?;
+    crate::outputs::prepare_dirs(&[], &[&args.out])?;
     let mut rows = Vec::new();
     for sc in &scenarios {
         for &obs in &args.observation {

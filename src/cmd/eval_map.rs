@@ -5,7 +5,7 @@
 use crate::evalmap::{self, EvalConfig, EvalReport};
 use crate::progress;
 use crate::summary::write_summary;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use enm::Enm;
 use serde_json::json;
@@ -30,13 +30,13 @@ pub struct EvalMapArgs {
     /// Half-width of the surface band, metres.
     #[arg(long, default_value_t = 0.25)]
     pub band: f64,
-    /// Points near surfaces (|exact SDF| <= band) for the SDF metrics.
+    /// Points near surfaces (|exact SDF| <= band) for the SDF metrics (at most 10 million).
     #[arg(long, default_value_t = 200_000)]
     pub band_points: usize,
     /// Random free poses for the PSDF metric.
     #[arg(long, default_value_t = 400)]
     pub poses: usize,
-    /// Rays per pose for the PSDF metric.
+    /// Rays per pose for the PSDF metric (poses x rays at most 10 million).
     #[arg(long, default_value_t = 128)]
     pub rays_per_pose: usize,
     /// Image pixel size, metres.
@@ -47,6 +47,11 @@ pub struct EvalMapArgs {
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub region: Option<Vec<f64>>,
 }
+
+/// Most surface-band points (`--band-points`) an evaluation draws.
+pub const MAX_BAND_POINTS: usize = 10_000_000;
+/// Most PSDF rays (`--poses` x `--rays-per-pose`) an evaluation casts.
+pub const MAX_RAYS: usize = 10_000_000;
 
 fn cm(v: Option<f64>) -> String {
     v.map(|m| format!("{:.2} cm", 100.0 * m))
@@ -70,18 +75,37 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
         ..EvalConfig::default()
     };
     cfg.validate()?;
+    if cfg.band_points > MAX_BAND_POINTS {
+        bail!(
+            "--band-points {} is more than the limit of {MAX_BAND_POINTS}; use fewer points",
+            cfg.band_points
+        );
+    }
+    let rays = cfg.poses.saturating_mul(cfg.rays_per_pose);
+    if rays > MAX_RAYS {
+        bail!(
+            "--poses {} x --rays-per-pose {} = {rays} rays, more than the limit of {MAX_RAYS}; \
+             use fewer poses or rays per pose",
+            cfg.poses,
+            cfg.rays_per_pose
+        );
+    }
     if !args.model.exists() {
         bail!(
             "model file {} does not exist; pass the .enm.safetensors file written by `enmbench train`",
             args.model.display()
         );
     }
-    let model = Enm::load(&args.model).with_context(|| {
-        format!(
-            "cannot load the ENM model {}; pass a file written by `enmbench train`",
-            args.model.display()
-        )
-    })?;
+    // As one message: enm's I/O error shows its cause and also keeps it as
+    // the source, which the printed chain would repeat.
+    let model = Enm::load(&args.model)
+        .map_err(|e| anyhow!("{e}"))
+        .with_context(|| {
+            format!(
+                "cannot load the ENM model {}; pass a file written by `enmbench train`",
+                args.model.display()
+            )
+        })?;
     let file_bytes = std::fs::metadata(&args.model)
         .with_context(|| format!("reading {}", args.model.display()))?
         .len();
@@ -130,8 +154,8 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
             bounds.1.y
         );
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating output directory {}", args.out.display()))?;
+    // Before any work: the directory is created, must be writable and not the model.
+    crate::outputs::prepare_dirs(&[&args.model], &[&args.out])?;
 
     // SDF band points.
     let bar = progress::bar(cfg.band_points as u64, "exact sdf");

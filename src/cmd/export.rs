@@ -8,6 +8,7 @@ use logio::tum::save_tum;
 use logio::{BagReader, EnmDataset, EnmScan, TumPose};
 
 pub fn run(args: ExportArgs) -> Result<()> {
+    crate::outputs::check_files(&[&args.input], &[&args.out])?;
     let bag = BagReader::open(&args.input)
         .with_context(|| format!("opening {}", args.input.display()))?;
     for w in bag.warnings() {

@@ -5,20 +5,21 @@ use crate::localizer::{
 };
 use crate::logs::{PoseTrack, beam_stamp, laser_mount, read_pose_track, read_scans};
 use crate::metrics::{self, Frame};
+use crate::outputs::{self, Batch};
 use crate::progress;
 use crate::ros;
-use crate::summary::{summary_path, write_summary};
+use crate::summary::summary_for;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use logio::msg::{
     Header, OccupancyGrid, Pose, PoseArray, PoseWithCovariance, PoseWithCovarianceStamped,
 };
-use logio::tum::save_tum;
+use logio::tum::write_tum;
 use logio::{BagReader, BagWriter, TumPose};
 use mcl::enm::Enm;
 use mcl::{Estimate, GridMap, Phase};
 use serde_json::json;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Arguments of `enmbench localize`.
@@ -54,7 +55,8 @@ pub struct LocalizeArgs {
     /// Particles after convergence.
     #[arg(long, default_value_t = 1_000)]
     pub tracking_particles: usize,
-    /// Beams per update (default 128 for enm/exact, 60 for the likelihood field).
+    /// Beams per update (default 128 for enm/exact, 60 for the likelihood field); at least 1
+    /// (2 for the likelihood field) and at most the beams of one scan.
     #[arg(long)]
     pub beams: Option<usize>,
     /// Seed of the filter.
@@ -201,13 +203,66 @@ pub fn particles_msg(stamp_ns: u64, p: &mcl::ParticleSet, max: usize) -> PoseArr
     }
 }
 
+/// The summary written by `localize`: next to `--out`, else `--trajectory`, else the input
+/// (`run.localize.summary.json`); none when that output is a device or FIFO.
+fn localize_summary_path(args: &LocalizeArgs) -> Option<PathBuf> {
+    let base = args
+        .out
+        .clone()
+        .or(args.trajectory.clone())
+        .unwrap_or_else(|| args.input.with_extension("localize.mcap"));
+    summary_for(&base)
+}
+
+/// True if a scan has at least one usable return (finite, within [range_min, range_max)).
+fn has_valid_beam(s: &logio::LaserScan) -> bool {
+    s.ranges
+        .iter()
+        .any(|&r| r.is_finite() && r >= s.range_min && r < s.range_max)
+}
+
 pub fn run(args: LocalizeArgs) -> Result<()> {
+    if args.beams == Some(0) {
+        bail!("--beams must be at least 1 (the beams used per update); got 0");
+    }
+    // Outputs are checked before any work: none is an input, each directory is writable.
+    let summary_out = localize_summary_path(&args);
+    let world_file = args.world.as_deref().map(PathBuf::from);
+    let ins: Vec<&Path> = [
+        Some(args.input.as_path()),
+        args.model.as_deref(),
+        args.map.as_deref(),
+    ]
+    .into_iter()
+    .chain([world_file.as_deref()])
+    .flatten()
+    .collect();
+    let outs: Vec<&Path> = [
+        args.out.as_deref(),
+        args.trajectory.as_deref(),
+        summary_out.as_deref(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    outputs::check_files(&ins, &outs)?;
     let bag = BagReader::open(&args.input)
         .with_context(|| format!("opening {}", args.input.display()))?;
     for w in bag.warnings() {
         eprintln!("warning: {}: {w}", args.input.display());
     }
     let scans = read_scans(&bag, &args.scan_topic)?;
+    let scan_beams = scans[0].ranges.len();
+    if let Some(b) = args.beams
+        && b > scan_beams
+    {
+        bail!(
+            "--beams {b} is more than the {scan_beams} beams of a scan on {} in {}; give at most \
+             {scan_beams}",
+            args.scan_topic,
+            args.input.display()
+        );
+    }
     let odom = read_pose_track(&bag, &args.odom_topic).with_context(|| {
         format!(
             "the localizer needs odometry; topics in {}:\n{}",
@@ -275,12 +330,16 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
     let mut traj = Vec::new();
     let mut frames = Vec::new();
     let mut declared_s = None;
+    let mut unusable = 0usize;
     let t0 = scans[0].header.stamp.to_nanos();
     const TOL: u64 = 50_000_000;
     for (k, s) in scans.iter().enumerate() {
         bar.set_position(k as u64);
         let t = s.header.stamp.to_nanos();
         let Some(o) = odom.at(t, TOL) else { continue };
+        if !has_valid_beam(s) {
+            unusable += 1;
+        }
         let sweep = odom
             .at(beam_stamp(s, s.ranges.len().saturating_sub(1)), TOL)
             .map(|end| o.between(&end));
@@ -310,14 +369,48 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
+    if unusable > 0 {
+        eprintln!(
+            "warning: {unusable} of {} scans on {} in {} have no valid beam (every range NaN, \
+             +Inf or outside [range_min, range_max)); they give the filter no observation",
+            scans.len(),
+            args.scan_topic,
+            args.input.display()
+        );
+    }
+    if rates.global_updates + rates.tracking_updates == 0 {
+        bail!(
+            "no observation update ran over {} scans of {}{}: the filter saw nothing; check \
+             the scan topic and its ranges (no output was written)",
+            scans.len(),
+            args.input.display(),
+            if unusable > 0 {
+                format!(" ({unusable} scans without a valid beam)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    // Every output goes to a temporary file first and all appear together at the end: a
+    // failure in one (e.g. the trajectory) leaves none of them behind.
+    let mut batch = Batch::default();
     if let Some(mut w) = writer {
         for raw in bag.messages()? {
             w.write_raw(&raw?)?;
         }
-        w.finish()?;
+        batch.add(w.finish_pending()?);
     }
     if let Some(p) = &args.trajectory {
-        save_tum(p, &traj)?;
+        batch.write_with(p, |w| {
+            write_tum(w, &traj).map_err(|e| match e {
+                logio::LogError::Io { source, .. } => logio::LogError::Io {
+                    path: p.clone(),
+                    source,
+                },
+                other => other,
+            })?;
+            Ok(())
+        })?;
     }
     let m = (!frames.is_empty()).then(|| metrics::compute(&frames, &[]));
     print_result(&rates, declared_s, m.as_ref());
@@ -331,14 +424,13 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         "scans": scans.len(),
         "rates": rates,
         "declared_convergence_s": declared_s,
+        "unusable_scans": unusable,
         "metrics": m,
     });
-    let base = args
-        .out
-        .clone()
-        .or(args.trajectory.clone())
-        .unwrap_or_else(|| args.input.with_extension("localize.mcap"));
-    write_summary(&summary_path(&base), &summary)
+    if let Some(p) = &summary_out {
+        batch.json(p, &summary)?;
+    }
+    batch.commit()
 }
 
 fn fmt_hz(v: Option<f64>) -> String {

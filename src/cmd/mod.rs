@@ -1,13 +1,16 @@
 //! Subcommand implementations.
 
+pub mod bench;
 pub mod compare;
 pub mod demo;
 pub mod eval_map;
 mod export;
+pub mod fuzz;
 pub mod localize;
 pub mod report;
 pub mod run;
 mod simulate;
+pub mod soak;
 pub mod stress;
 pub mod test;
 mod train;
@@ -31,5 +34,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Test(a) => test::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Stress(a) => stress::run(a),
+        Command::Soak(a) => soak::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Fuzz(a) => fuzz::run(a),
     }
 }

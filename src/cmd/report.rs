@@ -68,6 +68,11 @@ pub fn run(args: ReportArgs) -> Result<()> {
                      (or `enmbench report merge <dirs...> --out <dir>`)"
                 );
             };
+            // Before any work: the report's directory (created if missing) must be writable.
+            if let Some(p) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+                crate::outputs::prepare_dirs(&[], &[p])?;
+            }
+            crate::outputs::check_files(&[&dir], &[&args.out])?;
             let done = report::write_report(&dir, &args.out)?;
             for w in &done.warnings {
                 eprintln!("warning: {w}");

@@ -12,8 +12,8 @@ use std::path::PathBuf;
 pub struct RunArgs {
     /// Scenario: a shipped name (e.g. inhouse_seq1) or a scenario .toml path.
     pub scenario: String,
-    /// Number of seeds (default: the scenario's, usually 5).
-    #[arg(long)]
+    /// Number of seeds, 1 to 10000 (default: the scenario's, usually 5).
+    #[arg(long, value_parser = crate::cli::seed_count)]
     pub seeds: Option<usize>,
     /// Observation model (default: the scenario's).
     #[arg(long, value_enum)]
@@ -28,6 +28,7 @@ pub struct RunArgs {
 
 pub fn run(args: RunArgs) -> Result<()> {
     let sc = suite::load(&args.scenario)?;
+    crate::outputs::prepare_dirs(&[], &[&args.out])?;
     let settings = RunSettings {
         observation: args.observation,
         seeds: args.seeds,

@@ -1,9 +1,10 @@
 //! `enmbench simulate`: drive a route in a world and record ROS 2 MCAP.
 
 use crate::cli::SimulateArgs;
+use crate::outputs::{self, Batch};
 use crate::progress;
 use crate::ros::Recorder;
-use crate::summary::{summary_path, write_summary};
+use crate::summary::summary_for;
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 use sim::{Route, SimConfig, Simulation, World};
@@ -16,6 +17,13 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             args.duration
         );
     }
+    // Outputs are checked before any work: not an input, directory writable.
+    let summary_out = summary_for(&args.out);
+    let mut outs = vec![args.out.as_path()];
+    outs.extend(summary_out.as_deref());
+    let ins = outputs::existing_files(&[&args.world, &args.route]);
+    let ins: Vec<&std::path::Path> = ins.iter().map(|p| p.as_path()).collect();
+    outputs::check_files(&ins, &outs)?;
     let world = World::load(&args.world)?;
     let route = Route::resolve(&world, &args.route)
         .with_context(|| format!("resolving route '{}'", args.route))?;
@@ -55,21 +63,12 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         .iter()
         .map(|(t, p)| json!({"t": *t as f64 * 1e-9, "x": p.x, "y": p.y, "yaw": p.yaw}))
         .collect();
-    rec.finish()?;
+    // The bag and its summary appear together, or neither does.
+    let mut batch = Batch::default();
+    batch.add(rec.finish_pending()?);
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let xrt = stats.simulated_s / wall.max(1e-9);
-    println!(
-        "simulated {:.1} s in {:.2} s wall ({:.0}x real time): {} scans, {} collisions, {:.1} m driven, {:.1} M rays/s -> {}",
-        stats.simulated_s,
-        wall,
-        xrt,
-        stats.scans,
-        stats.collisions,
-        stats.distance_m,
-        stats.rays_cast as f64 / wall.max(1e-9) / 1e6,
-        args.out.display()
-    );
     let summary = json!({
         "command": "simulate",
         "world": world.name,
@@ -88,5 +87,20 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         "physics_steps": stats.physics_steps,
         "distance_m": stats.distance_m,
     });
-    write_summary(&summary_path(&args.out), &summary)
+    if let Some(p) = &summary_out {
+        batch.json(p, &summary)?;
+    }
+    batch.commit()?;
+    println!(
+        "simulated {:.1} s in {:.2} s wall ({:.0}x real time): {} scans, {} collisions, {:.1} m driven, {:.1} M rays/s -> {}",
+        stats.simulated_s,
+        wall,
+        xrt,
+        stats.scans,
+        stats.collisions,
+        stats.distance_m,
+        stats.rays_cast as f64 / wall.max(1e-9) / 1e6,
+        args.out.display()
+    );
+    Ok(())
 }

@@ -16,14 +16,19 @@ use std::time::Instant;
 pub struct StressArgs {
     /// Scenario (shipped name or path).
     pub scenario: String,
-    /// Particle budgets for global localization, comma separated.
-    #[arg(long, value_delimiter = ',', default_value = "5000,20000,80000")]
+    /// Particle budgets for global localization, comma separated (each 1 to 10 million).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "5000,20000,80000",
+        value_parser = crate::cli::particle_count
+    )]
     pub particles: Vec<usize>,
     /// Random kidnap rates per metre travelled, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "0")]
     pub kidnap_rate: Vec<f64>,
-    /// Seeds per setting.
-    #[arg(long, default_value_t = 20)]
+    /// Seeds per setting, 1 to 10000.
+    #[arg(long, default_value_t = 20, value_parser = crate::cli::seed_count)]
     pub seeds: usize,
     /// Observation model (default: the scenario's).
     #[arg(long, value_enum)]
@@ -78,6 +83,7 @@ pub fn run(args: StressArgs) -> Result<()> {
     if args.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
+    crate::outputs::prepare_dirs(&[], &[&args.out])?;
     let mut points = Vec::new();
     let mut observation = String::new();
     println!(

@@ -2,8 +2,9 @@
 
 use crate::cli::TrainArgs;
 use crate::dataset::{DatasetOptions, load};
+use crate::outputs::{self, Batch};
 use crate::progress;
-use crate::summary::{summary_path, write_summary};
+use crate::summary::summary_for;
 use anyhow::{Result, bail};
 use enm::{TrainConfig, train};
 use serde_json::json;
@@ -20,6 +21,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if args.iterations == 0 {
         bail!("--iterations must be at least 1");
     }
+    // Outputs are checked before the (long) training: not an input, directory writable.
+    let summary_out = summary_for(&args.out);
+    let mut outs = vec![args.out.as_path()];
+    outs.extend(summary_out.as_deref());
+    let ins: Vec<&std::path::Path> = args.input.iter().map(|p| p.as_path()).collect();
+    outputs::check_files(&ins, &outs)?;
     let opts = DatasetOptions {
         scan_topic: args.scan_topic.clone(),
         pose_topic: args.pose_topic.clone(),
@@ -56,7 +63,20 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
     })?;
     bar.finish_and_clear();
-    model.save(&args.out)?;
+    // The model and its summary appear together, or neither does.
+    let mut batch = Batch::default();
+    batch.bytes(&args.out, &model.to_bytes()?)?;
+    let summary = json!({
+        "command": "train",
+        "inputs": args.input,
+        "model": args.out,
+        "recipe": cfg,
+        "report": report,
+    });
+    if let Some(p) = &summary_out {
+        batch.json(p, &summary)?;
+    }
+    batch.commit()?;
     let l = report.final_loss;
     println!(
         "trained {} iterations in {:.1} s: loss {:.5} (bce {:.5}, smooth-l1 {:.5}, eikonal {:.5}); \
@@ -73,12 +93,5 @@ pub fn run(args: TrainArgs) -> Result<()> {
         report.restarts,
         args.out.display()
     );
-    let summary = json!({
-        "command": "train",
-        "inputs": args.input,
-        "model": args.out,
-        "recipe": cfg,
-        "report": report,
-    });
-    write_summary(&summary_path(&args.out), &summary)
+    Ok(())
 }

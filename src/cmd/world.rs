@@ -17,6 +17,11 @@ pub fn run(args: WorldArgs) -> Result<()> {
             World::builtin_names().join(", ")
         );
     };
+    if let Some(png) = &args.png {
+        let ins = crate::outputs::existing_files(&[&name]);
+        let ins: Vec<&std::path::Path> = ins.iter().map(|p| p.as_path()).collect();
+        crate::outputs::check_files(&ins, &[png])?;
+    }
     let world = World::load(&name)?;
     let (lo, hi) = world.geometry.bounds();
     println!(

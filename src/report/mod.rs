@@ -36,10 +36,12 @@ pub enum ReportError {
          <scenario>/<observation>/seed-<n>/metrics.json (written by `enmbench run --out` or `enmbench test`)"
     )]
     NoResults(PathBuf),
-    #[error("cannot read or write `{path}`: {source}")]
+    /// The message includes the I/O error (kept out of `source` so that an
+    /// error chain prints it once).
+    #[error("cannot read or write `{path}`: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("`{path}` is not valid: {reason}")]
     BadFile { path: PathBuf, reason: String },
@@ -47,11 +49,119 @@ pub enum ReportError {
     Merge(String),
 }
 
-pub(crate) fn io_err(path: &Path, source: std::io::Error) -> ReportError {
+pub(crate) fn io_err(path: &Path, error: std::io::Error) -> ReportError {
     ReportError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     }
+}
+
+/// The warning for a results file left out of the report: its path and why.
+fn skipped(e: &ReportError) -> String {
+    match e {
+        ReportError::BadFile { path, reason } => {
+            format!("skipped `{}`: {reason}", path.display())
+        }
+        ReportError::Io { path, error } => {
+            format!("skipped `{}`: cannot read it: {error}", path.display())
+        }
+        other => format!("skipped a file: {other}"),
+    }
+}
+
+/// Reads a run record and checks that its values make sense (a file that
+/// parses can still be truncated by hand or corrupted).
+fn read_run(path: &Path) -> Result<RunRecord, ReportError> {
+    let r: RunRecord = read_json(path).map_err(|e| match e {
+        ReportError::BadFile { path, reason } => ReportError::BadFile {
+            path,
+            reason: format!("not a run record (metrics.json): {reason}"),
+        },
+        other => other,
+    })?;
+    check_run(&r).map_err(|reason| ReportError::BadFile {
+        path: path.to_path_buf(),
+        reason: format!("not a usable run record: {reason}"),
+    })?;
+    Ok(r)
+}
+
+/// Checks a run record's values: a positive duration; a non-empty timeline
+/// whose times lie in the run and never go back; finite estimates and true
+/// poses within the world coordinate limit; finite, non-negative errors,
+/// durations, rates and metrics.
+pub(crate) fn check_run(r: &RunRecord) -> Result<(), String> {
+    use sim::world::{MAX_COORDINATE, compact};
+    let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+    if !(r.duration_s.is_finite() && r.duration_s > 0.0) {
+        return Err(format!(
+            "duration_s must be > 0 s, got {}",
+            compact(r.duration_s)
+        ));
+    }
+    if r.timeline.is_empty() {
+        return Err("the timeline is empty".into());
+    }
+    let end = r.duration_s + 1.0;
+    let mut last = 0.0;
+    for (i, p) in r.timeline.iter().enumerate() {
+        let at = format!("timeline point {} (t = {} s)", i + 1, compact(p.t));
+        if !(p.t.is_finite() && p.t >= last && p.t <= end) {
+            return Err(format!(
+                "{at}: times must be finite, non-decreasing and within the run's {} s",
+                compact(r.duration_s)
+            ));
+        }
+        last = p.t;
+        for (what, q) in [("estimate", p.est), ("true pose", p.gt)] {
+            let ok = q.iter().all(|v| v.is_finite())
+                && q[0].abs() <= MAX_COORDINATE
+                && q[1].abs() <= MAX_COORDINATE;
+            if !ok {
+                return Err(format!(
+                    "{at}: the {what} [{}, {}, {}] is not a finite map pose",
+                    compact(q[0]),
+                    compact(q[1]),
+                    compact(q[2])
+                ));
+            }
+        }
+        if !(nonneg(p.err_m) && nonneg(p.err_deg) && nonneg(p.filter_s)) {
+            return Err(format!(
+                "{at}: err_m, err_deg and filter_s must be finite and >= 0"
+            ));
+        }
+    }
+    let m = &r.metrics;
+    let times = [m.true_convergence_s, m.declared_convergence_s];
+    if !times.iter().flatten().all(|v| nonneg(*v)) {
+        return Err("convergence times must be finite and >= 0".into());
+    }
+    for (what, rmse) in [("ate", &m.ate), ("paper", &m.paper)] {
+        if let Some(e) = rmse
+            && !(nonneg(e.location_cm) && nonneg(e.yaw_deg))
+        {
+            return Err(format!(
+                "metrics.{what} must be finite and >= 0, got {} cm, {} deg",
+                compact(e.location_cm),
+                compact(e.yaw_deg)
+            ));
+        }
+    }
+    if !nonneg(m.max_location_error_m) {
+        return Err(format!(
+            "metrics.max_location_error_m must be finite and >= 0, got {}",
+            compact(m.max_location_error_m)
+        ));
+    }
+    if !r.kidnap_times.iter().all(|t| nonneg(*t) && *t <= end) {
+        return Err("kidnap_times must lie within the run".into());
+    }
+    let rates = [r.global_hz, r.tracking_hz, r.average_hz];
+    if !(rates.iter().flatten().all(|v| nonneg(*v)) && nonneg(r.wall_s)) {
+        return Err("rates and wall_s must be finite and >= 0".into());
+    }
+    Ok(())
 }
 
 pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ReportError> {
@@ -118,26 +228,26 @@ pub fn load_results(dir: &Path) -> Result<Results, ReportError> {
         let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("");
         let parent = f.parent().unwrap_or(dir);
         match name {
-            "metrics.json" => match read_json::<RunRecord>(f) {
+            "metrics.json" => match read_run(f) {
                 Ok(r) => {
                     let g = parent.parent().unwrap_or(dir);
                     runs.entry(rel(dir, g)).or_default().push((r, f.clone()));
                 }
-                Err(e) => warnings.push(format!("skipped {e}")),
+                Err(e) => warnings.push(skipped(&e)),
             },
             "summary.json" => match read_json::<ScenarioSummary>(f) {
                 Ok(s) => {
                     summaries.insert(rel(dir, parent), (s, f.clone()));
                 }
-                Err(e) => warnings.push(format!("skipped {e}")),
+                Err(e) => warnings.push(skipped(&e)),
             },
             "suite.json" if parent == dir => match read_json::<SuiteResult>(f) {
                 Ok(s) => suite = Some(s),
-                Err(e) => warnings.push(format!("skipped {e}")),
+                Err(e) => warnings.push(skipped(&e)),
             },
             "stress.json" => match read_json::<StressResult>(f) {
                 Ok(s) => stress.push((rel(dir, parent), s)),
-                Err(e) => warnings.push(format!("skipped {e}")),
+                Err(e) => warnings.push(skipped(&e)),
             },
             _ => {}
         }
@@ -249,9 +359,12 @@ fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<(), ReportEr
     for e in std::fs::read_dir(dir).map_err(|e| io_err(dir, e))? {
         let e = e.map_err(|e| io_err(dir, e))?;
         let Ok(ft) = e.file_type() else { continue };
-        if ft.is_dir() {
+        let json = e.path().extension().is_some_and(|x| x == "json");
+        if ft.is_dir() && !json {
             walk(&e.path(), depth + 1, out)?;
-        } else if ft.is_file() && e.path().extension().is_some_and(|x| x == "json") {
+        } else if json {
+            // Directories and other non-files named *.json are read (and
+            // reported as unreadable) rather than passed over in silence.
             out.push(e.path());
         }
     }
@@ -282,6 +395,9 @@ pub fn summarize(runs: &[RunRecord], scenario: &str, observation: &str) -> Scena
         tracking_hz: of(&|r| r.tracking_hz),
         checks: Vec::new(),
         passed: !runs.is_empty() && runs.iter().all(|r| r.passed),
+        // Not recorded per run: unknown.
+        wall_s: 0.0,
+        simulated_s: 0.0,
     }
 }
 

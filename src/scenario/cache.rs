@@ -166,16 +166,13 @@ pub fn model_for(job: &MappingJob<'_>, dir: &Path) -> Result<(Enm, bool)> {
     );
     std::fs::create_dir_all(dir)
         .with_context(|| format!("creating the cache directory {}", dir.display()))?;
-    let tmp = dir.join(format!(
-        ".{}-{key}.{}.tmp.safetensors",
-        job.world.name,
-        std::process::id()
-    ));
+    crate::outputs::clean_stale_temps(dir);
+    // `save` writes a temporary sibling and renames it into place, so a
+    // concurrent reader never sees half a model and an interrupted run leaves
+    // no temporary file (the SIGINT/SIGTERM handler removes it).
     model
-        .save(&tmp)
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path)
-        .with_context(|| format!("moving the model into the cache at {}", path.display()))?;
+        .save(&path)
+        .with_context(|| format!("writing the model into the cache at {}", path.display()))?;
     Ok((model, false))
 }
 

@@ -54,7 +54,7 @@ pub fn arc(v: f64, w: f64, dt: f64) -> mcl::Pose2 {
 }
 
 /// The odometry pose at `stamp_ns`: the sample extrapolated with its twist.
-fn odom_at(o: &OdomSample, stamp_ns: u64) -> mcl::Pose2 {
+pub fn odom_at(o: &OdomSample, stamp_ns: u64) -> mcl::Pose2 {
     let p = to_mcl(o.pose);
     if stamp_ns <= o.stamp_ns {
         return p;

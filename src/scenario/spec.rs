@@ -4,12 +4,21 @@
 
 use crate::localizer::LocalizerConfig;
 use serde::Deserialize;
+use sim::world::compact;
 use sim::{DVec2, LidarConfig, OdometryConfig, Person, Pose2, Route, SimConfig, Simulation, World};
 use std::path::{Path, PathBuf};
 use toml::Spanned;
 
 /// Default number of seeds of a scenario.
 pub const DEFAULT_SEEDS: usize = 5;
+/// Most seeds of a scenario (the file's `seeds` and `--seeds`).
+pub const MAX_SEEDS: usize = 10_000;
+/// Longest simulated run, seconds (about 11.6 days): `duration_s` of a
+/// scenario or its mapping run, and `--duration`.
+pub const MAX_DURATION_S: f64 = 1e6;
+/// Most particles of a localizer (`particles`, `tracking_particles`,
+/// `--particles`): ten million (the paper's global search uses 80,000).
+pub const MAX_PARTICLES: usize = 10_000_000;
 
 /// Thickness of a door panel as the LiDAR sees it: discs of this radius,
 /// spaced closer than their diameter along the door segment, metres.
@@ -308,19 +317,19 @@ pub fn parse(
         Err(e) => return cx.err(Some(spec.world.span()), e.to_string()),
     };
     let duration_s = *spec.duration_s.get_ref();
-    if !(duration_s.is_finite() && duration_s > 0.0) {
-        return cx.err(
-            Some(spec.duration_s.span()),
-            format!("duration_s must be a positive number of seconds, got {duration_s}"),
-        );
+    if let Err(m) = check_duration("duration_s", duration_s) {
+        return cx.err(Some(spec.duration_s.span()), m);
     }
     let seeds = match &spec.seeds {
         None => DEFAULT_SEEDS,
-        Some(s) if *s.get_ref() >= 1 && *s.get_ref() <= 10_000 => *s.get_ref() as usize,
+        Some(s) if *s.get_ref() >= 1 && *s.get_ref() <= MAX_SEEDS as i64 => *s.get_ref() as usize,
         Some(s) => {
             return cx.err(
                 Some(s.span()),
-                format!("seeds must be between 1 and 10000, got {}", s.get_ref()),
+                format!(
+                    "seeds must be between 1 and {MAX_SEEDS}, got {}",
+                    s.get_ref()
+                ),
             );
         }
     };
@@ -350,14 +359,48 @@ pub fn parse(
     let localizer = match &spec.localizer {
         Some(l) => {
             let c = l.get_ref().clone();
+            let at = |key: &str| key_span(text, key).or(Some(l.span()));
             if c.particles == 0 || c.tracking_particles == 0 {
                 return cx.err(
                     Some(l.span()),
                     "localizer particles and tracking_particles must be at least 1",
                 );
             }
+            if c.particles > MAX_PARTICLES {
+                return cx.err(
+                    at("particles"),
+                    format!(
+                        "localizer particles = {} is more than the limit of {MAX_PARTICLES}",
+                        c.particles
+                    ),
+                );
+            }
+            if c.tracking_particles > c.particles {
+                return cx.err(
+                    at("tracking_particles"),
+                    format!(
+                        "localizer tracking_particles = {} is more than particles = {}: tracking \
+                         keeps fewer particles than the global search; lower tracking_particles \
+                         or raise particles",
+                        c.tracking_particles, c.particles
+                    ),
+                );
+            }
             if c.beams == Some(0) {
-                return cx.err(Some(l.span()), "localizer beams must be at least 1");
+                return cx.err(at("beams"), "localizer beams must be at least 1");
+            }
+            if let Some(b) = c.beams
+                && b > lidar.num_beams()
+            {
+                return cx.err(
+                    at("beams"),
+                    format!(
+                        "localizer beams = {b} is more than the {} beams of each scan (lidar \
+                         angle_min .. angle_max at angle_increment); use at most {}",
+                        lidar.num_beams(),
+                        lidar.num_beams()
+                    ),
+                );
             }
             if !(c.lambda.is_finite() && c.lambda > 0.0) {
                 return cx.err(
@@ -371,10 +414,30 @@ pub fn parse(
                     "localizer initial_std must be finite and >= 0",
                 );
             }
-            if let Some(p) = c.initial_pose
-                && !p.iter().all(|v| v.is_finite())
-            {
-                return cx.err(Some(l.span()), "localizer initial_pose must be finite");
+            if let Some(p) = c.initial_pose {
+                if !p.iter().all(|v| v.is_finite()) {
+                    return cx.err(at("initial_pose"), "localizer initial_pose must be finite");
+                }
+                if let Err(m) =
+                    check_in_world(&static_world, &world_spec, p, "localizer initial_pose")
+                {
+                    return cx.err(at("initial_pose"), m);
+                }
+                let d = static_world
+                    .geometry
+                    .signed_distance(DVec2::new(p[0], p[1]));
+                if d <= 0.0 {
+                    return cx.err(
+                        at("initial_pose"),
+                        format!(
+                            "localizer initial_pose ({}, {}, {}) is inside a wall or obstacle of \
+                             world `{world_spec}`; choose a pose in free space",
+                            compact(p[0]),
+                            compact(p[1]),
+                            compact(p[2])
+                        ),
+                    );
+                }
             }
             if !(c.lost_ratio >= 0.0 && c.lost_ratio <= 1.0) {
                 return cx.err(
@@ -403,6 +466,9 @@ pub fn parse(
     let start = match &spec.robot.start {
         Some(s) => {
             let [x, y, yaw] = *s.get_ref();
+            if let Err(m) = check_in_world(&static_world, &world_spec, [x, y, yaw], "robot start") {
+                return cx.err(Some(s.span()), m);
+            }
             Pose2 { x, y, yaw }
         }
         None => static_world.start,
@@ -417,19 +483,37 @@ pub fn parse(
         }
         (Some(r), None) => {
             let name = r.get_ref();
-            let resolved = if static_world.routes.contains_key(name) || name == "mapping" {
-                Route::resolve(&static_world, name)
-            } else {
+            let from_file = !(static_world.routes.contains_key(name) || name == "mapping");
+            let resolved = if from_file {
                 let p = dir.join(name);
                 Route::resolve(&static_world, &p.to_string_lossy())
+            } else {
+                Route::resolve(&static_world, name)
             };
             match resolved {
-                Ok(rt) => (rt, Some(r.span())),
+                Ok(rt) => {
+                    if from_file
+                        && let Err(m) = check_points_in_world(
+                            &static_world,
+                            &world_spec,
+                            &rt.waypoints,
+                            &format!("waypoint of route file {}", rt.name),
+                        )
+                    {
+                        return cx.err(Some(r.span()), m);
+                    }
+                    (rt, Some(r.span()))
+                }
                 Err(e) => return cx.err(Some(r.span()), e.to_string()),
             }
         }
         (None, Some(w)) => {
             let pts: Vec<DVec2> = w.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
+            if let Err(m) =
+                check_points_in_world(&static_world, &world_spec, &pts, "robot waypoint")
+            {
+                return cx.err(Some(w.span()), m);
+            }
             match Route::new("waypoints", pts, spec.robot.looped) {
                 Ok(rt) => (rt, Some(w.span())),
                 Err(e) => return cx.err(Some(w.span()), e.to_string()),
@@ -449,14 +533,16 @@ pub fn parse(
             if !at.is_finite() || at < 0.0 {
                 return cx.err(
                     Some(span),
-                    format!("{what} must be a time >= 0 seconds, got {at}"),
+                    format!("{what} must be a time >= 0 seconds, got {}", compact(at)),
                 );
             }
             if at >= duration_s {
                 return cx.err(
                     Some(span),
                     format!(
-                        "{what} = {at} s is after the end of the run (duration_s = {duration_s} s)"
+                        "{what} = {} s is after the end of the run (duration_s = {} s)",
+                        compact(at),
+                        compact(duration_s)
                     ),
                 );
             }
@@ -472,6 +558,11 @@ pub fn parse(
                 Some(ps.path.span()),
                 "person path needs at least one finite point [x, y]",
             );
+        }
+        let pts: Vec<DVec2> = path.iter().map(|q| DVec2::new(q[0], q[1])).collect();
+        if let Err(m) = check_points_in_world(&static_world, &world_spec, &pts, "person path point")
+        {
+            return cx.err(Some(ps.path.span()), m);
         }
         if !(ps.speed.is_finite() && ps.speed >= 0.0 && ps.radius.is_finite() && ps.radius > 0.0) {
             return cx.err(
@@ -505,6 +596,9 @@ pub fn parse(
                 Some(d.span()),
                 "door needs from = [x, y] and to = [x, y], 0 to 20 m apart",
             );
+        }
+        if let Err(m) = check_points_in_world(&static_world, &world_spec, &[a, b], "door end") {
+            return cx.err(Some(d.span()), m);
         }
         let n = (len / (1.5 * DOOR_DISC_RADIUS)).ceil() as usize;
         for k in 0..=n {
@@ -551,6 +645,11 @@ pub fn parse(
                 );
             }
             TargetSpec::Pose([x, y, yaw]) => {
+                if let Err(m) =
+                    check_in_world(&static_world, &world_spec, [*x, *y, *yaw], "kidnap target")
+                {
+                    return cx.err(Some(ks.to.span()), m);
+                }
                 let pose = Pose2 {
                     x: *x,
                     y: *y,
@@ -569,6 +668,14 @@ pub fn parse(
             None => None,
             Some(r) => {
                 let pts: Vec<DVec2> = r.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
+                if let Err(m) = check_points_in_world(
+                    &static_world,
+                    &world_spec,
+                    &pts,
+                    "kidnap route_after point",
+                ) {
+                    return cx.err(Some(r.span()), m);
+                }
                 let rt = match Route::new("route_after", pts, false) {
                     Ok(rt) => rt,
                     Err(e) => return cx.err(Some(r.span()), e.to_string()),
@@ -609,16 +716,22 @@ pub fn parse(
             if !(b.is_finite() && b > a) {
                 return cx.err(
                     Some(t.span()),
-                    format!("{what} to_s ({b}) must be after from_s ({a})"),
+                    format!(
+                        "{what} to_s ({}) must be after from_s ({})",
+                        compact(b),
+                        compact(a)
+                    ),
                 );
             }
             if b > duration_s {
                 return cx.err(
-                Some(t.span()),
-                format!(
-                    "{what} to_s = {b} s is after the end of the run (duration_s = {duration_s} s)"
-                ),
-            );
+                    Some(t.span()),
+                    format!(
+                        "{what} to_s = {} s is after the end of the run (duration_s = {} s)",
+                        compact(b),
+                        compact(duration_s)
+                    ),
+                );
             }
             Ok((a, b))
         };
@@ -721,12 +834,21 @@ pub fn parse(
                             );
                         }
                     };
+                    if let Some(r) = &ms.route
+                        && !(static_world.routes.contains_key(r.get_ref())
+                            || r.get_ref() == "mapping")
+                        && let Err(msg) = check_points_in_world(
+                            &static_world,
+                            &world_spec,
+                            &route.waypoints,
+                            &format!("waypoint of mapping route file {}", route.name),
+                        )
+                    {
+                        return cx.err(Some(r.span()), msg);
+                    }
                     let d = ms.duration_s.as_ref().map_or(600.0, |d| *d.get_ref());
-                    if !(d.is_finite() && d > 0.0) {
-                        return cx.err(
-                            ms.duration_s.as_ref().map(|d| d.span()),
-                            format!("mapping duration_s must be > 0, got {d}"),
-                        );
+                    if let Err(m) = check_duration("mapping duration_s", d) {
+                        return cx.err(ms.duration_s.as_ref().map(|d| d.span()), m);
                     }
                     let train = ms
                         .train
@@ -781,6 +903,77 @@ pub fn parse(
         slips,
         expect: spec.expect,
     })
+}
+
+/// Checks a simulated duration (seconds): finite, > 0 and at most
+/// [`MAX_DURATION_S`]. The message names `what` and prints the value
+/// compactly.
+pub fn check_duration(what: &str, d: f64) -> Result<(), String> {
+    if !(d.is_finite() && d > 0.0) {
+        return Err(format!(
+            "{what} must be a positive number of seconds, got {}",
+            compact(d)
+        ));
+    }
+    if d > MAX_DURATION_S {
+        return Err(format!(
+            "{what} = {} s is longer than the maximum of {} s (about 11.6 days of simulated time)",
+            compact(d),
+            compact(MAX_DURATION_S)
+        ));
+    }
+    Ok(())
+}
+
+/// Checks that a pose `[x, y, yaw]` lies within the bounds of the world's
+/// solids (a robot put outside them drives in empty space).
+fn check_in_world(world: &World, name: &str, p: [f64; 3], what: &str) -> Result<(), String> {
+    let (lo, hi) = world.geometry.bounds();
+    let inside = p[0] >= lo.x && p[0] <= hi.x && p[1] >= lo.y && p[1] <= hi.y;
+    if inside {
+        return Ok(());
+    }
+    Err(format!(
+        "{what} ({}, {}, {}) is outside world `{name}`, whose walls and obstacles span \
+         ({}, {}) .. ({}, {}) m; choose a pose inside the building",
+        compact(p[0]),
+        compact(p[1]),
+        compact(p[2]),
+        compact(lo.x),
+        compact(lo.y),
+        compact(hi.x),
+        compact(hi.y)
+    ))
+}
+
+/// Checks that every point (metres, `map` frame) lies within the bounds of
+/// the world's solids; the error names the first one outside (`what` and
+/// its 1-based number). Non-finite points are left to the caller's own
+/// check.
+fn check_points_in_world(
+    world: &World,
+    name: &str,
+    pts: &[DVec2],
+    what: &str,
+) -> Result<(), String> {
+    let (lo, hi) = world.geometry.bounds();
+    for (i, p) in pts.iter().enumerate() {
+        let inside = p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y;
+        if !inside && p.is_finite() {
+            return Err(format!(
+                "{what} {} ({}, {}) is outside world `{name}`, whose walls and obstacles span \
+                 ({}, {}) .. ({}, {}) m; choose points inside the building",
+                i + 1,
+                compact(p.x),
+                compact(p.y),
+                compact(lo.x),
+                compact(lo.y),
+                compact(hi.x),
+                compact(hi.y)
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Span of the first line that assigns `key` (`key =` at the start of a
@@ -926,5 +1119,69 @@ recover_within_s = 10.0
         assert!(door[0].position_at(5.1).is_some());
         assert_eq!(person[0].start_time, 2.0);
         assert_eq!(person[0].position_at(3.0), Some(DVec2::new(2.0, 1.0)));
+    }
+
+    #[test]
+    fn waypoints_far_outside_the_world_are_rejected_at_once_on_their_line() {
+        let started = std::time::Instant::now();
+        for far in [
+            "[3.4028235e38, 1.1]",
+            "[12.0e30, 8.5]",
+            "[18446744073709551615, 2.6]",
+            "[2e9, 1.0]",
+            "[1.0, -2147483648]",
+        ] {
+            let key = format!("waypoints = [[1.0, 1.0], {far}]");
+            let e = bad("route = \"square\"", &key);
+            assert!(e.message.contains("robot waypoint 2"), "{e}");
+            assert!(e.message.contains("outside world `box_room`"), "{e}");
+            assert_eq!(e.line, Some(line_containing(GOOD, "route = \"square\"")));
+            let e = bad(
+                "to = [4.0, 2.0, 1.0]",
+                &format!("to = [4.0, 2.0, 1.0]\nroute_after = [{far}]"),
+            );
+            assert!(e.message.contains("kidnap route_after point 1"), "{e}");
+            let e = parse_str(&format!("{GOOD}\n[[person]]\npath = [[1.0, 1.0], {far}]\n"))
+                .unwrap_err();
+            assert!(e.message.contains("person path point 2"), "{e}");
+        }
+        let e = parse_str(&format!(
+            "{GOOD}\n[[door]]\nat_s = 1.0\nfrom = [2e9, 1.0]\nto = [2e9, 2.0]\n"
+        ))
+        .unwrap_err();
+        assert!(e.message.contains("door end 1"), "{e}");
+        assert!(
+            started.elapsed().as_secs_f64() < 5.0,
+            "{:?}",
+            started.elapsed()
+        );
+    }
+
+    #[test]
+    fn a_route_file_with_a_far_waypoint_is_rejected_naming_the_file() {
+        let dir = std::env::temp_dir().join(format!("enmbench-spec-route-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let text = GOOD.replace("route = \"square\"", "route = \"far.toml\"");
+        let mut errors = Vec::new();
+        for far in ["[2e5, 8.5]", "[12.0e30, 8.5]"] {
+            let route = format!("waypoints = [[1.0, 1.0], {far}]\n");
+            std::fs::write(dir.join("far.toml"), route).unwrap();
+            errors.push(parse(&text, "t.toml", &dir, "t").unwrap_err());
+        }
+        std::fs::remove_dir_all(&dir).ok();
+        for e in &errors {
+            assert!(e.message.contains("far.toml"), "{e}");
+            assert_eq!(e.line, Some(line_containing(&text, "far.toml")), "{e}");
+        }
+        assert!(
+            errors[0].message.contains("outside world `box_room`"),
+            "{}",
+            errors[0]
+        );
+        assert!(
+            errors[1].message.contains("MAX_COORDINATE"),
+            "{}",
+            errors[1]
+        );
     }
 }

@@ -222,6 +222,7 @@ pub fn run_scenario(
         bail!("--seeds must be at least 1");
     }
     let maps = maps_for(&sc, cfg.observation)?;
+    let wall = std::time::Instant::now();
     let dir = out.map(|o| o.join(&sc.name).join(cfg.observation.name()));
     let total_ms = (sc.duration_s * 1000.0) as u64 * seeds.len() as u64;
     let bar = progress::bar(
@@ -252,7 +253,8 @@ pub fn run_scenario(
     for o in outputs {
         records.push(o?.record);
     }
-    let summary = summarize(&sc, cfg.observation, &records);
+    let mut summary = summarize(&sc, cfg.observation, &records);
+    summary.wall_s = wall.elapsed().as_secs_f64();
     if let Some(d) = &dir {
         write_json(&d.join("summary.json"), &summary)?;
     }
@@ -267,15 +269,16 @@ pub fn write_run(dir: &Path, o: &RunOutput) -> Result<()> {
     Ok(())
 }
 
-/// Writes pretty JSON via a temporary file and a rename.
+/// Writes pretty JSON by the rules of [`logio::fsutil`] (temporary file, then
+/// rename; no temporary file is left on failure), creating the directory.
 pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
-    if let Some(p) = path.parent() {
+    if let Some(p) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
+        // Run directories are rewritten by later runs: clean what killed ones left.
+        crate::outputs::clean_stale_temps(p);
     }
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(v)?)
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    let text = serde_json::to_string_pretty(v)?;
+    logio::fsutil::write_file(path, text.as_bytes())?;
     Ok(())
 }
 
@@ -314,6 +317,8 @@ pub fn summarize(sc: &Scenario, kind: ObservationKind, records: &[RunRecord]) ->
         tracking_hz: of(&|r| r.tracking_hz),
         checks,
         passed,
+        wall_s: 0.0,
+        simulated_s: sc.duration_s * records.len() as f64,
     }
 }
 
@@ -334,7 +339,7 @@ pub fn summary_line(s: &ScenarioSummary) -> String {
         .map(|c| c.name.clone())
         .collect();
     format!(
-        "{:<4} {:<24} {:<16} ATE {:>13} cm {:>11} deg | conv {:>11} s | success {:>3.0}% | pass {:>3.0}% | {} / {} Hz{}",
+        "{:<4} {:<24} {:<16} ATE {:>13} cm {:>11} deg | conv {:>11} s | success {:>3.0}% | pass {:>3.0}% | {} / {} Hz | {:.1} s, {:.2}x real time{}",
         if s.passed { "PASS" } else { "FAIL" },
         s.scenario,
         s.observation,
@@ -345,6 +350,8 @@ pub fn summary_line(s: &ScenarioSummary) -> String {
         100.0 * s.pass_rate,
         fmt_ms(&s.global_hz, 1),
         fmt_ms(&s.tracking_hz, 0),
+        s.wall_s,
+        s.x_real_time(),
         if failed.is_empty() {
             String::new()
         } else {
@@ -474,7 +481,7 @@ pub fn junit_xml(suite: &SuiteResult, records: &[Vec<RunRecord>]) -> String {
     ));
     for (i, s) in suite.scenarios.iter().enumerate() {
         let recs = records.get(i).map(Vec::as_slice).unwrap_or(&[]);
-        let time: f64 = recs.iter().map(|r| r.wall_s).sum();
+        let time = s.wall_s;
         x.push_str(&format!(
             "    <testcase classname=\"enmbench.{}\" name=\"{}\" time=\"{time:.3}\">\n",
             xml_escape(&s.observation),
@@ -575,6 +582,29 @@ mod tests {
         assert!(parse_shard("0/3").is_err());
         assert!(parse_shard("4/3").is_err());
         assert_eq!(parse_shard("2/3").unwrap(), (2, 3));
+    }
+
+    #[test]
+    fn junit_times_and_the_summary_line_carry_each_scenarios_wall_time_and_real_time_factor() {
+        let sc = load("box_room_global").unwrap();
+        let mut summary = summarize(&sc, ObservationKind::Enm, &[]);
+        summary.wall_s = 12.5;
+        summary.simulated_s = 50.0;
+        assert_eq!(summary.x_real_time(), 4.0);
+        let line = summary_line(&summary);
+        assert!(line.contains("12.5 s, 4.00x real time"), "{line}");
+        let suite = SuiteResult {
+            shard: None,
+            scenarios: vec![summary],
+            passed: false,
+            wall_s: 20.0,
+        };
+        let xml = junit_xml(&suite, &[Vec::new()]);
+        assert!(
+            xml.contains("name=\"box_room_global\" time=\"12.500\""),
+            "{xml}"
+        );
+        assert!(xml.contains("time=\"20.000\""), "{xml}");
     }
 
     #[test]
