@@ -966,11 +966,12 @@ impl Filter {
             }
             (CountPolicy::Paper { .. }, Some(k)) if self.phase == Phase::Global => {
                 let k = k.clone();
-                Some((self.kld_prefix(&self.particles.weights(), &k).len(), k))
+                let n = self.kld_prefix(&self.particles.weights(), &k).len();
+                Some((n, k.min_particles, k.max_particles))
             }
             _ => None,
         };
-        let n_out = kld.as_ref().map_or(self.particles.len(), |k| k.0);
+        let n_out = kld.map_or(self.particles.len(), |k| k.0);
         self.modes_apart = false;
         self.live_bins = 0;
         if let (Phase::Global, Some(floor)) = (self.phase, self.config.mode_floor) {
@@ -980,20 +981,21 @@ impl Filter {
             let fit = (self.fit.len() == self.particles.len()).then_some(self.fit.as_slice());
             // With a KLD bound, every live bin keeps its full floor on top of
             // a proportional draw at least as large as all floors together.
-            let size = |live: usize| match &kld {
-                Some((n, k)) => {
-                    let floors = floor.min_particles.saturating_mul(live);
-                    (*n).max(floors)
-                        .saturating_add(floors)
-                        .clamp(k.min_particles, k.max_particles)
-                }
-                None => fixed,
+            let size = |live: usize| {
+                let total = match kld {
+                    Some((n, lo, hi)) => {
+                        let floors = floor.min_particles.saturating_mul(live);
+                        n.max(floors).saturating_add(floors).clamp(lo, hi)
+                    }
+                    None => fixed,
+                };
+                total.saturating_sub(n_inj)
             };
             let d = floored_resample_sized(
                 &self.particles,
                 &self.particles.logw,
                 fit,
-                |live| size(live) - n_inj.min(size(live)),
+                size,
                 &floor,
                 self.resampler.as_ref(),
                 &mut self.rng,
