@@ -773,10 +773,14 @@ fn save_rgb(path: &Path, width: usize, height: usize, pixels: &[[u8; 3]]) -> Res
     for (i, p) in pixels.iter().enumerate() {
         img.put_pixel((i % width) as u32, (i / width) as u32, image::Rgb(*p));
     }
-    img.save(path).map_err(|e| EvalError::Image {
+    let image_err = |message: String| EvalError::Image {
         path: path.display().to_string(),
-        message: e.to_string(),
-    })
+        message,
+    };
+    let mut png = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut png, image::ImageFormat::Png)
+        .map_err(|e| image_err(e.to_string()))?;
+    logio::fsutil::write_file(path, png.get_ref()).map_err(|e| image_err(e.to_string()))
 }
 
 /// File names of the images, relative to the output directory.

@@ -33,6 +33,14 @@ fn assert_refused(o: &Output, needle: &str) {
     assert!(e.contains(needle), "expected '{needle}' in: {e}");
 }
 
+/// Fails unless the command line itself was refused (exit 2, as for any bad argument) with
+/// `needle` in the message.
+fn assert_usage_error(o: &Output, needle: &str) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "stderr: {e}");
+    assert!(e.contains(needle), "expected '{needle}' in: {e}");
+}
+
 fn simulate(dir: &Path, name: &str, duration: &str, extra: &[&str]) -> PathBuf {
     let out = dir.join(name);
     let mut args = vec![
@@ -405,4 +413,38 @@ fn localize_fails_when_no_scan_has_a_valid_beam() {
     assert_refused(&o, "no observation update ran");
     assert!(stderr(&o).contains("have no valid beam"), "{}", stderr(&o));
     assert!(!traj.exists());
+}
+
+#[test]
+fn particle_and_seed_counts_are_bounded_on_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("never-read.mcap");
+    std::fs::write(&bag, b"").unwrap();
+    let localize = |extra: &[&str]| {
+        let mut v = vec!["localize", "--input", s(&bag), "--world", "box_room"];
+        v.extend_from_slice(extra);
+        enmbench(&v)
+    };
+    for (flag, value) in [
+        ("--particles", "0"),
+        ("--particles", "100000000000"),
+        ("--tracking-particles", "0"),
+        ("--max-particles-out", "0"),
+    ] {
+        assert_usage_error(
+            &localize(&[flag, value]),
+            "give a particle count from 1 to 10000000",
+        );
+    }
+    let o = localize(&["--particles", "500", "--tracking-particles", "1000"]);
+    assert_refused(&o, "--tracking-particles 1000 is more than --particles 500");
+    let o = enmbench(&[
+        "demo",
+        "--seeds",
+        "100000",
+        "--out",
+        s(&dir.path().join("d")),
+    ]);
+    assert_usage_error(&o, "give a number of seeds from 1 to 10000");
+    assert!(!dir.path().join("d").exists());
 }

@@ -486,3 +486,36 @@ fn stress_sweep_gets_its_plot_and_one_section_per_setting() {
     assert_eq!(html.matches("50% (1/2)").count(), 2);
     assert_eq!(html.matches("100% (2/2)").count(), 2);
 }
+
+#[test]
+fn report_replaces_its_output_in_one_piece_through_a_symlink() {
+    use std::io::Read;
+    let tmp = tempfile::tempdir().unwrap();
+    let res = tmp.path().join("results");
+    write_scenario(&res, "circle_kidnap", &two_seeds(), true);
+    let target = tmp.path().join("target.html");
+    std::fs::write(&target, "old report").unwrap();
+    let link = tmp.path().join("link.html");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    // A reader that opened the old report keeps reading it whole: the new one is written
+    // beside it and renamed into place, never truncated and rewritten in place.
+    let mut reader = std::fs::File::open(&target).unwrap();
+    let o = enmbench(&["report", s(&res), "--out", s(&link)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut old = String::new();
+    reader.read_to_string(&mut old).unwrap();
+    assert!(old == "old report", "the old report was rewritten in place");
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    assert!(std::fs::read_to_string(&target).unwrap().contains("<svg"));
+    let temps: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(temps.is_empty(), "{temps:?}");
+}

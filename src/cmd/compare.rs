@@ -105,8 +105,8 @@ pub fn run(args: CompareArgs) -> Result<()> {
     let md = markdown(&rows);
     println!("{md}");
     std::fs::create_dir_all(&args.out)?;
-    std::fs::write(args.out.join("compare.md"), &md)?;
-    std::fs::write(args.out.join("compare.csv"), csv(&rows))?;
+    suite::write_output(&args.out.join("compare.md"), md.as_bytes())?;
+    suite::write_output(&args.out.join("compare.csv"), csv(&rows).as_bytes())?;
     suite::write_json(&args.out.join("compare.json"), &rows)?;
     println!(
         "wrote {} and {}",

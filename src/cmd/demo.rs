@@ -22,7 +22,7 @@ pub struct DemoArgs {
     #[arg(long, default_value = "enmbench-demo")]
     pub out: PathBuf,
     /// Seeds per scenario and method.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::cli::seed_count)]
     pub seeds: usize,
 }
 

@@ -50,10 +50,10 @@ pub struct LocalizeArgs {
     #[arg(long, default_value = "/ground_truth")]
     pub gt_topic: String,
     /// Particles for global localization.
-    #[arg(long, default_value_t = 80_000)]
+    #[arg(long, default_value_t = 80_000, value_parser = crate::cli::particle_count)]
     pub particles: usize,
     /// Particles after convergence.
-    #[arg(long, default_value_t = 1_000)]
+    #[arg(long, default_value_t = 1_000, value_parser = crate::cli::particle_count)]
     pub tracking_particles: usize,
     /// Beams per update (default 128 for enm/exact, 60 for the likelihood field); at least 1
     /// (2 for the likelihood field) and at most the beams of one scan.
@@ -90,7 +90,7 @@ pub struct LocalizeArgs {
     #[arg(long)]
     pub trajectory: Option<PathBuf>,
     /// Particles written per /mcl/particles message.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = crate::cli::particle_count)]
     pub max_particles_out: usize,
 }
 
@@ -224,6 +224,15 @@ fn has_valid_beam(s: &logio::LaserScan) -> bool {
 pub fn run(args: LocalizeArgs) -> Result<()> {
     if args.beams == Some(0) {
         bail!("--beams must be at least 1 (the beams used per update); got 0");
+    }
+    if args.tracking_particles > args.particles {
+        bail!(
+            "--tracking-particles {} is more than --particles {}: the tracking count is what \
+             the filter shrinks to after convergence, so give at most {}",
+            args.tracking_particles,
+            args.particles,
+            args.particles
+        );
     }
     // Outputs are checked before any work: none is an input, each directory is writable.
     let summary_out = localize_summary_path(&args);

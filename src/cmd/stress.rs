@@ -166,10 +166,10 @@ pub fn run(args: StressArgs) -> Result<()> {
         wall_s: start.elapsed().as_secs_f64(),
     };
     suite::write_json(&args.out.join("stress.json"), &result)?;
-    std::fs::write(args.out.join("stress.csv"), csv(&result))?;
+    suite::write_output(&args.out.join("stress.csv"), csv(&result).as_bytes())?;
     let svg = args.out.join("stress.svg");
     match crate::report::plot::stress_plot_svg(&result) {
-        Ok(s) => std::fs::write(&svg, s).with_context(|| format!("writing {}", svg.display()))?,
+        Ok(s) => suite::write_output(&svg, s.as_bytes())?,
         Err(e) => eprintln!("warning: no stress plot: {e}"),
     }
     println!(

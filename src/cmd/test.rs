@@ -89,11 +89,7 @@ pub fn run(args: TestArgs) -> Result<()> {
     };
     suite::write_json(&args.out.join("suite.json"), &result)?;
     if let Some(j) = &args.junit {
-        if let Some(p) = j.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(p)?;
-        }
-        std::fs::write(j, suite::junit_xml(&result, &records))
-            .with_context(|| format!("writing {}", j.display()))?;
+        suite::write_output(j, suite::junit_xml(&result, &records).as_bytes())?;
     }
     let failed = result.scenarios.iter().filter(|s| !s.passed).count();
     let simulated: f64 = result.scenarios.iter().map(|s| s.simulated_s).sum();

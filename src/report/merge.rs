@@ -267,7 +267,8 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, ReportError
         let p = out.join("suite.json");
         let text = serde_json::to_string_pretty(s)
             .map_err(|e| ReportError::Merge(format!("cannot encode the merged suite: {e}")))?;
-        std::fs::write(&p, text).map_err(|e| io_err(&p, e))?;
+        logio::fsutil::write_file(&p, text.as_bytes())
+            .map_err(|e| io_err(&p, std::io::Error::other(e)))?;
         files += 1;
     }
     Ok(MergeOutcome {

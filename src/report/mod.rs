@@ -424,7 +424,8 @@ pub fn write_report(dir: &Path, out: &Path) -> Result<ReportOutcome, ReportError
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| io_err(parent, e))?;
     }
-    std::fs::write(out, &html).map_err(|e| io_err(out, e))?;
+    logio::fsutil::write_file(out, html.as_bytes())
+        .map_err(|e| io_err(out, std::io::Error::other(e)))?;
     Ok(ReportOutcome {
         groups: results.groups.len(),
         runs: results.groups.iter().map(|g| g.runs.len()).sum(),

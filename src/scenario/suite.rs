@@ -272,13 +272,20 @@ pub fn write_run(dir: &Path, o: &RunOutput) -> Result<()> {
 /// Writes pretty JSON by the rules of [`logio::fsutil`] (temporary file, then
 /// rename; no temporary file is left on failure), creating the directory.
 pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(v)?;
+    write_output(path, text.as_bytes())
+}
+
+/// Writes `bytes` as the output `path` in one piece (a temporary file renamed into place, see
+/// `logio::fsutil`), creating its directory and removing temporary files that killed runs left
+/// there.
+pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(p) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
         // Run directories are rewritten by later runs: clean what killed ones left.
         crate::outputs::clean_stale_temps(p);
     }
-    let text = serde_json::to_string_pretty(v)?;
-    logio::fsutil::write_file(path, text.as_bytes())?;
+    logio::fsutil::write_file(path, bytes)?;
     Ok(())
 }
 
