@@ -144,15 +144,18 @@ pub struct TrainArgs {
     /// Seed of initialization and ray sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Pose topic (map -> base_link): Odometry, PoseStamped or PoseWithCovarianceStamped.
+    /// Pose source in the map frame: a topic of Odometry, PoseStamped or
+    /// PoseWithCovarianceStamped (map -> base frame), or `/tf` for the transform chain
+    /// map -> odom -> base -> laser that SLAM nodes publish, interpolated at each beam.
     #[arg(long, default_value = "/ground_truth")]
     pub pose_topic: String,
     /// LaserScan topic.
     #[arg(long, default_value = "/scan")]
     pub scan_topic: String,
-    /// Base frame of the pose topic; the laser offset is looked up from it in /tf_static.
-    #[arg(long, default_value = "base_link")]
-    pub base_frame: String,
+    /// Base frame of the pose topic (default: its child_frame_id, else base_link); the
+    /// laser mount is looked up from it through any chain in /tf_static and /tf.
+    #[arg(long)]
+    pub base_frame: Option<String>,
 }
 
 /// `--duration` (seconds): a number no longer than

@@ -6,10 +6,11 @@
 //! `geometry_msgs/msg/PoseWithCovarianceStamped`), not only on our own
 //! recordings.
 
-use anyhow::{Context, Result, bail};
+use crate::tf::{TfTree, frame_name};
+use anyhow::{Result, bail};
 use logio::BagReader;
 use logio::msg::same_type_name;
-use logio::msg::{LaserScan, Odometry, PoseStamped, PoseWithCovarianceStamped, TFMessage};
+use logio::msg::{LaserScan, Odometry, PoseStamped, PoseWithCovarianceStamped};
 use mcl::Pose2;
 use mcl::wrap_angle;
 
@@ -117,55 +118,87 @@ pub fn read_scans(bag: &BagReader, topic: &str) -> Result<Vec<LaserScan>> {
     Ok(scans)
 }
 
-/// The static transform `base_frame -> laser_frame` from `/tf_static` (or
-/// `/tf`), chaining through intermediate frames. If the bag has no such
-/// transform the laser is assumed at the base origin, and a warning says so.
-pub fn laser_mount(bag: &BagReader, base_frame: &str, laser_frame: &str) -> Result<Pose2> {
-    if base_frame == laser_frame {
-        return Ok(Pose2::identity());
+/// Pose of `laser_frame` in `base_frame` (the laser mount) through any chain
+/// of frames in `tree`, e.g. `base_footprint -> base_link -> laser`. Static
+/// edges are used as they are, `/tf` edges at their first sample. If the
+/// frames are not connected the laser is assumed at the base origin, and a
+/// warning says so and lists the tree.
+pub fn laser_mount(tree: &TfTree, base_frame: &str, laser_frame: &str) -> Pose2 {
+    if frame_name(base_frame) == frame_name(laser_frame) {
+        return Pose2::identity();
     }
-    // child -> (parent, pose of child in parent)
-    let mut edges: Vec<(String, String, Pose2)> = Vec::new();
-    for topic in ["/tf_static", "/tf"] {
-        if bag.topic(topic).is_none() {
-            continue;
-        }
-        for raw in bag.messages_on(&[topic])? {
-            let msg: TFMessage = raw?.decode().context("decoding a tf message")?;
-            for t in msg.transforms {
-                let tr = &t.transform;
-                let pose = Pose2::new(tr.translation.x, tr.translation.y, tr.rotation.yaw());
-                let child = t.child_frame_id.trim_start_matches('/').to_string();
-                let parent = t.header.frame_id.trim_start_matches('/').to_string();
-                if !edges.iter().any(|e| e.0 == child) {
-                    edges.push((child, parent, pose));
-                }
-            }
-        }
-        if !edges.is_empty() && topic == "/tf_static" {
-            break;
+    match tree.lookup_fixed(base_frame, laser_frame) {
+        Some(p) => p,
+        None => {
+            eprintln!(
+                "warning: no transform chain {base_frame} -> {laser_frame} in /tf_static or /tf; \
+                 assuming the laser sits at the origin of {base_frame}. Transforms in the log:\n{}",
+                tree.describe()
+            );
+            Pose2::identity()
         }
     }
-    // Walk from the laser frame up to the base frame.
-    let mut frame = laser_frame.trim_start_matches('/').to_string();
-    let mut pose = Pose2::identity();
-    for _ in 0..32 {
-        if frame == base_frame {
-            return Ok(pose);
+}
+
+/// The frames a pose topic gives: the header's frame (the parent, e.g. `map`
+/// or `odom`) and, for `nav_msgs/msg/Odometry`, the `child_frame_id` (the
+/// robot's base frame), from its first message.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TopicFrames {
+    /// Frame the poses are given in.
+    pub frame_id: String,
+    /// Frame whose pose is given, if the message type names it.
+    pub child_frame_id: Option<String>,
+}
+
+/// Reads the [`TopicFrames`] of a pose topic (see [`read_pose_track`] for the
+/// types). Empty frames if the topic has no message.
+pub fn topic_frames(bag: &BagReader, topic: &str) -> Result<TopicFrames> {
+    let info = bag.require_topic(topic, None)?;
+    let type_name = info.type_name.clone();
+    let Some(raw) = bag.messages_on(&[topic])?.next() else {
+        return Ok(TopicFrames::default());
+    };
+    let raw = raw?;
+    let name = |s: &str| frame_name(s).to_string();
+    Ok(if same_type_name(&type_name, "nav_msgs/msg/Odometry") {
+        let m: Odometry = raw.decode()?;
+        TopicFrames {
+            frame_id: name(&m.header.frame_id),
+            child_frame_id: Some(name(&m.child_frame_id)).filter(|c| !c.is_empty()),
         }
-        match edges.iter().find(|e| e.0 == frame) {
-            Some((_, parent, p)) => {
-                pose = p.compose(&pose);
-                frame = parent.clone();
-            }
-            None => break,
+    } else if same_type_name(&type_name, "geometry_msgs/msg/PoseStamped") {
+        let m: PoseStamped = raw.decode()?;
+        TopicFrames {
+            frame_id: name(&m.header.frame_id),
+            child_frame_id: None,
         }
+    } else {
+        let m: PoseWithCovarianceStamped = raw.decode()?;
+        TopicFrames {
+            frame_id: name(&m.header.frame_id),
+            child_frame_id: None,
+        }
+    })
+}
+
+/// The robot's base frame: `explicit` (a `--base-frame`) if given, else the
+/// `child_frame_id` of the odometry, else `base_link`. Says which it took
+/// when the two given ones disagree.
+pub fn base_frame(explicit: Option<&str>, odometry: &TopicFrames) -> String {
+    let from_data = odometry.child_frame_id.as_deref();
+    match (explicit, from_data) {
+        (Some(e), Some(d)) if frame_name(e) != d => {
+            eprintln!(
+                "warning: --base-frame {e} differs from the odometry's child_frame_id {d}; \
+                 using {e}"
+            );
+            frame_name(e).to_string()
+        }
+        (Some(e), _) => frame_name(e).to_string(),
+        (None, Some(d)) => d.to_string(),
+        (None, None) => crate::ros::BASE_FRAME.to_string(),
     }
-    eprintln!(
-        "warning: no transform {base_frame} -> {laser_frame} in /tf_static; assuming the laser \
-         sits at the origin of {base_frame}"
-    );
-    Ok(Pose2::identity())
 }
 
 /// Stamp of beam `i` of a scan, nanoseconds (ROS: the header stamp is the

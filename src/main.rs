@@ -16,6 +16,7 @@ mod report;
 mod ros;
 mod scenario;
 mod summary;
+mod tf;
 
 use clap::Parser;
 

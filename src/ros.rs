@@ -16,6 +16,11 @@ pub const MAP_FRAME: &str = "map";
 pub const ODOM_FRAME: &str = "odom";
 pub const BASE_FRAME: &str = "base_link";
 pub const LASER_FRAME: &str = "laser";
+/// The robot's true base pose in recordings: `map -> base_link_ground_truth`
+/// on `/tf`, beside the estimated tree `map -> odom -> base_link`, so that
+/// both can be shown at once. Recordings never publish `map -> odom`
+/// themselves: that edge belongs to the localizer under test.
+pub const GROUND_TRUTH_FRAME: &str = "base_link_ground_truth";
 
 /// Resolution of the recorded `/map`, metres per cell.
 pub const MAP_RESOLUTION: f64 = sim::world::MAP_RESOLUTION;
@@ -88,13 +93,25 @@ pub fn scan_msg(s: &sim::LaserScan) -> LaserScan {
     }
 }
 
-/// Exact rasterization of the world's static geometry (people left out).
+/// Where the robot can be: its start and the waypoints of its routes (map
+/// frame, metres). The free space joined to them is what its sensor can see.
+fn free_space_seeds(world: &World) -> Vec<sim::DVec2> {
+    let mut seeds = vec![world.start.position()];
+    seeds.extend(world.mapping_route.iter().copied());
+    seeds.extend(world.routes.values().flatten().copied());
+    seeds
+}
+
+/// Exact rasterization of the world's static geometry (people left out), as
+/// a map_server map: 0 free, 100 occupied, -1 unknown where no sensor in the
+/// robot's free space could see (outside the building, inside thick walls).
 pub fn map_msg(world: &World, stamp_ns: u64) -> OccupancyGrid {
     let (lo, hi) = world.geometry.bounds();
     let margin = sim::DVec2::splat(sim::world::MAP_MARGIN);
-    let grid = world
+    let mut grid = world
         .geometry
         .rasterize(MAP_RESOLUTION, (lo - margin, hi + margin));
+    grid.mark_unseen_unknown(&free_space_seeds(world));
     OccupancyGrid {
         header: Header::new(stamp_ns, MAP_FRAME),
         info: MapMetaData {
@@ -227,12 +244,10 @@ impl Recorder {
                 );
                 self.bag.write("/odom", o.stamp_ns, &msg)?;
                 let mut transforms = vec![transform(ODOM_FRAME, BASE_FRAME, o.stamp_ns, pose)];
-                // map -> odom = (map -> base) ∘ (odom -> base)^-1, at the same stamp.
                 if let Some((t, gt)) = self.last_gt
                     && t == o.stamp_ns
                 {
-                    let map_odom = gt.compose(&pose.inverse());
-                    transforms.push(transform(MAP_FRAME, ODOM_FRAME, o.stamp_ns, map_odom));
+                    transforms.push(transform(MAP_FRAME, GROUND_TRUTH_FRAME, t, gt));
                 }
                 self.bag
                     .write("/tf", o.stamp_ns, &TFMessage { transforms })?;

@@ -1,8 +1,11 @@
 //! End-to-end: map the `inhouse` world, train an ENM, then track a second
 //! simulated run with `enmbench localize` (ENM, exact and likelihood field).
 
-use logio::BagReader;
-use logio::msg::{PoseArray, PoseWithCovarianceStamped};
+use logio::msg::{
+    Header, LaserScan, Odometry, PoseArray, PoseWithCovarianceStamped, TFMessage, Transform,
+    TransformStamped,
+};
+use logio::{BagReader, BagWriter};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
@@ -121,6 +124,160 @@ fn enm_tracking_is_under_5_cm_and_writes_mcl_topics() {
     bag.require_topic("/scan", None).unwrap();
     bag.require_topic("/ground_truth", None).unwrap();
     assert_eq!(logio::tum::load_tum(&tum).unwrap().len(), 600);
+    check_published_map_to_odom(&bag, &poses);
+}
+
+/// The output's `/tf` holds `map -> odom` from the estimate (map -> odom -> base_link
+/// gives /mcl/pose at every scan), no other `map -> odom`, and the true pose as
+/// `map -> base_link_ground_truth` beside it.
+fn check_published_map_to_odom(bag: &BagReader, poses: &[(u64, PoseWithCovarianceStamped)]) {
+    let planar = |t: &Transform| (t.translation.x, t.translation.y, t.rotation.yaw());
+    let mut map_odom = std::collections::BTreeMap::new();
+    let mut odom_base = std::collections::BTreeMap::new();
+    let mut truth = 0;
+    for (_, m) in bag.read_topic::<TFMessage>("/tf").unwrap() {
+        for t in &m.transforms {
+            let key = t.header.stamp.to_nanos();
+            match (t.header.frame_id.as_str(), t.child_frame_id.as_str()) {
+                ("map", "odom") => assert!(map_odom.insert(key, planar(&t.transform)).is_none()),
+                ("odom", "base_link") => drop(odom_base.insert(key, planar(&t.transform))),
+                ("map", "base_link_ground_truth") => truth += 1,
+                _ => {}
+            }
+        }
+    }
+    assert_eq!(map_odom.len(), poses.len());
+    assert!(truth > 0, "no ground-truth frame in /tf");
+    let mut checked = 0;
+    for (t, p) in poses {
+        let (Some(mo), Some(ob)) = (map_odom.get(t), odom_base.get(t)) else {
+            continue;
+        };
+        let (c, s) = (mo.2.cos(), mo.2.sin());
+        let (x, y) = (mo.0 + c * ob.0 - s * ob.1, mo.1 + s * ob.0 + c * ob.1);
+        let est = &p.pose.pose;
+        assert!((x - est.position.x).abs() < 1e-6 && (y - est.position.y).abs() < 1e-6);
+        checked += 1;
+    }
+    assert!(checked > 100, "only {checked} stamps with both transforms");
+}
+
+/// Offset of `base_link` in `base_footprint` in the foreign copy (metres).
+const FOOTPRINT_TO_LINK_X: f64 = -0.15;
+
+/// The planar pose (x, y, yaw) composed with (dx, 0, 0) on the right.
+fn shift(x: f64, y: f64, yaw: f64, dx: f64) -> (f64, f64) {
+    (x + yaw.cos() * dx, y + yaw.sin() * dx)
+}
+
+/// Rewrites one of our recordings with another robot's conventions: `/base_scan` in
+/// `base_laser_link`, `/odometry/filtered` and the ground truth of `base_footprint`
+/// (0.15 m behind base_link), the tree `odom -> base_footprint -> base_link ->
+/// base_laser_link`, and Unix-epoch stamps.
+fn foreign_copy(input: &Path, out: &Path) {
+    const EPOCH_NS: u64 = 1_700_000_000_000_000_000;
+    let bag = BagReader::open(input).unwrap();
+    let mut w = BagWriter::create(out).unwrap();
+    let footprint = |m: &mut Odometry| {
+        let p = &mut m.pose.pose;
+        let yaw = p.orientation.yaw();
+        (p.position.x, p.position.y) = shift(p.position.x, p.position.y, yaw, -FOOTPRINT_TO_LINK_X);
+        m.child_frame_id = "base_footprint".into();
+        m.header.stamp = logio::msg::Time::from_nanos(m.header.stamp.to_nanos() + EPOCH_NS);
+    };
+    for raw in bag.messages().unwrap() {
+        let raw = raw.unwrap();
+        let t = raw.log_time_ns + EPOCH_NS;
+        match raw.topic() {
+            "/scan" => {
+                let mut m: LaserScan = raw.decode().unwrap();
+                m.header = Header::new(m.header.stamp.to_nanos() + EPOCH_NS, "base_laser_link");
+                w.write("/base_scan", t, &m).unwrap();
+            }
+            "/odom" | "/ground_truth" => {
+                let mut m: Odometry = raw.decode().unwrap();
+                footprint(&mut m);
+                let topic = if raw.topic() == "/odom" {
+                    "/odometry/filtered"
+                } else {
+                    "/ground_truth"
+                };
+                w.write(topic, t, &m).unwrap();
+            }
+            "/tf_static" => {
+                let m: TFMessage = raw.decode().unwrap();
+                let mount = m.transforms[0].transform;
+                let edge = |parent: &str, child: &str, transform: Transform| TransformStamped {
+                    header: Header::new(t, parent),
+                    child_frame_id: child.into(),
+                    transform,
+                };
+                let transforms = vec![
+                    edge(
+                        "base_footprint",
+                        "base_link",
+                        Transform::planar(FOOTPRINT_TO_LINK_X, 0.0, 0.0),
+                    ),
+                    edge("base_link", "base_laser_link", mount),
+                ];
+                w.write("/tf_static", t, &TFMessage { transforms }).unwrap();
+            }
+            "/tf" => {} // rebuilt from the odometry below
+            _ => {}
+        }
+    }
+    for (_, mut m) in bag.read_topic::<Odometry>("/odom").unwrap() {
+        footprint(&mut m);
+        let p = &m.pose.pose;
+        let tf = TransformStamped {
+            header: Header::new(m.header.stamp.to_nanos(), "odom"),
+            child_frame_id: "base_footprint".into(),
+            transform: Transform::planar(p.position.x, p.position.y, p.orientation.yaw()),
+        };
+        w.write(
+            "/tf",
+            m.header.stamp.to_nanos(),
+            &TFMessage {
+                transforms: vec![tf],
+            },
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_bag_with_another_robots_frames_and_topics_is_localized_as_well() {
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let foreign = dir.path().join("foreign.mcap");
+    foreign_copy(&f.log, &foreign);
+    let tum = dir.path().join("est.tum");
+    let (x0, y0) = shift(1.0, 8.5, 0.0, -FOOTPRINT_TO_LINK_X);
+    let start = format!("{x0},{y0},0");
+    let o = enmbench(&[
+        "localize",
+        "--input",
+        foreign.to_str().unwrap(),
+        "--model",
+        f.model.to_str().unwrap(),
+        "--scan-topic",
+        "/base_scan",
+        "--odom-topic",
+        "/odometry/filtered",
+        "--initial-pose",
+        &start,
+        "--trajectory",
+        tum.to_str().unwrap(),
+    ]);
+    ok(&o);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("assuming the laser"), "{stderr}");
+    let ate = ate_cm(&summary(&dir.path().join("est.summary.json")));
+    assert!(ate < 5.0, "ENM tracking ATE on the foreign copy {ate} cm");
+    // The estimate is the base_footprint pose, in Unix-epoch stamps.
+    let traj = logio::tum::load_tum(&tum).unwrap();
+    assert!(traj[0].stamp_ns >= 1_700_000_000_000_000_000);
 }
 
 #[test]

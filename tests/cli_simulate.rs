@@ -61,6 +61,29 @@ fn same_seed_gives_identical_bytes_and_another_seed_differs() {
     assert_ne!(a, c, "another seed must change the noise");
 }
 
+/// box_room is a 6 x 4 m room with 0.1 m walls and a 0.3 m margin around it: the
+/// corners of the grid lie outside (unknown), the room's centre is free, and the
+/// walls the robot sees stay occupied, as in a map_server map.
+fn check_map_marks_unseen_space_unknown(m: &OccupancyGrid) {
+    let (w, h) = (m.info.width as usize, m.info.height as usize);
+    let res = m.info.resolution as f64;
+    let cell = |x: f64, y: f64| {
+        let i = ((x - m.info.origin.position.x) / res) as usize;
+        let j = ((y - m.info.origin.position.y) / res) as usize;
+        m.data[j * w + i]
+    };
+    assert_eq!(m.data[0], -1, "outside the building is unknown");
+    assert_eq!(m.data[w * h - 1], -1);
+    assert_eq!(cell(3.0, 2.0), 0, "inside the room is free");
+    assert!(m.data.contains(&100));
+    let unknown = m.data.iter().filter(|&&v| v == -1).count();
+    assert!(
+        unknown > w * h / 10,
+        "only {unknown} of {} cells unknown",
+        w * h
+    );
+}
+
 #[test]
 fn recording_decodes_and_has_every_topic_and_a_summary() {
     let dir = tempfile::tempdir().unwrap();
@@ -93,11 +116,19 @@ fn recording_decodes_and_has_every_topic_and_a_summary() {
                 let _: Odometry = raw.decode().unwrap();
             }
             "/tf" | "/tf_static" => {
-                let _: TFMessage = raw.decode().unwrap();
+                let m: TFMessage = raw.decode().unwrap();
+                // map -> odom belongs to the localizer under test; the truth has its own frame.
+                for t in &m.transforms {
+                    let edge = (t.header.frame_id.as_str(), t.child_frame_id.as_str());
+                    assert_ne!(edge, ("map", "odom"));
+                    if edge.0 == "map" {
+                        assert_eq!(edge.1, "base_link_ground_truth");
+                    }
+                }
             }
             "/map" => {
                 let m: OccupancyGrid = raw.decode().unwrap();
-                assert!(m.data.contains(&100) && m.data.contains(&0));
+                check_map_marks_unseen_space_unknown(&m);
             }
             "/world" => {
                 let m: MarkerArray = raw.decode().unwrap();

@@ -1451,11 +1451,136 @@ impl OccupancyGrid {
         let (i, j) = (q.x.floor() as usize, q.y.floor() as usize);
         (i < self.width && j < self.height).then_some((i, j))
     }
+
+    /// Marks as unknown (-1) what no sensor in the free space around `seeds`
+    /// could see, as in a map_server map: free cells that no path of free
+    /// cells (8-connected) joins to a seed, and occupied cells with no such
+    /// reachable free neighbour (the inside of thick walls and of furniture,
+    /// and everything outside the building). Seeds (`map` frame, metres) in
+    /// occupied cells or outside the grid are ignored; with no usable seed
+    /// the grid is left as it is. Returns the number of cells marked.
+    pub fn mark_unseen_unknown(&mut self, seeds: &[DVec2]) -> usize {
+        let reached = self.free_reachable_from(seeds);
+        if !reached.iter().any(|&r| r) {
+            return 0;
+        }
+        let mut marked = 0;
+        for j in 0..self.height {
+            for i in 0..self.width {
+                let k = j * self.width + i;
+                let seen = reached[k] || (self.data[k] > 0 && self.touches(&reached, i, j));
+                if !seen && self.data[k] != -1 {
+                    self.data[k] = -1;
+                    marked += 1;
+                }
+            }
+        }
+        marked
+    }
+
+    /// Free cells (value 0) joined to a seed through free cells, 8-connected.
+    fn free_reachable_from(&self, seeds: &[DVec2]) -> Vec<bool> {
+        let mut reached = vec![false; self.data.len()];
+        let mut stack: Vec<(usize, usize)> = Vec::new();
+        for &p in seeds {
+            if let Some((i, j)) = self.cell_of(p)
+                && self.data[j * self.width + i] == 0
+                && !reached[j * self.width + i]
+            {
+                reached[j * self.width + i] = true;
+                stack.push((i, j));
+            }
+        }
+        while let Some((i, j)) = stack.pop() {
+            for (ni, nj) in self.neighbours(i, j) {
+                let k = nj * self.width + ni;
+                if self.data[k] == 0 && !reached[k] {
+                    reached[k] = true;
+                    stack.push((ni, nj));
+                }
+            }
+        }
+        reached
+    }
+
+    /// True if one of the 8 neighbours of (i, j) is marked in `reached`.
+    fn touches(&self, reached: &[bool], i: usize, j: usize) -> bool {
+        self.neighbours(i, j)
+            .any(|(ni, nj)| reached[nj * self.width + ni])
+    }
+
+    /// The up to 8 neighbours of cell (i, j) inside the grid.
+    fn neighbours(&self, i: usize, j: usize) -> impl Iterator<Item = (usize, usize)> + use<> {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let (i, j) = (i as i64, j as i64);
+        (-1i64..=1)
+            .flat_map(move |dj| (-1i64..=1).map(move |di| (i + di, j + dj)))
+            .filter(move |&(ni, nj)| (ni, nj) != (i, j) && ni >= 0 && nj >= 0 && ni < w && nj < h)
+            .map(|(ni, nj)| (ni as usize, nj as usize))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 10 x 8 grid: a room whose walls are 2 cells thick, with one free
+    /// cell shut inside the wall and free space all around outside.
+    fn walled_room() -> OccupancyGrid {
+        let (w, h) = (10, 8);
+        let mut data = vec![0i8; w * h];
+        for j in 1..7 {
+            for i in 1..9 {
+                let wall = !(3..=6).contains(&i) || !(3..=4).contains(&j);
+                if wall {
+                    data[j * w + i] = 100;
+                }
+            }
+        }
+        data[w + 1] = 0; // a pocket inside the wall, unreachable
+        OccupancyGrid {
+            resolution: 1.0,
+            origin: DVec2::ZERO,
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
+    #[test]
+    fn unseen_space_is_marked_unknown_and_seen_walls_stay() {
+        let mut g = walled_room();
+        let before = g.data.clone();
+        let marked = g.mark_unseen_unknown(&[DVec2::new(4.5, 3.5), DVec2::new(-5.0, 0.0)]);
+        // Brute force: a cell is seen if it is free and joined to the room by free
+        // cells, or occupied and next to such a cell.
+        let room = |i: usize, j: usize| (3..=6).contains(&i) && (3..=4).contains(&j);
+        for j in 0..8 {
+            for i in 0..10 {
+                let v = g.data[j * 10 + i];
+                let near_room = (i.saturating_sub(1)..=i + 1)
+                    .any(|a| (j.saturating_sub(1)..=j + 1).any(|b| room(a, b)));
+                let want = if room(i, j) {
+                    0
+                } else if before[j * 10 + i] == 100 && near_room {
+                    100
+                } else {
+                    -1
+                };
+                assert_eq!(v, want, "cell ({i}, {j})");
+            }
+        }
+        assert_eq!(marked, g.data.iter().filter(|&&v| v == -1).count());
+    }
+
+    #[test]
+    fn without_a_free_seed_the_grid_is_kept() {
+        let mut g = walled_room();
+        let before = g.data.clone();
+        assert_eq!(g.mark_unseen_unknown(&[DVec2::new(1.5, 2.5)]), 0);
+        assert_eq!(g.mark_unseen_unknown(&[]), 0);
+        assert_eq!(g.data, before);
+    }
 
     #[test]
     fn wide_ray_tree_covers_every_primitive_once_inside_its_box() {

@@ -1,8 +1,8 @@
 //! `enmbench export`: TUM trajectories and ENM-MCL JSON from a recorded log.
 
 use crate::cli::{ExportArgs, ExportFormat};
-use crate::logs::{PoseTrack, laser_mount, read_pose_track, read_scans};
-use crate::ros::BASE_FRAME;
+use crate::logs::{PoseTrack, base_frame, laser_mount, read_pose_track, read_scans, topic_frames};
+use crate::tf::TfTree;
 use anyhow::{Context, Result, bail};
 use logio::tum::save_tum;
 use logio::{BagReader, EnmDataset, EnmScan, TumPose};
@@ -35,7 +35,8 @@ pub fn run(args: ExportArgs) -> Result<()> {
             let scans = read_scans(&bag, &args.scan_topic)?;
             let gt = read_pose_track(&bag, &args.topic)?;
             let odom = read_pose_track(&bag, &args.odom_topic)?;
-            let mount = laser_mount(&bag, BASE_FRAME, &scans[0].header.frame_id)?;
+            let base = base_frame(None, &topic_frames(&bag, &args.odom_topic)?);
+            let mount = laser_mount(&TfTree::read(&bag)?, &base, &scans[0].header.frame_id);
             let data = enm_dataset(&scans, &gt, &odom, &mount)?;
             data.save(&args.out)?;
             println!(

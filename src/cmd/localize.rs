@@ -3,16 +3,20 @@
 use crate::localizer::{
     ExactMap, Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData,
 };
-use crate::logs::{PoseTrack, beam_stamp, laser_mount, read_pose_track, read_scans};
+use crate::logs::{
+    PoseTrack, base_frame, beam_stamp, laser_mount, read_pose_track, read_scans, topic_frames,
+};
 use crate::metrics::{self, Frame};
 use crate::outputs::{self, Batch};
 use crate::progress;
 use crate::ros;
 use crate::summary::summary_for;
+use crate::tf::{TfTree, frame_name};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use logio::msg::{
     Header, OccupancyGrid, Pose, PoseArray, PoseWithCovariance, PoseWithCovarianceStamped,
+    TFMessage, Transform, TransformStamped,
 };
 use logio::tum::write_tum;
 use logio::{BagReader, BagWriter, TumPose};
@@ -43,9 +47,13 @@ pub struct LocalizeArgs {
     /// LaserScan topic.
     #[arg(long, default_value = "/scan")]
     pub scan_topic: String,
-    /// Odometry topic (nav_msgs/Odometry, odom -> base_link).
+    /// Odometry topic (nav_msgs/Odometry, odom -> base frame).
     #[arg(long, default_value = "/odom")]
     pub odom_topic: String,
+    /// Robot base frame (default: the odometry's child_frame_id, else base_link); the laser
+    /// mount is looked up from it through any chain in /tf_static and /tf.
+    #[arg(long)]
+    pub base_frame: Option<String>,
     /// Ground-truth topic for the ATE, if the bag has it.
     #[arg(long, default_value = "/ground_truth")]
     pub gt_topic: String,
@@ -83,7 +91,9 @@ pub struct LocalizeArgs {
     /// keeps particles, see README).
     #[arg(long)]
     pub no_mode_floor: bool,
-    /// Output MCAP: the input topics plus /mcl/pose and /mcl/particles.
+    /// Output MCAP: the input topics plus what AMCL publishes: /tf map -> odom from the
+    /// estimate, /mcl/pose (with covariance) and /mcl/particles. A map -> odom transform
+    /// of the input is left out (the estimate replaces it).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Estimated trajectory (TUM).
@@ -168,6 +178,52 @@ impl Rates {
         self.tracking_hz = hz(self.tracking_updates, acc[1]);
         self.average_hz = hz(self.global_updates + self.tracking_updates, acc[0] + acc[1]);
     }
+}
+
+/// The `/tf` message `map -> odom` that places the odometry frame so that the
+/// robot's base sits at the estimate: `map_T_odom = map_T_base * (odom_T_base)^-1`,
+/// with `odom` the odometry pose (base in `odom_frame`) at the same stamp.
+pub fn map_to_odom_msg(
+    stamp_ns: u64,
+    estimate: &mcl::Pose2,
+    odom: &mcl::Pose2,
+    odom_frame: &str,
+) -> TFMessage {
+    let p = estimate.compose(&odom.inverse());
+    TFMessage {
+        transforms: vec![TransformStamped {
+            header: Header::new(stamp_ns, ros::MAP_FRAME),
+            child_frame_id: odom_frame.to_string(),
+            transform: Transform::planar(p.x, p.y, p.yaw),
+        }],
+    }
+}
+
+/// Copies every input message to the output, except a `map -> odom_frame`
+/// transform on `/tf`: the localizer's own estimate takes its place (two
+/// publishers of one edge would make the tree jump between them).
+fn copy_input(bag: &BagReader, w: &mut BagWriter, odom_frame: &str) -> Result<()> {
+    let is_replaced = |t: &TransformStamped| {
+        frame_name(&t.header.frame_id) == ros::MAP_FRAME
+            && frame_name(&t.child_frame_id) == odom_frame
+    };
+    for raw in bag.messages()? {
+        let raw = raw?;
+        if raw.topic() != "/tf" {
+            w.write_raw(&raw)?;
+            continue;
+        }
+        let mut msg: TFMessage = raw.decode()?;
+        if !msg.transforms.iter().any(is_replaced) {
+            w.write_raw(&raw)?;
+            continue;
+        }
+        msg.transforms.retain(|t| !is_replaced(t));
+        if !msg.transforms.is_empty() {
+            w.write("/tf", raw.log_time_ns, &msg)?;
+        }
+    }
+    Ok(())
 }
 
 /// The `/mcl/pose` message of an estimate.
@@ -283,7 +339,12 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         .topic(&args.gt_topic)
         .map(|_| read_pose_track(&bag, &args.gt_topic))
         .transpose()?;
-    let mount = laser_mount(&bag, ros::BASE_FRAME, &scans[0].header.frame_id)?;
+    let odom_frames = topic_frames(&bag, &args.odom_topic)?;
+    let base = base_frame(args.base_frame.as_deref(), &odom_frames);
+    let odom_frame = Some(odom_frames.frame_id.clone())
+        .filter(|f| !f.is_empty())
+        .unwrap_or_else(|| ros::ODOM_FRAME.to_string());
+    let mount = laser_mount(&TfTree::read(&bag)?, &base, &scans[0].header.frame_id);
 
     let mut maps = MapInputs::default();
     match args.observation {
@@ -370,6 +431,7 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
             });
         }
         if let Some(w) = writer.as_mut() {
+            w.write("/tf", t, &map_to_odom_msg(t, &e.pose, &o, &odom_frame))?;
             w.write("/mcl/pose", t, &pose_msg(t, e))?;
             if step.updated {
                 let p = particles_msg(t, loc.filter().particles(), args.max_particles_out);
@@ -404,9 +466,7 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
     // failure in one (e.g. the trajectory) leaves none of them behind.
     let mut batch = Batch::default();
     if let Some(mut w) = writer {
-        for raw in bag.messages()? {
-            w.write_raw(&raw?)?;
-        }
+        copy_input(&bag, &mut w, &odom_frame)?;
         batch.add(w.finish_pending()?);
     }
     if let Some(p) = &args.trajectory {

@@ -190,7 +190,8 @@ fn read_bag(path: &Path) -> Result<(), String> {
     let scans = read_scans(&bag, "/scan").map_err(|e| format!("{e:#}"))?;
     read_pose_track(&bag, "/ground_truth").map_err(|e| format!("{e:#}"))?;
     read_pose_track(&bag, "/odom").map_err(|e| format!("{e:#}"))?;
-    laser_mount(&bag, "base_link", &scans[0].header.frame_id).map_err(|e| format!("{e:#}"))?;
+    let tree = crate::tf::TfTree::read(&bag).map_err(|e| format!("{e:#}"))?;
+    laser_mount(&tree, "base_link", &scans[0].header.frame_id);
     match decode_errors.first() {
         Some(e) => Err(e.clone()),
         None => Ok(()),
