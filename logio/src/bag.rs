@@ -6,13 +6,21 @@
 //!
 //! The reader ([`BagReader`], in `bag/reader.rs`) parses MCAP itself (`bag/records.rs`) so
 //! that every size taken from a file is bounded before it is allocated, checks every chunk's
-//! CRC, and reads around damage (`bag/scan.rs`).
+//! CRC, and reads around damage (`bag/scan.rs`). It also reads rosbag2 sqlite3 files
+//! (`bag/sqlite.rs`) and rosbag2 directories, split bags included (`bag/rosbag2.rs`).
+//!
+//! The writer ([`BagWriter`]) writes one `.mcap` file, or a rosbag2 directory (one MCAP file
+//! plus `metadata.yaml`) for a path that does not end in `.mcap` (see [`writes_directory`]).
 
+mod mcap_part;
 mod reader;
 mod records;
+mod rosbag2;
 mod scan;
+mod sqlite;
 
 pub use reader::{BagReader, MAX_RECORD_BYTES, MAX_RECORD_BYTES_ENV, Messages, ReadOptions};
+pub use rosbag2::{MAX_METADATA_BYTES, METADATA_FILE, is_replaceable_bag_dir};
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::BufWriter;
@@ -24,7 +32,7 @@ use mcap::{Compression, WriteOptions};
 
 use crate::cdr::CdrWriter;
 use crate::error::LogError;
-use crate::fsutil::{OutputFile, PendingFile};
+use crate::fsutil::{OutputDir, OutputFile, PendingFile};
 use crate::msg::{RosMessage, same_type_name};
 
 /// The 8 bytes every MCAP file starts (and ends) with.
@@ -71,10 +79,43 @@ struct WriterChannel {
     id: u16,
     type_name: String,
     sequence: u32,
+    /// For `metadata.yaml`: message encoding, QoS text and messages written.
+    message_encoding: String,
+    qos: String,
+    count: u64,
+}
+
+/// True if [`BagWriter::create`] writes `path` as a rosbag2 directory: the name does not end
+/// in `.mcap` and the path (symbolic links followed) is new or a directory. A path ending in
+/// `.mcap`, or an existing file, device or FIFO of any name, is written as one MCAP file.
+pub fn writes_directory(path: &Path) -> bool {
+    if path.extension().is_some_and(|x| x == "mcap") {
+        return false;
+    }
+    let target = crate::fsutil::final_target(path).unwrap_or_else(|_| path.to_path_buf());
+    match std::fs::metadata(target) {
+        Ok(m) => m.is_dir(),
+        Err(_) => true,
+    }
+}
+
+/// The directory of a bag written as a rosbag2 directory.
+struct DirOutput {
+    dir: OutputDir,
+    /// Name of the MCAP file in it, `<name>_0.mcap`.
+    file_name: String,
 }
 
 /// Writes a ROS 2 MCAP file: chunked, zstd-compressed, with a summary and indexes so readers
-/// can seek.
+/// can seek; or, for a path that does not end in `.mcap` ([`writes_directory`]), a rosbag2
+/// directory `PATH/` holding `NAME_0.mcap` (NAME: the last component of PATH) and a `metadata.yaml` (rosbag2 metadata
+/// version 5, storage `mcap`) that `ros2 bag info`/`play` read.
+///
+/// A directory output appears whole or not at all: it is written into a temporary sibling
+/// directory `.NAME.PID.tmp` that [`BagWriter::finish`] renames into place. An existing
+/// directory at the path is replaced only if it is a rosbag2 bag
+/// ([`is_replaceable_bag_dir`]: `metadata.yaml` and `.mcap`/`.db3` files, nothing else);
+/// any other existing directory is refused.
 ///
 /// Safety: the output follows the rules of [`crate::fsutil`]: data goes to a temporary file
 /// next to the target (next to a symbolic link's target), which is renamed over it only by
@@ -91,6 +132,10 @@ pub struct BagWriter {
     channels: HashMap<String, WriterChannel>,
     scratch: CdrWriter,
     message_count: u64,
+    /// Earliest and latest log time written (ns).
+    time_range: Option<(u64, u64)>,
+    /// Set when writing a rosbag2 directory.
+    dir: Option<DirOutput>,
 }
 
 impl std::fmt::Debug for BagWriter {
@@ -161,7 +206,24 @@ impl BagWriter {
     /// Like [`BagWriter::create`] with explicit options.
     pub fn create_with(path: impl AsRef<Path>, opts: BagOptions) -> Result<Self, LogError> {
         let path = path.as_ref().to_path_buf();
-        let file = OutputFile::create(&path)?;
+        let dir = if writes_directory(&path) {
+            let dir = OutputDir::create(&path, is_replaceable_bag_dir)?;
+            let name = dir
+                .target()
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "bag".to_string());
+            Some(DirOutput {
+                dir,
+                file_name: format!("{name}_0.mcap"),
+            })
+        } else {
+            None
+        };
+        let file = match &dir {
+            Some(d) => OutputFile::create(d.dir.temp_path().join(&d.file_name))?,
+            None => OutputFile::create(&path)?,
+        };
         let tmp_path = file.temp_path().map(Path::to_path_buf);
         let options = WriteOptions::new()
             .profile("ros2")
@@ -189,6 +251,8 @@ impl BagWriter {
             channels: HashMap::new(),
             scratch: CdrWriter::with_capacity(8192),
             message_count: 0,
+            time_range: None,
+            dir,
         })
     }
 
@@ -256,6 +320,12 @@ impl BagWriter {
                 id,
                 type_name: type_name.to_string(),
                 sequence: 0,
+                message_encoding: message_encoding.to_string(),
+                qos: metadata
+                    .get("offered_qos_profiles")
+                    .cloned()
+                    .unwrap_or_default(),
+                count: 0,
             },
         );
         Ok(id)
@@ -292,6 +362,8 @@ impl BagWriter {
             publish_time: log_time_ns,
         };
         ch.sequence = ch.sequence.wrapping_add(1);
+        ch.count += 1;
+        self.time_range = Some(widen(self.time_range, log_time_ns));
         let writer = self
             .writer
             .as_mut()
@@ -354,6 +426,8 @@ impl BagWriter {
             publish_time: msg.publish_time_ns,
         };
         entry.sequence = entry.sequence.wrapping_add(1);
+        entry.count += 1;
+        self.time_range = Some(widen(self.time_range, msg.log_time_ns));
         writer
             .write_to_known_channel(&header, &msg.data)
             .map_err(|source| LogError::Mcap {
@@ -383,15 +457,50 @@ impl BagWriter {
             path: self.path.clone(),
             source: e.into_error(),
         })?;
-        file.finish()
+        let pending = file.finish()?;
+        match self.dir.take() {
+            None => Ok(pending),
+            Some(d) => {
+                // the MCAP file goes into place inside the temporary directory, then the
+                // metadata beside it; the directory is what the caller commits
+                pending.commit()?;
+                let yaml = self.metadata_yaml(&d.file_name)?;
+                crate::fsutil::write_file(d.dir.temp_path().join(METADATA_FILE), yaml.as_bytes())?;
+                d.dir.finish()
+            }
+        }
     }
+
+    /// `metadata.yaml` for the topics written, sorted by name.
+    fn metadata_yaml(&self, file_name: &str) -> Result<String, LogError> {
+        let mut topics: Vec<rosbag2::WrittenTopic> = self
+            .channels
+            .iter()
+            .map(|(name, ch)| rosbag2::WrittenTopic {
+                name: name.clone(),
+                type_name: ch.type_name.clone(),
+                serialization_format: ch.message_encoding.clone(),
+                offered_qos_profiles: ch.qos.clone(),
+                message_count: ch.count,
+            })
+            .collect();
+        topics.sort_by(|a, b| a.name.cmp(&b.name));
+        let (start, end) = self.time_range.unwrap_or((0, 0));
+        rosbag2::metadata_yaml(file_name, &topics, start, end)
+    }
+}
+
+/// `range` widened to hold `t`.
+fn widen(range: Option<(u64, u64)>, t: u64) -> (u64, u64) {
+    range.map_or((t, t), |(a, b)| (a.min(t), b.max(t)))
 }
 
 impl Drop for BagWriter {
     fn drop(&mut self) {
         // Not finished: dropping the writer drops its OutputFile, which removes the partial
-        // temporary file and leaves the target alone.
+        // temporary file and leaves the target alone (and the OutputDir its directory).
         drop(self.writer.take());
+        drop(self.dir.take());
     }
 }
 

@@ -44,6 +44,22 @@ pub enum LogError {
         /// What was found instead, and what to do.
         detail: String,
     },
+    /// A rosbag2 directory (its `metadata.yaml` or the files it lists) cannot be used.
+    #[error("{}: {detail}", path.display())]
+    Rosbag2 {
+        /// The bag directory or the file concerned.
+        path: PathBuf,
+        /// What is wrong, and what to do.
+        detail: String,
+    },
+    /// A rosbag2 sqlite3 file (`.db3`) cannot be read.
+    #[error("{}: {detail}", path.display())]
+    Sqlite {
+        /// The `.db3` file.
+        path: PathBuf,
+        /// What SQLite reported, and what to do.
+        detail: String,
+    },
     /// The MCAP library reported an error.
     #[error("MCAP error in {}: {source}", path.display())]
     Mcap {

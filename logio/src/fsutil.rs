@@ -140,12 +140,20 @@ fn create_temp(tmp: &Path) -> io::Result<File> {
     Ok(file)
 }
 
+/// Removes a temporary file, or a temporary directory with its content.
+fn remove_temp(tmp: &Path) -> io::Result<()> {
+    match std::fs::symlink_metadata(tmp) {
+        Ok(m) if m.is_dir() => std::fs::remove_dir_all(tmp),
+        _ => std::fs::remove_file(tmp),
+    }
+}
+
 /// Removes a live temporary file (if the interrupt handler has not already done so).
 fn discard_temp(tmp: &Path) {
     let mut reg = registry();
     if let Some(i) = reg.live.iter().position(|p| p == tmp) {
         reg.live.swap_remove(i);
-        let _ = std::fs::remove_file(tmp);
+        let _ = remove_temp(tmp);
     }
 }
 
@@ -161,9 +169,66 @@ fn rename_temp(tmp: &Path, target: &Path) -> io::Result<()> {
     reg.live.swap_remove(i);
     let result = std::fs::rename(tmp, target);
     if result.is_err() {
-        let _ = std::fs::remove_file(tmp);
+        let _ = remove_temp(tmp);
     }
     result
+}
+
+/// Puts the live temporary directory `tmp` in place of `target`. An existing `target` (a
+/// directory the caller has agreed may be replaced) is first renamed aside to a temporary
+/// name, then removed once the new one is in place; if the new one cannot be put in place the
+/// old one is renamed back.
+fn rename_temp_dir(tmp: &Path, target: &Path) -> io::Result<()> {
+    if std::fs::symlink_metadata(target).is_err() {
+        return rename_temp(tmp, target);
+    }
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".to_string());
+    let aside = sibling(target, &temp_name(&format!("{name}.old")));
+    if std::fs::symlink_metadata(&aside).is_ok() {
+        remove_temp(&aside)?;
+    }
+    std::fs::rename(target, &aside)?;
+    match rename_temp(tmp, target) {
+        Ok(()) => {
+            let _ = std::fs::remove_dir_all(&aside);
+            Ok(())
+        }
+        Err(e) => {
+            let _ = std::fs::rename(&aside, target);
+            Err(e)
+        }
+    }
+}
+
+/// Creates the directory `tmp` (exclusively) and registers it as live; one of the same name
+/// that this process does not own was left by an earlier process with the same id and is
+/// replaced.
+fn create_temp_dir(tmp: &Path) -> io::Result<()> {
+    let mut reg = registry();
+    if reg.closed {
+        return Err(io::Error::new(
+            ErrorKind::Interrupted,
+            "the program is being interrupted; no new output is started",
+        ));
+    }
+    if reg.live.iter().any(|p| p == tmp) {
+        return Err(io::Error::new(
+            ErrorKind::AlreadyExists,
+            "this program is already writing that directory",
+        ));
+    }
+    match std::fs::create_dir(tmp) {
+        Err(e) if e.kind() == ErrorKind::AlreadyExists => {
+            remove_temp(tmp)?;
+            std::fs::create_dir(tmp)?;
+        }
+        other => other?,
+    }
+    reg.live.push(tmp.to_path_buf());
+    Ok(())
 }
 
 /// Removes every temporary file this process is writing and refuses new ones from now on;
@@ -174,7 +239,7 @@ pub fn abandon_live_temps() -> Vec<PathBuf> {
     reg.closed = true;
     let live = std::mem::take(&mut reg.live);
     for p in &live {
-        let _ = std::fs::remove_file(p);
+        let _ = remove_temp(p);
     }
     live
 }
@@ -215,7 +280,7 @@ fn process_running(pid: u32) -> Option<bool> {
 }
 
 /// Removes the temporary files in `dir` that follow our naming pattern (`.NAME.PID.tmp`, a
-/// regular file) and whose process no longer runs: what an interrupted run of an earlier
+/// regular file, or a directory being written as a whole such as a rosbag2 bag) and whose process no longer runs: what an interrupted run of an earlier
 /// process (killed with SIGKILL, a crash, a power cut) left behind. Files of running processes
 /// and of this one are kept. Finds nothing where processes cannot be listed (no `/proc`).
 pub fn remove_stale_temps(dir: &Path) -> Vec<StaleTemp> {
@@ -234,11 +299,11 @@ pub fn remove_stale_temps(dir: &Path) -> Vec<StaleTemp> {
         let Ok(meta) = std::fs::symlink_metadata(entry.path()) else {
             continue;
         };
-        if !meta.is_file() {
+        if !meta.is_file() && !meta.is_dir() {
             continue;
         }
         let path = entry.path();
-        let removed = std::fs::remove_file(&path);
+        let removed = remove_temp(&path);
         out.push(StaleTemp {
             path,
             pid,
@@ -371,6 +436,7 @@ impl OutputFile {
             path: self.path.clone(),
             target: self.target.clone(),
             temp: self.temp.take(),
+            is_dir: false,
         })
     }
 
@@ -426,6 +492,8 @@ pub struct PendingFile {
     path: PathBuf,
     target: PathBuf,
     temp: Option<PathBuf>,
+    /// The output is a directory ([`OutputDir`]).
+    is_dir: bool,
 }
 
 impl PendingFile {
@@ -434,19 +502,128 @@ impl PendingFile {
         &self.path
     }
 
-    /// Renames the temporary file onto the target (nothing to do for a direct output).
+    /// Renames the temporary file (or directory) onto the target (nothing to do for a direct
+    /// output).
     pub fn commit(mut self) -> Result<(), LogError> {
+        let err = |source| LogError::Create {
+            path: self.path.clone(),
+            source,
+        };
         match self.temp.take() {
-            Some(t) => rename_temp(&t, &self.target).map_err(|source| LogError::Create {
-                path: self.path.clone(),
-                source,
-            }),
+            Some(t) if self.is_dir => rename_temp_dir(&t, &self.target).map_err(err),
+            Some(t) => rename_temp(&t, &self.target).map_err(err),
             None => Ok(()),
         }
     }
 }
 
 impl Drop for PendingFile {
+    fn drop(&mut self) {
+        if let Some(t) = self.temp.take() {
+            discard_temp(&t);
+        }
+    }
+}
+
+/// An output directory being written as a whole (a rosbag2 bag): its files go into a
+/// temporary sibling directory `.NAME.PID.tmp`, which [`PendingFile::commit`] renames onto the
+/// target. Until then an existing target is untouched; dropping it removes the temporary
+/// directory. Symbolic links are followed as for [`OutputFile`].
+#[derive(Debug)]
+pub struct OutputDir {
+    path: PathBuf,
+    target: PathBuf,
+    temp: Option<PathBuf>,
+}
+
+impl OutputDir {
+    /// Starts writing the directory `path`. An existing `path` must be a directory for which
+    /// `replaceable` is true (it will be replaced at the commit); anything else that exists is
+    /// refused with [`LogError::Create`], as is a parent directory that does not exist or is
+    /// not writable.
+    pub fn create(
+        path: impl AsRef<Path>,
+        replaceable: fn(&Path) -> bool,
+    ) -> Result<Self, LogError> {
+        let path = path.as_ref();
+        let create_err = |source| LogError::Create {
+            path: path.to_path_buf(),
+            source,
+        };
+        if path.as_os_str().is_empty() {
+            return Err(create_err(io::Error::new(
+                ErrorKind::InvalidInput,
+                "the path is empty; give a directory name",
+            )));
+        }
+        let target = final_target(path).map_err(create_err)?;
+        match std::fs::metadata(&target) {
+            Ok(m) if m.is_dir() && replaceable(&target) => {}
+            Ok(m) if m.is_dir() => {
+                return Err(create_err(io::Error::other(
+                    "the path is a directory that is not a rosbag2 bag (only a directory holding \
+                     metadata.yaml and .mcap/.db3 files is replaced); choose another path, or a \
+                     name ending in .mcap for a single file",
+                )));
+            }
+            Ok(_) => {
+                return Err(create_err(io::Error::other(
+                    "the path exists and is not a directory",
+                )));
+            }
+            Err(e) if e.kind() == ErrorKind::NotFound => {}
+            Err(e) => return Err(create_err(e)),
+        }
+        let name = target
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "out".to_string());
+        let temp = sibling(&target, &temp_name(&name));
+        create_temp_dir(&temp).map_err(create_err)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            target,
+            temp: Some(temp),
+        })
+    }
+
+    /// The path as given to [`OutputDir::create`].
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Where the directory lands (symbolic links followed).
+    pub fn target(&self) -> &Path {
+        &self.target
+    }
+
+    /// The temporary directory to write the files into.
+    pub fn temp_path(&self) -> &Path {
+        self.temp
+            .as_deref()
+            .expect("the temporary directory exists until finish() consumes the OutputDir")
+    }
+
+    /// Syncs the temporary directory; it is complete but not yet in place.
+    pub fn finish(mut self) -> Result<PendingFile, LogError> {
+        // on an error the OutputDir is dropped, which removes the temporary directory
+        File::open(self.temp_path())
+            .and_then(|d| d.sync_all())
+            .map_err(|source| LogError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
+        let temp = self.temp.take();
+        Ok(PendingFile {
+            path: self.path.clone(),
+            target: self.target.clone(),
+            temp,
+            is_dir: true,
+        })
+    }
+}
+
+impl Drop for OutputDir {
     fn drop(&mut self) {
         if let Some(t) = self.temp.take() {
             discard_temp(&t);

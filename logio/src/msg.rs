@@ -682,6 +682,28 @@ ros_message! {
     }
 }
 
+/// The `ros2msg` schema text (with dependencies) of a message type this crate knows, by name
+/// (`pkg/msg/Type` or `pkg/Type`); `None` for other types. For bags whose storage keeps no
+/// schema (older rosbag2 sqlite3 files), so that a copied topic still carries one.
+pub fn schema_text_for(type_name: &str) -> Option<String> {
+    fn text<M: RosMessage>(name: &str) -> Option<String> {
+        same_type_name(name, M::TYPE_NAME).then(M::schema_text)
+    }
+    text::<LaserScan>(type_name)
+        .or_else(|| text::<Odometry>(type_name))
+        .or_else(|| text::<TFMessage>(type_name))
+        .or_else(|| text::<OccupancyGrid>(type_name))
+        .or_else(|| text::<MarkerArray>(type_name))
+        .or_else(|| text::<Marker>(type_name))
+        .or_else(|| text::<PoseStamped>(type_name))
+        .or_else(|| text::<PoseArray>(type_name))
+        .or_else(|| text::<PoseWithCovarianceStamped>(type_name))
+        .or_else(|| text::<TransformStamped>(type_name))
+        .or_else(|| text::<CompressedImage>(type_name))
+        .or_else(|| text::<MapMetaData>(type_name))
+        .or_else(|| text::<Header>(type_name))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

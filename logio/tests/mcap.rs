@@ -243,10 +243,9 @@ fn truncated_files_give_partial_reads_or_errors_never_panics() {
 #[test]
 fn not_mcap_files_give_clear_errors() {
     let dir = tmp();
-    let cases: [(&str, &[u8], &str); 4] = [
+    let cases: [(&str, &[u8], &str); 3] = [
         ("empty.mcap", b"", "empty"),
         ("text.mcap", b"hello world, not a bag", "MCAP magic"),
-        ("bag.db3", b"SQLite format 3\0rest", "ros2 bag convert"),
         ("old.bag", b"#ROSBAG V2.0\n", "ROS 1"),
     ];
     for (name, content, hint) in cases {
@@ -256,6 +255,12 @@ fn not_mcap_files_give_clear_errors() {
         assert!(matches!(e, LogError::NotMcap { .. }), "{name}: {e}");
         assert!(e.to_string().contains(hint), "{name}: {e}");
     }
+    // a SQLite header is read as a rosbag2 .db3 file: this one is not a database
+    let p = dir.path().join("bag.db3");
+    std::fs::write(&p, b"SQLite format 3\0rest").unwrap();
+    let e = BagReader::open(&p).unwrap_err();
+    assert!(matches!(e, LogError::Sqlite { .. }), "{e}");
+    assert!(e.to_string().contains("bag.db3"), "{e}");
     let e = BagReader::open(dir.path().join("missing.mcap")).unwrap_err();
     assert!(matches!(e, LogError::Open { .. }));
 }

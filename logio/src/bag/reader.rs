@@ -1,15 +1,17 @@
 //! The reading side of [`crate::bag`]: [`BagReader`] and its [`Messages`] iterator.
+//!
+//! A bag is one or more parts (storage files: MCAP in `mcap_part.rs`, rosbag2 sqlite3 in
+//! `sqlite.rs`); a rosbag2 directory lists them in `metadata.yaml` (`rosbag2.rs`). The reader
+//! merges the parts' topics by name and their messages by log time.
 
 use std::cmp::{Ordering, Reverse};
-use std::collections::{BinaryHeap, HashMap, VecDeque};
-use std::fs::File;
-use std::io::Read;
+use std::collections::{BTreeMap, BinaryHeap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use super::records::{self, op};
-use super::scan::{self, ChunkRef, LooseMessage};
-use super::{MCAP_MAGIC, RawMessage, TopicInfo};
+use super::mcap_part::{self, McapPart, describe_non_mcap, file_head};
+use super::sqlite::{self, SQLITE_MAGIC, SqlitePart};
+use super::{MCAP_MAGIC, RawMessage, TopicInfo, rosbag2};
 use crate::error::LogError;
 use crate::msg::{RosMessage, same_type_name};
 
@@ -61,40 +63,53 @@ impl ReadOptions {
 }
 
 /// How to raise the record limit, for warnings and errors.
-fn limit_note() -> String {
+pub(super) fn limit_note() -> String {
     format!(
         "if the file is sound and really holds records this large, raise the limit (default {MAX_RECORD_BYTES}, logio::bag::MAX_RECORD_BYTES) with the environment variable {MAX_RECORD_BYTES_ENV}=<bytes> or with ReadOptions::max_record_bytes in BagReader::open_with"
     )
 }
 
-/// Reads a ROS 2 MCAP bag.
+/// Reads a ROS 2 bag: an MCAP file, a rosbag2 sqlite3 file (`.db3`), or a rosbag2 directory.
 ///
-/// Opening checks the whole file: every chunk is read, decompressed to exactly its declared
-/// size and checked against its CRC (`uncompressed_crc`; 0 means "not computed" and is not
-/// checked). Chunks are found through the summary's chunk indexes when the summary is intact
-/// (its CRC matches), otherwise by reading the file from the start — typically a file cut short
-/// by a crash. Messages are then streamed from disk, chunk by chunk, in log-time order.
+/// **Inputs.** A `.mcap` file; a `.db3` file (read-only; tables `topics` and `messages`, CDR
+/// serialization); a rosbag2 directory with `metadata.yaml` (storage `mcap` or `sqlite3`, its
+/// `relative_file_paths` read in order; a compressed bag is refused; a listed file that is
+/// missing is an error naming it); or a directory without `metadata.yaml`, whose `.mcap` and
+/// `.db3` files are all read in name order (with a warning when there are several). The kind
+/// of each file is told by its first bytes, not its name.
 ///
-/// Damage never fails the whole file while something can be read: a damaged chunk is skipped,
-/// unreadable bytes are stepped over to the next good chunk, and [`BagReader::warnings`] says
-/// what was skipped and which log-time range (in seconds) was lost; [`BagReader::is_partial`]
-/// is then true. Every size read from the file is bounded by the bytes that remain and by
-/// [`ReadOptions::max_record_bytes`] before anything is allocated. If not even one message can
-/// be recovered, [`BagReader::open`] fails with [`LogError::Damaged`].
+/// **Split bags.** The files of a directory are merged: topics by name (one name with two
+/// different types in two files is an error naming both files; the merged topics get channel
+/// ids 1, 2, ... in name order), messages in log-time order across files, ties in file order.
+/// A bag of a single file keeps that file's channels and ids.
+///
+/// **Checks.** Opening checks the whole of every MCAP file: every chunk is read, decompressed
+/// to exactly its declared size and checked against its CRC (`uncompressed_crc`; 0 means "not
+/// computed" and is not checked). Chunks are found through the summary's chunk indexes when
+/// the summary is intact (its CRC matches), otherwise by reading the file from the start —
+/// typically a file cut short by a crash. A `.db3` file is counted by SQLite queries; message
+/// blobs longer than [`ReadOptions::max_record_bytes`] are left out with a warning. Messages
+/// are then streamed from disk in log-time order.
+///
+/// **Damage** never fails the whole bag while something can be read: a damaged chunk is
+/// skipped, unreadable bytes are stepped over to the next good chunk, a damaged file of a
+/// split bag is skipped, and [`BagReader::warnings`] says what was skipped and which log-time
+/// range (in seconds) was lost; [`BagReader::is_partial`] is then true. Every size read from a
+/// file is bounded by the bytes that remain and by [`ReadOptions::max_record_bytes`] before
+/// anything is allocated. If not even one message can be recovered, [`BagReader::open`] fails
+/// ([`LogError::Damaged`], or the error of the only file).
 ///
 /// Limits of what can be detected: a chunk written without a CRC (0) is only checked for
 /// structure, and so are messages stored outside chunks (MCAP gives them no CRC of their own).
 /// In a file read from the start, messages whose channel was defined only in a damaged chunk
-/// cannot be typed; they are dropped with a warning.
+/// cannot be typed; they are dropped with a warning. SQLite pages carry no checksum: damage
+/// SQLite itself does not notice is not noticed.
 pub struct BagReader {
     path: PathBuf,
+    parts: Vec<Part>,
     topics: Vec<Arc<TopicInfo>>,
-    by_id: HashMap<u16, Arc<TopicInfo>>,
-    /// Good chunks, sorted by (earliest log time, offset).
-    chunks: Arc<[ChunkRef]>,
-    loose: Vec<LooseMessage>,
-    file_len: u64,
-    options: ReadOptions,
+    /// Per part: its own channel id -> the merged channel.
+    channel_maps: Vec<HashMap<u16, Arc<TopicInfo>>>,
     warnings: Vec<String>,
     partial: bool,
 }
@@ -110,27 +125,202 @@ impl std::fmt::Debug for BagReader {
     }
 }
 
-fn describe_non_mcap(head: &[u8]) -> String {
-    if head.is_empty() {
-        "the file is empty".to_string()
-    } else if head.starts_with(b"SQLite format 3") {
-        "it is a SQLite database (a rosbag2 .db3 bag?); convert it with `ros2 bag convert` to the mcap storage".to_string()
-    } else if head.starts_with(b"#ROSBAG") {
-        "it is a ROS 1 bag; convert it to ROS 2 MCAP first (e.g. with the `rosbags-convert` tool)"
-            .to_string()
-    } else if head.len() < MCAP_MAGIC.len() && MCAP_MAGIC.starts_with(head) {
-        format!("the file is only {} byte(s) long", head.len())
-    } else {
-        let shown: Vec<String> = head.iter().take(8).map(|b| format!("{b:02x}")).collect();
-        format!(
-            "it starts with bytes {} instead of the MCAP magic 89 4d 43 41 50 30 0d 0a",
-            shown.join(" ")
-        )
+/// One storage file of a bag.
+enum Part {
+    Mcap(McapPart),
+    Sqlite(SqlitePart),
+}
+
+impl Part {
+    /// Opens `path`, telling MCAP from SQLite by the first bytes.
+    fn open(path: &Path, options: ReadOptions) -> Result<Self, LogError> {
+        let head = file_head(path)?;
+        if head.starts_with(SQLITE_MAGIC) {
+            return Ok(Part::Sqlite(SqlitePart::open(
+                path,
+                options.max_record_bytes,
+            )?));
+        }
+        if !head.starts_with(MCAP_MAGIC) {
+            return Err(LogError::NotMcap {
+                path: path.to_path_buf(),
+                detail: describe_non_mcap(&head),
+            });
+        }
+        Ok(Part::Mcap(McapPart::open(path, options.max_record_bytes)?))
+    }
+
+    fn path(&self) -> &Path {
+        match self {
+            Part::Mcap(p) => &p.path,
+            Part::Sqlite(p) => &p.path,
+        }
+    }
+
+    fn topics(&self) -> &[Arc<TopicInfo>] {
+        match self {
+            Part::Mcap(p) => &p.topics,
+            Part::Sqlite(p) => &p.topics,
+        }
+    }
+
+    fn warnings(&self) -> &[String] {
+        match self {
+            Part::Mcap(p) => &p.warnings,
+            Part::Sqlite(p) => &p.warnings,
+        }
+    }
+
+    fn stream(&self, channels: HashMap<u16, Arc<TopicInfo>>) -> Result<PartStream, LogError> {
+        Ok(match self {
+            Part::Mcap(p) => PartStream::Mcap(Box::new(p.stream(channels)?)),
+            Part::Sqlite(p) => PartStream::Sqlite(Box::new(p.stream(channels)?)),
+        })
     }
 }
 
+/// The messages of one part, in log-time order.
+enum PartStream {
+    Mcap(Box<mcap_part::Stream>),
+    Sqlite(Box<sqlite::Stream>),
+}
+
+impl Iterator for PartStream {
+    type Item = Result<RawMessage, LogError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        match self {
+            PartStream::Mcap(s) => s.next(),
+            PartStream::Sqlite(s) => s.next(),
+        }
+    }
+}
+
+/// The storage files of the input `path` and the warnings about how they were found.
+fn input_files(path: &Path) -> Result<(Vec<PathBuf>, Vec<String>), LogError> {
+    if path.is_dir() {
+        let found = rosbag2::bag_files(path)?;
+        return Ok((found.files, found.warnings));
+    }
+    Ok((vec![path.to_path_buf()], Vec::new()))
+}
+
+/// Opens every file; with several, a damaged one (not a missing one) is skipped with a
+/// warning. Fails if none is left.
+fn open_parts(
+    input: &Path,
+    files: &[PathBuf],
+    options: ReadOptions,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<Part>, bool), LogError> {
+    if let [only] = files {
+        return Ok((vec![Part::open(only, options)?], false));
+    }
+    let mut parts = Vec::new();
+    let mut skipped = Vec::new();
+    for f in files {
+        match Part::open(f, options) {
+            Ok(p) => parts.push(p),
+            Err(e @ LogError::Open { .. }) => return Err(e),
+            Err(e) => {
+                warnings.push(format!("skipped a damaged file of the bag: {e}"));
+                skipped.push(e.to_string());
+            }
+        }
+    }
+    let total: usize = parts.iter().map(|p| p.topics().len()).sum();
+    if parts.is_empty() || (total == 0 && !skipped.is_empty()) {
+        return Err(LogError::Damaged {
+            path: input.to_path_buf(),
+            detail: skipped.join("; "),
+        });
+    }
+    Ok((parts, !skipped.is_empty()))
+}
+
+/// The merged topics of several parts and, per part, its channel id -> merged channel.
+type Merged = (Vec<Arc<TopicInfo>>, Vec<HashMap<u16, Arc<TopicInfo>>>);
+
+/// Merges topics by name (see [`BagReader`]); a single part keeps its own channels.
+fn merge_topics(input: &Path, parts: &[Part]) -> Result<Merged, LogError> {
+    if let [only] = parts {
+        let map = only
+            .topics()
+            .iter()
+            .map(|t| (t.channel_id, t.clone()))
+            .collect();
+        return Ok((only.topics().to_vec(), vec![map]));
+    }
+    let mut by_name: BTreeMap<&str, (TopicInfo, &Path)> = BTreeMap::new();
+    for part in parts {
+        for t in part.topics() {
+            merge_one(input, &mut by_name, t, part.path())?;
+        }
+    }
+    if by_name.len() > usize::from(u16::MAX) {
+        return Err(LogError::Rosbag2 {
+            path: input.to_path_buf(),
+            detail: format!("the bag has more than {} topics", u16::MAX),
+        });
+    }
+    let topics: Vec<Arc<TopicInfo>> = by_name
+        .into_values()
+        .zip(1u16..)
+        .map(|((mut t, _), id)| {
+            t.channel_id = id;
+            Arc::new(t)
+        })
+        .collect();
+    let maps = parts
+        .iter()
+        .map(|part| {
+            let find = |name: &str| topics.iter().find(|t| t.topic == name).cloned();
+            part.topics()
+                .iter()
+                .filter_map(|t| find(&t.topic).map(|m| (t.channel_id, m)))
+                .collect()
+        })
+        .collect();
+    Ok((topics, maps))
+}
+
+fn merge_one<'a>(
+    input: &Path,
+    by_name: &mut BTreeMap<&'a str, (TopicInfo, &'a Path)>,
+    t: &'a TopicInfo,
+    file: &'a Path,
+) -> Result<(), LogError> {
+    let Some((seen, first_file)) = by_name.get_mut(t.topic.as_str()) else {
+        by_name.insert(&t.topic, ((*t).clone(), file));
+        return Ok(());
+    };
+    let both_typed = !seen.type_name.is_empty() && !t.type_name.is_empty();
+    if both_typed && !same_type_name(&seen.type_name, &t.type_name) {
+        return Err(LogError::Rosbag2 {
+            path: input.to_path_buf(),
+            detail: format!(
+                "topic {} has type {} in {} but {} in {}; the files do not belong to one bag",
+                t.topic,
+                seen.type_name,
+                first_file.display(),
+                t.type_name,
+                file.display()
+            ),
+        });
+    }
+    if seen.type_name.is_empty() {
+        seen.type_name.clone_from(&t.type_name);
+    }
+    if seen.schema_data.is_empty() {
+        seen.schema_encoding.clone_from(&t.schema_encoding);
+        seen.schema_data.clone_from(&t.schema_data);
+    }
+    seen.message_count += t.message_count;
+    Ok(())
+}
+
 impl BagReader {
-    /// Opens a bag. `path` may also be a rosbag2 directory holding exactly one `.mcap` file.
+    /// Opens a bag: a `.mcap` or `.db3` file or a rosbag2 directory (see [`BagReader`]).
     /// Limits are [`ReadOptions::from_env`].
     pub fn open(path: impl AsRef<Path>) -> Result<Self, LogError> {
         Self::open_with(path, ReadOptions::from_env()?)
@@ -138,110 +328,28 @@ impl BagReader {
 
     /// Like [`BagReader::open`] with explicit limits.
     pub fn open_with(path: impl AsRef<Path>, options: ReadOptions) -> Result<Self, LogError> {
-        let mut path = path.as_ref().to_path_buf();
-        if path.is_dir() {
-            path = Self::single_mcap_in(&path)?;
-        }
-        let io_err = |source| LogError::Io {
-            path: path.clone(),
-            source,
+        let input = path.as_ref();
+        let (files, mut warnings) = input_files(input)?;
+        let (parts, skipped) = open_parts(input, &files, options, &mut warnings)?;
+        let (topics, channel_maps) = merge_topics(input, &parts)?;
+        let damaged = skipped || parts.iter().any(|p| !p.warnings().is_empty());
+        warnings.extend(parts.iter().flat_map(|p| p.warnings().iter().cloned()));
+        // one file: its own name, as errors and warnings give it; several: the directory
+        let path = match parts.as_slice() {
+            [only] => only.path().to_path_buf(),
+            _ => input.to_path_buf(),
         };
-        let mut file = File::open(&path).map_err(|source| LogError::Open {
-            path: path.clone(),
-            source,
-        })?;
-        let mut head = Vec::with_capacity(16);
-        (&mut file)
-            .take(16)
-            .read_to_end(&mut head)
-            .map_err(io_err)?;
-        if !head.starts_with(MCAP_MAGIC) {
-            return Err(LogError::NotMcap {
-                path,
-                detail: describe_non_mcap(&head),
-            });
-        }
-        let file_len = file.metadata().map_err(io_err)?.len();
-        let layout = scan::scan(
-            &path,
-            &mut file,
-            file_len,
-            options.max_record_bytes,
-            &limit_note,
-        )?;
-        let total: u64 = layout.counts.values().sum();
-        if total == 0 && !layout.problems.is_empty() {
-            return Err(LogError::Damaged {
-                path,
-                detail: layout.problems.join("; "),
-            });
-        }
-        let warnings: Vec<String> = layout
-            .problems
-            .iter()
-            .map(|p| format!("{}: {p}", path.display()))
-            .collect();
-        let mut topics: Vec<Arc<TopicInfo>> = layout
-            .channels
-            .values()
-            .map(|ch| {
-                let schema = layout.schemas.get(&ch.schema_id);
-                Arc::new(TopicInfo {
-                    channel_id: ch.id,
-                    topic: ch.topic.clone(),
-                    type_name: schema.map(|s| s.name.clone()).unwrap_or_default(),
-                    message_encoding: ch.message_encoding.clone(),
-                    schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
-                    schema_data: schema.map(|s| s.data.clone()).unwrap_or_default(),
-                    metadata: ch.metadata.clone(),
-                    message_count: layout.counts.get(&ch.id).copied().unwrap_or(0),
-                })
-            })
-            .collect();
-        topics.sort_by(|a, b| (&a.topic, a.channel_id).cmp(&(&b.topic, b.channel_id)));
-        let by_id = topics.iter().map(|t| (t.channel_id, t.clone())).collect();
-        let mut chunks = layout.chunks;
-        chunks.sort_by_key(|c| (c.min_log, c.offset));
         Ok(Self {
             path,
+            parts,
             topics,
-            by_id,
-            chunks: chunks.into(),
-            loose: layout.loose,
-            file_len,
-            options,
-            partial: !warnings.is_empty(),
+            channel_maps,
+            partial: damaged,
             warnings,
         })
     }
 
-    fn single_mcap_in(dir: &Path) -> Result<PathBuf, LogError> {
-        let entries = std::fs::read_dir(dir).map_err(|source| LogError::Open {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-        let mut found: Vec<PathBuf> = entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-            .collect();
-        found.sort();
-        match found.len() {
-            1 => Ok(found.remove(0)),
-            0 => Err(LogError::NotMcap {
-                path: dir.to_path_buf(),
-                detail: "it is a directory without any .mcap file".to_string(),
-            }),
-            _ => Err(LogError::NotMcap {
-                path: dir.to_path_buf(),
-                detail: format!(
-                    "it is a directory with {} .mcap files; pass one of them",
-                    found.len()
-                ),
-            }),
-        }
-    }
-
-    /// Path of the file read.
+    /// Path of the file read; for a bag of several files, the directory given.
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -261,7 +369,7 @@ impl BagReader {
         self.topics.iter().map(|t| t.message_count).sum()
     }
 
-    /// True if the file is truncated or damaged: some of it could not be read and messages
+    /// True if a file is truncated or damaged (or a damaged file of a split bag was skipped): some of it could not be read and messages
     /// may be missing. [`BagReader::warnings`] says what was skipped and which time ranges
     /// were lost.
     pub fn is_partial(&self) -> bool {
@@ -337,55 +445,24 @@ impl BagReader {
     }
 
     fn messages_filtered(&self, topics: Option<&[&str]>) -> Result<Messages, LogError> {
-        let channels: HashMap<u16, Arc<TopicInfo>> = self
-            .by_id
-            .iter()
-            .filter(|(_, t)| topics.is_none_or(|ts| ts.contains(&t.topic.as_str())))
-            .map(|(&id, t)| (id, t.clone()))
-            .collect();
-        let todo: VecDeque<usize> = (0..self.chunks.len())
-            .filter(|&i| {
-                self.chunks[i]
-                    .channels
-                    .iter()
-                    .any(|id| channels.contains_key(id))
-            })
-            .collect();
-        let mut heap = BinaryHeap::new();
-        for m in &self.loose {
-            if let Some(channel) = channels.get(&m.channel_id) {
-                heap.push(Reverse(Queued {
-                    key: (m.log_time, m.offset, 0),
-                    msg: RawMessage {
-                        channel: channel.clone(),
-                        log_time_ns: m.log_time,
-                        publish_time_ns: m.publish_time,
-                        sequence: m.sequence,
-                        data: m.data.clone(),
-                    },
-                }));
+        let wanted = |t: &TopicInfo| topics.is_none_or(|ts| ts.contains(&t.topic.as_str()));
+        let mut streams = Vec::new();
+        for (part, map) in self.parts.iter().zip(&self.channel_maps) {
+            let channels: HashMap<u16, Arc<TopicInfo>> = map
+                .iter()
+                .filter(|(_, t)| wanted(t))
+                .map(|(&id, t)| (id, t.clone()))
+                .collect();
+            if !channels.is_empty() {
+                streams.push(part.stream(channels)?);
             }
         }
-        // the file is opened only if a chunk must be read
-        let file = if todo.is_empty() {
-            None
-        } else {
-            Some(File::open(&self.path).map_err(|source| LogError::Open {
-                path: self.path.clone(),
-                source,
-            })?)
-        };
         Ok(Messages {
-            inner: Some(Box::new(Stream {
-                path: self.path.clone(),
-                file,
-                file_len: self.file_len,
-                limit: self.options.max_record_bytes,
-                channels,
-                chunks: self.chunks.clone(),
-                todo,
-                heap,
-            })),
+            streams,
+            heads: BinaryHeap::new(),
+            started: false,
+            refill: None,
+            done: false,
         })
     }
 
@@ -402,107 +479,81 @@ impl BagReader {
     }
 }
 
-/// A message waiting in the merge, ordered by (log time, file offset of its chunk or record,
-/// index in the chunk): log-time order, ties in file order.
-struct Queued {
-    key: (u64, u64, u32),
+/// The next message of one part, ordered by (log time, part index): log-time order, ties in
+/// file order.
+struct Head {
+    key: (u64, usize),
     msg: RawMessage,
 }
 
-impl PartialEq for Queued {
+impl PartialEq for Head {
     fn eq(&self, other: &Self) -> bool {
         self.key == other.key
     }
 }
 
-impl Eq for Queued {}
+impl Eq for Head {}
 
-impl PartialOrd for Queued {
+impl PartialOrd for Head {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
         Some(self.cmp(other))
     }
 }
 
-impl Ord for Queued {
+impl Ord for Head {
     fn cmp(&self, other: &Self) -> Ordering {
         self.key.cmp(&other.key)
     }
 }
 
-struct Stream {
-    path: PathBuf,
-    file: Option<File>,
-    file_len: u64,
-    limit: u64,
-    /// Selected channels.
-    channels: HashMap<u16, Arc<TopicInfo>>,
-    chunks: Arc<[ChunkRef]>,
-    /// Chunks still to read (indexes into `chunks`), by earliest log time.
-    todo: VecDeque<usize>,
-    heap: BinaryHeap<Reverse<Queued>>,
-}
-
-impl Stream {
-    /// Reads chunk `ci` and queues its selected messages.
-    fn load(&mut self, ci: usize) -> Result<(), LogError> {
-        let offset = self.chunks[ci].offset;
-        let changed = |detail: String| LogError::ChunkChanged {
-            path: self.path.clone(),
-            offset,
-            detail,
-        };
-        let file = self
-            .file
-            .as_mut()
-            .expect("the file is opened when there are chunks to read");
-        let chunk = match records::load_chunk(file, self.file_len, offset, self.limit, &limit_note)
-        {
-            Ok(c) => c,
-            Err(f) if f.io => {
-                return Err(LogError::Io {
-                    path: self.path.clone(),
-                    source: std::io::Error::other(f.reason),
-                });
-            }
-            Err(f) => return Err(changed(f.reason)),
-        };
-        let mut index = 0u32;
-        for rec in records::split_records(&chunk.records, "chunk") {
-            let rec = rec.map_err(changed)?;
-            if rec.opcode != op::MESSAGE {
-                continue;
-            }
-            let m = records::parse_message(rec.body).map_err(changed)?;
-            index += 1;
-            let Some(channel) = self.channels.get(&m.channel_id) else {
-                continue;
-            };
-            self.heap.push(Reverse(Queued {
-                key: (m.log_time, offset, index),
-                msg: RawMessage {
-                    channel: channel.clone(),
-                    log_time_ns: m.log_time,
-                    publish_time_ns: m.publish_time,
-                    sequence: m.sequence,
-                    data: m.data.to_vec(),
-                },
-            }));
-        }
-        Ok(())
-    }
-}
-
-/// Iterator over a bag's messages in log-time order (ties in file order). Stops after the
-/// first error.
+/// Iterator over a bag's messages in log-time order (ties in file order, and between files
+/// of a split bag in the order of the files). Stops after the first error.
 pub struct Messages {
-    inner: Option<Box<Stream>>,
+    streams: Vec<PartStream>,
+    heads: BinaryHeap<Reverse<Head>>,
+    started: bool,
+    /// The part whose message was given out last: its next one is queued before the next
+    /// message is given out (so a message always comes before the error that follows it).
+    refill: Option<usize>,
+    done: bool,
 }
 
 impl std::fmt::Debug for Messages {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Messages")
-            .field("done", &self.inner.is_none())
+            .field("done", &self.done)
             .finish_non_exhaustive()
+    }
+}
+
+impl Messages {
+    /// Queues the next message of part `i`.
+    fn pull(&mut self, i: usize) -> Result<(), LogError> {
+        if let Some(m) = self.streams[i].next() {
+            let msg = m?;
+            self.heads.push(Reverse(Head {
+                key: (msg.log_time_ns, i),
+                msg,
+            }));
+        }
+        Ok(())
+    }
+
+    fn step(&mut self) -> Result<Option<RawMessage>, LogError> {
+        if !self.started {
+            self.started = true;
+            for i in 0..self.streams.len() {
+                self.pull(i)?;
+            }
+        }
+        if let Some(i) = self.refill.take() {
+            self.pull(i)?;
+        }
+        let Some(Reverse(head)) = self.heads.pop() else {
+            return Ok(None);
+        };
+        self.refill = Some(head.key.1);
+        Ok(Some(head.msg))
     }
 }
 
@@ -510,28 +561,13 @@ impl Iterator for Messages {
     type Item = Result<RawMessage, LogError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let s = self.inner.as_mut()?;
-        loop {
-            // a chunk must be read before the queue's head can be given out if it may hold an
-            // earlier (or equally early, earlier in the file) message
-            let head_time = s.heap.peek().map(|Reverse(q)| q.key.0);
-            if let Some(&ci) = s.todo.front()
-                && head_time.is_none_or(|t| s.chunks[ci].min_log <= t)
-            {
-                s.todo.pop_front();
-                if let Err(e) = s.load(ci) {
-                    self.inner = None;
-                    return Some(Err(e));
-                }
-                continue;
-            }
-            return match s.heap.pop() {
-                Some(Reverse(q)) => Some(Ok(q.msg)),
-                None => {
-                    self.inner = None;
-                    None
-                }
-            };
+        if self.done {
+            return None;
         }
+        let r = self.step().transpose();
+        if !matches!(r, Some(Ok(_))) {
+            self.done = true;
+        }
+        r
     }
 }
