@@ -61,7 +61,10 @@ pub struct SimulateArgs {
     /// Seed for every random process (sensor noise, odometry slip, dropouts).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output MCAP file (ROS 2, CDR). A JSON summary is written next to it.
+    /// Output bag (ROS 2, CDR): a name ending in .mcap is one MCAP file; any other name is a
+    /// rosbag2 directory (NAME/NAME_0.mcap + metadata.yaml, for `ros2 bag play`), which may
+    /// replace an existing rosbag2 directory but no other directory. A JSON summary is written
+    /// next to it (NAME.summary.json).
     #[arg(long)]
     pub out: PathBuf,
     /// Probability that a LiDAR beam returns NaN (dropout).
@@ -84,7 +87,8 @@ pub enum ExportFormat {
 /// Arguments of `enmbench export`.
 #[derive(Debug, Args)]
 pub struct ExportArgs {
-    /// Input ROS 2 MCAP log.
+    /// Input ROS 2 log: a .mcap file, a rosbag2 .db3 file, or a rosbag2 directory (mcap or sqlite3 storage,
+    /// split bags merged).
     #[arg(long)]
     pub input: PathBuf,
     /// Output format.
@@ -123,7 +127,8 @@ pub struct WorldArgs {
 /// Arguments of `enmbench train`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Input log: ROS 2 MCAP (LaserScan + a pose topic) or ENM-MCL JSON (.json). Repeatable.
+    /// Input log: a ROS 2 bag with LaserScan + a pose topic (.mcap, rosbag2 .db3, or a
+    /// rosbag2 directory) or ENM-MCL JSON (.json). Repeatable.
     #[arg(long, required = true)]
     pub input: Vec<PathBuf>,
     /// Output model (safetensors).

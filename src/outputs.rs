@@ -148,18 +148,144 @@ enum Identity {
     New(PathBuf),
 }
 
+/// An existing input: its name, canonical path, whether it is a directory, and the device and
+/// inode of it and (for a directory such as a rosbag2 bag) of every file directly in it.
+struct Input<'a> {
+    path: &'a Path,
+    canonical: PathBuf,
+    is_dir: bool,
+    ids: Vec<(u64, u64)>,
+}
+
+fn existing_inputs<'a>(inputs: &[&'a Path]) -> Vec<Input<'a>> {
+    let mut out = Vec::new();
+    for &p in inputs {
+        let (Some(id), Ok(canonical)) = (file_id(p), std::fs::canonicalize(p)) else {
+            continue;
+        };
+        let is_dir = canonical.is_dir();
+        let mut ids = vec![id];
+        if is_dir && let Ok(entries) = std::fs::read_dir(&canonical) {
+            ids.extend(entries.flatten().filter_map(|e| file_id(&e.path())));
+        }
+        out.push(Input {
+            path: p,
+            canonical,
+            is_dir,
+            ids,
+        });
+    }
+    out
+}
+
+/// Where an output lands, canonical: the existing target, or its canonical directory joined
+/// with its name. `None` if its directory does not exist (check_dir reports that).
+fn canonical_location(target: &Path) -> Option<PathBuf> {
+    if let Ok(c) = std::fs::canonicalize(target) {
+        return Some(c);
+    }
+    let dir = std::fs::canonicalize(fsutil::parent_dir(target)).ok()?;
+    Some(dir.join(target.file_name()?))
+}
+
+/// Refuses an output that is an input by any name: the same file (device and inode, a file in
+/// an input directory included), inside an input directory, or (for a directory output) a
+/// directory that holds an input.
+fn check_not_input(out: &Path, target: &Path, dir_output: bool, ins: &[Input]) -> Result<()> {
+    let id = file_id(target);
+    let location = canonical_location(target);
+    for input in ins {
+        let same = id.is_some_and(|id| input.ids.contains(&id))
+            || location.as_ref() == Some(&input.canonical);
+        if same {
+            bail!(
+                "the output {} is the same file as the input {}; writing it would destroy \
+                 the input: choose another output path",
+                out.display(),
+                input.path.display()
+            );
+        }
+        let Some(loc) = &location else { continue };
+        if input.is_dir && loc.starts_with(&input.canonical) {
+            bail!(
+                "the output {} is inside the input {}; writing it would change the input: \
+                 choose an output path outside it",
+                out.display(),
+                input.path.display()
+            );
+        }
+        if dir_output && input.canonical.starts_with(loc) {
+            bail!(
+                "the output directory {} holds the input {}; writing it would destroy the \
+                 input: choose another output path",
+                out.display(),
+                input.path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Checks one existing output: what kind of thing it is, and that it may be replaced.
+/// Returns false for a device or FIFO (written directly, nothing more to check).
+fn check_existing(
+    out: &Path,
+    m: &std::fs::Metadata,
+    target: &Path,
+    dir_output: bool,
+) -> Result<bool> {
+    if dir_output {
+        if !logio::bag::is_replaceable_bag_dir(target) {
+            bail!(
+                "the output {} is a directory that is not a rosbag2 bag (only a directory \
+                 holding metadata.yaml and .mcap/.db3 files is replaced); choose another path, \
+                 or a name ending in .mcap for a single file",
+                out.display()
+            );
+        }
+        return Ok(true);
+    }
+    if m.is_dir() {
+        bail!(
+            "the output {} is a directory; give a file name",
+            out.display()
+        );
+    }
+    if !m.is_file() {
+        return Ok(false);
+    }
+    if m.permissions().readonly() {
+        bail!(
+            "the output {} exists and is read-only; make it writable (chmod u+w) or \
+             choose another output path",
+            out.display()
+        );
+    }
+    Ok(true)
+}
+
 /// Checks the output files of a command before it does any work (see the module docs).
 /// `inputs` that do not exist are skipped (the command reports them itself).
 pub fn check_files(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
-    let ins: Vec<(&Path, (u64, u64))> = inputs
-        .iter()
-        .filter_map(|p| file_id(p).map(|id| (*p, id)))
-        .collect();
+    check_outputs(inputs, outputs, &[])
+}
+
+/// Like [`check_files`], with `bags` as well: bag outputs, which [`logio::BagWriter`] writes as
+/// a rosbag2 directory when the name does not end in `.mcap`
+/// ([`logio::bag::writes_directory`]). Such a directory may replace an existing rosbag2
+/// directory, never any other directory, and never one that holds an input.
+pub fn check_outputs(inputs: &[&Path], files: &[&Path], bags: &[&Path]) -> Result<()> {
+    let ins = existing_inputs(inputs);
     let mut seen: Vec<(&Path, Identity)> = Vec::new();
-    for &out in outputs {
+    let all = files
+        .iter()
+        .map(|p| (*p, false))
+        .chain(bags.iter().map(|p| (*p, true)));
+    for (out, is_bag) in all {
         if out.as_os_str().is_empty() {
             bail!("an output path is empty; give a file name");
         }
+        let dir_output = is_bag && logio::bag::writes_directory(out);
         let target = fsutil::final_target(out)
             .with_context(|| format!("cannot write {}: resolving its links", out.display()))?;
         let meta = match std::fs::metadata(&target) {
@@ -175,31 +301,11 @@ pub fn check_files(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
             }
             Err(e) => bail!("cannot write {}: {e}", out.display()),
         };
-        if let Some(m) = &meta {
-            if let Some((input, _)) = ins.iter().find(|(_, id)| *id == (m.dev(), m.ino())) {
-                bail!(
-                    "the output {} is the same file as the input {}; writing it would destroy \
-                     the input: choose another output path",
-                    out.display(),
-                    input.display()
-                );
-            }
-            if m.is_dir() {
-                bail!(
-                    "the output {} is a directory; give a file name",
-                    out.display()
-                );
-            }
-            if !m.is_file() {
-                continue; // a device or FIFO, written directly
-            }
-            if m.permissions().readonly() {
-                bail!(
-                    "the output {} exists and is read-only; make it writable (chmod u+w) or \
-                     choose another output path",
-                    out.display()
-                );
-            }
+        check_not_input(out, &target, dir_output, &ins)?;
+        if let Some(m) = &meta
+            && !check_existing(out, m, &target, dir_output)?
+        {
+            continue; // a device or FIFO, written directly
         }
         let dir = fsutil::parent_dir(&target);
         check_dir(out, dir)?;

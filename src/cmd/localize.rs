@@ -25,7 +25,8 @@ use std::sync::Arc;
 /// Arguments of `enmbench localize`.
 #[derive(Debug, Args)]
 pub struct LocalizeArgs {
-    /// Input ROS 2 MCAP log with LaserScan and Odometry topics.
+    /// Input ROS 2 log with LaserScan and Odometry topics: a .mcap file, a rosbag2 .db3 file, or a rosbag2 directory (mcap or sqlite3 storage,
+    /// split bags merged).
     #[arg(long)]
     pub input: PathBuf,
     /// ENM model (safetensors), for `--observation enm`.
@@ -83,7 +84,9 @@ pub struct LocalizeArgs {
     /// keeps particles, see README).
     #[arg(long)]
     pub no_mode_floor: bool,
-    /// Output MCAP: the input topics plus /mcl/pose and /mcl/particles.
+    /// Output bag: the input topics plus /mcl/pose and /mcl/particles. A name ending in .mcap
+    /// is one MCAP file; any other name is a rosbag2 directory (NAME/NAME_0.mcap +
+    /// metadata.yaml), which may replace an existing rosbag2 directory but no other one.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Estimated trajectory (TUM).
@@ -246,15 +249,12 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
     .chain([world_file.as_deref()])
     .flatten()
     .collect();
-    let outs: Vec<&Path> = [
-        args.out.as_deref(),
-        args.trajectory.as_deref(),
-        summary_out.as_deref(),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    outputs::check_files(&ins, &outs)?;
+    let outs: Vec<&Path> = [args.trajectory.as_deref(), summary_out.as_deref()]
+        .into_iter()
+        .flatten()
+        .collect();
+    let bags: Vec<&Path> = args.out.as_deref().into_iter().collect();
+    outputs::check_outputs(&ins, &outs, &bags)?;
     let bag = BagReader::open(&args.input)
         .with_context(|| format!("opening {}", args.input.display()))?;
     for w in bag.warnings() {

@@ -1,4 +1,5 @@
-//! `enmbench simulate`: drive a route in a world and record ROS 2 MCAP.
+//! `enmbench simulate`: drive a route in a world and record a ROS 2 bag (an MCAP file, or a
+//! rosbag2 directory for an output name that does not end in `.mcap`).
 
 use crate::cli::SimulateArgs;
 use crate::outputs::{self, Batch};
@@ -19,11 +20,10 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     }
     // Outputs are checked before any work: not an input, directory writable.
     let summary_out = summary_for(&args.out);
-    let mut outs = vec![args.out.as_path()];
-    outs.extend(summary_out.as_deref());
+    let outs: Vec<&std::path::Path> = summary_out.as_deref().into_iter().collect();
     let ins = outputs::existing_files(&[&args.world, &args.route]);
     let ins: Vec<&std::path::Path> = ins.iter().map(|p| p.as_path()).collect();
-    outputs::check_files(&ins, &outs)?;
+    outputs::check_outputs(&ins, &outs, &[args.out.as_path()])?;
     let world = World::load(&args.world)?;
     let route = Route::resolve(&world, &args.route)
         .with_context(|| format!("resolving route '{}'", args.route))?;

@@ -1,0 +1,222 @@
+//! rosbag2 bags on the command line: `simulate` and `localize` write a rosbag2 directory for an
+//! `--out` not ending in `.mcap`; `localize --input` reads `.db3` files and rosbag2 directories
+//! written by the independent Python `rosbags` library (tests/foreign_bag.py) exactly like the
+//! MCAP they came from; an output that is (or is inside) an input bag directory is refused.
+
+use logio::BagReader;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn enmbench(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_enmbench"))
+        .args(args)
+        .output()
+        .expect("run enmbench")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn assert_ok(o: &Output) {
+    assert!(o.status.success(), "stderr: {}", stderr(o));
+}
+
+/// Fails unless the command exited with the error code (1), not a panic, and said `needle`.
+fn assert_refused(o: &Output, needle: &str) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(1), "stderr: {e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(e.contains(needle), "expected '{needle}' in: {e}");
+}
+
+fn simulate(out: &Path, duration: &str) {
+    assert_ok(&enmbench(&[
+        "simulate",
+        "--world",
+        "box_room",
+        "--duration",
+        duration,
+        "--out",
+        s(out),
+    ]));
+}
+
+/// `localize` with the exact observation model (no training needed).
+fn localize(input: &Path, extra: &[&str]) -> Output {
+    let mut v = vec![
+        "localize",
+        "--input",
+        s(input),
+        "--observation",
+        "exact",
+        "--world",
+        "box_room",
+        "--particles",
+        "500",
+        "--tracking-particles",
+        "100",
+    ];
+    v.extend_from_slice(extra);
+    enmbench(&v)
+}
+
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+fn rosbags_ready() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import rosbags"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        if std::env::var_os("CI").is_some() {
+            panic!("CI is set but `python3 -c 'import rosbags'` fails: pip install rosbags");
+        }
+        eprintln!("SKIPPED: python3 with rosbags not available");
+    }
+    ok
+}
+
+fn foreign_bag(input: &Path, out: &Path, extra: &[&str]) {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/foreign_bag.py");
+    let o = Command::new("python3")
+        .arg(&script)
+        .arg(input)
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "foreign_bag.py: {}", stderr(&o));
+}
+
+#[test]
+fn simulate_and_localize_write_rosbag2_directories() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    simulate(&run, "3");
+    assert_eq!(names(&run), ["metadata.yaml", "run_0.mcap"]);
+    assert!(dir.path().join("run.summary.json").is_file());
+    let yaml = std::fs::read_to_string(run.join("metadata.yaml")).unwrap();
+    assert!(yaml.contains("storage_identifier: mcap"), "{yaml}");
+    assert!(yaml.contains("name: /scan"), "{yaml}");
+    let sim = BagReader::open(&run).unwrap();
+    assert_eq!(sim.topic("/scan").unwrap().message_count, 120);
+
+    // the directory is an input like a file; the output directory holds input and estimates
+    let loc = dir.path().join("loc");
+    assert_ok(&localize(&run, &["--out", s(&loc)]));
+    assert_eq!(names(&loc), ["loc_0.mcap", "metadata.yaml"]);
+    let out = BagReader::open(&loc).unwrap();
+    assert!(out.topic("/mcl/pose").unwrap().message_count > 0);
+    assert_eq!(out.topic("/scan").unwrap().message_count, 120);
+
+    // run again: the rosbag2 directory is replaced; `.mcap` stays one file
+    simulate(&run, "2");
+    assert_eq!(
+        BagReader::open(&run)
+            .unwrap()
+            .topic("/scan")
+            .unwrap()
+            .message_count,
+        80
+    );
+    let one = dir.path().join("one.mcap");
+    simulate(&one, "1");
+    assert!(one.is_file());
+    let stray: Vec<String> = names(dir.path())
+        .into_iter()
+        .filter(|n| n.ends_with(".tmp"))
+        .collect();
+    assert!(stray.is_empty(), "{stray:?}");
+}
+
+#[test]
+fn bag_directory_outputs_never_destroy_an_input_or_another_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    simulate(&input, "2");
+    let before = std::fs::read(input.join("in_0.mcap")).unwrap();
+    let inside = input.join("x.mcap");
+    assert_refused(
+        &localize(&input, &["--out", s(&inside)]),
+        "inside the input",
+    );
+    assert_refused(
+        &localize(&input, &["--out", s(&input)]),
+        "same file as the input",
+    );
+    let file = input.join("in_0.mcap");
+    assert_refused(&localize(&file, &["--out", s(&input)]), "holds the input");
+    let traj = input.join("est.tum");
+    assert_refused(
+        &localize(&input, &["--trajectory", s(&traj)]),
+        "inside the input",
+    );
+    assert_eq!(std::fs::read(input.join("in_0.mcap")).unwrap(), before);
+    assert_eq!(names(&input), ["in_0.mcap", "metadata.yaml"]);
+
+    let photos = dir.path().join("photos");
+    std::fs::create_dir(&photos).unwrap();
+    std::fs::write(photos.join("a.jpg"), "x").unwrap();
+    let o = enmbench(&[
+        "simulate",
+        "--world",
+        "box_room",
+        "--duration",
+        "1",
+        "--out",
+        s(&photos),
+    ]);
+    assert_refused(&o, "not a rosbag2 bag");
+    assert_eq!(names(&photos), ["a.jpg"]);
+}
+
+/// The same run, read as MCAP, as a rosbags-written .db3, a sqlite3 directory and a split
+/// mcap directory, gives bit-identical trajectories.
+#[test]
+fn localize_reads_db3_and_split_bags_written_by_rosbags_like_the_mcap() {
+    if !rosbags_ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("src.mcap");
+    simulate(&src, "4");
+    let sq = dir.path().join("sq");
+    foreign_bag(&src, &sq, &["--storage", "sqlite3"]);
+    let split = dir.path().join("split");
+    foreign_bag(&src, &split, &["--storage", "mcap", "--split", "3"]);
+    let trajectory = |input: &Path, name: &str| {
+        let tum = dir.path().join(name);
+        assert_ok(&localize(input, &["--trajectory", s(&tum), "--seed", "3"]));
+        std::fs::read_to_string(tum).unwrap()
+    };
+    let want = trajectory(&src, "a.tum");
+    assert!(want.lines().count() > 100, "{want}");
+    assert_eq!(trajectory(&sq.join("sq.db3"), "b.tum"), want);
+    assert_eq!(trajectory(&sq, "c.tum"), want);
+    assert_eq!(trajectory(&split, "d.tum"), want);
+    let o = enmbench(&[
+        "export",
+        "--input",
+        s(&split),
+        "--format",
+        "tum",
+        "--topic",
+        "/ground_truth",
+        "--out",
+        s(&dir.path().join("gt.tum")),
+    ]);
+    assert_ok(&o);
+}
