@@ -823,6 +823,51 @@ mod tests {
     }
 
     #[test]
+    fn an_output_directory_appears_whole_replaces_only_what_it_may_and_leaves_no_temp() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("bag");
+        let never = |_: &Path| false;
+        let always = |_: &Path| true;
+        // dropped before the commit: nothing appears
+        let out = OutputDir::create(&target, never).unwrap();
+        std::fs::write(out.temp_path().join("f"), "partial").unwrap();
+        drop(out);
+        assert!(names(dir.path()).is_empty());
+        // committed: the directory appears with its files
+        let out = OutputDir::create(&target, never).unwrap();
+        std::fs::write(out.temp_path().join("f"), "one").unwrap();
+        out.finish().unwrap().commit().unwrap();
+        assert_eq!(std::fs::read_to_string(target.join("f")).unwrap(), "one");
+        // an existing directory is refused unless the caller may replace it
+        assert!(OutputDir::create(&target, never).is_err());
+        let out = OutputDir::create(&target, always).unwrap();
+        std::fs::write(out.temp_path().join("g"), "two").unwrap();
+        let pending = out.finish().unwrap();
+        assert_eq!(std::fs::read_to_string(target.join("f")).unwrap(), "one");
+        pending.commit().unwrap();
+        assert_eq!(names(&target), vec!["g"]);
+        assert_eq!(
+            names(dir.path()),
+            vec!["bag"],
+            "no temporary or old copy is left"
+        );
+    }
+
+    #[test]
+    fn stale_temporary_directories_of_dead_processes_are_removed() {
+        if process_running(1).is_none() {
+            return; // no /proc: nothing can be told
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let stale = dir.path().join(".run.4194305.tmp");
+        std::fs::create_dir(&stale).unwrap();
+        std::fs::write(stale.join("run_0.mcap"), "data").unwrap();
+        let found = remove_stale_temps(dir.path());
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!(!stale.exists());
+    }
+
+    #[test]
     fn stale_temps_of_dead_processes_are_removed_and_others_kept() {
         if process_running(1).is_none() {
             return; // no /proc: nothing can be told
