@@ -29,7 +29,8 @@ use std::sync::Arc;
 /// Arguments of `enmbench localize`.
 #[derive(Debug, Args)]
 pub struct LocalizeArgs {
-    /// Input ROS 2 MCAP log with LaserScan and Odometry topics.
+    /// Input ROS 2 log with LaserScan and Odometry topics: a .mcap file, a rosbag2 .db3 file, or a rosbag2 directory (mcap or sqlite3 storage,
+    /// split bags merged).
     #[arg(long)]
     pub input: PathBuf,
     /// ENM model (safetensors), for `--observation enm`.
@@ -91,9 +92,11 @@ pub struct LocalizeArgs {
     /// keeps particles, see README).
     #[arg(long)]
     pub no_mode_floor: bool,
-    /// Output MCAP: the input topics plus what AMCL publishes: /tf map -> odom from the
-    /// estimate, /mcl/pose (with covariance) and /mcl/particles. A map -> odom transform
-    /// of the input is left out (the estimate replaces it).
+    /// Output bag: the input topics plus what AMCL publishes: /tf map -> odom from the
+    /// estimate, /mcl/pose (with covariance) and /mcl/particles; a map -> odom transform of
+    /// the input is left out (the estimate replaces it). A name ending in .mcap is one MCAP
+    /// file; any other name is a rosbag2 directory (NAME/NAME_0.mcap + metadata.yaml), which
+    /// may replace an existing rosbag2 directory but no other one.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Estimated trajectory (TUM).
@@ -302,15 +305,12 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
     .chain([world_file.as_deref()])
     .flatten()
     .collect();
-    let outs: Vec<&Path> = [
-        args.out.as_deref(),
-        args.trajectory.as_deref(),
-        summary_out.as_deref(),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    outputs::check_files(&ins, &outs)?;
+    let outs: Vec<&Path> = [args.trajectory.as_deref(), summary_out.as_deref()]
+        .into_iter()
+        .flatten()
+        .collect();
+    let bags: Vec<&Path> = args.out.as_deref().into_iter().collect();
+    outputs::check_outputs(&ins, &outs, &bags)?;
     let bag = BagReader::open(&args.input)
         .with_context(|| format!("opening {}", args.input.display()))?;
     for w in bag.warnings() {
