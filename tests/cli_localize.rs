@@ -368,3 +368,76 @@ fn wrong_topics_are_explained() {
     assert_eq!(o.status.code(), Some(1));
     assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
 }
+
+fn rosbags_ready() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import rosbags"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        if std::env::var_os("CI").is_some() {
+            panic!("CI is set but `python3 -c 'import rosbags'` fails: pip install rosbags");
+        }
+        eprintln!("SKIPPED: python3 with rosbags not available");
+    }
+    ok
+}
+
+/// The same foreign conventions, written by the independent `rosbags` library as a
+/// sqlite3 rosbag2 directory (tests/foreign_bag.py): read, localized and written back
+/// as a rosbag2 directory whose /tf carries map -> odom.
+#[test]
+fn a_foreign_sqlite_bag_written_by_rosbags_is_localized() {
+    if !rosbags_ready() {
+        return;
+    }
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let foreign = dir.path().join("foreign");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/foreign_bag.py");
+    let o = Command::new("python3")
+        .arg(&script)
+        .arg(&f.log)
+        .arg(&foreign)
+        .args(["--storage", "sqlite3", "--foreign"])
+        .args(["--footprint-offset", &FOOTPRINT_TO_LINK_X.to_string()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (x0, y0) = shift(1.0, 8.5, 0.0, -FOOTPRINT_TO_LINK_X);
+    let out = dir.path().join("result");
+    let tum = dir.path().join("est.tum");
+    let o = enmbench(&[
+        "localize",
+        "--input",
+        foreign.to_str().unwrap(),
+        "--model",
+        f.model.to_str().unwrap(),
+        "--scan-topic",
+        "/base_scan",
+        "--odom-topic",
+        "/odometry/filtered",
+        "--initial-pose",
+        &format!("{x0},{y0},0"),
+        "--out",
+        out.to_str().unwrap(),
+        "--trajectory",
+        tum.to_str().unwrap(),
+    ]);
+    ok(&o);
+    let ate = ate_cm(&summary(&dir.path().join("result.summary.json")));
+    assert!(
+        ate < 5.0,
+        "ENM tracking ATE on the rosbags-written bag {ate} cm"
+    );
+    let bag = BagReader::open(&out).unwrap();
+    let map_odom = bag
+        .read_topic::<TFMessage>("/tf")
+        .unwrap()
+        .iter()
+        .flat_map(|(_, m)| m.transforms.iter())
+        .filter(|t| t.header.frame_id == "map" && t.child_frame_id == "odom")
+        .count();
+    assert_eq!(map_odom, logio::tum::load_tum(&tum).unwrap().len());
+}

@@ -4,7 +4,7 @@
 
 Usage:
   foreign_bag.py IN.mcap OUT --storage sqlite3|mcap [--split N] [--foreign]
-                 [--epoch-offset SECONDS]
+                 [--epoch-offset SECONDS] [--footprint-offset METRES]
 
 OUT is a rosbag2 directory written by `rosbags.rosbag2.Writer` (metadata.yaml plus one
 storage file, `OUT/OUT.db3` or `OUT/OUT.mcap`). With `--split N` the messages (in log-time
@@ -18,7 +18,10 @@ opening it again with `rosbags.rosbag2.Reader`.
   /odom  -> /odometry/filtered   (child_frame_id base_footprint)
   TF tree odom -> base_footprint -> base_link -> base_laser_link: in /tf the parent->base_link
   transforms become parent->base_footprint; in /tf_static the recorded base_link -> laser mount
-  becomes base_footprint -> base_link (identity) plus base_link -> base_laser_link (the mount);
+  becomes base_footprint -> base_link (identity, or --footprint-offset metres along x) plus
+  base_link -> base_laser_link (the mount); with an offset, the odometry, the odom ->
+  base_footprint transforms and the ground truth (child base_footprint) give the pose of
+  base_footprint, so everything stays consistent;
   and every header stamp and log time is shifted to the Unix epoch (plus --epoch-offset
   seconds, default 1_700_000_000).
 Other topics are copied as they are (their header stamps shifted with --foreign).
@@ -47,6 +50,7 @@ def parse_args():
     parser.add_argument("--split", type=int, default=1, metavar="N")
     parser.add_argument("--foreign", action="store_true")
     parser.add_argument("--epoch-offset", type=int, default=DEFAULT_EPOCH_OFFSET_S)
+    parser.add_argument("--footprint-offset", type=float, default=0.0, metavar="METRES")
     args = parser.parse_args()
     if args.split < 1:
         parser.error("--split must be at least 1")
@@ -82,16 +86,36 @@ def identity_like(transform_stamped):
     return t
 
 
-def reframe(topic, msg):
+def yaw_of(q):
+    """Yaw (radians) of a planar quaternion."""
+    import math
+
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def to_footprint(position, orientation, offset):
+    """Moves a base_link pose to the base_footprint behind it (base_link sits `offset`
+    metres ahead of base_footprint along its x axis)."""
+    import math
+
+    yaw = yaw_of(orientation)
+    position.x -= math.cos(yaw) * offset
+    position.y -= math.sin(yaw) * offset
+
+
+def reframe(topic, msg, offset):
     """Applies the foreign frame conventions to one decoded message (in place)."""
     if topic == "/scan":
         msg.header.frame_id = LASER_FRAME
-    elif topic == "/odom":
-        msg.child_frame_id = FOOTPRINT_FRAME
+    elif topic in ("/odom", "/ground_truth"):
+        if topic == "/odom" or offset:
+            msg.child_frame_id = FOOTPRINT_FRAME
+            to_footprint(msg.pose.pose.position, msg.pose.pose.orientation, offset)
     elif topic == "/tf":
         for t in msg.transforms:
             if t.child_frame_id == RECORDED_BASE:
                 t.child_frame_id = FOOTPRINT_FRAME
+                to_footprint(t.transform.translation, t.transform.rotation, offset)
     elif topic == "/tf_static":
         out = []
         for t in msg.transforms:
@@ -99,6 +123,7 @@ def reframe(topic, msg):
                 footprint = identity_like(t)
                 footprint.header.frame_id = FOOTPRINT_FRAME
                 footprint.child_frame_id = RECORDED_BASE
+                footprint.transform.translation.x = offset
                 out.append(footprint)
                 t.child_frame_id = LASER_FRAME
             out.append(t)
@@ -121,7 +146,7 @@ def read_source(path, typestore):
     return conns, msgs
 
 
-def convert(messages, types, typestore, foreign, offset_ns):
+def convert(messages, types, typestore, foreign, offset_ns, footprint_offset):
     """Messages rewritten for the foreign conventions (or unchanged)."""
     if not foreign:
         return messages
@@ -129,7 +154,7 @@ def convert(messages, types, typestore, foreign, offset_ns):
     for topic, t, data in messages:
         msgtype = types[topic]
         msg = typestore.deserialize_cdr(data, msgtype)
-        reframe(topic, msg)
+        reframe(topic, msg, footprint_offset)
         shift_stamps(msg, offset_ns)
         data = bytes(typestore.serialize_cdr(msg, msgtype))
         out.append((RENAMED_TOPICS.get(topic, topic), t + offset_ns, data))
@@ -227,7 +252,9 @@ def main():
         conns, messages = read_source(args.input, typestore)
         types = {topic: msgtype for topic, msgtype, _ in conns}
         offset_ns = args.epoch_offset * 1_000_000_000
-        messages = convert(messages, types, typestore, args.foreign, offset_ns)
+        messages = convert(
+            messages, types, typestore, args.foreign, offset_ns, args.footprint_offset
+        )
         if args.foreign:
             conns = [(RENAMED_TOPICS.get(t, t), ty, q) for t, ty, q in conns]
         if args.split == 1:
