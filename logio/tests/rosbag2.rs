@@ -375,6 +375,10 @@ fn unknown_storage_and_compressed_bags_are_refused_clearly() {
     std::fs::write(&meta, "just: text\n").unwrap();
     let e = BagReader::open(&bag).unwrap_err().to_string();
     assert!(e.contains("not valid rosbag2 metadata"), "{e}");
+    std::fs::remove_file(&meta).unwrap();
+    std::fs::create_dir(&meta).unwrap();
+    let e = BagReader::open(&bag).unwrap_err().to_string();
+    assert!(e.contains("not a regular file"), "{e}");
 }
 
 #[test]

@@ -64,8 +64,15 @@ pub(super) fn is_storage_file(path: &Path) -> bool {
 /// The files to read for the directory `dir`.
 pub(super) fn bag_files(dir: &Path) -> Result<BagFiles, LogError> {
     let meta = dir.join(METADATA_FILE);
-    if meta.exists() {
+    if meta.is_file() {
         return files_from_metadata(dir, &meta);
+    }
+    if meta.exists() {
+        // a directory, FIFO or device: never opened (a FIFO would block)
+        return Err(error(
+            &meta,
+            "it is not a regular file, so it cannot be rosbag2 metadata",
+        ));
     }
     let files = storage_files_in(dir)?;
     let mut warnings = Vec::new();
