@@ -481,6 +481,38 @@ fn corrupt_db3_files_give_errors_that_name_them() {
 }
 
 #[test]
+fn a_wal_mode_db3_is_read_without_writing_beside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let sub = dir.path().join("odd name?#%");
+    std::fs::create_dir(&sub).unwrap();
+    let path = sub.join("w.db3");
+    write_db3(&path, &[encode(&scan(0, 10))]);
+    let c = rusqlite::Connection::open(&path).unwrap();
+    let mode: String = c
+        .query_row("PRAGMA journal_mode=WAL", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(mode, "wal");
+    drop(c);
+    let listing = || {
+        let mut v: Vec<String> = std::fs::read_dir(&sub)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(listing(), ["w.db3"]);
+    let r = BagReader::open(&path).unwrap();
+    assert_eq!(r.read_topic::<LaserScan>("/scan").unwrap().len(), 1);
+    drop(r);
+    assert_eq!(
+        listing(),
+        ["w.db3"],
+        "no -wal/-shm file is left beside the input"
+    );
+}
+
+#[test]
 fn db3_blobs_above_the_record_limit_are_skipped_with_a_warning() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("big.db3");

@@ -262,8 +262,41 @@ fn schema_for(type_name: &str, defs: &HashMap<String, (String, String)>) -> (Str
     }
 }
 
+/// True if the database header says WAL journal mode (file format bytes 18 and 19 are 2).
+fn wal_mode(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 20];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok_and(|()| head[18] == 2 && head[19] == 2)
+}
+
+/// An SQLite URI naming `path` as an immutable file (nothing is written beside it).
+fn immutable_uri(path: &Path) -> String {
+    use std::os::unix::ffi::OsStrExt;
+    let mut uri = String::from("file:");
+    for &b in path.as_os_str().as_bytes() {
+        if b.is_ascii_alphanumeric() || b"/-._~".contains(&b) {
+            uri.push(char::from(b));
+        } else {
+            uri.push_str(&format!("%{b:02X}"));
+        }
+    }
+    uri + "?immutable=1"
+}
+
+/// Opens `path` read-only. A WAL-mode file that was closed cleanly (no `-wal` file beside
+/// it) is opened as immutable, because SQLite would otherwise create `-wal` and `-shm` files
+/// next to the input (and fail on read-only media).
 fn open_read_only(path: &Path) -> Result<Connection, LogError> {
     let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+    let mut wal = path.as_os_str().to_owned();
+    wal.push("-wal");
+    if wal_mode(path) && !Path::new(&wal).exists() {
+        let uri = immutable_uri(path);
+        let flags = flags | OpenFlags::SQLITE_OPEN_URI;
+        return Connection::open_with_flags(Path::new(&uri), flags).map_err(sql_err(path));
+    }
     Connection::open_with_flags(path, flags).map_err(sql_err(path))
 }
 
