@@ -375,6 +375,10 @@ fn unknown_storage_and_compressed_bags_are_refused_clearly() {
     std::fs::write(&meta, "just: text\n").unwrap();
     let e = BagReader::open(&bag).unwrap_err().to_string();
     assert!(e.contains("not valid rosbag2 metadata"), "{e}");
+    std::fs::remove_file(&meta).unwrap();
+    std::fs::create_dir(&meta).unwrap();
+    let e = BagReader::open(&bag).unwrap_err().to_string();
+    assert!(e.contains("not a regular file"), "{e}");
 }
 
 #[test]
@@ -474,6 +478,38 @@ fn corrupt_db3_files_give_errors_that_name_them() {
         r.warnings()
     );
     assert_eq!(r.message_count(), 2);
+}
+
+#[test]
+fn a_wal_mode_db3_is_read_without_writing_beside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let sub = dir.path().join("odd name?#%");
+    std::fs::create_dir(&sub).unwrap();
+    let path = sub.join("w.db3");
+    write_db3(&path, &[encode(&scan(0, 10))]);
+    let c = rusqlite::Connection::open(&path).unwrap();
+    let mode: String = c
+        .query_row("PRAGMA journal_mode=WAL", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(mode, "wal");
+    drop(c);
+    let listing = || {
+        let mut v: Vec<String> = std::fs::read_dir(&sub)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(listing(), ["w.db3"]);
+    let r = BagReader::open(&path).unwrap();
+    assert_eq!(r.read_topic::<LaserScan>("/scan").unwrap().len(), 1);
+    drop(r);
+    assert_eq!(
+        listing(),
+        ["w.db3"],
+        "no -wal/-shm file is left beside the input"
+    );
 }
 
 #[test]
