@@ -13,7 +13,7 @@ TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 
 rm -rf "$C"
-mkdir -p "$C"/{world/support,map,scenario,mcap,enm-json,model,tum}
+mkdir -p "$C"/{world/support,map,scenario,mcap,db3,rosbag2,enm-json,model,tum}
 
 # world TOML: the shipped worlds except ros_map.toml (importing its 300 x 200 map takes
 # 6 ms, five times any other seed; the map target covers it), and a world on a small
@@ -60,6 +60,20 @@ cp scenarios/*.toml "$C/scenario/"
 "$BIN" simulate --world box_room --duration 1 --out "$TMP/sim-1s.mcap" >/dev/null
 "$BIN" simulate --world box_room --duration 0.25 --dropout 0.05 --seed 3 --out "$TMP/sim-short.mcap" >/dev/null
 cp "$TMP/sim-1s.mcap" "$TMP/sim-short.mcap" "$C/mcap/"
+
+# db3: the quarter-second log written as rosbag2 sqlite3 storage by the independent
+# `rosbags` writer (pip install rosbags)
+python3 tests/foreign_bag.py "$TMP/sim-short.mcap" "$TMP/short-db3" --storage sqlite3 >/dev/null
+cp "$TMP/short-db3/short-db3.db3" "$C/db3/sim-short.db3"
+
+# rosbag2 directory, grouped by stem (the worker writes metadata.yaml and bag_0.mcap): one
+# written by us, one by rosbags
+"$BIN" simulate --world box_room --duration 0.25 --seed 4 --out "$TMP/bag" >/dev/null
+cp "$TMP/bag/metadata.yaml" "$C/rosbag2/ours.yaml"
+cp "$TMP/bag/bag_0.mcap" "$C/rosbag2/ours.mcap"
+python3 tests/foreign_bag.py "$TMP/sim-short.mcap" "$TMP/short-mcap" --storage mcap >/dev/null
+sed 's/short-mcap\.mcap/bag_0.mcap/' "$TMP/short-mcap/metadata.yaml" > "$C/rosbag2/rosbags.yaml"
+cp "$TMP/short-mcap/short-mcap.mcap" "$C/rosbag2/rosbags.mcap"
 
 # TUM: ground truth and odometry of the 1-second log
 "$BIN" export --input "$TMP/sim-1s.mcap" --format tum --out "$C/tum/ground_truth.tum" >/dev/null

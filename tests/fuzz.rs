@@ -96,6 +96,16 @@ fn the_mcap_reader_survives_a_smoke_run() {
 }
 
 #[test]
+fn the_sqlite_bag_reader_survives_a_smoke_run() {
+    smoke("db3", 300);
+}
+
+#[test]
+fn the_rosbag2_directory_reader_survives_a_smoke_run() {
+    smoke("rosbag2", 500);
+}
+
+#[test]
 fn the_enm_json_reader_survives_a_smoke_run() {
     smoke("enm-json", 1500);
 }

@@ -349,6 +349,30 @@ fn metadata_naming_a_missing_file_is_an_error_naming_it() {
 }
 
 #[test]
+fn metadata_paths_that_leave_the_directory_are_not_followed() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    std::fs::create_dir(&bag).unwrap();
+    // A bag outside the directory that "../outside.mcap" or an absolute path would reach.
+    let outside = dir.path().join("outside.mcap");
+    write_small(&outside, "/p", 3, 0);
+    for listed in ["../outside.mcap", outside.to_str().unwrap()] {
+        std::fs::write(bag.join("metadata.yaml"), metadata("mcap", &[listed], "")).unwrap();
+        let e = BagReader::open(&bag).unwrap_err().to_string();
+        assert!(e.contains("does not exist"), "{listed}: {e}");
+    }
+    // The file name alone is still found inside (older rosbag2 versions prefix the
+    // directory name).
+    std::fs::copy(&outside, bag.join("outside.mcap")).unwrap();
+    std::fs::write(
+        bag.join("metadata.yaml"),
+        metadata("mcap", &["../outside.mcap"], ""),
+    )
+    .unwrap();
+    assert_eq!(BagReader::open(&bag).unwrap().message_count(), 3);
+}
+
+#[test]
 fn unknown_storage_and_compressed_bags_are_refused_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("bag");

@@ -23,6 +23,12 @@ pub enum Target {
     /// ROS 2 MCAP log: open, iterate and decode every LaserScan, Odometry, TFMessage and
     /// OccupancyGrid, then read scans, pose tracks and the laser mount as `train` does.
     Mcap,
+    /// rosbag2 SQLite bag (`.db3`): what `localize`, `train` and `export` read of it, as for
+    /// MCAP.
+    Db3,
+    /// rosbag2 directory: `metadata.yaml` and the MCAP file it lists (`bag_0.mcap`), read
+    /// as for MCAP.
+    Rosbag2,
     /// ENM-MCL JSON dataset (`dataset::load` on a `.json` file, as `train` reads it).
     EnmJson,
     /// ENM model in safetensors (`enm::Enm::load`, then a few queries).
@@ -80,6 +86,8 @@ impl Target {
             Target::Map => "map",
             Target::Scenario => "scenario",
             Target::Mcap => "mcap",
+            Target::Db3 => "db3",
+            Target::Rosbag2 => "rosbag2",
             Target::EnmJson => "enm-json",
             Target::Model => "model",
             Target::Tum => "tum",
@@ -97,6 +105,11 @@ impl Target {
         ];
         const SCENARIO: &[PartSpec] = &[part("scenario.toml", &["toml"], Text)];
         const MCAP: &[PartSpec] = &[part("log.mcap", &["mcap"], Mcap)];
+        const DB3: &[PartSpec] = &[part("log.db3", &["db3"], Bytes)];
+        const ROSBAG2: &[PartSpec] = &[
+            part("metadata.yaml", &["yaml", "yml"], Text),
+            part("bag_0.mcap", &["mcap"], Mcap),
+        ];
         const ENM_JSON: &[PartSpec] = &[part("data.json", &["json"], Text)];
         const MODEL: &[PartSpec] = &[part("model.safetensors", &["safetensors"], Safetensors)];
         const TUM: &[PartSpec] = &[part("traj.tum", &["tum", "txt"], Text)];
@@ -106,6 +119,8 @@ impl Target {
             Target::Map => MAP,
             Target::Scenario => SCENARIO,
             Target::Mcap => MCAP,
+            Target::Db3 => DB3,
+            Target::Rosbag2 => ROSBAG2,
             Target::EnmJson => ENM_JSON,
             Target::Model => MODEL,
             Target::Tum => TUM,
@@ -141,7 +156,8 @@ impl Target {
             Target::Scenario => suite::load(&main_str)
                 .map(drop)
                 .map_err(|e| format!("{e:#}")),
-            Target::Mcap => read_bag(&main),
+            Target::Mcap | Target::Db3 => read_bag(&main),
+            Target::Rosbag2 => read_bag(dir),
             Target::EnmJson => load_dataset(&main, &DatasetOptions::default())
                 .map(drop)
                 .map_err(|e| format!("{e:#}")),
@@ -162,7 +178,7 @@ impl Target {
     }
 }
 
-/// The MCAP target: what `localize`, `train` and `export` do with a bag.
+/// The bag targets: what `localize`, `train` and `export` do with a bag.
 fn read_bag(path: &Path) -> Result<(), String> {
     let bag = BagReader::open(path).map_err(|e| e.to_string())?;
     std::hint::black_box(bag.describe_topics());

@@ -8,7 +8,7 @@
 //! in it, in name order (with a warning when there are several, or when the list is empty).
 //! What each file holds is told by its first bytes, whatever the storage identifier says.
 
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -210,9 +210,14 @@ fn check_information(meta: &Path, info: &Information) -> Result<(), LogError> {
 
 /// A listed file: relative to the directory; older rosbag2 versions also wrote the bag
 /// directory's own name in front, so a missing path is retried with its file name alone.
+/// The file `listed` in `metadata.yaml`, inside `dir`. A path that would leave the
+/// directory (absolute, or through `..`) is only looked up by its file name inside it.
 fn locate(dir: &Path, meta: &Path, listed: &str) -> Result<PathBuf, LogError> {
+    let inside = Path::new(listed)
+        .components()
+        .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
     let direct = dir.join(listed);
-    if direct.is_file() {
+    if inside && direct.is_file() {
         return Ok(direct);
     }
     if let Some(name) = Path::new(listed).file_name() {
