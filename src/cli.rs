@@ -31,6 +31,8 @@ pub enum Command {
     Demo(crate::cmd::demo::DemoArgs),
     /// Run one scenario over its seeds (simulation in the loop) and check its expectations.
     Run(crate::cmd::run::RunArgs),
+    /// Score another localizer's poses (TUM or a bag topic) against a recording, like `run`.
+    Score(crate::cmd::score::ScoreArgs),
     /// Run the scenario regression suite (or one shard of it); JUnit XML for CI.
     Test(crate::cmd::test::TestArgs),
     /// Compare observation models on scenarios (the paper's Table I layout).

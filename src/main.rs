@@ -5,6 +5,7 @@ mod cli;
 mod cmd;
 mod dataset;
 mod evalmap;
+mod events;
 mod fuzz;
 mod localizer;
 mod logs;

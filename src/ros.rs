@@ -1,6 +1,7 @@
 //! Conversion of simulator output into ROS 2 messages, and the recorder that
 //! writes a simulation to MCAP with the topics of the recording format:
-//! `/scan`, `/odom`, `/ground_truth`, `/tf`, `/tf_static`, `/map`, `/world`.
+//! `/scan`, `/odom`, `/ground_truth`, `/tf`, `/tf_static`, `/map`, `/world`,
+//! and the scripted events on `/enmbench/events` ([`crate::events`]).
 
 use anyhow::Result;
 use logio::msg::{
@@ -254,6 +255,15 @@ impl Recorder {
             }
             SimEvent::Collision(c) => self.collisions.push((c.stamp_ns, c.pose)),
         }
+        Ok(())
+    }
+
+    /// Writes one scripted event on [`crate::events::EVENTS_TOPIC`], logged at
+    /// its time.
+    pub fn event(&mut self, ev: &crate::events::Event) -> Result<()> {
+        let msg = ev.to_msg()?;
+        self.bag
+            .write(crate::events::EVENTS_TOPIC, ev.log_time_ns(), &msg)?;
         Ok(())
     }
 

@@ -30,10 +30,11 @@ pub use cdr::{CdrError, CdrReader, CdrWriter};
 pub use enm_json::{EnmDataset, EnmScan};
 pub use error::LogError;
 pub use msg::{
-    ColorRGBA, CompressedImage, Duration, Header, LaserScan, MapMetaData, Marker, MarkerArray,
-    MeshFile, OccupancyGrid, Odometry, Point, Pose, PoseArray, PoseStamped, PoseWithCovariance,
-    PoseWithCovarianceStamped, Quaternion, RosMessage, TFMessage, Time, Transform,
-    TransformStamped, Twist, TwistWithCovariance, UVCoordinate, Vector3, decode, encode,
+    BoolMsg, ColorRGBA, CompressedImage, Duration, Header, LaserScan, MapMetaData, Marker,
+    MarkerArray, MeshFile, OccupancyGrid, Odometry, Point, Pose, PoseArray, PoseStamped,
+    PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, RosMessage, StringMsg, TFMessage,
+    Time, Transform, TransformStamped, Twist, TwistWithCovariance, UVCoordinate, Vector3, decode,
+    encode,
 };
 pub use planar::{quaternion_to_yaw, wrap_angle, yaw_to_quaternion};
 pub use tum::TumPose;

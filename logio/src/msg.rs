@@ -209,6 +209,31 @@ impl Header {
 }
 
 ros_message! {
+    type_name: "std_msgs/msg/String",
+    definition: "string data\n",
+    deps: [],
+    /// A plain text message (enmbench writes its scripted-event JSON in these, one object per
+    /// message, so that any ROS 2 install can play and echo them).
+    #[derive(Default, Eq)]
+    pub struct StringMsg {
+        /// The text (UTF-8).
+        pub data: String,
+    }
+}
+
+ros_message! {
+    type_name: "std_msgs/msg/Bool",
+    definition: "bool data\n",
+    deps: [],
+    /// A flag (enmbench writes its filter's declared-convergence flag in these).
+    #[derive(Default, Copy, Eq)]
+    pub struct BoolMsg {
+        /// The flag.
+        pub data: bool,
+    }
+}
+
+ros_message! {
     type_name: "std_msgs/msg/ColorRGBA",
     definition: "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n",
     deps: [],
@@ -729,6 +754,27 @@ mod tests {
         );
         assert!(same_type_name("nav_msgs/Odometry", "nav_msgs/msg/Odometry"));
         assert!(!same_type_name("nav_msgs/Odometry", "nav_msgs/msg/Path"));
+    }
+
+    #[test]
+    fn string_and_bool_round_trip_through_cdr() {
+        let m = StringMsg {
+            data: "{\"event\":\"kidnap\",\"t_s\":10.5} \u{e9}".into(),
+        };
+        let bytes = encode(&m);
+        // Header (4), length (4) including the terminating NUL, the UTF-8 bytes, the NUL.
+        assert_eq!(bytes.len(), 8 + m.data.len() + 1);
+        assert_eq!(decode::<StringMsg>(&bytes).unwrap(), m);
+        let empty = StringMsg::default();
+        assert_eq!(decode::<StringMsg>(&encode(&empty)).unwrap(), empty);
+        for flag in [true, false] {
+            let b = encode(&BoolMsg { data: flag });
+            assert_eq!(b.len(), 5);
+            assert_eq!(b[4], u8::from(flag));
+            assert_eq!(decode::<BoolMsg>(&b).unwrap().data, flag);
+        }
+        assert_eq!(StringMsg::schema_text(), "string data\n");
+        assert_eq!(BoolMsg::TYPE_NAME, "std_msgs/msg/Bool");
     }
 
     #[test]

@@ -90,6 +90,8 @@ fn python_mcap_ros2_decodes_every_message() {
     let t = &v["first"]["/tf_static"]["transforms"][0];
     assert_eq!(t["child_frame_id"], "laser");
     assert_eq!(t["transform"]["translation"]["x"].as_f64().unwrap(), 0.2);
+    assert_eq!(v["first"]["/string"]["data"], "{\"event\":\"header\"}");
+    assert_eq!(v["first"]["/bool"]["data"], true);
 }
 
 #[test]

@@ -9,6 +9,7 @@ pub mod fuzz;
 pub mod localize;
 pub mod report;
 pub mod run;
+pub mod score;
 mod simulate;
 pub mod soak;
 pub mod stress;
@@ -31,6 +32,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Report(a) => report::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Run(a) => run::run(a),
+        Command::Score(a) => score::run(a),
         Command::Test(a) => test::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Stress(a) => stress::run(a),

@@ -1,6 +1,7 @@
 //! `enmbench simulate`: drive a route in a world and record ROS 2 MCAP.
 
 use crate::cli::SimulateArgs;
+use crate::events;
 use crate::outputs::{self, Batch};
 use crate::progress;
 use crate::ros::Recorder;
@@ -38,8 +39,13 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     if args.no_noise {
         cfg.lidar = cfg.lidar.noiseless();
     }
+    let header = header_event(&args, &world, &route);
     let mut sim = Simulation::new(&world, route, cfg)?;
     let mut rec = Recorder::create(&args.out, &world, sim.base_to_laser())?;
+    rec.event(&header)?;
+    for p in &world.people {
+        rec.event(&events::person(p, "world"))?;
+    }
 
     let started = Instant::now();
     let end_ns = sim.end_ns();
@@ -103,4 +109,25 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// The `/enmbench/events` header of a simulation: no scenario, no expectations.
+fn header_event(args: &SimulateArgs, world: &World, route: &Route) -> events::Event {
+    events::Event::Header {
+        t_s: 0.0,
+        header: events::Header {
+            version: events::EVENTS_VERSION,
+            command: "simulate".into(),
+            scenario: None,
+            description: format!(
+                "enmbench simulate --world {} --route {}",
+                args.world, args.route
+            ),
+            world: world.name.clone(),
+            route: route.name.clone(),
+            seed: args.seed,
+            duration_s: args.duration,
+            ..Default::default()
+        },
+    }
 }

@@ -11,12 +11,13 @@
 use super::record::{Check, RunRecord, TimelinePoint};
 use super::spec::{Expectations, KidnapTarget, Scenario};
 use crate::cmd::localize::{Rates, particles_msg, pose_msg};
+use crate::events::{self, Event};
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ScanData};
 use crate::metrics::{self, FALSE_CONVERGENCE_M, Frame, RunMetrics};
 use crate::ros::{Recorder, to_mcl};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
-use logio::msg::{PoseArray, PoseWithCovarianceStamped};
+use logio::msg::{BoolMsg, PoseArray, PoseWithCovarianceStamped};
 use logio::{BagReader, BagWriter, TumPose};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -138,8 +139,10 @@ pub fn evaluate(expect: &Expectations, m: &RunMetrics, frames: &[Frame]) -> Vec<
 }
 
 /// Runs `sc` once with `seed` and localizer configuration `cfg` on `maps`.
-/// With `record`, writes a ROS 2 MCAP there (simulation topics plus
-/// `/mcl/pose` and `/mcl/particles`). `bar` advances by simulated
+/// With `record`, writes a ROS 2 MCAP there (simulation topics, the
+/// scripted events on `/enmbench/events`, plus `/mcl/pose`, `/mcl/converged`
+/// (the filter's declared-convergence flag, `std_msgs/msg/Bool`) and
+/// `/mcl/particles`). `bar` advances by simulated
 /// milliseconds.
 pub fn run_one(
     sc: &Scenario,
@@ -167,7 +170,14 @@ pub fn run_one(
         )?),
         None => None,
     };
+    if let Some(r) = recorder.as_mut() {
+        r.event(&events::run_header(sc, seed, cfg.observation.name()))?;
+        for ev in events::scripted(sc) {
+            r.event(&ev)?;
+        }
+    }
     let mut mcl_poses: Vec<(u64, PoseWithCovarianceStamped)> = Vec::new();
+    let mut mcl_converged: Vec<(u64, BoolMsg)> = Vec::new();
     let mut mcl_particles: Vec<(u64, PoseArray)> = Vec::new();
     let mut last_particles_ns: Option<u64> = None;
 
@@ -208,7 +218,7 @@ pub fn run_one(
                   rng: &mut Pcg64Mcg,
                   target: KidnapTarget,
                   route_after: Option<&Route>|
-     -> Result<f64> {
+     -> Result<Event> {
         let here = sim.ground_truth_pose();
         let pose = match target {
             KidnapTarget::Pose(p) => p,
@@ -238,7 +248,7 @@ pub fn run_one(
         };
         sim.teleport(pose)
             .with_context(|| format!("kidnapping the robot to {pose:?}"))?;
-        let t = sim.physics_time_ns() as f64 * 1e-9;
+        let t_ns = sim.physics_time_ns();
         let route = route_after
             .cloned()
             .or_else(|| route_after_kidnap(&sc.world, &sc.route, pose.position(), clearance));
@@ -248,7 +258,21 @@ pub fn run_one(
             let stay = Route::new("stop", vec![pose.position()], false)?;
             sim.set_route(stay)?;
         }
-        Ok(t)
+        Ok(Event::Kidnap {
+            t_s: t_ns as f64 * 1e-9,
+            t_ns,
+            scheduled_s: None,
+            random: target == KidnapTarget::Random,
+            from: [here.x, here.y, here.yaw],
+            to: [pose.x, pose.y, pose.yaw],
+        })
+    };
+    // Records a kidnap event and returns its time, seconds.
+    let note_kidnap = |ev: Event, recorder: &mut Option<Recorder>| -> Result<f64> {
+        if let Some(r) = recorder.as_mut() {
+            r.event(&ev)?;
+        }
+        Ok(ev.time_s())
     };
 
     while !sim.is_finished() {
@@ -285,6 +309,8 @@ pub fn run_one(
                     est_traj.push(TumPose::planar(s.stamp_ns, e.pose.x, e.pose.y, e.pose.yaw));
                     if recorder.is_some() {
                         mcl_poses.push((s.stamp_ns, pose_msg(s.stamp_ns, e)));
+                        let flag = BoolMsg { data: e.converged };
+                        mcl_converged.push((s.stamp_ns, flag));
                         if step.updated
                             && last_particles_ns
                                 .is_none_or(|l| s.stamp_ns >= l + PARTICLES_PERIOD_NS)
@@ -347,8 +373,11 @@ pub fn run_one(
                 Action::Slip(f) => sim.set_odometry_slip_factor(f)?,
                 Action::Kidnap(i) => {
                     let k = &sc.kidnaps[i];
-                    let at = kidnap(&mut sim, &mut rng, k.to, k.route_after.as_ref())?;
-                    kidnap_times.push(at);
+                    let mut ev = kidnap(&mut sim, &mut rng, k.to, k.route_after.as_ref())?;
+                    if let Event::Kidnap { scheduled_s, .. } = &mut ev {
+                        *scheduled_s = Some(k.at_s);
+                    }
+                    kidnap_times.push(note_kidnap(ev, &mut recorder)?);
                 }
             }
         }
@@ -358,8 +387,8 @@ pub fn run_one(
             let p = 1.0 - libm::exp(-sc.random_kidnap_per_m * (d - last_distance));
             let u: f64 = rand::RngExt::random(&mut rng);
             if u < p && emitted + sweep_ns < end {
-                let at = kidnap(&mut sim, &mut rng, KidnapTarget::Random, None)?;
-                kidnap_times.push(at);
+                let ev = kidnap(&mut sim, &mut rng, KidnapTarget::Random, None)?;
+                kidnap_times.push(note_kidnap(ev, &mut recorder)?);
             }
         }
         last_distance = d;
@@ -370,6 +399,9 @@ pub fn run_one(
         let mut w = BagWriter::create(path)?;
         for (t, m) in &mcl_poses {
             w.write("/mcl/pose", *t, m)?;
+        }
+        for (t, m) in &mcl_converged {
+            w.write("/mcl/converged", *t, m)?;
         }
         for (t, m) in &mcl_particles {
             w.write("/mcl/particles", *t, m)?;

@@ -250,7 +250,21 @@ pub struct Scenario {
     /// LiDAR blackouts [from, to), seconds.
     pub blackouts: Vec<(f64, f64)>,
     pub slips: Vec<Slip>,
+    /// The scenario's `[[person]]` entries (also in `world.people`).
+    pub people: Vec<Person>,
+    /// The scenario's `[[door]]` entries (in `world.people` as rows of discs).
+    pub doors: Vec<Door>,
     pub expect: Expectations,
+}
+
+/// A door that closes during a run: a segment of discs not in the map.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Door {
+    /// Time the door closes, seconds from the start.
+    pub at_s: f64,
+    /// Ends of the door, `map` frame, metres.
+    pub from: DVec2,
+    pub to: DVec2,
 }
 
 impl Scenario {
@@ -528,6 +542,8 @@ pub fn parse(
     // Dynamic obstacles: people and doors.
     let mut world = static_world.clone();
     world.start = start;
+    let mut people = Vec::new();
+    let mut doors = Vec::new();
     let end_check =
         |at: f64, span: std::ops::Range<usize>, what: &str| -> Result<(), ScenarioError> {
             if !at.is_finite() || at < 0.0 {
@@ -570,13 +586,15 @@ pub fn parse(
                 "person speed must be >= 0 and radius > 0 (metres, m/s)",
             );
         }
-        world.people.push(Person {
+        let person = Person {
             radius: ps.radius,
             path: path.iter().map(|q| DVec2::new(q[0], q[1])).collect(),
             speed: ps.speed,
             start_time: ps.at_s,
             looped: ps.looped,
-        });
+        };
+        world.people.push(person.clone());
+        people.push(person);
     }
     for d in &spec.door {
         let ds = d.get_ref();
@@ -600,6 +618,11 @@ pub fn parse(
         if let Err(m) = check_points_in_world(&static_world, &world_spec, &[a, b], "door end") {
             return cx.err(Some(d.span()), m);
         }
+        doors.push(Door {
+            at_s: *ds.at_s.get_ref(),
+            from: a,
+            to: b,
+        });
         let n = (len / (1.5 * DOOR_DISC_RADIUS)).ceil() as usize;
         for k in 0..=n {
             world.people.push(Person {
@@ -901,6 +924,8 @@ pub fn parse(
         likelihood_field_recovery: spec.likelihood_field_recovery,
         blackouts,
         slips,
+        people,
+        doors,
         expect: spec.expect,
     })
 }
@@ -1119,6 +1144,16 @@ recover_within_s = 10.0
         assert!(door[0].position_at(5.1).is_some());
         assert_eq!(person[0].start_time, 2.0);
         assert_eq!(person[0].position_at(3.0), Some(DVec2::new(2.0, 1.0)));
+        // Both are also kept as entries of their own (for the events topic).
+        assert_eq!(s.people, vec![person[0].clone()]);
+        assert_eq!(
+            s.doors,
+            vec![Door {
+                at_s: 5.0,
+                from: DVec2::new(3.0, 0.0),
+                to: DVec2::new(3.0, 0.9)
+            }]
+        );
     }
 
     #[test]

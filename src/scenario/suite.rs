@@ -5,7 +5,7 @@
 use super::cache::{self, MappingJob};
 use super::record::{Check, MeanStd, RunRecord, ScenarioSummary, SuiteResult};
 use super::runner::{RunOutput, run_one};
-use super::spec::{MappingSource, Scenario, parse};
+use super::spec::{Expectations, MappingSource, Scenario, parse};
 use crate::cmd::localize::{exact_map, grid_from_world};
 use crate::localizer::{LocalizerConfig, MapInputs, ObservationKind};
 use crate::progress;
@@ -292,6 +292,18 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
 /// Mean ± std over seeds, success and pass rates, and the scenario-level
 /// checks (`success_rate_min`).
 pub fn summarize(sc: &Scenario, kind: ObservationKind, records: &[RunRecord]) -> ScenarioSummary {
+    summarize_as(&sc.name, kind.name(), &sc.expect, sc.duration_s, records)
+}
+
+/// [`summarize`] for runs of scenario `scenario` (of `duration_s` seconds) by
+/// the localizer labelled `observation`, checked against `expect`.
+pub fn summarize_as(
+    scenario: &str,
+    observation: &str,
+    expect: &Expectations,
+    duration_s: f64,
+    records: &[RunRecord],
+) -> ScenarioSummary {
     let of = |f: &dyn Fn(&RunRecord) -> Option<f64>| {
         MeanStd::of(&records.iter().filter_map(f).collect::<Vec<_>>())
     };
@@ -299,7 +311,7 @@ pub fn summarize(sc: &Scenario, kind: ObservationKind, records: &[RunRecord]) ->
     let success_rate = records.iter().filter(|r| r.metrics.paper_success).count() as f64 / n;
     let pass_rate = records.iter().filter(|r| r.passed).count() as f64 / n;
     let mut checks = Vec::new();
-    if let Some(l) = sc.expect.success_rate_min {
+    if let Some(l) = expect.success_rate_min {
         checks.push(Check {
             name: "success_rate_min".into(),
             limit: l,
@@ -310,8 +322,8 @@ pub fn summarize(sc: &Scenario, kind: ObservationKind, records: &[RunRecord]) ->
     let passed =
         !records.is_empty() && records.iter().all(|r| r.passed) && checks.iter().all(|c| c.passed);
     ScenarioSummary {
-        scenario: sc.name.clone(),
-        observation: kind.name().to_string(),
+        scenario: scenario.to_string(),
+        observation: observation.to_string(),
         seeds: records.iter().map(|r| r.seed).collect(),
         paper_location_cm: of(&|r| r.metrics.paper.map(|p| p.location_cm)),
         paper_yaw_deg: of(&|r| r.metrics.paper.map(|p| p.yaw_deg)),
@@ -325,7 +337,7 @@ pub fn summarize(sc: &Scenario, kind: ObservationKind, records: &[RunRecord]) ->
         checks,
         passed,
         wall_s: 0.0,
-        simulated_s: sc.duration_s * records.len() as f64,
+        simulated_s: duration_s * records.len() as f64,
     }
 }
 

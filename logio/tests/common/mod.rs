@@ -263,8 +263,18 @@ pub fn write_every_type(path: &std::path::Path) -> Vec<(&'static str, &'static s
     )
     .unwrap();
     w.write("/map_meta", 0, &grid().info).unwrap();
+    w.write(
+        "/string",
+        0,
+        &StringMsg {
+            data: "{\"event\":\"header\"}".into(),
+        },
+    )
+    .unwrap();
+    w.write("/bool", 0, &BoolMsg { data: true }).unwrap();
     w.finish().unwrap();
     vec![
+        ("/bool", "std_msgs/msg/Bool", 1),
         ("/color", "std_msgs/msg/ColorRGBA", 1),
         ("/duration", "builtin_interfaces/msg/Duration", 1),
         ("/ground_truth", "nav_msgs/msg/Odometry", 40),
@@ -285,6 +295,7 @@ pub fn write_every_type(path: &std::path::Path) -> Vec<(&'static str, &'static s
         ("/pose_stamped", "geometry_msgs/msg/PoseStamped", 1),
         ("/quat", "geometry_msgs/msg/Quaternion", 1),
         ("/scan", "sensor_msgs/msg/LaserScan", 40),
+        ("/string", "std_msgs/msg/String", 1),
         ("/tf", "tf2_msgs/msg/TFMessage", 40),
         ("/tf_static", "tf2_msgs/msg/TFMessage", 1),
         ("/time", "builtin_interfaces/msg/Time", 1),
