@@ -805,7 +805,7 @@ mod tests {
 
     #[test]
     fn flags_are_the_latest_logged_at_or_before_the_pose() {
-        let mut e = vec![est(10, 5), est(20, 15), est(30, 25), est(40, 35)];
+        let mut e = vec![est(10, 5), est(20, 15), est(30, 30), est(40, 35)];
         apply_flags(&mut e, &[(15, true), (30, false), (35, true)]);
         let got: Vec<bool> = e.iter().map(|e| e.declared).collect();
         assert_eq!(got, [false, true, false, true]);
