@@ -134,6 +134,18 @@ fn recording_decodes_and_has_every_topic_and_a_summary() {
                 let m: MarkerArray = raw.decode().unwrap();
                 assert!(!m.markers[0].points.is_empty());
             }
+            "/enmbench/events" => {
+                // One header event: the simulation's world and seed, no scenario.
+                let m: logio::msg::StringMsg = raw.decode().unwrap();
+                let v: serde_json::Value = serde_json::from_str(&m.data).unwrap();
+                assert_eq!(v["event"], "header", "{v}");
+                assert_eq!(
+                    (v["world"].as_str(), v["seed"].as_u64()),
+                    (Some("box_room"), Some(1))
+                );
+                assert_eq!(v["scenario"], serde_json::Value::Null);
+                assert_eq!(raw.log_time_ns, 0);
+            }
             other => panic!("unexpected topic {other}"),
         }
         *counts.entry(raw.topic().to_string()).or_insert(0u32) += 1;
@@ -141,6 +153,7 @@ fn recording_decodes_and_has_every_topic_and_a_summary() {
     // 4 s at 40 Hz scans and 50 Hz odometry.
     assert_eq!(counts["/scan"], 160);
     assert_eq!(counts["/odom"], 201);
+    assert_eq!(counts["/enmbench/events"], 1);
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("run.summary.json")).unwrap(),
     )

@@ -632,7 +632,9 @@ fn a_recording_holds_the_simulation_and_the_estimates() {
         "/map",
         "/world",
         "/mcl/pose",
+        "/mcl/converged",
         "/mcl/particles",
+        "/enmbench/events",
     ] {
         assert!(
             bag.topic(t).is_some(),

@@ -450,13 +450,19 @@ fn read_bag_estimate(
         }
         None if est.iter().any(|e| e.position_std.is_some()) => {
             for e in &mut est {
-                e.declared = e.position_std.is_some_and(|s| s < CONVERGED_STD_M);
+                e.declared = declared_by_covariance(e.position_std);
             }
             DeclaredSource::Covariance
         }
         None => DeclaredSource::Unavailable,
     };
     Ok((sorted_unique(est), declared))
+}
+
+/// The covariance rule: declared while `sqrt(var_x + var_y)` is below
+/// [`CONVERGED_STD_M`] (never for a NaN spread or a pose without covariance).
+pub fn declared_by_covariance(position_std: Option<f64>) -> bool {
+    position_std.is_some_and(|s| s < CONVERGED_STD_M)
 }
 
 /// Sets each pose's flag to the latest flag logged at or before the pose's
@@ -828,8 +834,9 @@ mod tests {
         assert_eq!(position_std(0.03, 0.06), 0.09f64.sqrt());
         assert!(position_std(-0.1, 0.0).is_nan() && position_std(f64::NAN, 0.0).is_nan());
         // NaN never counts as declared.
-        let nan = position_std(-1.0, 0.0);
-        assert!(!(nan < CONVERGED_STD_M));
+        assert!(!declared_by_covariance(Some(position_std(-1.0, 0.0))));
+        assert!(declared_by_covariance(Some(0.29)) && !declared_by_covariance(Some(0.3)));
+        assert!(!declared_by_covariance(None));
         assert!(check_label("amcl_pose").is_ok() && check_label("beluga-1.2").is_ok());
         for bad in ["", "..", ".x", "a/b", "a b"] {
             assert!(check_label(bad).is_err(), "{bad}");
