@@ -611,6 +611,29 @@ fn bad_input_is_refused_with_a_clear_error_and_nothing_written() {
         &["--label"],
     );
     assert!(!out.join("score_kidnap").exists());
+    // An output that is the estimate itself: refused, the input kept.
+    let own = dir.join("own");
+    let seed_dir = own.join("score_kidnap/mine/seed-0");
+    std::fs::create_dir_all(&seed_dir).unwrap();
+    let input = seed_dir.join("est.tum");
+    std::fs::copy(&est, &input).unwrap();
+    let before = std::fs::read(&input).unwrap();
+    assert_fails(
+        &[
+            "score",
+            "--recording",
+            s(&rec),
+            "--estimate",
+            s(&input),
+            "--label",
+            "mine",
+            "--out",
+            s(&own),
+        ],
+        &["same file as the input"],
+    );
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+    assert!(!seed_dir.join("metrics.json").exists());
     // --out is a file: refused before any work.
     let file = dir.join("a-file");
     std::fs::write(&file, b"x").unwrap();

@@ -144,67 +144,22 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         Some(l) => l.clone(),
         None => default_label(&source),
     };
-    check_label(&label)?;
-    let mut inputs: Vec<&Path> = vec![&args.recording];
-    let (Source::Tum(p) | Source::Bag { path: p, .. }) = &source;
-    inputs.push(p);
+    check_label(&label, "--label")?;
+    let (Source::Tum(est_path) | Source::Bag { path: est_path, .. }) = &source;
+    let inputs: [&Path; 2] = [&args.recording, est_path];
     outputs::prepare_dirs(&inputs, &[&args.out])?;
 
-    let rec = open_bag(&args.recording, "--recording")?;
-    if rec.topic(TRUTH_TOPIC).is_none() {
-        bail!(
-            "{} has no {TRUTH_TOPIC} topic, so there is no truth to score against; give a \
-             recording written by `enmbench run --record` or `enmbench simulate`. Its topics:\n{}",
-            args.recording.display(),
-            rec.describe_topics()
-        );
-    }
+    let rec = open_recording(&args.recording)?;
     let events = events::read(&rec)?;
-    let est_bag = match &source {
-        Source::Bag { path, .. } if path != &args.recording => {
-            Some(open_bag(path, "--estimate-bag")?)
-        }
-        _ => None,
-    };
-    let total = rec.topic(TRUTH_TOPIC).map_or(0, |t| t.message_count)
-        + match &source {
-            Source::Bag { topic, .. } => est_bag
-                .as_ref()
-                .unwrap_or(&rec)
-                .topic(topic)
-                .map_or(0, |t| t.message_count),
-            Source::Tum(_) => 0,
-        };
-    let bar = progress::bar(total, "score");
-    let truth = read_truth(&rec, &bar)?;
-    let (estimate, declared) = match &source {
-        Source::Tum(p) => (read_tum_estimate(p)?, DeclaredSource::Unavailable),
-        Source::Bag {
-            path,
-            topic,
-            flag_topic,
-        } => {
-            let bag = est_bag.as_ref().unwrap_or(&rec);
-            read_bag_estimate(bag, path, topic, flag_topic.as_deref(), &bar)?
-        }
-    };
-    bar.finish_and_clear();
-
-    let ctx = Recording::new(&args.recording, events, &truth);
-    let scored = score(&ctx, &estimate, &declared)?;
-    let record = run_record(&ctx, &label, &scored, &declared, started);
-    let mut summary = suite::summarize_as(
-        &record.scenario,
-        &label,
-        &ctx.expect,
-        record.duration_s,
-        std::slice::from_ref(&record),
-    );
-    summary.wall_s = record.wall_s;
-    let dir = args.out.join(&record.scenario).join(&label);
-    let details = details_json(&args, &source, &declared, &scored, &ctx);
-    write_results(&dir, &record, &summary, &scored, &details)?;
-    print_outcome(&ctx, &record, &summary, &declared, &scored, &dir);
+    let (scenario, seed) = scenario_and_seed(&args.recording, events.as_ref())?;
+    let mut files = ResultFiles::new(&args.out, &scenario, &label, seed);
+    let outcome = files
+        .check(&inputs)
+        .and_then(|()| score_and_write(&args, &source, &rec, &files, events, &label, started));
+    if outcome.is_err() {
+        files.remove_created();
+    }
+    let (record, summary) = outcome?;
     if !summary.passed {
         bail!(
             "scenario {} failed its expectations with the estimate of {label}",
@@ -212,6 +167,95 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Reads the inputs, scores, writes the results and prints them.
+fn score_and_write(
+    args: &ScoreArgs,
+    source: &Source,
+    rec: &BagReader,
+    files: &ResultFiles,
+    events: Option<events::Recorded>,
+    label: &str,
+    started: Instant,
+) -> Result<(RunRecord, ScenarioSummary)> {
+    let scenario = files.scenario.clone();
+    let (truth, estimate, declared) = read_inputs(args, source, rec)?;
+    let ctx = Recording::new(&args.recording, scenario, events, truth);
+    let scored = score(&ctx, &estimate, &declared)?;
+    let record = run_record(&ctx, label, &scored, &declared, started);
+    let mut summary = suite::summarize_as(
+        &record.scenario,
+        label,
+        &ctx.expect,
+        record.duration_s,
+        std::slice::from_ref(&record),
+    );
+    summary.wall_s = record.wall_s;
+    let details = details_json(args, source, &declared, &scored, &ctx);
+    files.write(&record, &summary, &scored, &details)?;
+    print_outcome(&ctx, &record, &summary, &declared, &scored, &files.dir);
+    Ok((record, summary))
+}
+
+/// Opens the recording; it must have the truth topic.
+fn open_recording(path: &Path) -> Result<BagReader> {
+    let rec = open_bag(path, "--recording")?;
+    if rec.topic(TRUTH_TOPIC).is_none() {
+        bail!(
+            "{} has no {TRUTH_TOPIC} topic, so there is no truth to score against; give a \
+             recording written by `enmbench run --record` or `enmbench simulate`. Its topics:\n{}",
+            path.display(),
+            rec.describe_topics()
+        );
+    }
+    Ok(rec)
+}
+
+/// The scenario name (the header's, else the recording's file name) and the seed.
+fn scenario_and_seed(recording: &Path, ev: Option<&events::Recorded>) -> Result<(String, u64)> {
+    let header = ev.and_then(|e| e.header.as_ref());
+    let name = match header.and_then(|h| h.scenario.clone()) {
+        Some(n) => n,
+        None => default_label(&Source::Tum(recording.to_path_buf())),
+    };
+    check_label(&name, "the recording's scenario name")?;
+    Ok((name, header.map_or(0, |h| h.seed)))
+}
+
+/// The truth, the estimate and where its declared convergence comes from,
+/// with a progress bar over the messages.
+fn read_inputs(
+    args: &ScoreArgs,
+    source: &Source,
+    rec: &BagReader,
+) -> Result<(PoseTrack, Vec<EstimatePose>, DeclaredSource)> {
+    let est_bag = match source {
+        Source::Bag { path, .. } if path != &args.recording => {
+            Some(open_bag(path, "--estimate-bag")?)
+        }
+        _ => None,
+    };
+    let count = |bag: &BagReader, topic: &str| bag.topic(topic).map_or(0, |t| t.message_count);
+    let mut total = count(rec, TRUTH_TOPIC);
+    if let Source::Bag { topic, .. } = source {
+        total += count(est_bag.as_ref().unwrap_or(rec), topic);
+    }
+    let bar = progress::bar(total, "score");
+    let truth = read_truth(rec, &bar)?;
+    let (estimate, declared) = match source {
+        Source::Tum(p) => (read_tum_estimate(p)?, DeclaredSource::Unavailable),
+        Source::Bag {
+            path,
+            topic,
+            flag_topic,
+        } => {
+            let bag = est_bag.as_ref().unwrap_or(rec);
+            read_bag_estimate(bag, path, topic, flag_topic.as_deref(), &bar)?
+        }
+    };
+    bar.finish_and_clear();
+    Ok((truth, estimate, declared))
 }
 
 /// The estimate source from the arguments, with the default topics.
@@ -297,15 +341,16 @@ fn label_char(c: char) -> bool {
     c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')
 }
 
-/// A label is one directory name: letters, digits, `_`, `-`, `.`, not starting with `.`.
-pub fn check_label(label: &str) -> Result<()> {
+/// A label (or scenario name) is one directory name: 1 to 64 letters,
+/// digits, `_`, `-`, `.`, not starting with `.`. `what` names it in the error.
+pub fn check_label(label: &str, what: &str) -> Result<()> {
     if label.is_empty()
         || label.len() > 64
         || label.starts_with('.')
         || !label.chars().all(label_char)
     {
         bail!(
-            "--label `{label}` must be 1 to 64 letters, digits, `_`, `-` or `.` (not starting \
+            "{what} `{label}` must be 1 to 64 letters, digits, `_`, `-` or `.` (not starting \
              with `.`): it names a results directory"
         );
     }
@@ -500,29 +545,29 @@ struct Recording {
 }
 
 impl Recording {
-    fn new(recording: &Path, ev: Option<events::Recorded>, truth: &PoseTrack) -> Self {
-        let stem = recording
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "recording".into());
+    fn new(
+        recording: &Path,
+        scenario: String,
+        ev: Option<events::Recorded>,
+        truth: PoseTrack,
+    ) -> Self {
         let span_s = truth.stamps.last().copied().unwrap_or(0) as f64 * 1e-9;
-        let header = ev.as_ref().and_then(|e| e.header.clone());
-        let kidnaps_ns: Vec<u64> = ev
+        let h = ev
             .as_ref()
-            .map(|e| {
-                e.events
-                    .iter()
-                    .filter_map(|x| match x {
-                        events::Event::Kidnap { t_ns, .. } => Some(*t_ns),
-                        _ => None,
-                    })
-                    .collect()
-            })
+            .and_then(|e| e.header.clone())
             .unwrap_or_default();
-        let h = header.unwrap_or_default();
+        let kidnaps_ns: Vec<u64> = ev.as_ref().map_or_else(Vec::new, |e| {
+            e.events
+                .iter()
+                .filter_map(|x| match x {
+                    events::Event::Kidnap { t_ns, .. } => Some(*t_ns),
+                    _ => None,
+                })
+                .collect()
+        });
         Self {
             recording: recording.to_path_buf(),
-            scenario: h.scenario.clone().unwrap_or(stem),
+            scenario,
             world: if h.world.is_empty() {
                 "unknown".into()
             } else {
@@ -538,7 +583,7 @@ impl Recording {
             kidnaps_s: ev.as_ref().map(|e| e.kidnap_times()).unwrap_or_default(),
             kidnaps_ns,
             has_events: ev.is_some(),
-            truth: truth.clone(),
+            truth,
         }
     }
 }
@@ -697,29 +742,81 @@ fn details_json(
     })
 }
 
-/// Writes `<dir>/seed-<n>/{metrics.json, est.tum, gt.tum, score.json}` and
-/// `<dir>/summary.json`, all put in place together.
-fn write_results(
-    dir: &Path,
-    record: &RunRecord,
-    summary: &ScenarioSummary,
-    s: &Scored,
-    details: &serde_json::Value,
-) -> Result<()> {
-    let run_dir = dir.join(format!("seed-{}", record.seed));
-    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
-    outputs::clean_stale_temps(&run_dir);
-    let mut batch = Batch::default();
-    batch.json(&run_dir.join("metrics.json"), record)?;
-    for (name, poses) in [("est.tum", &s.est), ("gt.tum", &s.gt)] {
-        batch.write_with(&run_dir.join(name), |w| {
-            logio::tum::write_tum(w, poses)?;
-            Ok(())
-        })?;
+/// The outputs of a score: `<dir>/seed-<n>/{metrics.json, est.tum, gt.tum,
+/// score.json}` and `<dir>/summary.json`.
+struct ResultFiles {
+    scenario: String,
+    dir: PathBuf,
+    run_dir: PathBuf,
+    /// Directories [`ResultFiles::check`] created, deepest first.
+    created: Vec<PathBuf>,
+}
+
+impl ResultFiles {
+    fn new(out: &Path, scenario: &str, label: &str, seed: u64) -> Self {
+        let dir = out.join(scenario).join(label);
+        Self {
+            scenario: scenario.to_string(),
+            run_dir: dir.join(format!("seed-{seed}")),
+            dir,
+            created: Vec::new(),
+        }
     }
-    batch.json(&run_dir.join("score.json"), details)?;
-    batch.json(&dir.join("summary.json"), summary)?;
-    batch.commit()
+
+    /// Removes the directories [`ResultFiles::check`] created, if still empty.
+    fn remove_created(&self) {
+        for d in &self.created {
+            let _ = std::fs::remove_dir(d);
+        }
+    }
+
+    fn paths(&self) -> [PathBuf; 5] {
+        let r = |n: &str| self.run_dir.join(n);
+        [
+            r("metrics.json"),
+            r("est.tum"),
+            r("gt.tum"),
+            r("score.json"),
+            self.dir.join("summary.json"),
+        ]
+    }
+
+    /// Creates the directories and checks the outputs (writable, none of them an input).
+    fn check(&mut self, inputs: &[&Path]) -> Result<()> {
+        self.created = self
+            .run_dir
+            .ancestors()
+            .take_while(|d| !d.exists())
+            .map(Path::to_path_buf)
+            .collect();
+        std::fs::create_dir_all(&self.run_dir)
+            .with_context(|| format!("creating {}", self.run_dir.display()))?;
+        let paths = self.paths();
+        let outs: Vec<&Path> = paths.iter().map(PathBuf::as_path).collect();
+        outputs::check_files(inputs, &outs)
+    }
+
+    /// Writes every output; they are put in place together.
+    fn write(
+        &self,
+        record: &RunRecord,
+        summary: &ScenarioSummary,
+        s: &Scored,
+        details: &serde_json::Value,
+    ) -> Result<()> {
+        let [metrics, est, gt, score, summary_path] = self.paths();
+        let mut batch = Batch::default();
+        batch.json(&metrics, record)?;
+        for (path, poses) in [(est, &s.est), (gt, &s.gt)] {
+            batch.write_with(&path, |w| {
+                logio::tum::write_tum(w, poses)?;
+                Ok(())
+            })?;
+        }
+        batch.json(&score, details)?;
+        batch.json(&summary_path, summary)?;
+        batch.commit()
+    }
 }
 
 fn print_outcome(
@@ -837,9 +934,9 @@ mod tests {
         assert!(!declared_by_covariance(Some(position_std(-1.0, 0.0))));
         assert!(declared_by_covariance(Some(0.29)) && !declared_by_covariance(Some(0.3)));
         assert!(!declared_by_covariance(None));
-        assert!(check_label("amcl_pose").is_ok() && check_label("beluga-1.2").is_ok());
+        assert!(check_label("amcl_pose", "l").is_ok() && check_label("beluga-1.2", "l").is_ok());
         for bad in ["", "..", ".x", "a/b", "a b"] {
-            assert!(check_label(bad).is_err(), "{bad}");
+            assert!(check_label(bad, "--label").is_err(), "{bad}");
         }
         let bag = |t: &str| Source::Bag {
             path: "x.mcap".into(),
