@@ -519,3 +519,35 @@ fn report_replaces_its_output_in_one_piece_through_a_symlink() {
         .collect();
     assert!(temps.is_empty(), "{temps:?}");
 }
+
+#[test]
+fn report_may_go_inside_the_results_but_never_over_a_results_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let res = tmp.path().join("results");
+    write_scenario(&res, "circle_kidnap", &two_seeds(), true);
+    let inside = res.join("report.html");
+    let o = enmbench(&["report", s(&res), "--out", s(&inside)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read_to_string(&inside).unwrap().contains("<svg"));
+    let summary = walk_json(&res).expect("a results file");
+    let before = std::fs::read(&summary).unwrap();
+    let o = enmbench(&["report", s(&res), "--out", s(&summary)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("a results file"));
+    assert_eq!(std::fs::read(&summary).unwrap(), before);
+}
+
+/// The first `.json` file found under `dir`.
+fn walk_json(dir: &Path) -> Option<std::path::PathBuf> {
+    for e in std::fs::read_dir(dir).ok()?.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            if let Some(f) = walk_json(&p) {
+                return Some(f);
+            }
+        } else if p.extension().is_some_and(|x| x == "json") {
+            return Some(p);
+        }
+    }
+    None
+}

@@ -72,7 +72,10 @@ pub fn run(args: ReportArgs) -> Result<()> {
             if let Some(p) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
                 crate::outputs::prepare_dirs(&[], &[p])?;
             }
-            crate::outputs::check_files(&[&dir], &[&args.out])?;
+            // The report may go inside the results directory (the demo puts it there); it
+            // only reads the directory's JSON files, so those are what it must not replace.
+            crate::outputs::check_files(&[], &[&args.out])?;
+            refuse_results_file(&dir, &args.out)?;
             let done = report::write_report(&dir, &args.out)?;
             for w in &done.warnings {
                 eprintln!("warning: {w}");
@@ -88,4 +91,30 @@ pub fn run(args: ReportArgs) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Refuses a report path that is the results directory itself or one of the `.json` files
+/// the report reads from it.
+fn refuse_results_file(dir: &std::path::Path, out: &std::path::Path) -> Result<()> {
+    let canon = |p: &std::path::Path| std::fs::canonicalize(p).ok();
+    let (Some(d), Some(o)) = (canon(dir), canon(out)) else {
+        return Ok(()); // a new file cannot be an input
+    };
+    let is_json = o
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("json"));
+    if o == d || (is_json && o.starts_with(&d)) {
+        bail!(
+            "the output {} is {} of the results directory {}; writing the report there would \
+             destroy it: choose another output path",
+            out.display(),
+            if o == d {
+                "the directory itself"
+            } else {
+                "a results file"
+            },
+            dir.display()
+        );
+    }
+    Ok(())
 }
