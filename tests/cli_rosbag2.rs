@@ -220,3 +220,104 @@ fn localize_reads_db3_and_split_bags_written_by_rosbags_like_the_mcap() {
     ]);
     assert_ok(&o);
 }
+
+/// A box-room drive seen by a 720-beam, 240 deg LiDAR (another robot's scanner), for the
+/// foreign-convention bags below. The exact observation model needs no trained map.
+const FOREIGN_LIDAR_SCENARIO: &str = r#"
+description = "a 720-beam, 240 deg LiDAR in the box room"
+world = "box_room"
+duration_s = 8.0
+seeds = 1
+
+[lidar]
+angle_min = -2.0943951023931953
+angle_max = 2.0943951023931953
+angle_increment = 0.005825855639480376
+
+[robot]
+start = [4.5, 2.6, 0.6]
+waypoints = [[4.5, 2.6], [1.5, 2.6], [1.5, 1.0], [4.5, 1.0]]
+looped = true
+
+[localizer]
+particles = 500
+tracking_particles = 300
+initial_pose = [4.5, 2.6, 0.6]
+"#;
+
+/// The conventions of issue-style real robots, written by the independent `rosbags`
+/// library: `/base_scan` of 720 beams over 240 deg in `base_laser_link`,
+/// `/odometry/filtered` of `base_footprint` (0.1 m behind `base_link`), Unix-epoch
+/// stamps, in sqlite3 storage and in split mcap storage. Both are localized to the
+/// same trajectory, bit for bit, and the ATE stays that of our own bag.
+#[test]
+fn foreign_robot_bags_from_rosbags_in_sqlite_and_split_mcap_are_localized_alike() {
+    if !rosbags_ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let sc = dir.path().join("foreign_lidar.toml");
+    std::fs::write(&sc, FOREIGN_LIDAR_SCENARIO).unwrap();
+    let results = dir.path().join("results");
+    let o = enmbench(&[
+        "run",
+        s(&sc),
+        "--observation",
+        "exact",
+        "--record",
+        "--out",
+        s(&results),
+    ]);
+    let rec = results.join("foreign_lidar/exact/seed-0/run.mcap");
+    assert!(rec.is_file(), "{}", stderr(&o));
+    let offset = ["--footprint-offset", "-0.1"];
+    let db3 = dir.path().join("sqlite");
+    foreign_bag(
+        &rec,
+        &db3,
+        &[&["--storage", "sqlite3", "--foreign"][..], &offset].concat(),
+    );
+    let split = dir.path().join("split");
+    let split_args = ["--storage", "mcap", "--split", "3", "--foreign"];
+    foreign_bag(&rec, &split, &[&split_args[..], &offset].concat());
+    let bag = BagReader::open(&db3).unwrap();
+    let scans = bag.read_topic::<logio::LaserScan>("/base_scan").unwrap();
+    assert_eq!(scans[0].1.ranges.len(), 720);
+    assert!(scans[0].1.header.stamp.to_nanos() >= 1_700_000_000_000_000_000);
+    let mut trajectories = Vec::new();
+    for input in [&db3, &split] {
+        let tum = dir.path().join(format!(
+            "{}.tum",
+            input.file_name().unwrap().to_string_lossy()
+        ));
+        // the base_footprint start: 0.1 m behind base_link along the heading 0.6 rad
+        let start = format!(
+            "{},{},0.6",
+            4.5 + 0.1 * 0.6f64.cos(),
+            2.6 + 0.1 * 0.6f64.sin()
+        );
+        let o = localize(
+            input,
+            &[
+                "--scan-topic",
+                "/base_scan",
+                "--odom-topic",
+                "/odometry/filtered",
+                "--initial-pose",
+                &start,
+                "--trajectory",
+                s(&tum),
+            ],
+        );
+        assert_ok(&o);
+        assert!(!stderr(&o).contains("assuming the laser"), "{}", stderr(&o));
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(tum.with_extension("summary.json")).unwrap(),
+        )
+        .unwrap();
+        let ate = summary["metrics"]["ate"]["location_cm"].as_f64().unwrap();
+        assert!(ate < 5.0, "{}: ATE {ate} cm", input.display());
+        trajectories.push(std::fs::read(&tum).unwrap());
+    }
+    assert_eq!(trajectories[0], trajectories[1]);
+}
