@@ -291,11 +291,12 @@ import math, sys
 from mcap_ros2.reader import read_ros2_messages
 from rosbags.rosbag2 import Writer, StoragePlugin
 from rosbags.typesys import Stores, get_typestore
-rec, out = sys.argv[1], sys.argv[2]
+rec, out, storage = sys.argv[1], sys.argv[2], sys.argv[3]
 ts = get_typestore(Stores.ROS2_HUMBLE)
 T = ts.types
 gt = [m.ros_msg for m in read_ros2_messages(rec, topics=['/ground_truth'])]
-with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
+with Writer(out, version=9, storage_plugin=plugin) as w:
     typ = 'geometry_msgs/msg/PoseWithCovarianceStamped'
     conn = w.add_connection('/amcl_pose', typ, typestore=ts)
     for k, g in enumerate(gt):
@@ -329,12 +330,22 @@ fn a_rosbags_estimate_with_a_known_offset_gives_that_ate() {
     if !python_with("rosbags, mcap_ros2, numpy") {
         return;
     }
+    // rosbag2 in mcap storage, and in the default sqlite3 storage of `ros2 bag record`
+    for storage in ["mcap", "sqlite3"] {
+        score_an_offset_estimate(storage);
+    }
+}
+
+fn score_an_offset_estimate(storage: &str) {
     let r = recorded();
-    let dir = work_dir().join("rosbags");
+    let dir = work_dir().join(format!("rosbags-{storage}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let bag = dir.join("amcl_bag");
-    python(WRITE_OFFSET_BAG, &[s(&r.run.join("run.mcap")), s(&bag)]);
+    python(
+        WRITE_OFFSET_BAG,
+        &[s(&r.run.join("run.mcap")), s(&bag), storage],
+    );
     let out = dir.join("results");
     // The rosbag2 directory is given as is; /amcl_pose is the default topic.
     let o = enmbench(&[
@@ -379,12 +390,7 @@ fn a_rosbags_estimate_with_a_known_offset_gives_that_ate() {
     assert_eq!(details["outside_truth_span"], 0);
     assert!(o.status.success(), "{}", text(&o));
     // That bag has no truth: as a recording it is refused, its topics listed.
-    let mcap = std::fs::read_dir(&bag)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .unwrap();
-    let o = enmbench(&["score", "--recording", s(&mcap), "--out", s(&out)]);
+    let o = enmbench(&["score", "--recording", s(&bag), "--out", s(&out)]);
     let t = text(&o);
     assert!(!o.status.success(), "{t}");
     assert!(

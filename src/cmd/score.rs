@@ -58,15 +58,16 @@ const POSE_TYPES: &str = "geometry_msgs/msg/PoseWithCovarianceStamped, nav_msgs/
 /// Arguments of `enmbench score`.
 #[derive(Debug, Args)]
 pub struct ScoreArgs {
-    /// Recording (MCAP) from `enmbench run --record` or `enmbench simulate`: the truth
+    /// Recording (any bag `--input` takes) from `enmbench run --record` or `simulate`: the truth
     /// (/ground_truth) and the scripted events (/enmbench/events).
     #[arg(long)]
     pub recording: PathBuf,
     /// Estimate as a TUM trajectory (`t x y z qx qy qz qw`, t in the recording's seconds).
     #[arg(long, conflicts_with_all = ["estimate_bag", "topic", "converged_topic"])]
     pub estimate: Option<PathBuf>,
-    /// Estimate as a pose topic of this ROS 2 bag (an .mcap file, or a rosbag2 directory
-    /// holding one). Without --estimate and --estimate-bag the recording itself is read.
+    /// Estimate as a pose topic of this ROS 2 bag (an .mcap or .db3 file, or a rosbag2
+    /// directory in either storage, split or not). Without --estimate and --estimate-bag the
+    /// recording itself is read.
     #[arg(long)]
     pub estimate_bag: Option<PathBuf>,
     /// Pose topic (PoseWithCovarianceStamped, Odometry or PoseStamped). Default: /amcl_pose
@@ -264,7 +265,7 @@ fn resolve_source(args: &ScoreArgs) -> Result<Source> {
         return Ok(Source::Tum(p.clone()));
     }
     let (path, default_topic) = match &args.estimate_bag {
-        Some(p) => (resolve_bag_path(p)?, DEFAULT_BAG_TOPIC),
+        Some(p) => (p.clone(), DEFAULT_BAG_TOPIC),
         None => (args.recording.clone(), DEFAULT_RECORDING_TOPIC),
     };
     let topic = args.topic.clone().unwrap_or_else(|| default_topic.into());
@@ -273,39 +274,6 @@ fn resolve_source(args: &ScoreArgs) -> Result<Source> {
         topic,
         flag_topic: args.converged_topic.clone(),
     })
-}
-
-/// An .mcap file as given, or the single .mcap file of a rosbag2 directory.
-pub fn resolve_bag_path(p: &Path) -> Result<PathBuf> {
-    if !p.is_dir() {
-        return Ok(p.to_path_buf());
-    }
-    let mut mcaps = Vec::new();
-    let mut db3 = false;
-    let entries = std::fs::read_dir(p)
-        .with_context(|| format!("cannot read the directory {}", p.display()))?;
-    for e in entries.flatten() {
-        let path = e.path();
-        match path.extension().and_then(|x| x.to_str()) {
-            Some("mcap") => mcaps.push(path),
-            Some("db3") => db3 = true,
-            _ => {}
-        }
-    }
-    mcaps.sort();
-    match mcaps.len() {
-        1 => Ok(mcaps.remove(0)),
-        0 if db3 => bail!(
-            "{} is a rosbag2 directory in SQLite format (.db3); record with `ros2 bag record -s \
-             mcap ...` or convert it with `ros2 bag convert`",
-            p.display()
-        ),
-        0 => bail!("{} is a directory without an .mcap file", p.display()),
-        n => bail!(
-            "{} holds {n} .mcap files (a split bag); give one of them",
-            p.display()
-        ),
-    }
 }
 
 fn open_bag(path: &Path, what: &str) -> Result<BagReader> {
