@@ -102,8 +102,13 @@ use toml::Spanned;
 pub const START_CLEARANCE: f64 = 0.33;
 /// Minimum clearance (metres) of every route waypoint from every solid.
 pub const WAYPOINT_CLEARANCE: f64 = 0.25;
-/// Grid spacing (metres) of automatic mapping tours.
+/// Grid spacing (metres) of automatic mapping tours in worlds of up to
+/// [`AUTO_TOUR_MAX_POINTS`] grid points (125 m x 125 m); larger worlds get a
+/// coarser grid and a proportionally larger coverage radius.
 pub const AUTO_TOUR_SPACING: f64 = 0.25;
+/// Most grid points of an automatic tour: the tour's search is quadratic in
+/// the worst case, and 250,000 points keep it under about a second.
+pub const AUTO_TOUR_MAX_POINTS: f64 = 250_000.0;
 /// Clearance (metres) kept by automatic mapping tours.
 pub const AUTO_TOUR_CLEARANCE: f64 = 0.35;
 /// Coverage radius (metres) of automatic tours: every reachable free grid
@@ -1172,19 +1177,6 @@ fn finish(
             Some((_, t)) if !t.is_empty() => pose_along(t),
             _ => match most_open_point(&geometry) {
                 Some(p) => Pose2::new(p.x, p.y, 0.0),
-                None if start_search_points(&geometry) > START_SEARCH_MAX_POINTS => {
-                    let (lo, hi) = geometry.bounds();
-                    return ctx.err(
-                        None,
-                        format!(
-                            "the world ({} x {} m) is too large to search for a start pose on a \
-                             0.25 m grid (more than {} points): add `start = [x, y, yaw]`",
-                            compact(hi.x - lo.x),
-                            compact(hi.y - lo.y),
-                            compact(START_SEARCH_MAX_POINTS as f64)
-                        ),
-                    );
-                }
                 None => {
                     return ctx.err(
                         None,
@@ -1207,13 +1199,17 @@ fn finish(
     }
     let mapping_route = match tour {
         Some((_, t)) => t,
-        None => generators::auto_tour(
-            &geometry,
-            start.position(),
-            AUTO_TOUR_SPACING,
-            AUTO_TOUR_CLEARANCE,
-            AUTO_TOUR_RADIUS,
-        ),
+        None => {
+            let (lo, hi) = geometry.bounds();
+            let scale = tour_grid_scale(hi - lo);
+            generators::auto_tour(
+                &geometry,
+                start.position(),
+                AUTO_TOUR_SPACING * scale,
+                AUTO_TOUR_CLEARANCE,
+                AUTO_TOUR_RADIUS * scale,
+            )
+        }
     };
     Ok(World {
         name,
@@ -1264,31 +1260,37 @@ fn pose_along(t: &[DVec2]) -> Pose2 {
     Pose2::new(t[0].x, t[0].y, yaw)
 }
 
-/// Grid spacing of the automatic start search, metres.
-const START_SEARCH_STEP: f64 = 0.25;
-/// Most grid points the automatic start search visits.
-const START_SEARCH_MAX_POINTS: usize = 4_000_000;
-
-/// Grid points the automatic start search would visit.
-fn start_search_points(g: &StaticGeometry) -> usize {
-    let (min, max) = g.bounds();
-    let nx = ((max.x - min.x) / START_SEARCH_STEP) as usize;
-    let ny = ((max.y - min.y) / START_SEARCH_STEP) as usize;
-    nx.saturating_mul(ny)
+/// How much coarser than [`AUTO_TOUR_SPACING`] the automatic tour's grid is
+/// over bounds `size` (metres): 1, or enough for [`AUTO_TOUR_MAX_POINTS`].
+fn tour_grid_scale(size: DVec2) -> f64 {
+    let points = (size.x * size.y).max(0.0) / (AUTO_TOUR_SPACING * AUTO_TOUR_SPACING);
+    libm::sqrt(points / AUTO_TOUR_MAX_POINTS).max(1.0)
 }
 
-/// The point of a 0.25 m grid over the bounds that is farthest from every
-/// solid while enclosed (used as the start of map-only worlds): points with
-/// a ray that escapes in one of 8 directions are only used when no enclosed
-/// point exists, so that the start is inside the mapped building.
+/// Grid spacing of the automatic start search in a world of up to
+/// [`START_SEARCH_MAX_POINTS`] x 0.0625 m² (about 1.6 ha), metres.
+const START_SEARCH_STEP: f64 = 0.25;
+/// Most grid points the automatic start search visits (about 0.1 s of distance
+/// queries); a larger world is searched on a coarser grid.
+const START_SEARCH_MAX_POINTS: f64 = 250_000.0;
+
+/// Grid spacing of the automatic start search over bounds `size` (metres):
+/// 0.25 m, or coarser so that at most [`START_SEARCH_MAX_POINTS`] are visited.
+fn start_search_step(size: DVec2) -> f64 {
+    let area = (size.x * size.y).max(0.0);
+    START_SEARCH_STEP.max(libm::sqrt(area / START_SEARCH_MAX_POINTS))
+}
+
+/// The point of a grid over the bounds (see [`start_search_step`]) that is
+/// farthest from every solid while enclosed (used as the start of map-only
+/// worlds): points with a ray that escapes in one of 8 directions are only
+/// used when no enclosed point exists, so that the start is inside the mapped
+/// building.
 fn most_open_point(g: &StaticGeometry) -> Option<DVec2> {
     let (min, max) = g.bounds();
-    let step = START_SEARCH_STEP;
+    let step = start_search_step(max - min);
     let nx = ((max.x - min.x) / step) as usize;
     let ny = ((max.y - min.y) / step) as usize;
-    if start_search_points(g) > START_SEARCH_MAX_POINTS {
-        return None;
-    }
     let diag = (max - min).length();
     let mut best: Option<(f64, DVec2)> = None;
     let mut best_open: Option<(f64, DVec2)> = None;
@@ -1316,4 +1318,35 @@ fn most_open_point(g: &StaticGeometry) -> Option<DVec2> {
         }
     }
     best.or(best_open).map(|(_, p)| p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Grid points of a search with `step` over `size` (as the loops count them).
+    fn points(size: DVec2, step: f64) -> f64 {
+        ((size.x / step).floor() + 1.0) * ((size.y / step).floor() + 1.0)
+    }
+
+    #[test]
+    fn automatic_grids_keep_their_spacing_in_buildings_and_bound_large_worlds() {
+        // a building (the shipped inhouse world is 32 x 17 m) keeps the fine grids
+        let house = DVec2::new(32.0, 17.0);
+        assert_eq!(tour_grid_scale(house), 1.0);
+        assert_eq!(start_search_step(house), START_SEARCH_STEP);
+        // a campus-sized map and the largest coordinates a world may hold
+        for size in [DVec2::new(280.0, 200.0), DVec2::new(2e6, 2e6)] {
+            let tour = AUTO_TOUR_SPACING * tour_grid_scale(size);
+            assert!(
+                points(size, tour) <= 1.01 * AUTO_TOUR_MAX_POINTS,
+                "{size:?}"
+            );
+            let start = start_search_step(size);
+            assert!(
+                points(size, start) <= 1.01 * START_SEARCH_MAX_POINTS,
+                "{size:?}"
+            );
+        }
+    }
 }
