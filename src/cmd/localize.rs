@@ -281,6 +281,61 @@ fn has_valid_beam(s: &logio::LaserScan) -> bool {
 }
 
 pub fn run(args: LocalizeArgs) -> Result<()> {
+    check_counts(&args)?;
+    // Outputs are checked before any work: none is an input, each directory is writable.
+    let summary_out = localize_summary_path(&args);
+    check_outputs_first(&args, summary_out.as_deref())?;
+    let log = InputLog::read(&args)?;
+    let maps = load_maps(&args, &log.bag)?;
+    let mut loc = Localizer::new(&localizer_config(&args), &maps, log.mount, args.seed)?;
+    let mut writer = match &args.out {
+        Some(p) => Some(BagWriter::create(p)?),
+        None => None,
+    };
+    let run = track(&args, &log, &mut loc, writer.as_mut())?;
+    run.refuse_if_blind(&args, log.scans.len())?;
+    // Every output goes to a temporary file first and all appear together at the end: a
+    // failure in one (e.g. the trajectory) leaves none of them behind.
+    let mut batch = Batch::default();
+    if let Some(mut w) = writer {
+        copy_input(&log.bag, &mut w, &log.odom_frame)?;
+        batch.add(w.finish_pending()?);
+    }
+    if let Some(p) = &args.trajectory {
+        batch.write_with(p, |w| {
+            write_tum(w, &run.traj).map_err(|e| match e {
+                logio::LogError::Io { source, .. } => logio::LogError::Io {
+                    path: p.clone(),
+                    source,
+                },
+                other => other,
+            })?;
+            Ok(())
+        })?;
+    }
+    let m = (!run.frames.is_empty()).then(|| metrics::compute(&run.frames, &[]));
+    print_result(&run.rates, run.declared_s, m.as_ref());
+    let summary = json!({
+        "command": "localize",
+        "input": args.input,
+        "observation": args.observation.name(),
+        "particles": args.particles,
+        "tracking_particles": args.tracking_particles,
+        "seed": args.seed,
+        "scans": log.scans.len(),
+        "rates": run.rates,
+        "declared_convergence_s": run.declared_s,
+        "unusable_scans": run.unusable,
+        "metrics": m,
+    });
+    if let Some(p) = &summary_out {
+        batch.json(p, &summary)?;
+    }
+    batch.commit()
+}
+
+/// Refuses counts that cannot work together (each is bounded on its own by clap).
+fn check_counts(args: &LocalizeArgs) -> Result<()> {
     if args.beams == Some(0) {
         bail!("--beams must be at least 1 (the beams used per update); got 0");
     }
@@ -293,59 +348,92 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
             args.particles
         );
     }
-    // Outputs are checked before any work: none is an input, each directory is writable.
-    let summary_out = localize_summary_path(&args);
+    Ok(())
+}
+
+/// No output is an input, and every output directory is writable.
+fn check_outputs_first(args: &LocalizeArgs, summary_out: Option<&Path>) -> Result<()> {
     let world_file = args.world.as_deref().map(PathBuf::from);
     let ins: Vec<&Path> = [
         Some(args.input.as_path()),
         args.model.as_deref(),
         args.map.as_deref(),
+        world_file.as_deref(),
     ]
     .into_iter()
-    .chain([world_file.as_deref()])
     .flatten()
     .collect();
-    let outs: Vec<&Path> = [args.trajectory.as_deref(), summary_out.as_deref()]
+    let outs: Vec<&Path> = [args.trajectory.as_deref(), summary_out]
         .into_iter()
         .flatten()
         .collect();
     let bags: Vec<&Path> = args.out.as_deref().into_iter().collect();
-    outputs::check_outputs(&ins, &outs, &bags)?;
-    let bag = BagReader::open(&args.input)
-        .with_context(|| format!("opening {}", args.input.display()))?;
-    for w in bag.warnings() {
-        eprintln!("warning: {}: {w}", args.input.display());
-    }
-    let scans = read_scans(&bag, &args.scan_topic)?;
-    let scan_beams = scans[0].ranges.len();
-    if let Some(b) = args.beams
-        && b > scan_beams
-    {
-        bail!(
-            "--beams {b} is more than the {scan_beams} beams of a scan on {} in {}; give at most \
-             {scan_beams}",
-            args.scan_topic,
-            args.input.display()
-        );
-    }
-    let odom = read_pose_track(&bag, &args.odom_topic).with_context(|| {
-        format!(
-            "the localizer needs odometry; topics in {}:\n{}",
-            args.input.display(),
-            bag.describe_topics()
-        )
-    })?;
-    let gt: Option<PoseTrack> = bag
-        .topic(&args.gt_topic)
-        .map(|_| read_pose_track(&bag, &args.gt_topic))
-        .transpose()?;
-    let odom_frames = topic_frames(&bag, &args.odom_topic)?;
-    let base = base_frame(args.base_frame.as_deref(), &odom_frames);
-    let odom_frame = Some(odom_frames.frame_id.clone())
-        .filter(|f| !f.is_empty())
-        .unwrap_or_else(|| ros::ODOM_FRAME.to_string());
-    let mount = laser_mount(&TfTree::read(&bag)?, &base, &scans[0].header.frame_id);
+    outputs::check_outputs(&ins, &outs, &bags)
+}
 
+/// What the filter reads of the input log.
+struct InputLog {
+    bag: BagReader,
+    scans: Vec<logio::LaserScan>,
+    /// Odometry: the base pose in `odom_frame`.
+    odom: PoseTrack,
+    /// Ground truth (map frame), if the log has it.
+    gt: Option<PoseTrack>,
+    /// The odometry's frame (the child of the published `map -> odom`).
+    odom_frame: String,
+    /// The laser's pose in the base frame.
+    mount: mcl::Pose2,
+}
+
+impl InputLog {
+    fn read(args: &LocalizeArgs) -> Result<Self> {
+        let bag = BagReader::open(&args.input)
+            .with_context(|| format!("opening {}", args.input.display()))?;
+        for w in bag.warnings() {
+            eprintln!("warning: {}: {w}", args.input.display());
+        }
+        let scans = read_scans(&bag, &args.scan_topic)?;
+        let scan_beams = scans[0].ranges.len();
+        if let Some(b) = args.beams
+            && b > scan_beams
+        {
+            bail!(
+                "--beams {b} is more than the {scan_beams} beams of a scan on {} in {}; give \
+                 at most {scan_beams}",
+                args.scan_topic,
+                args.input.display()
+            );
+        }
+        let odom = read_pose_track(&bag, &args.odom_topic).with_context(|| {
+            format!(
+                "the localizer needs odometry; topics in {}:\n{}",
+                args.input.display(),
+                bag.describe_topics()
+            )
+        })?;
+        let gt: Option<PoseTrack> = bag
+            .topic(&args.gt_topic)
+            .map(|_| read_pose_track(&bag, &args.gt_topic))
+            .transpose()?;
+        let odom_frames = topic_frames(&bag, &args.odom_topic)?;
+        let base = base_frame(args.base_frame.as_deref(), &odom_frames);
+        let odom_frame = Some(odom_frames.frame_id.clone())
+            .filter(|f| !f.is_empty())
+            .unwrap_or_else(|| ros::ODOM_FRAME.to_string());
+        let mount = laser_mount(&TfTree::read(&bag)?, &base, &scans[0].header.frame_id);
+        Ok(Self {
+            bag,
+            scans,
+            odom,
+            gt,
+            odom_frame,
+            mount,
+        })
+    }
+}
+
+/// The map the chosen observation model needs.
+fn load_maps(args: &LocalizeArgs, bag: &BagReader) -> Result<MapInputs> {
     let mut maps = MapInputs::default();
     match args.observation {
         ObservationKind::Enm => {
@@ -375,7 +463,11 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
             maps.exact = Some(exact_map(&sim::World::load(w)?));
         }
     }
-    let cfg = LocalizerConfig {
+    Ok(maps)
+}
+
+fn localizer_config(args: &LocalizeArgs) -> LocalizerConfig {
+    LocalizerConfig {
         observation: args.observation,
         particles: args.particles,
         tracking_particles: args.tracking_particles,
@@ -387,51 +479,99 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         open_space: !args.no_open_space,
         mode_floor: !args.no_mode_floor,
         ..LocalizerConfig::default()
-    };
-    let mut loc = Localizer::new(&cfg, &maps, mount, args.seed)?;
+    }
+}
 
-    let mut writer = match &args.out {
-        Some(p) => Some(BagWriter::create(p)?),
-        None => None,
-    };
-    let bar = progress::bar(scans.len() as u64, "localize");
-    let mut rates = Rates::default();
-    let mut acc = [0.0; 2];
-    let mut traj = Vec::new();
-    let mut frames = Vec::new();
-    let mut declared_s = None;
-    let mut unusable = 0usize;
-    let t0 = scans[0].header.stamp.to_nanos();
+/// What one pass of the filter over the log gave.
+#[derive(Default)]
+struct Tracked {
+    rates: Rates,
+    /// The estimate at every scan with odometry (map frame).
+    traj: Vec<TumPose>,
+    /// Estimate against ground truth, where the log has it.
+    frames: Vec<Frame>,
+    /// First declared convergence, seconds after the first scan.
+    declared_s: Option<f64>,
+    /// Scans without a single usable range.
+    unusable: usize,
+}
+
+impl Tracked {
+    /// Warns about scans without a valid beam, and fails if no update ran at all.
+    fn refuse_if_blind(&self, args: &LocalizeArgs, scans: usize) -> Result<()> {
+        let unusable = self.unusable;
+        if unusable > 0 {
+            eprintln!(
+                "warning: {unusable} of {scans} scans on {} in {} have no valid beam (every \
+                 range NaN, +Inf or outside [range_min, range_max)); they give the filter no \
+                 observation",
+                args.scan_topic,
+                args.input.display()
+            );
+        }
+        if self.rates.global_updates + self.rates.tracking_updates == 0 {
+            bail!(
+                "no observation update ran over {scans} scans of {}{}: the filter saw nothing; \
+                 check the scan topic and its ranges (no output was written)",
+                args.input.display(),
+                if unusable > 0 {
+                    format!(" ({unusable} scans without a valid beam)")
+                } else {
+                    String::new()
+                }
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Runs the filter over every scan that has odometry; with `writer`, publishes
+/// `map -> odom`, `/mcl/pose` and `/mcl/particles` as it goes.
+fn track(
+    args: &LocalizeArgs,
+    log: &InputLog,
+    loc: &mut Localizer,
+    mut writer: Option<&mut BagWriter>,
+) -> Result<Tracked> {
+    /// Odometry and ground truth are held this long past their ends, nanoseconds.
     const TOL: u64 = 50_000_000;
-    for (k, s) in scans.iter().enumerate() {
+    let bar = progress::bar(log.scans.len() as u64, "localize");
+    let mut out = Tracked::default();
+    let mut acc = [0.0; 2];
+    let t0 = log.scans[0].header.stamp.to_nanos();
+    for (k, s) in log.scans.iter().enumerate() {
         bar.set_position(k as u64);
         let t = s.header.stamp.to_nanos();
-        let Some(o) = odom.at(t, TOL) else { continue };
+        let Some(o) = log.odom.at(t, TOL) else {
+            continue;
+        };
         if !has_valid_beam(s) {
-            unusable += 1;
+            out.unusable += 1;
         }
-        let sweep = odom
+        let sweep = log
+            .odom
             .at(beam_stamp(s, s.ranges.len().saturating_sub(1)), TOL)
             .map(|end| o.between(&end));
         let step = loc.step(&ScanData::from(s), o, sweep)?;
         if step.updated {
-            rates.add(&mut acc, step.phase, step.seconds);
+            out.rates.add(&mut acc, step.phase, step.seconds);
         }
         let e = &step.estimate;
-        if e.converged && declared_s.is_none() {
-            declared_s = Some((t - t0) as f64 * 1e-9);
+        if e.converged && out.declared_s.is_none() {
+            out.declared_s = Some((t - t0) as f64 * 1e-9);
         }
-        traj.push(TumPose::planar(t, e.pose.x, e.pose.y, e.pose.yaw));
-        if let Some(g) = gt.as_ref().and_then(|g| g.at(t, TOL)) {
-            frames.push(Frame {
+        out.traj
+            .push(TumPose::planar(t, e.pose.x, e.pose.y, e.pose.yaw));
+        if let Some(g) = log.gt.as_ref().and_then(|g| g.at(t, TOL)) {
+            out.frames.push(Frame {
                 t: (t - t0) as f64 * 1e-9,
                 est: e.pose.into(),
                 gt: g.into(),
                 declared: e.converged,
             });
         }
-        if let Some(w) = writer.as_mut() {
-            w.write("/tf", t, &map_to_odom_msg(t, &e.pose, &o, &odom_frame))?;
+        if let Some(w) = writer.as_deref_mut() {
+            w.write("/tf", t, &map_to_odom_msg(t, &e.pose, &o, &log.odom_frame))?;
             w.write("/mcl/pose", t, &pose_msg(t, e))?;
             if step.updated {
                 let p = particles_msg(t, loc.filter().particles(), args.max_particles_out);
@@ -440,66 +580,7 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    if unusable > 0 {
-        eprintln!(
-            "warning: {unusable} of {} scans on {} in {} have no valid beam (every range NaN, \
-             +Inf or outside [range_min, range_max)); they give the filter no observation",
-            scans.len(),
-            args.scan_topic,
-            args.input.display()
-        );
-    }
-    if rates.global_updates + rates.tracking_updates == 0 {
-        bail!(
-            "no observation update ran over {} scans of {}{}: the filter saw nothing; check \
-             the scan topic and its ranges (no output was written)",
-            scans.len(),
-            args.input.display(),
-            if unusable > 0 {
-                format!(" ({unusable} scans without a valid beam)")
-            } else {
-                String::new()
-            }
-        );
-    }
-    // Every output goes to a temporary file first and all appear together at the end: a
-    // failure in one (e.g. the trajectory) leaves none of them behind.
-    let mut batch = Batch::default();
-    if let Some(mut w) = writer {
-        copy_input(&bag, &mut w, &odom_frame)?;
-        batch.add(w.finish_pending()?);
-    }
-    if let Some(p) = &args.trajectory {
-        batch.write_with(p, |w| {
-            write_tum(w, &traj).map_err(|e| match e {
-                logio::LogError::Io { source, .. } => logio::LogError::Io {
-                    path: p.clone(),
-                    source,
-                },
-                other => other,
-            })?;
-            Ok(())
-        })?;
-    }
-    let m = (!frames.is_empty()).then(|| metrics::compute(&frames, &[]));
-    print_result(&rates, declared_s, m.as_ref());
-    let summary = json!({
-        "command": "localize",
-        "input": args.input,
-        "observation": args.observation.name(),
-        "particles": args.particles,
-        "tracking_particles": args.tracking_particles,
-        "seed": args.seed,
-        "scans": scans.len(),
-        "rates": rates,
-        "declared_convergence_s": declared_s,
-        "unusable_scans": unusable,
-        "metrics": m,
-    });
-    if let Some(p) = &summary_out {
-        batch.json(p, &summary)?;
-    }
-    batch.commit()
+    Ok(out)
 }
 
 fn fmt_hz(v: Option<f64>) -> String {
