@@ -373,6 +373,23 @@ fn metadata_paths_that_leave_the_directory_are_not_followed() {
 }
 
 #[test]
+fn a_file_listed_twice_is_refused_rather_than_read_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    std::fs::create_dir(&bag).unwrap();
+    write_small(&bag.join("bag_0.mcap"), "/p", 3, 0);
+    let listed = ["bag_0.mcap", "bag_0.mcap"];
+    std::fs::write(bag.join("metadata.yaml"), metadata("mcap", &listed, "")).unwrap();
+    let e = BagReader::open(&bag).unwrap_err().to_string();
+    assert!(e.contains("twice") && e.contains("entries 1 and 2"), "{e}");
+    // the same file by another name (older rosbag2 prefixes the directory name)
+    let listed = ["bag_0.mcap", "bag/bag_0.mcap"];
+    std::fs::write(bag.join("metadata.yaml"), metadata("mcap", &listed, "")).unwrap();
+    let e = BagReader::open(&bag).unwrap_err().to_string();
+    assert!(e.contains("twice"), "{e}");
+}
+
+#[test]
 fn unknown_storage_and_compressed_bags_are_refused_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("bag");

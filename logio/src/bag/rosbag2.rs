@@ -8,6 +8,7 @@
 //! in it, in name order (with a warning when there are several, or when the list is empty).
 //! What each file holds is told by its first bytes, whatever the storage identifier says.
 
+use std::collections::HashMap;
 use std::path::{Component, Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -235,6 +236,28 @@ fn locate(dir: &Path, meta: &Path, listed: &str) -> Result<PathBuf, LogError> {
     ))
 }
 
+/// A bag lists each of its files once; a file listed again (by any name) would be read
+/// twice, its messages doubled.
+fn refuse_repeated_files(meta: &Path, files: &[PathBuf]) -> Result<(), LogError> {
+    let mut seen: HashMap<PathBuf, usize> = HashMap::with_capacity(files.len());
+    for (k, f) in files.iter().enumerate() {
+        let key = std::fs::canonicalize(f).unwrap_or_else(|_| f.clone());
+        if let Some(first) = seen.insert(key, k) {
+            return Err(error(
+                meta,
+                format!(
+                    "relative_file_paths lists {} twice (entries {} and {}); a rosbag2 bag \
+                     lists each file once",
+                    f.display(),
+                    first + 1,
+                    k + 1
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn files_from_metadata(dir: &Path, meta: &Path) -> Result<BagFiles, LogError> {
     let info = parse_metadata(meta)?;
     check_information(meta, &info)?;
@@ -252,6 +275,7 @@ fn files_from_metadata(dir: &Path, meta: &Path) -> Result<BagFiles, LogError> {
         .iter()
         .map(|p| locate(dir, meta, p))
         .collect::<Result<Vec<_>, _>>()?;
+    refuse_repeated_files(meta, &files)?;
     Ok(BagFiles {
         files,
         warnings: Vec::new(),
