@@ -1,6 +1,9 @@
 //! End-to-end: map the `inhouse` world, train an ENM, then track a second
 //! simulated run with `enmbench localize` (ENM, exact and likelihood field).
 
+mod common;
+use common::rosbags_ready;
+
 use logio::msg::{
     Header, LaserScan, Odometry, PoseArray, PoseWithCovarianceStamped, TFMessage, Transform,
     TransformStamped,
@@ -246,19 +249,15 @@ fn foreign_copy(input: &Path, out: &Path) {
     w.finish().unwrap();
 }
 
-#[test]
-fn a_bag_with_another_robots_frames_and_topics_is_localized_as_well() {
+/// ENM tracking on a foreign copy of the fixture's log, from the true base_footprint start.
+fn localize_foreign(input: &Path, extra: &[&str]) -> Output {
     let f = fixture();
-    let dir = tempfile::tempdir().unwrap();
-    let foreign = dir.path().join("foreign.mcap");
-    foreign_copy(&f.log, &foreign);
-    let tum = dir.path().join("est.tum");
     let (x0, y0) = shift(1.0, 8.5, 0.0, -FOOTPRINT_TO_LINK_X);
     let start = format!("{x0},{y0},0");
-    let o = enmbench(&[
+    let mut args = vec![
         "localize",
         "--input",
-        foreign.to_str().unwrap(),
+        input.to_str().unwrap(),
         "--model",
         f.model.to_str().unwrap(),
         "--scan-topic",
@@ -267,9 +266,19 @@ fn a_bag_with_another_robots_frames_and_topics_is_localized_as_well() {
         "/odometry/filtered",
         "--initial-pose",
         &start,
-        "--trajectory",
-        tum.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    enmbench(&args)
+}
+
+#[test]
+fn a_bag_with_another_robots_frames_and_topics_is_localized_as_well() {
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let foreign = dir.path().join("foreign.mcap");
+    foreign_copy(&f.log, &foreign);
+    let tum = dir.path().join("est.tum");
+    let o = localize_foreign(&foreign, &["--trajectory", tum.to_str().unwrap()]);
     ok(&o);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!stderr.contains("assuming the laser"), "{stderr}");
@@ -369,21 +378,6 @@ fn wrong_topics_are_explained() {
     assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
 }
 
-fn rosbags_ready() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import rosbags"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        if std::env::var_os("CI").is_some() {
-            panic!("CI is set but `python3 -c 'import rosbags'` fails: pip install rosbags");
-        }
-        eprintln!("SKIPPED: python3 with rosbags not available");
-    }
-    ok
-}
-
 /// The same foreign conventions, written by the independent `rosbags` library as a
 /// sqlite3 rosbag2 directory (tests/foreign_bag.py): read, localized and written back
 /// as a rosbag2 directory whose /tf carries map -> odom.
@@ -405,26 +399,17 @@ fn a_foreign_sqlite_bag_written_by_rosbags_is_localized() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let (x0, y0) = shift(1.0, 8.5, 0.0, -FOOTPRINT_TO_LINK_X);
     let out = dir.path().join("result");
     let tum = dir.path().join("est.tum");
-    let o = enmbench(&[
-        "localize",
-        "--input",
-        foreign.to_str().unwrap(),
-        "--model",
-        f.model.to_str().unwrap(),
-        "--scan-topic",
-        "/base_scan",
-        "--odom-topic",
-        "/odometry/filtered",
-        "--initial-pose",
-        &format!("{x0},{y0},0"),
-        "--out",
-        out.to_str().unwrap(),
-        "--trajectory",
-        tum.to_str().unwrap(),
-    ]);
+    let o = localize_foreign(
+        &foreign,
+        &[
+            "--out",
+            out.to_str().unwrap(),
+            "--trajectory",
+            tum.to_str().unwrap(),
+        ],
+    );
     ok(&o);
     let ate = ate_cm(&summary(&dir.path().join("result.summary.json")));
     assert!(

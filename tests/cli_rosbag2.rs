@@ -3,6 +3,9 @@
 //! written by the independent Python `rosbags` library (tests/foreign_bag.py) exactly like the
 //! MCAP they came from; an output that is (or is inside) an input bag directory is refused.
 
+mod common;
+use common::rosbags_ready;
+
 use logio::BagReader;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -72,21 +75,6 @@ fn names(dir: &Path) -> Vec<String> {
         .collect();
     v.sort();
     v
-}
-
-fn rosbags_ready() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import rosbags"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        if std::env::var_os("CI").is_some() {
-            panic!("CI is set but `python3 -c 'import rosbags'` fails: pip install rosbags");
-        }
-        eprintln!("SKIPPED: python3 with rosbags not available");
-    }
-    ok
 }
 
 fn foreign_bag(input: &Path, out: &Path, extra: &[&str]) {
