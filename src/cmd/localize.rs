@@ -216,7 +216,11 @@ fn copy_input(bag: &BagReader, w: &mut BagWriter, odom_frame: &str) -> Result<()
             w.write_raw(&raw)?;
             continue;
         }
-        let mut msg: TFMessage = raw.decode()?;
+        // a message that does not decode as a transform is passed on as it is
+        let Ok(mut msg) = raw.decode::<TFMessage>() else {
+            w.write_raw(&raw)?;
+            continue;
+        };
         if !msg.transforms.iter().any(is_replaced) {
             w.write_raw(&raw)?;
             continue;
