@@ -114,8 +114,7 @@ pub fn run(args: FuzzArgs) -> Result<()> {
         .out
         .join(format!("{}-summary.json", args.target.name()));
     let json = serde_json::to_string_pretty(&report).context("serializing the fuzz summary")?;
-    std::fs::write(&json_path, json + "\n")
-        .with_context(|| format!("writing {}", json_path.display()))?;
+    crate::scenario::suite::write_output(&json_path, (json + "\n").as_bytes())?;
     print_report(&report, &json_path);
     if report.crashes > 0 {
         bail!(

@@ -648,8 +648,7 @@ fn save_input(sh: &Shared, idx: u64) -> Result<PathBuf> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let input = sh.corpus.input(sh.opts.seed, idx);
     let path = dir.join(format!("{}-{idx}.bin", sh.opts.target.name()));
-    std::fs::write(&path, sh.corpus.encode_input(&input))
-        .with_context(|| format!("writing {}", path.display()))?;
+    logio::fsutil::write_file(&path, &sh.corpus.encode_input(&input))?;
     Ok(path)
 }
 
