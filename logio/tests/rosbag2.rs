@@ -123,16 +123,23 @@ fn assert_same_scans(source: &BagReader, other: &BagReader) {
     }
 }
 
+/// Our source bag and its rewrite by `rosbags` (tests/foreign_bag.py with `args`) as the
+/// directory `name`, in a fresh temporary directory (kept alive by the first value).
+fn converted(name: &str, args: &[&str]) -> (tempfile::TempDir, PathBuf, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("src.mcap");
+    write_source(&src);
+    let out = dir.path().join(name);
+    foreign_bag(&src, &out, args);
+    (dir, src, out)
+}
+
 #[test]
 fn db3_and_sqlite3_directory_written_by_rosbags_read_like_the_source_mcap() {
     if !rosbags_ready() {
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let src = dir.path().join("src.mcap");
-    write_source(&src);
-    let out = dir.path().join("sq");
-    foreign_bag(&src, &out, &["--storage", "sqlite3"]);
+    let (_dir, src, out) = converted("sq", &["--storage", "sqlite3"]);
     let source = BagReader::open(&src).unwrap();
     for input in [out.clone(), out.join("sq.db3")] {
         let bag = BagReader::open(&input).unwrap();
@@ -155,11 +162,7 @@ fn split_mcap_directory_is_read_whole_in_order() {
     if !rosbags_ready() {
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let src = dir.path().join("src.mcap");
-    write_source(&src);
-    let out = dir.path().join("split");
-    foreign_bag(&src, &out, &["--storage", "mcap", "--split", "3"]);
+    let (_dir, src, out) = converted("split", &["--storage", "mcap", "--split", "3"]);
     let mcaps = std::fs::read_dir(&out)
         .unwrap()
         .filter(|e| {
@@ -191,11 +194,7 @@ fn split_sqlite3_directory_is_read_whole() {
     if !rosbags_ready() {
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let src = dir.path().join("src.mcap");
-    write_source(&src);
-    let out = dir.path().join("split");
-    foreign_bag(&src, &out, &["--storage", "sqlite3", "--split", "2"]);
+    let (_dir, src, out) = converted("split", &["--storage", "sqlite3", "--split", "2"]);
     let source = BagReader::open(&src).unwrap();
     let bag = BagReader::open(&out).unwrap();
     assert_same_messages(&source, &bag);
@@ -206,11 +205,7 @@ fn foreign_conventions_rename_topics_frames_and_shift_to_the_epoch() {
     if !rosbags_ready() {
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let src = dir.path().join("src.mcap");
-    write_source(&src);
-    let out = dir.path().join("foreign");
-    foreign_bag(&src, &out, &["--storage", "mcap", "--foreign"]);
+    let (_dir, _src, out) = converted("foreign", &["--storage", "mcap", "--foreign"]);
     let bag = BagReader::open(&out).unwrap();
     let offset = 1_700_000_000 * 1_000_000_000u64;
     let scans = bag.read_topic::<LaserScan>("/base_scan").unwrap();
