@@ -311,6 +311,10 @@ fn finite_point(p: [f64; 2]) -> bool {
 /// Parses and validates a scenario. `file` names the text in errors; `dir`
 /// resolves relative paths (model files, route files); `default_name` is
 /// used when the file has no `name`.
+///
+/// The sections are checked in a fixed order (world, run length, seeds,
+/// sensors, localizer, robot, people and doors, kidnaps, blackouts and
+/// slips, expectations, mapping, name); the first error found is returned.
 pub fn parse(
     text: &str,
     file: &str,
@@ -334,577 +338,41 @@ pub fn parse(
     if let Err(m) = check_duration("duration_s", duration_s) {
         return cx.err(Some(spec.duration_s.span()), m);
     }
-    let seeds = match &spec.seeds {
-        None => DEFAULT_SEEDS,
-        Some(s) if *s.get_ref() >= 1 && *s.get_ref() <= MAX_SEEDS as i64 => *s.get_ref() as usize,
-        Some(s) => {
-            return cx.err(
-                Some(s.span()),
-                format!(
-                    "seeds must be between 1 and {MAX_SEEDS}, got {}",
-                    s.get_ref()
-                ),
-            );
-        }
+    let sections = Sections {
+        cx,
+        dir,
+        world: &static_world,
+        world_spec: &world_spec,
+        duration_s,
     };
-    let seeds: Vec<u64> = (0..seeds as u64).map(|k| spec.first_seed + k).collect();
+    let seeds = sections.seeds(&spec)?;
+    let (lidar, odometry) = sections.sensors(&spec)?;
+    let localizer = sections.localizer(spec.localizer.as_ref(), &lidar)?;
+    let start = sections.robot_start(&spec.robot)?;
+    let (route, route_span) = sections.robot_route(&spec.robot)?;
 
-    // Sensors.
-    let lidar = match &spec.lidar {
-        Some(l) => {
-            if let Err(m) = l.get_ref().validate() {
-                return cx.err(Some(l.span()), m);
-            }
-            l.get_ref().clone()
-        }
-        None => LidarConfig::default(),
-    };
-    let odometry = match &spec.odometry {
-        Some(o) => {
-            if let Err(m) = o.get_ref().validate() {
-                return cx.err(Some(o.span()), m);
-            }
-            o.get_ref().clone()
-        }
-        None => OdometryConfig::default(),
-    };
-
-    // Localizer.
-    let localizer = match &spec.localizer {
-        Some(l) => {
-            let c = l.get_ref().clone();
-            let at = |key: &str| key_span(text, key).or(Some(l.span()));
-            if c.particles == 0 || c.tracking_particles == 0 {
-                return cx.err(
-                    Some(l.span()),
-                    "localizer particles and tracking_particles must be at least 1",
-                );
-            }
-            if c.particles > MAX_PARTICLES {
-                return cx.err(
-                    at("particles"),
-                    format!(
-                        "localizer particles = {} is more than the limit of {MAX_PARTICLES}",
-                        c.particles
-                    ),
-                );
-            }
-            if c.tracking_particles > c.particles {
-                return cx.err(
-                    at("tracking_particles"),
-                    format!(
-                        "localizer tracking_particles = {} is more than particles = {}: tracking \
-                         keeps fewer particles than the global search; lower tracking_particles \
-                         or raise particles",
-                        c.tracking_particles, c.particles
-                    ),
-                );
-            }
-            if c.beams == Some(0) {
-                return cx.err(at("beams"), "localizer beams must be at least 1");
-            }
-            if let Some(b) = c.beams
-                && b > lidar.num_beams()
-            {
-                return cx.err(
-                    at("beams"),
-                    format!(
-                        "localizer beams = {b} is more than the {} beams of each scan (lidar \
-                         angle_min .. angle_max at angle_increment); use at most {}",
-                        lidar.num_beams(),
-                        lidar.num_beams()
-                    ),
-                );
-            }
-            if !(c.lambda.is_finite() && c.lambda > 0.0) {
-                return cx.err(
-                    Some(l.span()),
-                    format!("localizer lambda must be > 0, got {}", c.lambda),
-                );
-            }
-            if !c.initial_std.iter().all(|v| v.is_finite() && *v >= 0.0) {
-                return cx.err(
-                    Some(l.span()),
-                    "localizer initial_std must be finite and >= 0",
-                );
-            }
-            if let Some(p) = c.initial_pose {
-                if !p.iter().all(|v| v.is_finite()) {
-                    return cx.err(at("initial_pose"), "localizer initial_pose must be finite");
-                }
-                if let Err(m) =
-                    check_in_world(&static_world, &world_spec, p, "localizer initial_pose")
-                {
-                    return cx.err(at("initial_pose"), m);
-                }
-                let d = static_world
-                    .geometry
-                    .signed_distance(DVec2::new(p[0], p[1]));
-                if d <= 0.0 {
-                    return cx.err(
-                        at("initial_pose"),
-                        format!(
-                            "localizer initial_pose ({}, {}, {}) is inside a wall or obstacle of \
-                             world `{world_spec}`; choose a pose in free space",
-                            compact(p[0]),
-                            compact(p[1]),
-                            compact(p[2])
-                        ),
-                    );
-                }
-            }
-            if !(c.lost_ratio >= 0.0 && c.lost_ratio <= 1.0) {
-                return cx.err(
-                    Some(l.span()),
-                    format!(
-                        "localizer lost_ratio must be in [0, 1], got {}",
-                        c.lost_ratio
-                    ),
-                );
-            }
-            if !(c.global_tempering > 0.0 && c.global_tempering <= 1.0) {
-                return cx.err(
-                    Some(l.span()),
-                    format!(
-                        "localizer global_tempering must be in (0, 1], got {}",
-                        c.global_tempering
-                    ),
-                );
-            }
-            c
-        }
-        None => LocalizerConfig::default(),
-    };
-
-    // Robot start and route.
-    let start = match &spec.robot.start {
-        Some(s) => {
-            let [x, y, yaw] = *s.get_ref();
-            if let Err(m) = check_in_world(&static_world, &world_spec, [x, y, yaw], "robot start") {
-                return cx.err(Some(s.span()), m);
-            }
-            Pose2 { x, y, yaw }
-        }
-        None => static_world.start,
-    };
-    let start_span = spec.robot.start.as_ref().map(|s| s.span());
-    let route = match (&spec.robot.route, &spec.robot.waypoints) {
-        (Some(r), Some(w)) => {
-            return cx.err(
-                Some(r.span().start.min(w.span().start)..r.span().end),
-                "give either robot.route or robot.waypoints, not both",
-            );
-        }
-        (Some(r), None) => {
-            let name = r.get_ref();
-            let from_file = !(static_world.routes.contains_key(name) || name == "mapping");
-            let resolved = if from_file {
-                let p = dir.join(name);
-                Route::resolve(&static_world, &p.to_string_lossy())
-            } else {
-                Route::resolve(&static_world, name)
-            };
-            match resolved {
-                Ok(rt) => {
-                    if from_file
-                        && let Err(m) = check_points_in_world(
-                            &static_world,
-                            &world_spec,
-                            &rt.waypoints,
-                            &format!("waypoint of route file {}", rt.name),
-                        )
-                    {
-                        return cx.err(Some(r.span()), m);
-                    }
-                    (rt, Some(r.span()))
-                }
-                Err(e) => return cx.err(Some(r.span()), e.to_string()),
-            }
-        }
-        (None, Some(w)) => {
-            let pts: Vec<DVec2> = w.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
-            if let Err(m) =
-                check_points_in_world(&static_world, &world_spec, &pts, "robot waypoint")
-            {
-                return cx.err(Some(w.span()), m);
-            }
-            match Route::new("waypoints", pts, spec.robot.looped) {
-                Ok(rt) => (rt, Some(w.span())),
-                Err(e) => return cx.err(Some(w.span()), e.to_string()),
-            }
-        }
-        (None, None) => {
-            return cx.err(None, "[robot] needs a route (a world route name, `mapping`, or a route file) or waypoints = [[x, y], ...]");
-        }
-    };
-    let (route, route_span) = route;
-
-    // Dynamic obstacles: people and doors.
     let mut world = static_world.clone();
     world.start = start;
-    let mut people = Vec::new();
-    let mut doors = Vec::new();
-    let end_check =
-        |at: f64, span: std::ops::Range<usize>, what: &str| -> Result<(), ScenarioError> {
-            if !at.is_finite() || at < 0.0 {
-                return cx.err(
-                    Some(span),
-                    format!("{what} must be a time >= 0 seconds, got {}", compact(at)),
-                );
-            }
-            if at >= duration_s {
-                return cx.err(
-                    Some(span),
-                    format!(
-                        "{what} = {} s is after the end of the run (duration_s = {} s)",
-                        compact(at),
-                        compact(duration_s)
-                    ),
-                );
-            }
-            Ok(())
-        };
-    for p in &spec.person {
-        let ps = p.get_ref();
-        let span = p.span();
-        end_check(ps.at_s, span.clone(), "person at_s")?;
-        let path = ps.path.get_ref();
-        if path.is_empty() || !path.iter().all(|q| finite_point(*q)) {
-            return cx.err(
-                Some(ps.path.span()),
-                "person path needs at least one finite point [x, y]",
-            );
-        }
-        let pts: Vec<DVec2> = path.iter().map(|q| DVec2::new(q[0], q[1])).collect();
-        if let Err(m) = check_points_in_world(&static_world, &world_spec, &pts, "person path point")
-        {
-            return cx.err(Some(ps.path.span()), m);
-        }
-        if !(ps.speed.is_finite() && ps.speed >= 0.0 && ps.radius.is_finite() && ps.radius > 0.0) {
-            return cx.err(
-                Some(span),
-                "person speed must be >= 0 and radius > 0 (metres, m/s)",
-            );
-        }
-        let person = Person {
-            radius: ps.radius,
-            path: path.iter().map(|q| DVec2::new(q[0], q[1])).collect(),
-            speed: ps.speed,
-            start_time: ps.at_s,
-            looped: ps.looped,
-        };
-        world.people.push(person.clone());
-        people.push(person);
-    }
-    for d in &spec.door {
-        let ds = d.get_ref();
-        end_check(*ds.at_s.get_ref(), ds.at_s.span(), "door at_s")?;
-        let (a, b) = (
-            DVec2::new(ds.from[0], ds.from[1]),
-            DVec2::new(ds.to[0], ds.to[1]),
-        );
-        let len = a.distance(b);
-        if !finite_point(ds.from)
-            || !finite_point(ds.to)
-            || len.is_nan()
-            || len <= 0.0
-            || len > 20.0
-        {
-            return cx.err(
-                Some(d.span()),
-                "door needs from = [x, y] and to = [x, y], 0 to 20 m apart",
-            );
-        }
-        if let Err(m) = check_points_in_world(&static_world, &world_spec, &[a, b], "door end") {
-            return cx.err(Some(d.span()), m);
-        }
-        doors.push(Door {
-            at_s: *ds.at_s.get_ref(),
-            from: a,
-            to: b,
-        });
-        let n = (len / (1.5 * DOOR_DISC_RADIUS)).ceil() as usize;
-        for k in 0..=n {
-            world.people.push(Person {
-                radius: DOOR_DISC_RADIUS,
-                path: vec![a.lerp(b, k as f64 / n as f64)],
-                speed: 0.0,
-                start_time: *ds.at_s.get_ref(),
-                looped: false,
-            });
-        }
-    }
-
-    // The start pose and the route must be drivable: build the simulation once.
-    let probe_cfg = SimConfig {
-        lidar: lidar.clone(),
-        odometry: odometry.clone(),
-        duration_s: duration_s.min(1.0),
-        ..SimConfig::default()
-    };
-    let mut probe = match Simulation::new(&world, route.clone(), probe_cfg) {
-        Ok(s) => s,
-        Err(sim::SimError::PoseInWall { x, y, yaw }) => {
-            return cx.err(
-                start_span.or(Some(spec.world.span())),
-                format!("start pose ({x}, {y}, {yaw}) puts the robot inside a wall or obstacle of world `{world_spec}`; choose a pose in free space"),
-            );
-        }
-        Err(e) => return cx.err(route_span, e.to_string()),
-    };
-    let clearance = sim::RobotConfig::default().route_clearance;
-
-    // Kidnaps.
-    let mut kidnaps = Vec::new();
-    for k in &spec.kidnap {
-        let ks = k.get_ref();
-        end_check(*ks.at_s.get_ref(), ks.at_s.span(), "kidnap at_s")?;
-        let to = match ks.to.get_ref() {
-            TargetSpec::Word(w) if w == "random" => KidnapTarget::Random,
-            TargetSpec::Word(w) => {
-                return cx.err(
-                    Some(ks.to.span()),
-                    format!("kidnap to must be [x, y, yaw] or \"random\", got \"{w}\""),
-                );
-            }
-            TargetSpec::Pose([x, y, yaw]) => {
-                if let Err(m) =
-                    check_in_world(&static_world, &world_spec, [*x, *y, *yaw], "kidnap target")
-                {
-                    return cx.err(Some(ks.to.span()), m);
-                }
-                let pose = Pose2 {
-                    x: *x,
-                    y: *y,
-                    yaw: *yaw,
-                };
-                if probe.teleport(pose).is_err() {
-                    return cx.err(
-                        Some(ks.to.span()),
-                        format!("kidnap target ({x}, {y}, {yaw}) puts the robot inside a wall or obstacle of world `{world_spec}`; choose a pose in free space"),
-                    );
-                }
-                KidnapTarget::Pose(pose)
-            }
-        };
-        let route_after = match &ks.route_after {
-            None => None,
-            Some(r) => {
-                let pts: Vec<DVec2> = r.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
-                if let Err(m) = check_points_in_world(
-                    &static_world,
-                    &world_spec,
-                    &pts,
-                    "kidnap route_after point",
-                ) {
-                    return cx.err(Some(r.span()), m);
-                }
-                let rt = match Route::new("route_after", pts, false) {
-                    Ok(rt) => rt,
-                    Err(e) => return cx.err(Some(r.span()), e.to_string()),
-                };
-                if let Err(e) = rt.validate(&world, clearance) {
-                    return cx.err(Some(r.span()), e.to_string());
-                }
-                if let KidnapTarget::Pose(p) = to
-                    && !world.segment_clear(p.position(), rt.waypoints[0], clearance)
-                {
-                    return cx.err(Some(r.span()), "route_after: the leg from the kidnap target to its first waypoint goes through a wall");
-                }
-                Some(rt)
-            }
-        };
-        kidnaps.push(Kidnap {
-            at_s: *ks.at_s.get_ref(),
-            to,
-            route_after,
-        });
-    }
-    kidnaps.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    let random_kidnap_per_m = match &spec.random_kidnap_per_m {
-        None => 0.0,
-        Some(r) if r.get_ref().is_finite() && *r.get_ref() >= 0.0 => *r.get_ref(),
-        Some(r) => {
-            return cx.err(
-                Some(r.span()),
-                "random_kidnap_per_m must be a probability per metre >= 0",
-            );
-        }
-    };
-
-    let interval =
-        |f: &Spanned<f64>, t: &Spanned<f64>, what: &str| -> Result<(f64, f64), ScenarioError> {
-            end_check(*f.get_ref(), f.span(), &format!("{what} from_s"))?;
-            let (a, b) = (*f.get_ref(), *t.get_ref());
-            if !(b.is_finite() && b > a) {
-                return cx.err(
-                    Some(t.span()),
-                    format!(
-                        "{what} to_s ({}) must be after from_s ({})",
-                        compact(b),
-                        compact(a)
-                    ),
-                );
-            }
-            if b > duration_s {
-                return cx.err(
-                    Some(t.span()),
-                    format!(
-                        "{what} to_s = {} s is after the end of the run (duration_s = {} s)",
-                        compact(b),
-                        compact(duration_s)
-                    ),
-                );
-            }
-            Ok((a, b))
-        };
-    let mut blackouts = Vec::new();
-    for b in &spec.blackout {
-        blackouts.push(interval(
-            &b.get_ref().from_s,
-            &b.get_ref().to_s,
-            "blackout",
-        )?);
-    }
-    let mut slips = Vec::new();
-    for s in &spec.slip {
-        let ss = s.get_ref();
-        let (from_s, to_s) = interval(&ss.from_s, &ss.to_s, "slip")?;
-        let factor = *ss.factor.get_ref();
-        if !(factor.is_finite() && factor >= 0.0) {
-            return cx.err(
-                Some(ss.factor.span()),
-                format!("slip factor must be >= 0, got {factor}"),
-            );
-        }
-        slips.push(Slip {
-            from_s,
-            to_s,
-            factor,
-        });
-    }
-
-    // Expectations.
-    let e = &spec.expect;
-    for (name, v) in [
-        ("converge_within_s", e.converge_within_s),
-        ("ate_cm_max", e.ate_cm_max),
-        ("yaw_deg_max", e.yaw_deg_max),
-        ("recover_within_s", e.recover_within_s),
-    ] {
-        if let Some(v) = v
-            && !(v.is_finite() && v >= 0.0)
-        {
-            return cx.err(
-                key_span(text, name),
-                format!("expect.{name} must be >= 0, got {v}"),
-            );
-        }
-    }
-    if let Some(r) = e.success_rate_min
-        && !(0.0..=1.0).contains(&r)
-    {
-        return cx.err(
-            key_span(text, "success_rate_min"),
-            format!("expect.success_rate_min is a fraction in [0, 1], got {r}"),
-        );
-    }
-    if e.recover_within_s.is_some() && kidnaps.is_empty() && random_kidnap_per_m == 0.0 {
-        return cx.err(
-            key_span(text, "recover_within_s"),
-            "expect.recover_within_s needs at least one [[kidnap]]",
-        );
-    }
-
-    // Mapping source.
-    let mapping = match &spec.mapping {
-        None => MappingSource::Run {
-            route: match Route::resolve(&static_world, "mapping") {
-                Ok(r) => r,
-                Err(e) => return cx.err(None, e.to_string()),
-            },
-            duration_s: 600.0,
-            seed: 0,
-            train: Box::default(),
-        },
-        Some(m) => {
-            let ms = m.get_ref();
-            match &ms.model {
-                Some(model) => {
-                    if ms.route.is_some() || ms.train.is_some() || ms.duration_s.is_some() {
-                        return cx.err(Some(model.span()), "[mapping] takes either model = \"file\" or a mapping run (route, duration_s, seed, [mapping.train]), not both");
-                    }
-                    let p = dir.join(model.get_ref());
-                    if !p.is_file() {
-                        return cx.err(
-                            Some(model.span()),
-                            format!("model file {} does not exist", p.display()),
-                        );
-                    }
-                    MappingSource::Model(p)
-                }
-                None => {
-                    let route = match &ms.route {
-                        None => Route::resolve(&static_world, "mapping"),
-                        Some(r) => Route::resolve(&static_world, r.get_ref()),
-                    };
-                    let route = match route {
-                        Ok(r) => r,
-                        Err(e) => {
-                            return cx.err(
-                                ms.route.as_ref().map(|r| r.span()).or(Some(m.span())),
-                                e.to_string(),
-                            );
-                        }
-                    };
-                    if let Some(r) = &ms.route
-                        && !(static_world.routes.contains_key(r.get_ref())
-                            || r.get_ref() == "mapping")
-                        && let Err(msg) = check_points_in_world(
-                            &static_world,
-                            &world_spec,
-                            &route.waypoints,
-                            &format!("waypoint of mapping route file {}", route.name),
-                        )
-                    {
-                        return cx.err(Some(r.span()), msg);
-                    }
-                    let d = ms.duration_s.as_ref().map_or(600.0, |d| *d.get_ref());
-                    if let Err(m) = check_duration("mapping duration_s", d) {
-                        return cx.err(ms.duration_s.as_ref().map(|d| d.span()), m);
-                    }
-                    let train = ms
-                        .train
-                        .as_ref()
-                        .map(|t| t.get_ref().clone())
-                        .unwrap_or_default();
-                    if train.iterations == 0 {
-                        return cx.err(
-                            ms.train.as_ref().map(|t| t.span()),
-                            "mapping.train iterations must be at least 1",
-                        );
-                    }
-                    MappingSource::Run {
-                        route,
-                        duration_s: d,
-                        seed: ms.seed.unwrap_or(0),
-                        train: Box::new(train),
-                    }
-                }
-            }
-        }
-    };
-
-    let name = spec
-        .name
-        .clone()
-        .unwrap_or_else(|| default_name.to_string());
-    if name.is_empty() || name.contains(['/', '\\']) {
-        return cx.err(
-            key_span(text, "name"),
-            "name must be non-empty and contain no path separators",
-        );
-    }
+    let people = sections.people(&spec.person, &mut world)?;
+    let doors = sections.doors(&spec.door, &mut world)?;
+    let start_span = spec.robot.start.as_ref().map(|s| s.span());
+    let mut probe = sections.probe_simulation(
+        &world,
+        &route,
+        (&lidar, &odometry),
+        start_span.or(Some(spec.world.span())),
+        route_span,
+    )?;
+    let kidnaps = sections.kidnaps(&spec.kidnap, &world, &mut probe)?;
+    let random_kidnap_per_m = sections.random_kidnap_per_m(spec.random_kidnap_per_m.as_ref())?;
+    let blackouts = sections.blackouts(&spec.blackout)?;
+    let slips = sections.slips(&spec.slip)?;
+    sections.expectations(
+        &spec.expect,
+        !kidnaps.is_empty() || random_kidnap_per_m != 0.0,
+    )?;
+    let mapping = sections.mapping(spec.mapping.as_ref())?;
+    let name = sections.name(spec.name.as_deref(), default_name)?;
     Ok(Scenario {
         name,
         description: spec.description,
@@ -928,6 +396,725 @@ pub fn parse(
         doors,
         expect: spec.expect,
     })
+}
+
+/// What the section parsers share: the text and file for errors, the
+/// directory relative paths start from, the world as loaded (positions must
+/// lie in it) and the run's length.
+struct Sections<'a> {
+    cx: Ctx<'a>,
+    dir: &'a Path,
+    /// The world as loaded (the map), without the scenario's people and doors.
+    world: &'a World,
+    /// The world's name or path as written.
+    world_spec: &'a str,
+    /// Simulated seconds (already checked).
+    duration_s: f64,
+}
+
+impl Sections<'_> {
+    /// `seeds` and `first_seed`: the seeds of the runs.
+    fn seeds(&self, spec: &FileSpec) -> Result<Vec<u64>, ScenarioError> {
+        let seeds = match &spec.seeds {
+            None => DEFAULT_SEEDS,
+            Some(s) if *s.get_ref() >= 1 && *s.get_ref() <= MAX_SEEDS as i64 => {
+                *s.get_ref() as usize
+            }
+            Some(s) => {
+                return self.cx.err(
+                    Some(s.span()),
+                    format!(
+                        "seeds must be between 1 and {MAX_SEEDS}, got {}",
+                        s.get_ref()
+                    ),
+                );
+            }
+        };
+        Ok((0..seeds as u64).map(|k| spec.first_seed + k).collect())
+    }
+
+    /// `[lidar]` and `[odometry]` (defaults when absent).
+    fn sensors(&self, spec: &FileSpec) -> Result<(LidarConfig, OdometryConfig), ScenarioError> {
+        let lidar = match &spec.lidar {
+            Some(l) => {
+                if let Err(m) = l.get_ref().validate() {
+                    return self.cx.err(Some(l.span()), m);
+                }
+                l.get_ref().clone()
+            }
+            None => LidarConfig::default(),
+        };
+        let odometry = match &spec.odometry {
+            Some(o) => {
+                if let Err(m) = o.get_ref().validate() {
+                    return self.cx.err(Some(o.span()), m);
+                }
+                o.get_ref().clone()
+            }
+            None => OdometryConfig::default(),
+        };
+        Ok((lidar, odometry))
+    }
+
+    /// `[localizer]` (defaults when absent), checked against the scan's
+    /// beam count and the world.
+    fn localizer(
+        &self,
+        section: Option<&Spanned<LocalizerConfig>>,
+        lidar: &LidarConfig,
+    ) -> Result<LocalizerConfig, ScenarioError> {
+        let Some(l) = section else {
+            return Ok(LocalizerConfig::default());
+        };
+        let cx = &self.cx;
+        let c = l.get_ref().clone();
+        let at = |key: &str| key_span(cx.text, key).or(Some(l.span()));
+        if c.particles == 0 || c.tracking_particles == 0 {
+            return cx.err(
+                Some(l.span()),
+                "localizer particles and tracking_particles must be at least 1",
+            );
+        }
+        if c.particles > MAX_PARTICLES {
+            return cx.err(
+                at("particles"),
+                format!(
+                    "localizer particles = {} is more than the limit of {MAX_PARTICLES}",
+                    c.particles
+                ),
+            );
+        }
+        if c.tracking_particles > c.particles {
+            return cx.err(
+                at("tracking_particles"),
+                format!(
+                    "localizer tracking_particles = {} is more than particles = {}: tracking \
+                     keeps fewer particles than the global search; lower tracking_particles \
+                     or raise particles",
+                    c.tracking_particles, c.particles
+                ),
+            );
+        }
+        if c.beams == Some(0) {
+            return cx.err(at("beams"), "localizer beams must be at least 1");
+        }
+        if let Some(b) = c.beams
+            && b > lidar.num_beams()
+        {
+            return cx.err(
+                at("beams"),
+                format!(
+                    "localizer beams = {b} is more than the {} beams of each scan (lidar \
+                     angle_min .. angle_max at angle_increment); use at most {}",
+                    lidar.num_beams(),
+                    lidar.num_beams()
+                ),
+            );
+        }
+        if !(c.lambda.is_finite() && c.lambda > 0.0) {
+            return cx.err(
+                Some(l.span()),
+                format!("localizer lambda must be > 0, got {}", c.lambda),
+            );
+        }
+        if !c.initial_std.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            return cx.err(
+                Some(l.span()),
+                "localizer initial_std must be finite and >= 0",
+            );
+        }
+        if let Some(p) = c.initial_pose
+            && let Err(m) = self.check_initial_pose(p)
+        {
+            return cx.err(at("initial_pose"), m);
+        }
+        if !(c.lost_ratio >= 0.0 && c.lost_ratio <= 1.0) {
+            return cx.err(
+                Some(l.span()),
+                format!(
+                    "localizer lost_ratio must be in [0, 1], got {}",
+                    c.lost_ratio
+                ),
+            );
+        }
+        if !(c.global_tempering > 0.0 && c.global_tempering <= 1.0) {
+            return cx.err(
+                Some(l.span()),
+                format!(
+                    "localizer global_tempering must be in (0, 1], got {}",
+                    c.global_tempering
+                ),
+            );
+        }
+        Ok(c)
+    }
+
+    /// `localizer.initial_pose` `[x, y, yaw]` (metres, radians): finite,
+    /// within the world and in free space.
+    fn check_initial_pose(&self, p: [f64; 3]) -> Result<(), String> {
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err("localizer initial_pose must be finite".to_string());
+        }
+        check_in_world(self.world, self.world_spec, p, "localizer initial_pose")?;
+        let d = self.world.geometry.signed_distance(DVec2::new(p[0], p[1]));
+        if d <= 0.0 {
+            return Err(format!(
+                "localizer initial_pose ({}, {}, {}) is inside a wall or obstacle of \
+                 world `{}`; choose a pose in free space",
+                compact(p[0]),
+                compact(p[1]),
+                compact(p[2]),
+                self.world_spec
+            ));
+        }
+        Ok(())
+    }
+
+    /// `robot.start` (default: the world's start pose).
+    fn robot_start(&self, robot: &RobotSpec) -> Result<Pose2, ScenarioError> {
+        match &robot.start {
+            Some(s) => {
+                let [x, y, yaw] = *s.get_ref();
+                if let Err(m) =
+                    check_in_world(self.world, self.world_spec, [x, y, yaw], "robot start")
+                {
+                    return self.cx.err(Some(s.span()), m);
+                }
+                Ok(Pose2 { x, y, yaw })
+            }
+            None => Ok(self.world.start),
+        }
+    }
+
+    /// `robot.route` or `robot.waypoints`: the route, and the span of the
+    /// key that gave it.
+    fn robot_route(
+        &self,
+        robot: &RobotSpec,
+    ) -> Result<(Route, Option<std::ops::Range<usize>>), ScenarioError> {
+        let cx = &self.cx;
+        match (&robot.route, &robot.waypoints) {
+            (Some(r), Some(w)) => cx.err(
+                Some(r.span().start.min(w.span().start)..r.span().end),
+                "give either robot.route or robot.waypoints, not both",
+            ),
+            (Some(r), None) => {
+                let name = r.get_ref();
+                let from_file = !(self.world.routes.contains_key(name) || name == "mapping");
+                let resolved = if from_file {
+                    let p = self.dir.join(name);
+                    Route::resolve(self.world, &p.to_string_lossy())
+                } else {
+                    Route::resolve(self.world, name)
+                };
+                match resolved {
+                    Ok(rt) => {
+                        if from_file
+                            && let Err(m) = check_points_in_world(
+                                self.world,
+                                self.world_spec,
+                                &rt.waypoints,
+                                &format!("waypoint of route file {}", rt.name),
+                            )
+                        {
+                            return cx.err(Some(r.span()), m);
+                        }
+                        Ok((rt, Some(r.span())))
+                    }
+                    Err(e) => cx.err(Some(r.span()), e.to_string()),
+                }
+            }
+            (None, Some(w)) => {
+                let pts: Vec<DVec2> = w.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
+                if let Err(m) =
+                    check_points_in_world(self.world, self.world_spec, &pts, "robot waypoint")
+                {
+                    return cx.err(Some(w.span()), m);
+                }
+                match Route::new("waypoints", pts, robot.looped) {
+                    Ok(rt) => Ok((rt, Some(w.span()))),
+                    Err(e) => cx.err(Some(w.span()), e.to_string()),
+                }
+            }
+            (None, None) => cx.err(
+                None,
+                "[robot] needs a route (a world route name, `mapping`, or a route file) or waypoints = [[x, y], ...]",
+            ),
+        }
+    }
+
+    /// Checks a time of an event (`what`, seconds from the start): finite,
+    /// >= 0 and before the end of the run.
+    fn check_event_time(
+        &self,
+        at: f64,
+        span: std::ops::Range<usize>,
+        what: &str,
+    ) -> Result<(), ScenarioError> {
+        if !at.is_finite() || at < 0.0 {
+            return self.cx.err(
+                Some(span),
+                format!("{what} must be a time >= 0 seconds, got {}", compact(at)),
+            );
+        }
+        if at >= self.duration_s {
+            return self.cx.err(
+                Some(span),
+                format!(
+                    "{what} = {} s is after the end of the run (duration_s = {} s)",
+                    compact(at),
+                    compact(self.duration_s)
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    /// `[[person]]`: people walking their paths, added to `world.people`
+    /// and returned.
+    fn people(
+        &self,
+        entries: &[Spanned<PersonSpec>],
+        world: &mut World,
+    ) -> Result<Vec<Person>, ScenarioError> {
+        let mut people = Vec::new();
+        for p in entries {
+            let ps = p.get_ref();
+            let span = p.span();
+            self.check_event_time(ps.at_s, span.clone(), "person at_s")?;
+            let path = ps.path.get_ref();
+            if path.is_empty() || !path.iter().all(|q| finite_point(*q)) {
+                return self.cx.err(
+                    Some(ps.path.span()),
+                    "person path needs at least one finite point [x, y]",
+                );
+            }
+            let pts: Vec<DVec2> = path.iter().map(|q| DVec2::new(q[0], q[1])).collect();
+            if let Err(m) =
+                check_points_in_world(self.world, self.world_spec, &pts, "person path point")
+            {
+                return self.cx.err(Some(ps.path.span()), m);
+            }
+            if !(ps.speed.is_finite()
+                && ps.speed >= 0.0
+                && ps.radius.is_finite()
+                && ps.radius > 0.0)
+            {
+                return self.cx.err(
+                    Some(span),
+                    "person speed must be >= 0 and radius > 0 (metres, m/s)",
+                );
+            }
+            let person = Person {
+                radius: ps.radius,
+                path: path.iter().map(|q| DVec2::new(q[0], q[1])).collect(),
+                speed: ps.speed,
+                start_time: ps.at_s,
+                looped: ps.looped,
+            };
+            world.people.push(person.clone());
+            people.push(person);
+        }
+        Ok(people)
+    }
+
+    /// `[[door]]`: doors that close, added to `world.people` as rows of
+    /// discs and returned.
+    fn doors(
+        &self,
+        entries: &[Spanned<DoorSpec>],
+        world: &mut World,
+    ) -> Result<Vec<Door>, ScenarioError> {
+        let mut doors = Vec::new();
+        for d in entries {
+            let ds = d.get_ref();
+            self.check_event_time(*ds.at_s.get_ref(), ds.at_s.span(), "door at_s")?;
+            let (a, b) = (
+                DVec2::new(ds.from[0], ds.from[1]),
+                DVec2::new(ds.to[0], ds.to[1]),
+            );
+            let len = a.distance(b);
+            if !finite_point(ds.from)
+                || !finite_point(ds.to)
+                || len.is_nan()
+                || len <= 0.0
+                || len > 20.0
+            {
+                return self.cx.err(
+                    Some(d.span()),
+                    "door needs from = [x, y] and to = [x, y], 0 to 20 m apart",
+                );
+            }
+            if let Err(m) = check_points_in_world(self.world, self.world_spec, &[a, b], "door end")
+            {
+                return self.cx.err(Some(d.span()), m);
+            }
+            doors.push(Door {
+                at_s: *ds.at_s.get_ref(),
+                from: a,
+                to: b,
+            });
+            let n = (len / (1.5 * DOOR_DISC_RADIUS)).ceil() as usize;
+            for k in 0..=n {
+                world.people.push(Person {
+                    radius: DOOR_DISC_RADIUS,
+                    path: vec![a.lerp(b, k as f64 / n as f64)],
+                    speed: 0.0,
+                    start_time: *ds.at_s.get_ref(),
+                    looped: false,
+                });
+            }
+        }
+        Ok(doors)
+    }
+
+    /// Builds the simulation once, so that the start pose and the route are
+    /// known to be drivable; the kidnap checks teleport it. A start in a wall
+    /// is reported at `start_span`, other failures at `route_span`.
+    fn probe_simulation(
+        &self,
+        world: &World,
+        route: &Route,
+        (lidar, odometry): (&LidarConfig, &OdometryConfig),
+        start_span: Option<std::ops::Range<usize>>,
+        route_span: Option<std::ops::Range<usize>>,
+    ) -> Result<Simulation, ScenarioError> {
+        let probe_cfg = SimConfig {
+            lidar: lidar.clone(),
+            odometry: odometry.clone(),
+            duration_s: self.duration_s.min(1.0),
+            ..SimConfig::default()
+        };
+        match Simulation::new(world, route.clone(), probe_cfg) {
+            Ok(s) => Ok(s),
+            Err(sim::SimError::PoseInWall { x, y, yaw }) => self.cx.err(
+                start_span,
+                format!(
+                    "start pose ({x}, {y}, {yaw}) puts the robot inside a wall or obstacle of world `{}`; choose a pose in free space",
+                    self.world_spec
+                ),
+            ),
+            Err(e) => self.cx.err(route_span, e.to_string()),
+        }
+    }
+
+    /// `[[kidnap]]`, sorted by time. `world` is the world with people and
+    /// doors; `probe` is teleported to each target to check it.
+    fn kidnaps(
+        &self,
+        entries: &[Spanned<KidnapSpec>],
+        world: &World,
+        probe: &mut Simulation,
+    ) -> Result<Vec<Kidnap>, ScenarioError> {
+        let mut kidnaps = Vec::new();
+        for k in entries {
+            let ks = k.get_ref();
+            self.check_event_time(*ks.at_s.get_ref(), ks.at_s.span(), "kidnap at_s")?;
+            let to = self.kidnap_target(&ks.to, probe)?;
+            let route_after = match &ks.route_after {
+                None => None,
+                Some(r) => Some(self.kidnap_route_after(r, to, world)?),
+            };
+            kidnaps.push(Kidnap {
+                at_s: *ks.at_s.get_ref(),
+                to,
+                route_after,
+            });
+        }
+        kidnaps.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        Ok(kidnaps)
+    }
+
+    /// A kidnap's `to`: `"random"` or a pose in the world and in free space.
+    fn kidnap_target(
+        &self,
+        to: &Spanned<TargetSpec>,
+        probe: &mut Simulation,
+    ) -> Result<KidnapTarget, ScenarioError> {
+        match to.get_ref() {
+            TargetSpec::Word(w) if w == "random" => Ok(KidnapTarget::Random),
+            TargetSpec::Word(w) => self.cx.err(
+                Some(to.span()),
+                format!("kidnap to must be [x, y, yaw] or \"random\", got \"{w}\""),
+            ),
+            TargetSpec::Pose([x, y, yaw]) => {
+                if let Err(m) =
+                    check_in_world(self.world, self.world_spec, [*x, *y, *yaw], "kidnap target")
+                {
+                    return self.cx.err(Some(to.span()), m);
+                }
+                let pose = Pose2 {
+                    x: *x,
+                    y: *y,
+                    yaw: *yaw,
+                };
+                if probe.teleport(pose).is_err() {
+                    return self.cx.err(
+                        Some(to.span()),
+                        format!(
+                            "kidnap target ({x}, {y}, {yaw}) puts the robot inside a wall or obstacle of world `{}`; choose a pose in free space",
+                            self.world_spec
+                        ),
+                    );
+                }
+                Ok(KidnapTarget::Pose(pose))
+            }
+        }
+    }
+
+    /// A kidnap's `route_after`: waypoints in the world, drivable from the
+    /// kidnap target in `world` (with people and doors).
+    fn kidnap_route_after(
+        &self,
+        r: &Spanned<Vec<[f64; 2]>>,
+        to: KidnapTarget,
+        world: &World,
+    ) -> Result<Route, ScenarioError> {
+        let clearance = sim::RobotConfig::default().route_clearance;
+        let pts: Vec<DVec2> = r.get_ref().iter().map(|p| DVec2::new(p[0], p[1])).collect();
+        if let Err(m) = check_points_in_world(
+            self.world,
+            self.world_spec,
+            &pts,
+            "kidnap route_after point",
+        ) {
+            return self.cx.err(Some(r.span()), m);
+        }
+        let rt = match Route::new("route_after", pts, false) {
+            Ok(rt) => rt,
+            Err(e) => return self.cx.err(Some(r.span()), e.to_string()),
+        };
+        if let Err(e) = rt.validate(world, clearance) {
+            return self.cx.err(Some(r.span()), e.to_string());
+        }
+        if let KidnapTarget::Pose(p) = to
+            && !world.segment_clear(p.position(), rt.waypoints[0], clearance)
+        {
+            return self.cx.err(
+                Some(r.span()),
+                "route_after: the leg from the kidnap target to its first waypoint goes through a wall",
+            );
+        }
+        Ok(rt)
+    }
+
+    /// `random_kidnap_per_m` (default 0: none).
+    fn random_kidnap_per_m(&self, value: Option<&Spanned<f64>>) -> Result<f64, ScenarioError> {
+        match value {
+            None => Ok(0.0),
+            Some(r) if r.get_ref().is_finite() && *r.get_ref() >= 0.0 => Ok(*r.get_ref()),
+            Some(r) => self.cx.err(
+                Some(r.span()),
+                "random_kidnap_per_m must be a probability per metre >= 0",
+            ),
+        }
+    }
+
+    /// An interval `from_s .. to_s` of `what` (seconds from the start)
+    /// within the run.
+    fn interval(
+        &self,
+        f: &Spanned<f64>,
+        t: &Spanned<f64>,
+        what: &str,
+    ) -> Result<(f64, f64), ScenarioError> {
+        self.check_event_time(*f.get_ref(), f.span(), &format!("{what} from_s"))?;
+        let (a, b) = (*f.get_ref(), *t.get_ref());
+        if !(b.is_finite() && b > a) {
+            return self.cx.err(
+                Some(t.span()),
+                format!(
+                    "{what} to_s ({}) must be after from_s ({})",
+                    compact(b),
+                    compact(a)
+                ),
+            );
+        }
+        if b > self.duration_s {
+            return self.cx.err(
+                Some(t.span()),
+                format!(
+                    "{what} to_s = {} s is after the end of the run (duration_s = {} s)",
+                    compact(b),
+                    compact(self.duration_s)
+                ),
+            );
+        }
+        Ok((a, b))
+    }
+
+    /// `[[blackout]]`: LiDAR blackouts `[from, to)`, seconds.
+    fn blackouts(
+        &self,
+        entries: &[Spanned<IntervalSpec>],
+    ) -> Result<Vec<(f64, f64)>, ScenarioError> {
+        entries
+            .iter()
+            .map(|b| self.interval(&b.get_ref().from_s, &b.get_ref().to_s, "blackout"))
+            .collect()
+    }
+
+    /// `[[slip]]`: extra odometry slip over intervals.
+    fn slips(&self, entries: &[Spanned<SlipSpec>]) -> Result<Vec<Slip>, ScenarioError> {
+        let mut slips = Vec::new();
+        for s in entries {
+            let ss = s.get_ref();
+            let (from_s, to_s) = self.interval(&ss.from_s, &ss.to_s, "slip")?;
+            let factor = *ss.factor.get_ref();
+            if !(factor.is_finite() && factor >= 0.0) {
+                return self.cx.err(
+                    Some(ss.factor.span()),
+                    format!("slip factor must be >= 0, got {factor}"),
+                );
+            }
+            slips.push(Slip {
+                from_s,
+                to_s,
+                factor,
+            });
+        }
+        Ok(slips)
+    }
+
+    /// `[expect]`: bounds >= 0, a success rate in [0, 1], and
+    /// `recover_within_s` only when the scenario `has_kidnaps` (scripted or
+    /// random).
+    fn expectations(&self, e: &Expectations, has_kidnaps: bool) -> Result<(), ScenarioError> {
+        let text = self.cx.text;
+        for (name, v) in [
+            ("converge_within_s", e.converge_within_s),
+            ("ate_cm_max", e.ate_cm_max),
+            ("yaw_deg_max", e.yaw_deg_max),
+            ("recover_within_s", e.recover_within_s),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v >= 0.0)
+            {
+                return self.cx.err(
+                    key_span(text, name),
+                    format!("expect.{name} must be >= 0, got {v}"),
+                );
+            }
+        }
+        if let Some(r) = e.success_rate_min
+            && !(0.0..=1.0).contains(&r)
+        {
+            return self.cx.err(
+                key_span(text, "success_rate_min"),
+                format!("expect.success_rate_min is a fraction in [0, 1], got {r}"),
+            );
+        }
+        if e.recover_within_s.is_some() && !has_kidnaps {
+            return self.cx.err(
+                key_span(text, "recover_within_s"),
+                "expect.recover_within_s needs at least one [[kidnap]]",
+            );
+        }
+        Ok(())
+    }
+
+    /// `[mapping]`: a model file, or a mapping run (default: the world's
+    /// `mapping` route for 600 s with seed 0 and default training).
+    fn mapping(
+        &self,
+        section: Option<&Spanned<MappingSpec>>,
+    ) -> Result<MappingSource, ScenarioError> {
+        let Some(m) = section else {
+            return Ok(MappingSource::Run {
+                route: match Route::resolve(self.world, "mapping") {
+                    Ok(r) => r,
+                    Err(e) => return self.cx.err(None, e.to_string()),
+                },
+                duration_s: 600.0,
+                seed: 0,
+                train: Box::default(),
+            });
+        };
+        let ms = m.get_ref();
+        let Some(model) = &ms.model else {
+            return self.mapping_run(ms, m.span());
+        };
+        if ms.route.is_some() || ms.train.is_some() || ms.duration_s.is_some() {
+            return self.cx.err(
+                Some(model.span()),
+                "[mapping] takes either model = \"file\" or a mapping run (route, duration_s, seed, [mapping.train]), not both",
+            );
+        }
+        let p = self.dir.join(model.get_ref());
+        if !p.is_file() {
+            return self.cx.err(
+                Some(model.span()),
+                format!("model file {} does not exist", p.display()),
+            );
+        }
+        Ok(MappingSource::Model(p))
+    }
+
+    /// A `[mapping]` run: route, duration_s, seed and `[mapping.train]`;
+    /// `span` is the section's.
+    fn mapping_run(
+        &self,
+        ms: &MappingSpec,
+        span: std::ops::Range<usize>,
+    ) -> Result<MappingSource, ScenarioError> {
+        let route = match &ms.route {
+            None => Route::resolve(self.world, "mapping"),
+            Some(r) => Route::resolve(self.world, r.get_ref()),
+        };
+        let route = match route {
+            Ok(r) => r,
+            Err(e) => {
+                return self.cx.err(
+                    ms.route.as_ref().map(|r| r.span()).or(Some(span)),
+                    e.to_string(),
+                );
+            }
+        };
+        if let Some(r) = &ms.route
+            && !(self.world.routes.contains_key(r.get_ref()) || r.get_ref() == "mapping")
+            && let Err(msg) = check_points_in_world(
+                self.world,
+                self.world_spec,
+                &route.waypoints,
+                &format!("waypoint of mapping route file {}", route.name),
+            )
+        {
+            return self.cx.err(Some(r.span()), msg);
+        }
+        let d = ms.duration_s.as_ref().map_or(600.0, |d| *d.get_ref());
+        if let Err(m) = check_duration("mapping duration_s", d) {
+            return self.cx.err(ms.duration_s.as_ref().map(|d| d.span()), m);
+        }
+        let train = ms
+            .train
+            .as_ref()
+            .map(|t| t.get_ref().clone())
+            .unwrap_or_default();
+        if train.iterations == 0 {
+            return self.cx.err(
+                ms.train.as_ref().map(|t| t.span()),
+                "mapping.train iterations must be at least 1",
+            );
+        }
+        Ok(MappingSource::Run {
+            route,
+            duration_s: d,
+            seed: ms.seed.unwrap_or(0),
+            train: Box::new(train),
+        })
+    }
+
+    /// `name` (default `default_name`): non-empty, no path separators.
+    fn name(&self, name: Option<&str>, default_name: &str) -> Result<String, ScenarioError> {
+        let name = name.unwrap_or(default_name).to_string();
+        if name.is_empty() || name.contains(['/', '\\']) {
+            return self.cx.err(
+                key_span(self.cx.text, "name"),
+                "name must be non-empty and contain no path separators",
+            );
+        }
+        Ok(name)
+    }
 }
 
 /// Checks a simulated duration (seconds): finite, > 0 and at most
