@@ -435,25 +435,27 @@ impl Sections<'_> {
 
     /// `[lidar]` and `[odometry]` (defaults when absent).
     fn sensors(&self, spec: &FileSpec) -> Result<(LidarConfig, OdometryConfig), ScenarioError> {
-        let lidar = match &spec.lidar {
-            Some(l) => {
-                if let Err(m) = l.get_ref().validate() {
-                    return self.cx.err(Some(l.span()), m);
-                }
-                l.get_ref().clone()
-            }
-            None => LidarConfig::default(),
-        };
-        let odometry = match &spec.odometry {
-            Some(o) => {
-                if let Err(m) = o.get_ref().validate() {
-                    return self.cx.err(Some(o.span()), m);
-                }
-                o.get_ref().clone()
-            }
-            None => OdometryConfig::default(),
-        };
+        let lidar = self.validated(spec.lidar.as_ref(), LidarConfig::validate)?;
+        let odometry = self.validated(spec.odometry.as_ref(), OdometryConfig::validate)?;
         Ok((lidar, odometry))
+    }
+
+    /// A section checked by `validate` (errors at the section's line), or
+    /// its default when absent.
+    fn validated<T: Clone + Default>(
+        &self,
+        section: Option<&Spanned<T>>,
+        validate: impl Fn(&T) -> Result<(), String>,
+    ) -> Result<T, ScenarioError> {
+        match section {
+            Some(c) => {
+                if let Err(m) = validate(c.get_ref()) {
+                    return self.cx.err(Some(c.span()), m);
+                }
+                Ok(c.get_ref().clone())
+            }
+            None => Ok(T::default()),
+        }
     }
 
     /// `[localizer]` (defaults when absent), checked against the scan's
