@@ -1061,3 +1061,111 @@ pub struct EvalReport {
     /// Raster size (columns, rows).
     pub image_size: (usize, usize),
 }
+
+/// The progress indicator of one stage of [`evaluate`] (e.g. a progress bar).
+pub trait StageProgress: Sync {
+    /// `n` more units of the stage's work are done (called from worker threads).
+    fn inc(&self, n: u64);
+    /// The stage is done.
+    fn finish(&self);
+}
+
+/// The outcome of [`evaluate`].
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    /// The report written to `eval-map.json`.
+    pub report: EvalReport,
+    /// Band points found: fewer than [`EvalConfig::band_points`] when the
+    /// surfaces cover little of the world.
+    pub band_points_found: usize,
+    /// Uniform candidates drawn to find them.
+    pub band_candidates: usize,
+}
+
+/// Evaluates `model` against the exact geometry of `world` within `bounds`
+/// (min, max corners; `map` frame, metres): SDF metrics on surface-band
+/// points (split by what the mapping route saw, when the world has one),
+/// PSDF metrics on ray samples, the batched query throughput, and the three
+/// images written to `out`. `model_file_bytes` is the size of the model
+/// file; `stage(total, what)` starts the progress indicator of each stage.
+pub fn evaluate<S: StageProgress>(
+    model: &Enm,
+    world: &sim::World,
+    bounds: (DVec2, DVec2),
+    cfg: &EvalConfig,
+    model_file_bytes: u64,
+    out: &Path,
+    stage: impl Fn(u64, &str) -> S,
+) -> Result<Evaluation, EvalError> {
+    let geometry = &world.geometry;
+
+    // SDF band points.
+    let bar = stage(cfg.band_points as u64, "exact sdf");
+    let mut band_pts = sample_band_points(
+        geometry,
+        bounds,
+        cfg.band,
+        cfg.band_points,
+        cfg.seed,
+        &|n| bar.inc(n),
+    );
+    bar.finish();
+    if world.mapping_route.len() >= 2 {
+        let viewpoints = sample_polyline(&world.mapping_route, 0.5);
+        let bar = stage(band_pts.xs.len() as u64, "visibility");
+        band_pts.view = view_quality(geometry, &viewpoints, &band_pts, cfg.max_range, &|n| {
+            bar.inc(n)
+        });
+        bar.finish();
+    }
+    let sdf = sdf_metrics(model, &band_pts, cfg.band, cfg.sign_min);
+
+    // PSDF ray samples.
+    let bar = stage(cfg.poses as u64, "rays");
+    let psdf_pts = sample_psdf_points(geometry, bounds, cfg, &|n| bar.inc(n));
+    bar.finish();
+    let psdf = psdf_metrics(model, &psdf_pts);
+
+    // Throughput of the batched kernel on the ray samples.
+    let (xs, ys, angles) = psdf_queries(&psdf_pts);
+    let qps = query_throughput(model, &xs, &ys, &angles, cfg.throughput_reps);
+
+    // Images.
+    let raster_rows = ((bounds.1.y - bounds.0.y) / cfg.pixel).ceil().max(1.0) as u64;
+    let bar = stage(raster_rows, "images");
+    let raster = rasterize(model, geometry, bounds, cfg.pixel, &|n| bar.inc(n));
+    bar.finish();
+    write_images(&raster, out, cfg.sdf_clip, cfg.error_clip, cfg.band)?;
+
+    let g = model.network().geom;
+    let report = EvalReport {
+        sdf_mae_cm: sdf.free_side.mae.map(|m| 100.0 * m),
+        sdf_mae_two_sided_cm: sdf.two_sided.mae.map(|m| 100.0 * m),
+        sign_accuracy: sdf.sign.accuracy,
+        sdf_mae_seen_cm: sdf
+            .free_side_seen
+            .as_ref()
+            .and_then(|st| st.mae)
+            .map(|m| 100.0 * m),
+        phantom_fraction: phantom_fraction(&raster, cfg.band),
+        psdf_mae_cm: psdf.errors.mae.map(|m| 100.0 * m),
+        sdf_unknown_fraction: sdf.free_side.unknown_fraction,
+        psdf_unknown_fraction: psdf.errors.unknown_fraction,
+        model_file_kb: model_file_bytes as f64 / 1024.0,
+        param_count: model.param_count(),
+        param_kb: model.param_count() as f64 * 4.0 / 1024.0,
+        grid: (g.nx, g.ny, g.res),
+        known_cell_fraction: model.known_fraction(),
+        queries_per_second: qps,
+        throughput_known_fraction: 1.0 - psdf.errors.unknown_fraction,
+        sdf,
+        psdf,
+        image_pixel: raster.pixel,
+        image_size: (raster.width, raster.height),
+    };
+    Ok(Evaluation {
+        report,
+        band_points_found: band_pts.xs.len(),
+        band_candidates: band_pts.candidates,
+    })
+}

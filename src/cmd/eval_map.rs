@@ -1,15 +1,18 @@
 //! `enmbench eval-map`: compare an ENM with the world's exact geometry (SDF
 //! and PSDF errors near surfaces, sign accuracy, size, query throughput),
-//! write images and a JSON summary. Definitions in [`crate::evalmap`].
+//! write images and a JSON summary. The command reads and checks its
+//! arguments and prints; the evaluation and its definitions are in
+//! [`crate::evalmap`].
 
-use crate::evalmap::{self, EvalConfig, EvalReport};
+use crate::evalmap::{self, EvalConfig, EvalReport, StageProgress};
 use crate::progress;
 use crate::summary::write_summary;
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use enm::Enm;
 use serde_json::json;
-use std::path::PathBuf;
+use sim::{DVec2, World};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Arguments of `enmbench eval-map`.
@@ -53,6 +56,16 @@ pub const MAX_BAND_POINTS: usize = 10_000_000;
 /// Most PSDF rays (`--poses` x `--rays-per-pose`) an evaluation casts.
 pub const MAX_RAYS: usize = 10_000_000;
 
+/// A stage of the evaluation shows as a progress bar.
+impl StageProgress for indicatif::ProgressBar {
+    fn inc(&self, n: u64) {
+        indicatif::ProgressBar::inc(self, n);
+    }
+    fn finish(&self) {
+        self.finish_and_clear();
+    }
+}
+
 fn cm(v: Option<f64>) -> String {
     v.map(|m| format!("{:.2} cm", 100.0 * m))
         .unwrap_or_else(|| "n/a".into())
@@ -65,6 +78,75 @@ fn pct(v: Option<f64>) -> String {
 
 pub fn run(args: EvalMapArgs) -> Result<()> {
     let started = Instant::now();
+    let cfg = eval_config(&args)?;
+    let (model, file_bytes) = load_model(&args.model)?;
+    let world = World::load(&args.world)?;
+    if world.geometry.shapes().is_empty() {
+        return Err(evalmap::EvalError::EmptyWorld.into());
+    }
+    let bounds = region_bounds(&world, args.region.as_deref())?;
+    check_model_overlaps(&model, &world.name, bounds)?;
+    // Before any work: the directory is created, must be writable and not the model.
+    crate::outputs::prepare_dirs(&[&args.model], &[&args.out])?;
+
+    let evaluation = evalmap::evaluate(
+        &model,
+        &world,
+        bounds,
+        &cfg,
+        file_bytes,
+        &args.out,
+        progress::bar,
+    )?;
+    if evaluation.band_points_found < cfg.band_points {
+        eprintln!(
+            "warning: only {} of {} band points found in {} candidates (surfaces cover little of the world)",
+            evaluation.band_points_found, cfg.band_points, evaluation.band_candidates
+        );
+    }
+    let report = evaluation.report;
+    let seconds = started.elapsed().as_secs_f64();
+
+    println!(
+        "eval-map: {} vs world `{}` (seed {})",
+        args.model.display(),
+        world.name,
+        cfg.seed
+    );
+    print_report(&report, &cfg);
+    let json_path = args.out.join("eval-map.json");
+    let summary = json!({
+        "command": "eval-map",
+        "model": args.model,
+        "world": world.name,
+        "region": [bounds.0.x, bounds.0.y, bounds.1.x, bounds.1.y],
+        "config": cfg,
+        "seconds": seconds,
+        "images": {
+            "pred": args.out.join(evalmap::IMAGE_PRED),
+            "exact": args.out.join(evalmap::IMAGE_EXACT),
+            "error": args.out.join(evalmap::IMAGE_ERROR),
+        },
+        "report": report,
+    });
+    write_summary(&json_path, &summary)?;
+    println!(
+        "wrote {} and 3 images in {:.1} s",
+        json_path.display(),
+        seconds
+    );
+    if report.sdf_mae_cm.is_none() {
+        bail!(
+            "the model knows none of the points near the surfaces of world `{}`: was it trained in this world?",
+            world.name
+        );
+    }
+    Ok(())
+}
+
+/// The evaluation settings of the arguments, checked (also against
+/// [`MAX_BAND_POINTS`] and [`MAX_RAYS`]).
+fn eval_config(args: &EvalMapArgs) -> Result<EvalConfig> {
     let cfg = EvalConfig {
         seed: args.seed,
         band: args.band,
@@ -90,50 +172,62 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
             cfg.rays_per_pose
         );
     }
-    if !args.model.exists() {
+    Ok(cfg)
+}
+
+/// Loads the model file `path`; returns it with the file's size in bytes.
+fn load_model(path: &Path) -> Result<(Enm, u64)> {
+    if !path.exists() {
         bail!(
             "model file {} does not exist; pass the .enm.safetensors file written by `enmbench train`",
-            args.model.display()
+            path.display()
         );
     }
     // As one message: enm's I/O error shows its cause and also keeps it as
     // the source, which the printed chain would repeat.
-    let model = Enm::load(&args.model)
+    let model = Enm::load(path)
         .map_err(|e| anyhow!("{e}"))
         .with_context(|| {
             format!(
                 "cannot load the ENM model {}; pass a file written by `enmbench train`",
-                args.model.display()
+                path.display()
             )
         })?;
-    let file_bytes = std::fs::metadata(&args.model)
-        .with_context(|| format!("reading {}", args.model.display()))?
+    let file_bytes = std::fs::metadata(path)
+        .with_context(|| format!("reading {}", path.display()))?
         .len();
-    let world = sim::World::load(&args.world)?;
-    let geometry = &world.geometry;
-    if geometry.shapes().is_empty() {
-        return Err(evalmap::EvalError::EmptyWorld.into());
+    Ok((model, file_bytes))
+}
+
+/// The evaluated rectangle (min, max corners; `map` frame, metres): the
+/// world's bounds, cut to `--region` when given.
+fn region_bounds(world: &World, region: Option<&[f64]>) -> Result<(DVec2, DVec2)> {
+    let bounds = world.geometry.bounds();
+    let Some(r) = region else {
+        return Ok(bounds);
+    };
+    if r.len() != 4 {
+        bail!("--region takes 4 numbers min_x,min_y,max_x,max_y (metres), got {r:?}");
     }
-    let mut bounds = geometry.bounds();
-    if let Some(r) = &args.region {
-        if r.len() != 4 {
-            bail!("--region takes 4 numbers min_x,min_y,max_x,max_y (metres), got {r:?}");
-        }
-        let lo = sim::DVec2::new(r[0].max(bounds.0.x), r[1].max(bounds.0.y));
-        let hi = sim::DVec2::new(r[2].min(bounds.1.x), r[3].min(bounds.1.y));
-        if !(r.iter().all(|v| v.is_finite()) && hi.x > lo.x && hi.y > lo.y) {
-            bail!(
-                "--region {r:?} does not overlap world `{}` ({:.2}, {:.2}) .. ({:.2}, {:.2}) m; \
-                 give min_x,min_y,max_x,max_y in metres",
-                world.name,
-                bounds.0.x,
-                bounds.0.y,
-                bounds.1.x,
-                bounds.1.y
-            );
-        }
-        bounds = (lo, hi);
+    let lo = DVec2::new(r[0].max(bounds.0.x), r[1].max(bounds.0.y));
+    let hi = DVec2::new(r[2].min(bounds.1.x), r[3].min(bounds.1.y));
+    if !(r.iter().all(|v| v.is_finite()) && hi.x > lo.x && hi.y > lo.y) {
+        bail!(
+            "--region {r:?} does not overlap world `{}` ({:.2}, {:.2}) .. ({:.2}, {:.2}) m; \
+             give min_x,min_y,max_x,max_y in metres",
+            world.name,
+            bounds.0.x,
+            bounds.0.y,
+            bounds.1.x,
+            bounds.1.y
+        );
     }
+    Ok((lo, hi))
+}
+
+/// Fails when the model's grid misses the evaluated rectangle `bounds`
+/// (metres) of world `world_name`: it was trained elsewhere.
+fn check_model_overlaps(model: &Enm, world_name: &str, bounds: (DVec2, DVec2)) -> Result<()> {
     let mb = model.bounds();
     if (mb[2] as f64) < bounds.0.x
         || (mb[0] as f64) > bounds.1.x
@@ -147,98 +241,19 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
             mb[1],
             mb[2],
             mb[3],
-            world.name,
+            world_name,
             bounds.0.x,
             bounds.0.y,
             bounds.1.x,
             bounds.1.y
         );
     }
-    // Before any work: the directory is created, must be writable and not the model.
-    crate::outputs::prepare_dirs(&[&args.model], &[&args.out])?;
+    Ok(())
+}
 
-    // SDF band points.
-    let bar = progress::bar(cfg.band_points as u64, "exact sdf");
-    let mut band_pts = evalmap::sample_band_points(
-        geometry,
-        bounds,
-        cfg.band,
-        cfg.band_points,
-        cfg.seed,
-        &|n| bar.inc(n),
-    );
-    bar.finish_and_clear();
-    if band_pts.xs.len() < cfg.band_points {
-        eprintln!(
-            "warning: only {} of {} band points found in {} candidates (surfaces cover little of the world)",
-            band_pts.xs.len(),
-            cfg.band_points,
-            band_pts.candidates
-        );
-    }
-    if world.mapping_route.len() >= 2 {
-        let viewpoints = evalmap::sample_polyline(&world.mapping_route, 0.5);
-        let bar = progress::bar(band_pts.xs.len() as u64, "visibility");
-        band_pts.view =
-            evalmap::view_quality(geometry, &viewpoints, &band_pts, cfg.max_range, &|n| {
-                bar.inc(n)
-            });
-        bar.finish_and_clear();
-    }
-    let sdf = evalmap::sdf_metrics(&model, &band_pts, cfg.band, cfg.sign_min);
-
-    // PSDF ray samples.
-    let bar = progress::bar(cfg.poses as u64, "rays");
-    let psdf_pts = evalmap::sample_psdf_points(geometry, bounds, &cfg, &|n| bar.inc(n));
-    bar.finish_and_clear();
-    let psdf = evalmap::psdf_metrics(&model, &psdf_pts);
-
-    // Throughput of the batched kernel on the ray samples.
-    let (xs, ys, angles) = evalmap::psdf_queries(&psdf_pts);
-    let qps = evalmap::query_throughput(&model, &xs, &ys, &angles, cfg.throughput_reps);
-
-    // Images.
-    let raster_rows = ((bounds.1.y - bounds.0.y) / cfg.pixel).ceil().max(1.0) as u64;
-    let bar = progress::bar(raster_rows, "images");
-    let raster = evalmap::rasterize(&model, geometry, bounds, cfg.pixel, &|n| bar.inc(n));
-    bar.finish_and_clear();
-    evalmap::write_images(&raster, &args.out, cfg.sdf_clip, cfg.error_clip, cfg.band)?;
-
-    let g = model.network().geom;
-    let report = EvalReport {
-        sdf_mae_cm: sdf.free_side.mae.map(|m| 100.0 * m),
-        sdf_mae_two_sided_cm: sdf.two_sided.mae.map(|m| 100.0 * m),
-        sign_accuracy: sdf.sign.accuracy,
-        sdf_mae_seen_cm: sdf
-            .free_side_seen
-            .as_ref()
-            .and_then(|st| st.mae)
-            .map(|m| 100.0 * m),
-        phantom_fraction: evalmap::phantom_fraction(&raster, cfg.band),
-        psdf_mae_cm: psdf.errors.mae.map(|m| 100.0 * m),
-        sdf_unknown_fraction: sdf.free_side.unknown_fraction,
-        psdf_unknown_fraction: psdf.errors.unknown_fraction,
-        model_file_kb: file_bytes as f64 / 1024.0,
-        param_count: model.param_count(),
-        param_kb: model.param_count() as f64 * 4.0 / 1024.0,
-        grid: (g.nx, g.ny, g.res),
-        known_cell_fraction: model.known_fraction(),
-        queries_per_second: qps,
-        throughput_known_fraction: 1.0 - psdf.errors.unknown_fraction,
-        sdf,
-        psdf,
-        image_pixel: raster.pixel,
-        image_size: (raster.width, raster.height),
-    };
-    let seconds = started.elapsed().as_secs_f64();
-
+/// Prints the metrics table and the free-side breakdowns.
+fn print_report(report: &EvalReport, cfg: &EvalConfig) {
     let s = &report.sdf;
-    println!(
-        "eval-map: {} vs world `{}` (seed {})",
-        args.model.display(),
-        world.name,
-        cfg.seed
-    );
     println!("  {:<44} {:>12}", "metric", "value");
     let rows: Vec<(String, String)> = vec![
         (
@@ -292,6 +307,12 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
     for (k, v) in &rows {
         println!("  {k:<44} {v:>12}");
     }
+    print_breakdowns(s);
+}
+
+/// Prints the free-side MAE by exact distance, near corners, by view from
+/// the mapping route and by nearest solid.
+fn print_breakdowns(s: &evalmap::SdfMetrics) {
     println!(
         "  free-side MAE by exact distance: {}",
         s.free_side_by_distance
@@ -330,32 +351,4 @@ pub fn run(args: EvalMapArgs) -> Result<()> {
             .collect::<Vec<_>>()
             .join(", ")
     );
-    let json_path = args.out.join("eval-map.json");
-    let summary = json!({
-        "command": "eval-map",
-        "model": args.model,
-        "world": world.name,
-        "region": [bounds.0.x, bounds.0.y, bounds.1.x, bounds.1.y],
-        "config": cfg,
-        "seconds": seconds,
-        "images": {
-            "pred": args.out.join(evalmap::IMAGE_PRED),
-            "exact": args.out.join(evalmap::IMAGE_EXACT),
-            "error": args.out.join(evalmap::IMAGE_ERROR),
-        },
-        "report": report,
-    });
-    write_summary(&json_path, &summary)?;
-    println!(
-        "wrote {} and 3 images in {:.1} s",
-        json_path.display(),
-        seconds
-    );
-    if report.sdf_mae_cm.is_none() {
-        bail!(
-            "the model knows none of the points near the surfaces of world `{}`: was it trained in this world?",
-            world.name
-        );
-    }
-    Ok(())
 }
