@@ -94,19 +94,62 @@ fn copy_tree(from: &Path, to: &Path) -> Result<usize, ReportError> {
         if ft.is_dir() {
             n += copy_tree(&src, &dst)?;
         } else if ft.is_file() {
-            if std::fs::hard_link(&src, &dst).is_err() {
-                std::fs::copy(&src, &dst).map_err(|err| io_err(&src, err))?;
-            }
+            link_or_copy(&src, &dst)?;
             n += 1;
         }
     }
     Ok(n)
 }
 
+/// Hard-links the file `src` as `dst`, or copies it where linking fails.
+fn link_or_copy(src: &Path, dst: &Path) -> Result<(), ReportError> {
+    if std::fs::hard_link(src, dst).is_err() {
+        std::fs::copy(src, dst).map_err(|err| io_err(src, err))?;
+    }
+    Ok(())
+}
+
 /// Merges the results directories `inputs` into `out`, which must not exist
 /// or be empty. Nothing is written when an input is missing or two inputs
 /// hold the same scenario/observation.
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, ReportError> {
+    check_inputs_and_output(inputs, out)?;
+    // Collect and check everything before writing anything.
+    let mut warnings = Vec::new();
+    let per_input = distinct_groups(inputs)?;
+    let suite = merged_suite(inputs, &per_input, &mut warnings)?;
+
+    // Write.
+    std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
+    let mut files = 0;
+    let mut copied = Vec::new();
+    for groups in &per_input {
+        for g in groups {
+            let dst = out.join(&g.scenario).join(&g.observation);
+            files += copy_tree(&g.path, &dst)?;
+            copied.push((g.scenario.clone(), g.observation.clone()));
+        }
+    }
+    files += copy_top_level_files(inputs, out, &mut warnings)?;
+    if let Some(s) = &suite {
+        let p = out.join("suite.json");
+        let text = serde_json::to_string_pretty(s)
+            .map_err(|e| ReportError::Merge(format!("cannot encode the merged suite: {e}")))?;
+        logio::fsutil::write_file(&p, text.as_bytes())
+            .map_err(|e| io_err(&p, std::io::Error::other(e)))?;
+        files += 1;
+    }
+    Ok(MergeOutcome {
+        groups: copied,
+        files,
+        suite,
+        warnings,
+    })
+}
+
+/// Every input must be a directory that does not hold `out`; `out` must not
+/// exist or be an empty directory.
+fn check_inputs_and_output(inputs: &[PathBuf], out: &Path) -> Result<(), ReportError> {
     if inputs.is_empty() {
         return Err(ReportError::Merge(
             "no inputs: give the shards' results directories".into(),
@@ -143,9 +186,12 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, ReportError
             )));
         }
     }
+    Ok(())
+}
 
-    // Collect and check everything before writing anything.
-    let mut warnings = Vec::new();
+/// The group directories of each input; an input without any, or a
+/// scenario/observation in two inputs, is an error.
+fn distinct_groups(inputs: &[PathBuf]) -> Result<Vec<Vec<GroupDir>>, ReportError> {
     let mut seen: BTreeMap<(String, String), PathBuf> = BTreeMap::new();
     let mut per_input: Vec<Vec<GroupDir>> = Vec::new();
     for input in inputs {
@@ -168,13 +214,21 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, ReportError
         }
         per_input.push(groups);
     }
+    Ok(per_input)
+}
 
-    // Suites: from suite.json where present, else from the summaries.
+/// The merged suite: from each input's `suite.json` where present, else from
+/// the summaries of its `groups`. None when there is neither.
+fn merged_suite(
+    inputs: &[PathBuf],
+    per_input: &[Vec<GroupDir>],
+    warnings: &mut Vec<String>,
+) -> Result<Option<SuiteResult>, ReportError> {
     let mut any_suite = false;
     let mut scenarios: Vec<ScenarioSummary> = Vec::new();
     let mut passed = true;
     let mut wall_s = 0.0;
-    for (input, groups) in inputs.iter().zip(&per_input) {
+    for (input, groups) in inputs.iter().zip(per_input) {
         let suite_path = input.join("suite.json");
         if suite_path.is_file() {
             let s: SuiteResult = read_json(&suite_path)?;
@@ -214,26 +268,23 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, ReportError
             )));
         }
     }
-    let suite = (any_suite || !scenarios.is_empty()).then_some(SuiteResult {
+    Ok((any_suite || !scenarios.is_empty()).then_some(SuiteResult {
         shard: None,
         scenarios,
         passed,
         wall_s,
-    });
+    }))
+}
 
-    // Write.
-    std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
+/// Copies the other top-level files of the inputs (JUnit XML, stress
+/// sweeps, ...; not `suite.json`) into `out` when their names are unique
+/// (the first is kept, with a warning). Returns the number of files.
+fn copy_top_level_files(
+    inputs: &[PathBuf],
+    out: &Path,
+    warnings: &mut Vec<String>,
+) -> Result<usize, ReportError> {
     let mut files = 0;
-    let mut copied = Vec::new();
-    for groups in &per_input {
-        for g in groups {
-            let dst = out.join(&g.scenario).join(&g.observation);
-            files += copy_tree(&g.path, &dst)?;
-            copied.push((g.scenario.clone(), g.observation.clone()));
-        }
-    }
-    // Other top-level files (JUnit XML, stress sweeps, ...): copied when
-    // their names are unique.
     let mut top: BTreeMap<String, PathBuf> = BTreeMap::new();
     for input in inputs {
         let mut entries: Vec<_> = std::fs::read_dir(input)
@@ -255,26 +306,10 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, ReportError
                 ));
                 continue;
             }
-            let dst = out.join(&name);
-            if std::fs::hard_link(e.path(), &dst).is_err() {
-                std::fs::copy(e.path(), &dst).map_err(|err| io_err(&e.path(), err))?;
-            }
+            link_or_copy(&e.path(), &out.join(&name))?;
             files += 1;
             top.insert(name, input.clone());
         }
     }
-    if let Some(s) = &suite {
-        let p = out.join("suite.json");
-        let text = serde_json::to_string_pretty(s)
-            .map_err(|e| ReportError::Merge(format!("cannot encode the merged suite: {e}")))?;
-        logio::fsutil::write_file(&p, text.as_bytes())
-            .map_err(|e| io_err(&p, std::io::Error::other(e)))?;
-        files += 1;
-    }
-    Ok(MergeOutcome {
-        groups: copied,
-        files,
-        suite,
-        warnings,
-    })
+    Ok(files)
 }

@@ -219,123 +219,168 @@ pub fn load_results(dir: &Path) -> Result<Results, ReportError> {
     walk(dir, 0, &mut files)?;
     files.sort();
     let mut warnings = Vec::new();
-    // Groups are keyed by their directory relative to `dir`.
-    let mut runs: BTreeMap<String, Vec<(RunRecord, PathBuf)>> = BTreeMap::new();
-    let mut summaries: BTreeMap<String, (ScenarioSummary, PathBuf)> = BTreeMap::new();
-    let mut suite = None;
-    let mut stress = Vec::new();
-    for f in &files {
+    let mut found = read_results_files(dir, &files, &mut warnings);
+    let mut keys: Vec<String> = found
+        .runs
+        .keys()
+        .chain(found.summaries.keys())
+        .cloned()
+        .collect();
+    keys.sort();
+    keys.dedup();
+    if keys.is_empty() && found.stress.is_empty() {
+        return Err(ReportError::NoResults(dir.to_path_buf()));
+    }
+    let mut groups = Vec::new();
+    for key in keys {
+        let runs = found.runs.remove(&key).unwrap_or_default();
+        let summary = found.summaries.remove(&key);
+        groups.push(build_group(key, runs, summary, &mut warnings));
+    }
+    Ok(Results {
+        root: dir.to_path_buf(),
+        suite: found.suite,
+        groups,
+        stress: found.stress,
+        warnings,
+    })
+}
+
+/// The results files of a directory, read; runs and summaries are keyed by
+/// their group directory relative to the results directory.
+#[derive(Default)]
+struct FoundFiles {
+    /// Run records with the file each came from.
+    runs: BTreeMap<String, Vec<(RunRecord, PathBuf)>>,
+    summaries: BTreeMap<String, ScenarioSummary>,
+    suite: Option<SuiteResult>,
+    stress: Vec<(String, StressResult)>,
+}
+
+/// Reads `files` (found below `dir`, sorted); files that cannot be read
+/// become `warnings`. Scenarios listed only in `suite.json` get a summary
+/// from it (a table row).
+fn read_results_files(dir: &Path, files: &[PathBuf], warnings: &mut Vec<String>) -> FoundFiles {
+    let mut found = FoundFiles::default();
+    for f in files {
         let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("");
         let parent = f.parent().unwrap_or(dir);
         match name {
             "metrics.json" => match read_run(f) {
                 Ok(r) => {
                     let g = parent.parent().unwrap_or(dir);
-                    runs.entry(rel(dir, g)).or_default().push((r, f.clone()));
+                    let key = rel(dir, g);
+                    found.runs.entry(key).or_default().push((r, f.clone()));
                 }
                 Err(e) => warnings.push(skipped(&e)),
             },
             "summary.json" => match read_json::<ScenarioSummary>(f) {
                 Ok(s) => {
-                    summaries.insert(rel(dir, parent), (s, f.clone()));
+                    found.summaries.insert(rel(dir, parent), s);
                 }
                 Err(e) => warnings.push(skipped(&e)),
             },
             "suite.json" if parent == dir => match read_json::<SuiteResult>(f) {
-                Ok(s) => suite = Some(s),
+                Ok(s) => found.suite = Some(s),
                 Err(e) => warnings.push(skipped(&e)),
             },
             "stress.json" => match read_json::<StressResult>(f) {
-                Ok(s) => stress.push((rel(dir, parent), s)),
+                Ok(s) => found.stress.push((rel(dir, parent), s)),
                 Err(e) => warnings.push(skipped(&e)),
             },
             _ => {}
         }
     }
     // Scenarios listed only in suite.json still get a table row.
-    if let Some(s) = &suite {
+    if let Some(s) = &found.suite {
         for sc in &s.scenarios {
             let key = format!("{}/{}", sc.scenario, sc.observation);
-            if !summaries.contains_key(&key) && !runs.contains_key(&key) {
+            if !found.summaries.contains_key(&key) && !found.runs.contains_key(&key) {
                 warnings.push(format!(
                     "{key}: listed in suite.json but its directory is missing (table row only)"
                 ));
-                summaries.insert(key, (sc.clone(), dir.join("suite.json")));
+                found.summaries.insert(key, sc.clone());
             }
         }
     }
-    let mut keys: Vec<String> = runs.keys().chain(summaries.keys()).cloned().collect();
-    keys.sort();
-    keys.dedup();
-    if keys.is_empty() && stress.is_empty() {
-        return Err(ReportError::NoResults(dir.to_path_buf()));
-    }
-    let mut groups = Vec::new();
-    for key in keys {
-        let mut rs = runs.remove(&key).unwrap_or_default();
-        rs.sort_by_key(|(r, _)| r.seed);
-        let mut kept: Vec<RunRecord> = Vec::new();
-        for (r, path) in rs {
-            if let Some(k) = kept.first()
-                && (k.scenario != r.scenario || k.observation != r.observation)
-            {
-                warnings.push(format!(
-                    "skipped `{}`: it is {} / {} but `{key}` holds {} / {}",
-                    path.display(),
-                    r.scenario,
-                    r.observation,
-                    k.scenario,
-                    k.observation
-                ));
-                continue;
-            }
-            if kept.last().is_some_and(|k| k.seed == r.seed) {
-                warnings.push(format!(
-                    "skipped `{}`: seed {} appears twice in `{key}`",
-                    path.display(),
-                    r.seed
-                ));
-                continue;
-            }
-            kept.push(r);
+    found
+}
+
+/// The group in directory `key` from its run records (with their files) and
+/// its summary; without a summary, one is computed from the runs. Problems
+/// become `warnings`.
+fn build_group(
+    key: String,
+    runs: Vec<(RunRecord, PathBuf)>,
+    summary: Option<ScenarioSummary>,
+    warnings: &mut Vec<String>,
+) -> Group {
+    let kept = consistent_runs(&key, runs, warnings);
+    let (summary, derived) = match summary {
+        Some(s) => (s, false),
+        None => {
+            let (sc, ob) = kept
+                .first()
+                .map(|r| (r.scenario.clone(), r.observation.clone()))
+                .unwrap_or_default();
+            warnings.push(format!(
+                "{key}: no summary.json, summary computed from {} run(s)",
+                kept.len()
+            ));
+            (summarize(&kept, &sc, &ob), true)
         }
-        let (summary, derived) = match summaries.remove(&key) {
-            Some((s, _)) => (s, false),
-            None => {
-                let (sc, ob) = kept
-                    .first()
-                    .map(|r| (r.scenario.clone(), r.observation.clone()))
-                    .unwrap_or_default();
-                warnings.push(format!(
-                    "{key}: no summary.json, summary computed from {} run(s)",
-                    kept.len()
-                ));
-                (summarize(&kept, &sc, &ob), true)
-            }
-        };
-        if kept.is_empty() {
-            warnings.push(format!("{key}: no per-run metrics.json, plots left out"));
-        }
-        // `a/b/<scenario>/<observation>`: the setting is `a/b`.
-        let parts: Vec<&str> = key.split('/').collect();
-        let setting = parts[..parts.len().saturating_sub(2)].join("/");
-        groups.push(Group {
-            rel_dir: key.clone(),
-            setting,
-            scenario: summary.scenario.clone(),
-            observation: summary.observation.clone(),
-            summary,
-            derived,
-            runs: kept,
-        });
+    };
+    if kept.is_empty() {
+        warnings.push(format!("{key}: no per-run metrics.json, plots left out"));
     }
-    Ok(Results {
-        root: dir.to_path_buf(),
-        suite,
-        groups,
-        stress,
-        warnings,
-    })
+    // `a/b/<scenario>/<observation>`: the setting is `a/b`.
+    let parts: Vec<&str> = key.split('/').collect();
+    let setting = parts[..parts.len().saturating_sub(2)].join("/");
+    Group {
+        rel_dir: key.clone(),
+        setting,
+        scenario: summary.scenario.clone(),
+        observation: summary.observation.clone(),
+        summary,
+        derived,
+        runs: kept,
+    }
+}
+
+/// The runs of group `key` sorted by seed, leaving out (with a warning) runs
+/// of another scenario or observation than the first and repeated seeds.
+fn consistent_runs(
+    key: &str,
+    mut runs: Vec<(RunRecord, PathBuf)>,
+    warnings: &mut Vec<String>,
+) -> Vec<RunRecord> {
+    runs.sort_by_key(|(r, _)| r.seed);
+    let mut kept: Vec<RunRecord> = Vec::new();
+    for (r, path) in runs {
+        if let Some(k) = kept.first()
+            && (k.scenario != r.scenario || k.observation != r.observation)
+        {
+            warnings.push(format!(
+                "skipped `{}`: it is {} / {} but `{key}` holds {} / {}",
+                path.display(),
+                r.scenario,
+                r.observation,
+                k.scenario,
+                k.observation
+            ));
+            continue;
+        }
+        if kept.last().is_some_and(|k| k.seed == r.seed) {
+            warnings.push(format!(
+                "skipped `{}`: seed {} appears twice in `{key}`",
+                path.display(),
+                r.seed
+            ));
+            continue;
+        }
+        kept.push(r);
+    }
+    kept
 }
 
 /// `path` relative to `root`, `/` separated (`.` for the root itself).
@@ -373,32 +418,15 @@ fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<(), ReportEr
 
 /// A scenario summary computed from its runs (when `summary.json` is
 /// missing): the same figures the runner writes, without scenario-level
-/// checks.
+/// checks (and with wall and simulated seconds unknown: 0).
 pub fn summarize(runs: &[RunRecord], scenario: &str, observation: &str) -> ScenarioSummary {
-    let of = |f: &dyn Fn(&RunRecord) -> Option<f64>| {
-        let v: Vec<f64> = runs.iter().filter_map(f).collect();
-        MeanStd::of(&v)
-    };
-    let n = runs.len().max(1) as f64;
-    ScenarioSummary {
-        scenario: scenario.to_string(),
-        observation: observation.to_string(),
-        seeds: runs.iter().map(|r| r.seed).collect(),
-        paper_location_cm: of(&|r| r.metrics.paper.map(|p| p.location_cm)),
-        paper_yaw_deg: of(&|r| r.metrics.paper.map(|p| p.yaw_deg)),
-        ate_location_cm: of(&|r| r.metrics.ate.map(|p| p.location_cm)),
-        ate_yaw_deg: of(&|r| r.metrics.ate.map(|p| p.yaw_deg)),
-        convergence_s: of(&|r| r.metrics.true_convergence_s),
-        success_rate: runs.iter().filter(|r| r.metrics.paper_success).count() as f64 / n,
-        pass_rate: runs.iter().filter(|r| r.passed).count() as f64 / n,
-        global_hz: of(&|r| r.global_hz),
-        tracking_hz: of(&|r| r.tracking_hz),
-        checks: Vec::new(),
-        passed: !runs.is_empty() && runs.iter().all(|r| r.passed),
-        // Not recorded per run: unknown.
-        wall_s: 0.0,
-        simulated_s: 0.0,
-    }
+    crate::scenario::suite::summarize_as(
+        scenario,
+        observation,
+        &crate::scenario::spec::Expectations::default(),
+        0.0,
+        runs,
+    )
 }
 
 // ---------------------------------------------------------------------------
@@ -498,19 +526,157 @@ svg{max-width:100%;height:auto}";
 /// Renders the whole report. Returns the HTML, the number of plots and the
 /// warnings (loading plus drawing).
 pub fn render_html(results: &Results) -> (String, usize, Vec<String>) {
-    let mut warnings = results.warnings.clone();
-    let mut plots = 0usize;
-    let mut h = String::new();
+    let mut page = Page {
+        html: String::new(),
+        plots: 0,
+        warnings: results.warnings.clone(),
+    };
+    let root = escape(&results.root.display().to_string());
     let _ = write!(
-        h,
+        page.html,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
-         <title>enmbench report: {}</title>\n<style>{CSS}</style>\n</head>\n<body>\n\
-         <h1>enmbench report</h1>\n<p class=\"note\">Results directory: <code>{}</code></p>\n",
-        escape(&results.root.display().to_string()),
-        escape(&results.root.display().to_string()),
+         <title>enmbench report: {root}</title>\n<style>{CSS}</style>\n</head>\n<body>\n\
+         <h1>enmbench report</h1>\n<p class=\"note\">Results directory: <code>{root}</code></p>\n",
     );
+    suite_section(&mut page.html, results);
+    for (rel_dir, st) in &results.stress {
+        page.stress_section(rel_dir, st);
+    }
+    let mut worlds: BTreeMap<String, Option<sim::World>> = BTreeMap::new();
+    for g in &results.groups {
+        page.group_section(g, &results.root, &mut worlds);
+    }
+    metrics_section(&mut page.html);
+    if !page.warnings.is_empty() {
+        let h = &mut page.html;
+        h.push_str("<h2 id=\"warnings\">Warnings</h2>\n<ul class=\"warn\">\n");
+        for w in &page.warnings {
+            let _ = writeln!(h, "<li>{}</li>", escape(w));
+        }
+        h.push_str("</ul>\n");
+    }
+    page.html.push_str("</body>\n</html>\n");
+    (page.html, page.plots, page.warnings)
+}
 
-    // Suite table.
+/// A report being rendered: the HTML so far, the plots in it and the
+/// warnings (loading plus drawing).
+struct Page {
+    html: String,
+    plots: usize,
+    warnings: Vec<String>,
+}
+
+impl Page {
+    /// The section of one stress sweep (`stress.json` in `rel_dir`): its
+    /// table and plot.
+    fn stress_section(&mut self, rel_dir: &str, st: &StressResult) {
+        let _ = writeln!(
+            self.html,
+            "<h2 id=\"{}\">Stress sweep: {} · {}</h2>\n<p class=\"note\">From <code>{}/stress.json</code>: \
+             {} setting(s), wall time {:.1} s.</p>",
+            anchor("stress", rel_dir),
+            escape(&st.scenario),
+            escape(&st.observation),
+            escape(rel_dir),
+            st.points.len(),
+            st.wall_s
+        );
+        stress_table(&mut self.html, st);
+        match plot::stress_plot_svg(st) {
+            Ok(svg) => {
+                self.plots += 1;
+                let _ = writeln!(self.html, "<div class=\"plot\">{svg}</div>");
+            }
+            Err(e) => self.warnings.push(e.to_string()),
+        }
+    }
+
+    /// The section of one group: its run table, trajectories over the world
+    /// (loaded once per world into `worlds`, relative paths also from
+    /// `root`), error and particle/rate plots.
+    fn group_section(
+        &mut self,
+        g: &Group,
+        root: &Path,
+        worlds: &mut BTreeMap<String, Option<sim::World>>,
+    ) {
+        let _ = writeln!(
+            self.html,
+            "<h2 id=\"{}\">{} · {}{}</h2>",
+            anchor("s", &g.rel_dir),
+            escape(&g.scenario),
+            escape(&g.observation),
+            setting_note(&g.setting)
+        );
+        if g.runs.is_empty() {
+            self.html
+                .push_str("<p class=\"note\">No per-run records: no plots.</p>\n");
+            return;
+        }
+        run_table(&mut self.html, &g.runs);
+        // Trajectories over the world.
+        let world_name = &g.runs[0].world;
+        let world = worlds
+            .entry(world_name.clone())
+            .or_insert_with(|| match load_world(world_name, root) {
+                Ok(w) => Some(w),
+                Err(e) => {
+                    self.warnings.push(format!(
+                        "world `{world_name}` could not be loaded ({e}): trajectories drawn without it"
+                    ));
+                    None
+                }
+            })
+            .as_ref();
+        let runs: Vec<&RunRecord> = g.runs.iter().collect();
+        self.html.push_str("<div class=\"plots\">\n");
+        if runs.len() <= PER_RUN_TRAJECTORY_MAX {
+            for r in &runs {
+                self.titled_plot(
+                    g,
+                    &format!("Trajectory, seed {} (world {})", r.seed, r.world),
+                    plot::trajectory_svg(&[r], world),
+                );
+            }
+        } else {
+            self.titled_plot(
+                g,
+                &format!("Trajectories, {} seeds (world {world_name})", runs.len()),
+                plot::trajectory_svg(&runs, world),
+            );
+        }
+        self.html.push_str("</div>\n");
+        self.titled_plot(g, "Location error over time", plot::error_svg(&runs, true));
+        self.titled_plot(
+            g,
+            "Particles and filter rate over time",
+            plot::particles_hz_svg(&runs),
+        );
+    }
+
+    /// Adds a plot of group `g` under `title`, or a warning naming the group
+    /// when it could not be drawn.
+    fn titled_plot(&mut self, g: &Group, title: &str, svg: Result<String, plot::PlotError>) {
+        match svg {
+            Ok(svg) => {
+                self.plots += 1;
+                let _ = writeln!(
+                    self.html,
+                    "<div class=\"plot\"><h4>{}</h4>{svg}</div>",
+                    escape(title)
+                );
+            }
+            Err(e) => self
+                .warnings
+                .push(format!("{} / {}: {e}", g.scenario, g.observation)),
+        }
+    }
+}
+
+/// The suite section: the suite's result (when there is a `suite.json`)
+/// and one table row per group.
+fn suite_section(h: &mut String, results: &Results) {
     h.push_str("<h2 id=\"suite\">Suite</h2>\n");
     if let Some(s) = &results.suite {
         let _ = writeln!(
@@ -536,159 +702,59 @@ pub fn render_html(results: &Results) -> (String, usize, Vec<String>) {
          <th>result</th></tr>\n",
     );
     for g in &results.groups {
-        let s = &g.summary;
-        let mut failed: Vec<String> = s
-            .checks
-            .iter()
-            .filter(|c| !c.passed)
-            .map(check_text)
-            .collect();
-        for r in &g.runs {
-            for c in r.checks.iter().filter(|c| !c.passed) {
-                failed.push(format!("seed {}: {}", r.seed, check_text(c)));
-            }
-        }
-        let result = if s.passed {
-            "<span class=\"pass\">PASS</span>".to_string()
-        } else {
-            "<span class=\"fail\">FAIL</span>".to_string()
-        };
-        let failed = if failed.is_empty() {
-            String::new()
-        } else {
-            format!("<br>{}", escape(&failed.join("; ")))
-        };
-        let _ = writeln!(
-            h,
-            "<tr><td><a href=\"#{}\">{}</a>{}</td><td>{}</td><td class=\"num\">{}</td>\
-             <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
-             <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} / {}</td>\
-             <td>{result}{failed}</td></tr>",
-            anchor("s", &g.rel_dir),
-            escape(&g.scenario),
-            if g.derived {
-                " <span class=\"note\">(no summary.json)</span>"
-            } else {
-                ""
-            },
-            escape(&g.observation),
-            s.seeds.len(),
-            success_text(s.success_rate, s.seeds.len()),
-            mean_std(s.ate_location_cm, 2),
-            mean_std(s.ate_yaw_deg, 2),
-            mean_std(s.paper_location_cm, 2),
-            mean_std(s.convergence_s, 1),
-            mean_std(s.global_hz, 1),
-            mean_std(s.tracking_hz, 1),
-        );
+        suite_row(h, g);
     }
     h.push_str("</table>\n");
+}
 
-    // Stress sweeps.
-    for (rel_dir, st) in &results.stress {
-        let _ = writeln!(
-            h,
-            "<h2 id=\"{}\">Stress sweep: {} · {}</h2>\n<p class=\"note\">From <code>{}/stress.json</code>: \
-             {} setting(s), wall time {:.1} s.</p>",
-            anchor("stress", rel_dir),
-            escape(&st.scenario),
-            escape(&st.observation),
-            escape(rel_dir),
-            st.points.len(),
-            st.wall_s
-        );
-        stress_table(&mut h, st);
-        match plot::stress_plot_svg(st) {
-            Ok(svg) => {
-                plots += 1;
-                let _ = writeln!(h, "<div class=\"plot\">{svg}</div>");
-            }
-            Err(e) => warnings.push(e.to_string()),
+/// A group's row of the suite table, with its failed checks (scenario and
+/// per seed).
+fn suite_row(h: &mut String, g: &Group) {
+    let s = &g.summary;
+    let mut failed: Vec<String> = s
+        .checks
+        .iter()
+        .filter(|c| !c.passed)
+        .map(check_text)
+        .collect();
+    for r in &g.runs {
+        for c in r.checks.iter().filter(|c| !c.passed) {
+            failed.push(format!("seed {}: {}", r.seed, check_text(c)));
         }
     }
-
-    // Per scenario.
-    let mut worlds: BTreeMap<String, Option<sim::World>> = BTreeMap::new();
-    for g in &results.groups {
-        let _ = writeln!(
-            h,
-            "<h2 id=\"{}\">{} · {}{}</h2>",
-            anchor("s", &g.rel_dir),
-            escape(&g.scenario),
-            escape(&g.observation),
-            setting_note(&g.setting)
-        );
-        if g.runs.is_empty() {
-            h.push_str("<p class=\"note\">No per-run records: no plots.</p>\n");
-            continue;
-        }
-        run_table(&mut h, &g.runs);
-        // Trajectories over the world.
-        let world_name = &g.runs[0].world;
-        let world = worlds
-            .entry(world_name.clone())
-            .or_insert_with(|| match load_world(world_name, &results.root) {
-                Ok(w) => Some(w),
-                Err(e) => {
-                    warnings.push(format!(
-                        "world `{world_name}` could not be loaded ({e}): trajectories drawn without it"
-                    ));
-                    None
-                }
-            })
-            .as_ref();
-        let runs: Vec<&RunRecord> = g.runs.iter().collect();
-        let mut push = |h: &mut String, title: &str, svg: Result<String, plot::PlotError>| match svg
-        {
-            Ok(svg) => {
-                plots += 1;
-                let _ = writeln!(
-                    h,
-                    "<div class=\"plot\"><h4>{}</h4>{svg}</div>",
-                    escape(title)
-                );
-            }
-            Err(e) => warnings.push(format!("{} / {}: {e}", g.scenario, g.observation)),
-        };
-        h.push_str("<div class=\"plots\">\n");
-        if runs.len() <= PER_RUN_TRAJECTORY_MAX {
-            for r in &runs {
-                push(
-                    &mut h,
-                    &format!("Trajectory, seed {} (world {})", r.seed, r.world),
-                    plot::trajectory_svg(&[r], world),
-                );
-            }
+    let result = if s.passed {
+        "<span class=\"pass\">PASS</span>".to_string()
+    } else {
+        "<span class=\"fail\">FAIL</span>".to_string()
+    };
+    let failed = if failed.is_empty() {
+        String::new()
+    } else {
+        format!("<br>{}", escape(&failed.join("; ")))
+    };
+    let _ = writeln!(
+        h,
+        "<tr><td><a href=\"#{}\">{}</a>{}</td><td>{}</td><td class=\"num\">{}</td>\
+         <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+         <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} / {}</td>\
+         <td>{result}{failed}</td></tr>",
+        anchor("s", &g.rel_dir),
+        escape(&g.scenario),
+        if g.derived {
+            " <span class=\"note\">(no summary.json)</span>"
         } else {
-            push(
-                &mut h,
-                &format!("Trajectories, {} seeds (world {world_name})", runs.len()),
-                plot::trajectory_svg(&runs, world),
-            );
-        }
-        h.push_str("</div>\n");
-        push(
-            &mut h,
-            "Location error over time",
-            plot::error_svg(&runs, true),
-        );
-        push(
-            &mut h,
-            "Particles and filter rate over time",
-            plot::particles_hz_svg(&runs),
-        );
-    }
-
-    metrics_section(&mut h);
-    if !warnings.is_empty() {
-        h.push_str("<h2 id=\"warnings\">Warnings</h2>\n<ul class=\"warn\">\n");
-        for w in &warnings {
-            let _ = writeln!(h, "<li>{}</li>", escape(w));
-        }
-        h.push_str("</ul>\n");
-    }
-    h.push_str("</body>\n</html>\n");
-    (h, plots, warnings)
+            ""
+        },
+        escape(&g.observation),
+        s.seeds.len(),
+        success_text(s.success_rate, s.seeds.len()),
+        mean_std(s.ate_location_cm, 2),
+        mean_std(s.ate_yaw_deg, 2),
+        mean_std(s.paper_location_cm, 2),
+        mean_std(s.convergence_s, 1),
+        mean_std(s.global_hz, 1),
+        mean_std(s.tracking_hz, 1),
+    );
 }
 
 fn setting_note(setting: &str) -> String {

@@ -7,7 +7,7 @@
 //! seconds from the start of a run.
 
 use crate::metrics::CONVERGED_LOCATION_M;
-use crate::scenario::record::{RunRecord, StressResult, TimelinePoint};
+use crate::scenario::record::{RunRecord, StressPoint, StressResult, TimelinePoint};
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
@@ -236,53 +236,20 @@ fn finite_or(v: f64, d: f64) -> f64 {
 /// points (ground truth just after each teleport) are marked with crosses.
 pub fn trajectory_svg(runs: &[&RunRecord], world: Option<&World>) -> Result<String, PlotError> {
     let budget = per_series_budget(2 * runs.len());
-    // Per run: seed, estimate, ground truth, kidnap landings (x, y).
-    type Xy = Vec<(f64, f64)>;
-    let mut series: Vec<(u64, Xy, Xy, Xy)> = Vec::new();
-    let (mut xlo, mut xhi, mut ylo, mut yhi) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    let mut grow = |x: f64, y: f64| {
-        if x.is_finite() && y.is_finite() {
-            xlo = xlo.min(x);
-            xhi = xhi.max(x);
-            ylo = ylo.min(y);
-            yhi = yhi.max(y);
-        }
-    };
-    for r in runs {
-        let idx = decimate_stride(r.timeline.len(), budget);
-        let est: Vec<(f64, f64)> = idx
-            .iter()
-            .map(|&i| (r.timeline[i].est[0], r.timeline[i].est[1]))
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
-            .collect();
-        let gt: Vec<(f64, f64)> = idx
-            .iter()
-            .map(|&i| (r.timeline[i].gt[0], r.timeline[i].gt[1]))
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
-            .collect();
-        let landings: Vec<(f64, f64)> = r
-            .kidnap_times
-            .iter()
-            .filter_map(|&k| r.timeline.iter().find(|p| p.t >= k))
-            .map(|p| (p.gt[0], p.gt[1]))
-            .collect();
-        for p in gt.iter().chain(&landings) {
-            grow(p.0, p.1);
-        }
-        series.push((r.seed, est, gt, landings));
-    }
+    let series: Vec<RunPaths> = runs.iter().map(|r| run_paths(r, budget)).collect();
     // Frame the robot's area; include the world when it is not much larger.
+    let mut extent = Extent::default();
+    for s in &series {
+        for p in s.truth.iter().chain(&s.landings) {
+            extent.grow(p.0, p.1);
+        }
+    }
     let mut shapes: Vec<(&Shape, SolidKind)> = Vec::new();
     if let Some(w) = world {
         let (bmin, bmax) = w.geometry.bounds();
         if bmax.x > bmin.x {
-            grow(bmin.x, bmin.y);
-            grow(bmax.x, bmax.y);
+            extent.grow(bmin.x, bmin.y);
+            extent.grow(bmax.x, bmax.y);
         }
         shapes = w
             .geometry
@@ -291,13 +258,13 @@ pub fn trajectory_svg(runs: &[&RunRecord], world: Option<&World>) -> Result<Stri
             .zip(w.geometry.kinds().iter().copied())
             .collect();
     }
-    for (_, est, _, _) in &series {
-        for p in est {
-            grow(p.0, p.1);
+    for s in &series {
+        for p in &s.estimate {
+            extent.grow(p.0, p.1);
         }
     }
-    let (x0, x1) = padded_range(xlo, xhi, 0.03);
-    let (y0, y1) = padded_range(ylo, yhi, 0.03);
+    let (x0, x1) = padded_range(extent.xlo, extent.xhi, 0.03);
+    let (y0, y1) = padded_range(extent.ylo, extent.yhi, 0.03);
     let plot_w = WIDTH - 2 * MARGIN - Y_LABEL_AREA;
     let aspect = (y1 - y0) / (x1 - x0).max(1e-9);
     let plot_h = (f64::from(plot_w) * aspect).clamp(240.0, 720.0).round() as u32;
@@ -316,78 +283,8 @@ pub fn trajectory_svg(runs: &[&RunRecord], world: Option<&World>) -> Result<Stri
             .x_desc("x (m, map)")
             .y_desc("y (m, map)")
             .draw()?;
-        let wall = RGBColor(120, 120, 120).mix(0.55).filled();
-        let furniture = RGBColor(160, 160, 160).mix(0.4).filled();
-        for (shape, kind) in &shapes {
-            let style = if *kind == SolidKind::Furniture {
-                furniture
-            } else {
-                wall
-            };
-            match shape {
-                Shape::Polygon(pts) => {
-                    let pts: Vec<(f64, f64)> = pts.iter().map(|p| (p.x, p.y)).collect();
-                    chart.draw_series(std::iter::once(Polygon::new(pts, style)))?;
-                }
-                Shape::Circle { center, radius } => {
-                    // A polygon keeps the radius in map units.
-                    let pts: Vec<(f64, f64)> = (0..24)
-                        .map(|k| {
-                            let a = std::f64::consts::TAU * k as f64 / 24.0;
-                            (
-                                center.x + radius * libm::cos(a),
-                                center.y + radius * libm::sin(a),
-                            )
-                        })
-                        .collect();
-                    chart.draw_series(std::iter::once(Polygon::new(pts, style)))?;
-                }
-            }
-        }
-        // Estimates first, the ground truth on top of them.
-        for (k, (seed, est, _, _)) in series.iter().enumerate() {
-            let color = series_color(k);
-            let est_style = color.stroke_width(2);
-            let mut first = true;
-            for piece in split_at_jumps(est, TRAJECTORY_BREAK_M) {
-                let s = if piece.len() == 1 {
-                    chart.draw_series(piece.iter().map(|&p| Circle::new(p, 2, color.filled())))?
-                } else {
-                    chart.draw_series(LineSeries::new(piece, est_style))?
-                };
-                if first {
-                    s.label(format!("estimate, seed {seed}"))
-                        .legend(move |(x, y)| {
-                            PathElement::new(vec![(x, y), (x + 18, y)], est_style)
-                        });
-                }
-                first = false;
-            }
-        }
-        let gt_style = BLACK.mix(0.8).stroke_width(1);
-        let mut first = true;
-        for (_, _, gt, _) in &series {
-            for piece in split_at_jumps(gt, TRAJECTORY_BREAK_M) {
-                let s = chart.draw_series(LineSeries::new(piece, gt_style))?;
-                if first {
-                    s.label("ground truth").legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], gt_style)
-                    });
-                }
-                first = false;
-            }
-        }
-        let landings: Vec<(f64, f64)> = series.iter().flat_map(|s| s.3.clone()).collect();
-        if !landings.is_empty() {
-            chart
-                .draw_series(
-                    landings
-                        .iter()
-                        .map(|&p| Cross::new(p, 6, KIDNAP_COLOR.stroke_width(3))),
-                )?
-                .label("kidnap landing")
-                .legend(|(x, y)| Cross::new((x + 9, y), 5, KIDNAP_COLOR.stroke_width(2)));
-        }
+        draw_solids(&mut chart, &shapes)?;
+        draw_trajectories(&mut chart, &series)?;
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperRight)
@@ -396,6 +293,158 @@ pub fn trajectory_svg(runs: &[&RunRecord], world: Option<&World>) -> Result<Stri
             .draw()?;
         Ok(())
     })
+}
+
+/// One run's paths in the x-y plane (`map` frame, metres), decimated.
+struct RunPaths {
+    seed: u64,
+    /// The filter's estimate.
+    estimate: Vec<(f64, f64)>,
+    /// The ground truth.
+    truth: Vec<(f64, f64)>,
+    /// Kidnap landing points: ground truth just after each teleport.
+    landings: Vec<(f64, f64)>,
+}
+
+/// The paths of run `r`, at most `budget` points per path (finite points only).
+fn run_paths(r: &RunRecord, budget: usize) -> RunPaths {
+    let idx = decimate_stride(r.timeline.len(), budget);
+    let xy = |q: [f64; 3]| (q[0], q[1]);
+    let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    RunPaths {
+        seed: r.seed,
+        estimate: idx
+            .iter()
+            .map(|&i| xy(r.timeline[i].est))
+            .filter(finite)
+            .collect(),
+        truth: idx
+            .iter()
+            .map(|&i| xy(r.timeline[i].gt))
+            .filter(finite)
+            .collect(),
+        landings: r
+            .kidnap_times
+            .iter()
+            .filter_map(|&k| r.timeline.iter().find(|p| p.t >= k))
+            .map(|p| (p.gt[0], p.gt[1]))
+            .collect(),
+    }
+}
+
+/// The bounding box of the finite points seen so far, metres.
+struct Extent {
+    xlo: f64,
+    xhi: f64,
+    ylo: f64,
+    yhi: f64,
+}
+
+impl Default for Extent {
+    /// Empty: every bound infinite the wrong way round.
+    fn default() -> Self {
+        Extent {
+            xlo: f64::INFINITY,
+            xhi: f64::NEG_INFINITY,
+            ylo: f64::INFINITY,
+            yhi: f64::NEG_INFINITY,
+        }
+    }
+}
+
+impl Extent {
+    /// Grows the box to hold `(x, y)` when both are finite.
+    fn grow(&mut self, x: f64, y: f64) {
+        if x.is_finite() && y.is_finite() {
+            self.xlo = self.xlo.min(x);
+            self.xhi = self.xhi.max(x);
+            self.ylo = self.ylo.min(y);
+            self.yhi = self.yhi.max(y);
+        }
+    }
+}
+
+/// A chart over the `map` frame, metres.
+type MapChart<'a> = ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Fills the world's solids: walls darker than furniture; circles as
+/// 24-gons (radius in map units).
+fn draw_solids(chart: &mut MapChart<'_>, shapes: &[(&Shape, SolidKind)]) -> DrawResult {
+    let wall = RGBColor(120, 120, 120).mix(0.55).filled();
+    let furniture = RGBColor(160, 160, 160).mix(0.4).filled();
+    for (shape, kind) in shapes {
+        let style = if *kind == SolidKind::Furniture {
+            furniture
+        } else {
+            wall
+        };
+        match shape {
+            Shape::Polygon(pts) => {
+                let pts: Vec<(f64, f64)> = pts.iter().map(|p| (p.x, p.y)).collect();
+                chart.draw_series(std::iter::once(Polygon::new(pts, style)))?;
+            }
+            Shape::Circle { center, radius } => {
+                // A polygon keeps the radius in map units.
+                let pts: Vec<(f64, f64)> = (0..24)
+                    .map(|k| {
+                        let a = std::f64::consts::TAU * k as f64 / 24.0;
+                        (
+                            center.x + radius * libm::cos(a),
+                            center.y + radius * libm::sin(a),
+                        )
+                    })
+                    .collect();
+                chart.draw_series(std::iter::once(Polygon::new(pts, style)))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Draws the estimates (one colour per run, broken at jumps), the ground
+/// truth on top of them and the kidnap landings, with legend entries.
+fn draw_trajectories(chart: &mut MapChart<'_>, series: &[RunPaths]) -> DrawResult {
+    for (k, run) in series.iter().enumerate() {
+        let color = series_color(k);
+        let est_style = color.stroke_width(2);
+        let mut first = true;
+        for piece in split_at_jumps(&run.estimate, TRAJECTORY_BREAK_M) {
+            let s = if piece.len() == 1 {
+                chart.draw_series(piece.iter().map(|&p| Circle::new(p, 2, color.filled())))?
+            } else {
+                chart.draw_series(LineSeries::new(piece, est_style))?
+            };
+            if first {
+                s.label(format!("estimate, seed {}", run.seed))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], est_style));
+            }
+            first = false;
+        }
+    }
+    let gt_style = BLACK.mix(0.8).stroke_width(1);
+    let mut first = true;
+    for run in series {
+        for piece in split_at_jumps(&run.truth, TRAJECTORY_BREAK_M) {
+            let s = chart.draw_series(LineSeries::new(piece, gt_style))?;
+            if first {
+                s.label("ground truth")
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], gt_style));
+            }
+            first = false;
+        }
+    }
+    let landings: Vec<(f64, f64)> = series.iter().flat_map(|s| s.landings.clone()).collect();
+    if !landings.is_empty() {
+        chart
+            .draw_series(
+                landings
+                    .iter()
+                    .map(|&p| Cross::new(p, 6, KIDNAP_COLOR.stroke_width(3))),
+            )?
+            .label("kidnap landing")
+            .legend(|(x, y)| Cross::new((x + 9, y), 5, KIDNAP_COLOR.stroke_width(2)));
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------
@@ -428,18 +477,15 @@ pub fn error_svg(runs: &[&RunRecord], log_y: bool) -> Result<String, PlotError> 
     if log_y {
         let (ylo, yhi) = log_range(ys, ERROR_FLOOR_M);
         render("error", size, |root| {
-            let mut chart = ChartBuilder::on(root)
-                .margin(MARGIN)
-                .x_label_area_size(X_LABEL_AREA)
-                .y_label_area_size(Y_LABEL_AREA)
-                .build_cartesian_2d(0.0..t_end, (ylo..yhi).log_scale())?;
-            chart
-                .configure_mesh()
-                .x_desc("time (s)")
-                .y_desc("location error (m, log)")
-                .y_label_formatter(&|v| format!("{v}"))
-                .draw()?;
-            draw_time_series(&mut chart, &series, &kidnaps, (ylo, yhi), Some(t_end))
+            log_time_panel(
+                root,
+                t_end,
+                (ylo, yhi),
+                "location error (m, log)",
+                &series,
+                &kidnaps,
+                Some(t_end),
+            )
         })
     } else {
         let hi = ys.fold(0.0f64, |a, b| a.max(finite_or(b, 0.0)));
@@ -458,6 +504,32 @@ pub fn error_svg(runs: &[&RunRecord], log_y: bool) -> Result<String, PlotError> 
             draw_time_series(&mut chart, &series, &kidnaps, (ylo, yhi), Some(t_end))
         })
     }
+}
+
+/// Draws `series` with the kidnap times (and the convergence bound up to
+/// `bound_until`; see [`draw_time_series`]) on `area`, over `0..t_end`
+/// seconds and a logarithmic y axis `ylo..yhi` labelled `y_desc`.
+fn log_time_panel(
+    area: &DrawingArea<SVGBackend, Shift>,
+    t_end: f64,
+    (ylo, yhi): (f64, f64),
+    y_desc: &str,
+    series: &[(u64, Vec<(f64, f64)>)],
+    kidnaps: &[f64],
+    bound_until: Option<f64>,
+) -> DrawResult {
+    let mut chart = ChartBuilder::on(area)
+        .margin(MARGIN)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA)
+        .build_cartesian_2d(0.0..t_end, (ylo..yhi).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc(y_desc)
+        .y_label_formatter(&|v| format!("{v}"))
+        .draw()?;
+    draw_time_series(&mut chart, series, kidnaps, (ylo, yhi), bound_until)
 }
 
 /// End of the time axis: the last timeline time over the runs (at least 1 s).
@@ -617,18 +689,7 @@ pub fn particles_hz_svg(runs: &[&RunRecord]) -> Result<String, PlotError> {
             (&particles, prange, "particles (log)"),
             (&rates, hrange, "filter rate (Hz, log)"),
         ]) {
-            let mut chart = ChartBuilder::on(panel)
-                .margin(MARGIN)
-                .x_label_area_size(X_LABEL_AREA)
-                .y_label_area_size(Y_LABEL_AREA)
-                .build_cartesian_2d(0.0..t_end, (ylo..yhi).log_scale())?;
-            chart
-                .configure_mesh()
-                .x_desc("time (s)")
-                .y_desc(desc)
-                .y_label_formatter(&|v| format!("{v}"))
-                .draw()?;
-            draw_time_series(&mut chart, data, &kidnaps, (ylo, yhi), None)?;
+            log_time_panel(panel, t_end, (ylo, yhi), desc, data, &kidnaps, None)?;
         }
         Ok(())
     })
@@ -651,50 +712,9 @@ pub fn stress_plot_svg(result: &StressResult) -> Result<String, PlotError> {
         .collect();
     rates.sort_by(f64::total_cmp);
     rates.dedup();
-    // Per rate: name, success (x, %), convergence (x, mean, std), Hz (x, Hz).
-    type Line = (
-        String,
-        Vec<(f64, f64)>,
-        Vec<(f64, f64, f64)>,
-        Vec<(f64, f64)>,
-    );
-    let lines: Vec<Line> = rates
+    let lines: Vec<StressLine> = rates
         .iter()
-        .map(|&rate| {
-            let mut pts: Vec<_> = points
-                .iter()
-                .filter(|p| p.kidnap_rate_per_m == rate && p.particles > 0)
-                .collect();
-            pts.sort_by_key(|p| p.particles);
-            let x = |p: &crate::scenario::record::StressPoint| p.particles as f64;
-            let success = pts
-                .iter()
-                .map(|p| (x(p), 100.0 * p.success_rate))
-                .filter(|p| p.1.is_finite())
-                .collect();
-            let conv = pts
-                .iter()
-                .filter_map(|p| {
-                    p.convergence_s
-                        .filter(|c| c.mean.is_finite() && c.std.is_finite())
-                        .map(|c| (x(p), c.mean, c.std))
-                })
-                .collect();
-            let hz = pts
-                .iter()
-                .filter_map(|p| {
-                    p.global_hz
-                        .filter(|h| h.mean.is_finite() && h.mean > 0.0)
-                        .map(|h| (x(p), h.mean))
-                })
-                .collect();
-            let name = if rate == 0.0 {
-                "no kidnaps".to_string()
-            } else {
-                format!("kidnap rate {rate} /m")
-            };
-            (name, success, conv, hz)
-        })
+        .map(|&rate| stress_line(points, rate))
         .collect();
     let prange = log_range(
         points
@@ -705,10 +725,10 @@ pub fn stress_plot_svg(result: &StressResult) -> Result<String, PlotError> {
     );
     let conv_hi = lines
         .iter()
-        .flat_map(|l| l.2.iter().map(|p| p.1 + p.2))
+        .flat_map(|l| l.convergence.iter().map(|p| p.1 + p.2))
         .fold(0.0f64, f64::max);
     let crange = (0.0, padded_range(0.0, conv_hi, 0.1).1);
-    let hrange = log_range(lines.iter().flat_map(|l| l.3.iter().map(|p| p.1)), 0.01);
+    let hrange = log_range(lines.iter().flat_map(|l| l.hz.iter().map(|p| p.1)), 0.01);
     render("stress", (WIDTH, 780), |root| {
         let panels = root.split_evenly((3, 1));
         for (j, panel) in panels.iter().enumerate() {
@@ -729,7 +749,7 @@ pub fn stress_plot_svg(result: &StressResult) -> Result<String, PlotError> {
                     .y_label_formatter(&|v| format!("{v}"))
                     .draw()?;
                 for (k, l) in lines.iter().enumerate() {
-                    draw_stress_line(&mut chart, &l.0, &l.3, k)?;
+                    draw_stress_line(&mut chart, &l.name, &l.hz, k)?;
                 }
                 stress_legend(&mut chart)?;
                 continue;
@@ -748,20 +768,94 @@ pub fn stress_plot_svg(result: &StressResult) -> Result<String, PlotError> {
                 .draw()?;
             for (k, l) in lines.iter().enumerate() {
                 if j == 0 {
-                    draw_stress_line(&mut chart, &l.0, &l.1, k)?;
+                    draw_stress_line(&mut chart, &l.name, &l.success, k)?;
                 } else {
-                    let means: Vec<(f64, f64)> = l.2.iter().map(|p| (p.0, p.1)).collect();
-                    draw_stress_line(&mut chart, &l.0, &means, k)?;
-                    let style = series_color(k).stroke_width(1);
-                    chart.draw_series(l.2.iter().map(|&(x, m, s)| {
-                        PathElement::new(vec![(x, (m - s).max(0.0)), (x, m + s)], style)
-                    }))?;
+                    draw_convergence_line(&mut chart, l, k)?;
                 }
             }
             stress_legend(&mut chart)?;
         }
         Ok(())
     })
+}
+
+/// One random-kidnap rate's line in the three stress panels, points sorted
+/// by particle budget (x).
+struct StressLine {
+    /// Legend entry.
+    name: String,
+    /// (particles, success rate in %).
+    success: Vec<(f64, f64)>,
+    /// (particles, mean, std of the true convergence time in seconds), for
+    /// the settings where some seed converged.
+    convergence: Vec<(f64, f64, f64)>,
+    /// (particles, mean global-search rate in Hz).
+    hz: Vec<(f64, f64)>,
+}
+
+/// The line of kidnap rate `rate` (per metre) over the settings `points`
+/// with a positive particle budget.
+fn stress_line(points: &[StressPoint], rate: f64) -> StressLine {
+    let mut pts: Vec<_> = points
+        .iter()
+        .filter(|p| p.kidnap_rate_per_m == rate && p.particles > 0)
+        .collect();
+    pts.sort_by_key(|p| p.particles);
+    let x = |p: &StressPoint| p.particles as f64;
+    let success = pts
+        .iter()
+        .map(|p| (x(p), 100.0 * p.success_rate))
+        .filter(|p| p.1.is_finite())
+        .collect();
+    let convergence = pts
+        .iter()
+        .filter_map(|p| {
+            p.convergence_s
+                .filter(|c| c.mean.is_finite() && c.std.is_finite())
+                .map(|c| (x(p), c.mean, c.std))
+        })
+        .collect();
+    let hz = pts
+        .iter()
+        .filter_map(|p| {
+            p.global_hz
+                .filter(|h| h.mean.is_finite() && h.mean > 0.0)
+                .map(|h| (x(p), h.mean))
+        })
+        .collect();
+    let name = if rate == 0.0 {
+        "no kidnaps".to_string()
+    } else {
+        format!("kidnap rate {rate} /m")
+    };
+    StressLine {
+        name,
+        success,
+        convergence,
+        hz,
+    }
+}
+
+/// Draws line `l`'s mean convergence times (colour `k`) with a +-1 std bar
+/// (clipped at 0 s) at each point.
+fn draw_convergence_line<'a, X, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, Y>>,
+    l: &StressLine,
+    k: usize,
+) -> DrawResult
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let means: Vec<(f64, f64)> = l.convergence.iter().map(|p| (p.0, p.1)).collect();
+    draw_stress_line(chart, &l.name, &means, k)?;
+    let style = series_color(k).stroke_width(1);
+    chart.draw_series(
+        l.convergence
+            .iter()
+            .map(|&(x, m, s)| PathElement::new(vec![(x, (m - s).max(0.0)), (x, m + s)], style)),
+    )?;
+    Ok(())
 }
 
 fn draw_stress_line<'a, X, Y>(
