@@ -336,6 +336,65 @@ fn run_worker(
     to: u64,
     report_every: u64,
 ) -> Result<(u64, End)> {
+    let mut child = worker_command(sh, dir, from, to, report_every)
+        .spawn()
+        .with_context(|| format!("starting a fuzz worker ({})", sh.exe.display()))?;
+    sh.state
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .worker_starts += 1;
+    let (tx, rx) = mpsc::channel();
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let stderr = child.stderr.take().expect("stderr is piped");
+    let out_thread = std::thread::spawn(move || {
+        each_line(stdout, |line| {
+            match parse_event(String::from_utf8_lossy(line).trim_end()) {
+                Some(ev) => tx.send(ev).is_ok(),
+                None => true,
+            }
+        })
+    });
+    let err_thread = std::thread::spawn(move || stderr_tail(stderr));
+
+    let backstop = Duration::from_millis(sh.opts.timeout_ms) + Duration::from_secs(30);
+    let seen = follow_worker(sh, &rx, &mut child, from, backstop);
+    let status = child.wait().context("waiting for a fuzz worker")?;
+    let _ = out_thread.join();
+    let tail = err_thread.join().unwrap_or_default();
+    if !seen.ready {
+        bail!(
+            "the fuzz worker failed before its first execution ({}):\n{}",
+            describe_status(&status),
+            tail.join("\n")
+        );
+    }
+    let next = seen.next;
+    if let Some((idx, ms)) = seen.timeout
+        && status.code() == Some(EXIT_TIMEOUT)
+    {
+        return Ok((next, End::TimedOut(idx, ms)));
+    }
+    if status.success() && next >= to {
+        return Ok((next, End::Finished));
+    }
+    let (kind, message) = if seen.unresponsive {
+        (
+            "timeout".to_string(),
+            format!(
+                "the worker sent nothing for {} s and was killed",
+                backstop.as_secs()
+            ),
+        )
+    } else {
+        classify_death(&status, &tail)
+    };
+    Ok((next, End::Died(kind, message)))
+}
+
+/// The worker process of `run_worker`: the `fuzz --worker` command over
+/// `from..to` in `dir`, reporting every `report_every` executions, with
+/// stdout and stderr piped.
+fn worker_command(sh: &Shared, dir: &Path, from: u64, to: u64, report_every: u64) -> Command {
     let o = sh.opts;
     let mut cmd = Command::new(&sh.exe);
     cmd.arg("fuzz")
@@ -359,50 +418,47 @@ fn run_worker(
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
-    let mut child = cmd
-        .spawn()
-        .with_context(|| format!("starting a fuzz worker ({})", sh.exe.display()))?;
-    sh.state
-        .lock()
-        .unwrap_or_else(|p| p.into_inner())
-        .worker_starts += 1;
-    let (tx, rx) = mpsc::channel();
-    let stdout = child.stdout.take().expect("stdout is piped");
-    let stderr = child.stderr.take().expect("stderr is piped");
-    let out_thread = std::thread::spawn(move || {
-        let mut r = BufReader::new(stdout);
-        let mut buf = Vec::new();
-        loop {
-            buf.clear();
-            match r.read_until(b'\n', &mut buf) {
-                Ok(0) | Err(_) => break,
-                Ok(_) => {
-                    if let Some(ev) = parse_event(String::from_utf8_lossy(&buf).trim_end())
-                        && tx.send(ev).is_err()
-                    {
-                        break;
-                    }
-                }
-            }
-        }
-    });
-    let err_thread = std::thread::spawn(move || stderr_tail(stderr));
+    cmd
+}
 
-    let backstop = Duration::from_millis(o.timeout_ms) + Duration::from_secs(30);
-    let mut next = from;
-    let mut ready = false;
-    let mut timeout = None;
-    let mut unresponsive = false;
+/// What the events of one worker said.
+struct WorkerEvents {
+    /// The first execution not yet accounted for.
+    next: u64,
+    /// The worker started executing.
+    ready: bool,
+    /// The execution that timed out (index, milliseconds), when one did.
+    timeout: Option<(u64, u64)>,
+    /// The worker sent nothing for `backstop` and was killed.
+    unresponsive: bool,
+}
+
+/// Follows the events of `child` (which started at execution `from`) until
+/// it closes its output, adding them to the shared state; kills it when it
+/// sends nothing for `backstop`.
+fn follow_worker(
+    sh: &Shared,
+    rx: &mpsc::Receiver<Event>,
+    child: &mut std::process::Child,
+    from: u64,
+    backstop: Duration,
+) -> WorkerEvents {
+    let mut seen = WorkerEvents {
+        next: from,
+        ready: false,
+        timeout: None,
+        unresponsive: false,
+    };
     loop {
         match rx.recv_timeout(backstop) {
-            Ok(Event::Ready) => ready = true,
+            Ok(Event::Ready) => seen.ready = true,
             Ok(Event::Done(n, acc)) => {
                 let mut st = sh.state.lock().unwrap_or_else(|p| p.into_inner());
-                st.executions += n.saturating_sub(next);
+                st.executions += n.saturating_sub(seen.next);
                 st.accepted += acc;
                 sh.bar.set_position(st.executions);
                 drop(st);
-                next = next.max(n);
+                seen.next = seen.next.max(n);
             }
             Ok(Event::Crash(idx, kind, msg)) => record(sh, idx, &kind, &msg, true),
             Ok(Event::Rejected(counts)) => {
@@ -420,68 +476,50 @@ fn run_worker(
             }
             Ok(Event::Timeout(idx, ms, acc)) => {
                 sh.state.lock().unwrap_or_else(|p| p.into_inner()).accepted += acc;
-                timeout = Some((idx, ms));
+                seen.timeout = Some((idx, ms));
             }
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
             Err(mpsc::RecvTimeoutError::Timeout) => {
-                unresponsive = true;
+                seen.unresponsive = true;
                 let _ = child.kill();
                 break;
             }
         }
     }
-    let status = child.wait().context("waiting for a fuzz worker")?;
-    let _ = out_thread.join();
-    let tail = err_thread.join().unwrap_or_default();
-    if !ready {
-        bail!(
-            "the fuzz worker failed before its first execution ({}):\n{}",
-            describe_status(&status),
-            tail.join("\n")
-        );
-    }
-    if let Some((idx, ms)) = timeout
-        && status.code() == Some(EXIT_TIMEOUT)
-    {
-        return Ok((next, End::TimedOut(idx, ms)));
-    }
-    if status.success() && next >= to {
-        return Ok((next, End::Finished));
-    }
-    let (kind, message) = if unresponsive {
-        (
-            "timeout".to_string(),
-            format!(
-                "the worker sent nothing for {} s and was killed",
-                backstop.as_secs()
-            ),
-        )
-    } else {
-        classify_death(&status, &tail)
-    };
-    Ok((next, End::Died(kind, message)))
+    seen
 }
 
-/// The last lines of a worker's stderr.
-fn stderr_tail(stderr: impl Read) -> Vec<String> {
-    const KEEP: usize = 200;
-    let mut tail = VecDeque::new();
-    let mut r = BufReader::new(stderr);
+/// Calls `line` with each line read from `r` (newline included) until the
+/// end, a read error, or `line` returning false.
+fn each_line(r: impl Read, mut line: impl FnMut(&[u8]) -> bool) {
+    let mut r = BufReader::new(r);
     let mut buf = Vec::new();
     loop {
         buf.clear();
         match r.read_until(b'\n', &mut buf) {
             Ok(0) | Err(_) => break,
             Ok(_) => {
-                let mut line = String::from_utf8_lossy(&buf).trim_end().to_string();
-                line.truncate(line.floor_char_boundary(500));
-                if tail.len() == KEEP {
-                    tail.pop_front();
+                if !line(&buf) {
+                    break;
                 }
-                tail.push_back(line);
             }
         }
     }
+}
+
+/// The last lines of a worker's stderr.
+fn stderr_tail(stderr: impl Read) -> Vec<String> {
+    const KEEP: usize = 200;
+    let mut tail = VecDeque::new();
+    each_line(stderr, |buf| {
+        let mut line = String::from_utf8_lossy(buf).trim_end().to_string();
+        line.truncate(line.floor_char_boundary(500));
+        if tail.len() == KEEP {
+            tail.pop_front();
+        }
+        tail.push_back(line);
+        true
+    });
     tail.into_iter().collect()
 }
 
