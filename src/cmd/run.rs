@@ -12,7 +12,18 @@ use std::path::PathBuf;
 pub struct RunArgs {
     /// Scenario: a shipped name (e.g. inhouse_seq1) or a scenario .toml path.
     pub scenario: String,
-    /// Number of seeds, 1 to 10000 (default: the scenario's, usually 5).
+    #[command(flatten)]
+    pub suite: SuiteOptions,
+    /// Also write a ROS 2 MCAP per run (simulation topics plus /mcl/pose and /mcl/particles).
+    #[arg(long)]
+    pub record: bool,
+}
+
+/// The options `enmbench run` and `enmbench test` share: seeds, observation
+/// model and results directory.
+#[derive(Debug, Args)]
+pub struct SuiteOptions {
+    /// Number of seeds per scenario, 1 to 10000 (default: the scenario's, usually 5).
     #[arg(long, value_parser = crate::cli::seed_count)]
     pub seeds: Option<usize>,
     /// Observation model (default: the scenario's).
@@ -21,22 +32,28 @@ pub struct RunArgs {
     /// Results directory.
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
-    /// Also write a ROS 2 MCAP per run (simulation topics plus /mcl/pose and /mcl/particles).
-    #[arg(long)]
-    pub record: bool,
+}
+
+impl SuiteOptions {
+    /// The run settings of these options: the scenario's particles and no
+    /// random kidnaps; MCAP recordings when `record`.
+    pub fn settings(&self, record: bool) -> RunSettings {
+        RunSettings {
+            observation: self.observation,
+            seeds: self.seeds,
+            particles: None,
+            kidnap_rate_per_m: None,
+            record,
+        }
+    }
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
     let sc = suite::load(&args.scenario)?;
-    crate::outputs::prepare_dirs(&[], &[&args.out])?;
-    let settings = RunSettings {
-        observation: args.observation,
-        seeds: args.seeds,
-        particles: None,
-        kidnap_rate_per_m: None,
-        record: args.record,
-    };
-    let r = suite::run_scenario(&sc, &settings, Some(&args.out))?;
+    let out = &args.suite.out;
+    crate::outputs::prepare_dirs(&[], &[out])?;
+    let settings = args.suite.settings(args.record);
+    let r = suite::run_scenario(&sc, &settings, Some(out))?;
     println!(
         "{} ({}, world {}, from {}): {}",
         sc.name, r.summary.observation, sc.world_spec, sc.source, sc.description
@@ -45,10 +62,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     println!("{}", suite::summary_line(&r.summary));
     println!(
         "results in {}",
-        args.out
-            .join(&sc.name)
-            .join(&r.summary.observation)
-            .display()
+        out.join(&sc.name).join(&r.summary.observation).display()
     );
     if !r.summary.passed {
         bail!("scenario {} failed its expectations", sc.name);

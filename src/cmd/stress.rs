@@ -5,7 +5,7 @@
 
 use crate::localizer::ObservationKind;
 use crate::scenario::record::{MeanStd, StressPoint, StressResult};
-use crate::scenario::suite::{self, RunSettings, fmt_ms};
+use crate::scenario::suite::{self, RunSettings, ScenarioRun, fmt_ms};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::path::PathBuf;
@@ -111,51 +111,8 @@ pub fn run(args: StressArgs) -> Result<()> {
             let r = suite::run_scenario(&sc, &settings, Some(&out))
                 .with_context(|| format!("{particles} particles, kidnap rate {rate}"))?;
             observation = r.summary.observation.clone();
-            let n = r.records.len().max(1) as f64;
-            let kidnaps: Vec<_> = r
-                .records
-                .iter()
-                .flat_map(|x| x.metrics.kidnaps.iter())
-                .collect();
-            let rec: Vec<f64> = kidnaps.iter().filter_map(|k| k.recovery_s).collect();
-            let p = StressPoint {
-                particles,
-                kidnap_rate_per_m: rate,
-                success_rate: r.summary.success_rate,
-                convergence_s: r.summary.convergence_s,
-                converged_rate: r
-                    .records
-                    .iter()
-                    .filter(|x| x.metrics.true_convergence_s.is_some())
-                    .count() as f64
-                    / n,
-                kidnaps: kidnaps.len(),
-                recovered_rate: (!kidnaps.is_empty())
-                    .then(|| rec.len() as f64 / kidnaps.len() as f64),
-                recovery_s: MeanStd::of(&rec),
-                global_hz: r.summary.global_hz,
-                tracking_hz: r.summary.tracking_hz,
-                average_hz: MeanStd::of(
-                    &r.records
-                        .iter()
-                        .filter_map(|x| x.average_hz)
-                        .collect::<Vec<_>>(),
-                ),
-                seeds: r.summary.seeds.clone(),
-            };
-            println!(
-                "{:>9} {:>8} {:>7.0}% {:>9.0}% {:>15} {:>8} {:>10} {:>12} {:>11}",
-                p.particles,
-                p.kidnap_rate_per_m,
-                100.0 * p.success_rate,
-                100.0 * p.converged_rate,
-                fmt_ms(&p.convergence_s, 2),
-                p.kidnaps,
-                p.recovered_rate
-                    .map_or("-".into(), |v| format!("{:.0}%", 100.0 * v)),
-                fmt_ms(&p.global_hz, 1),
-                fmt_ms(&p.tracking_hz, 0),
-            );
+            let p = stress_point(particles, rate, &r);
+            print_point(&p);
             points.push(p);
         }
     }
@@ -179,4 +136,57 @@ pub fn run(args: StressArgs) -> Result<()> {
         svg.display()
     );
     Ok(())
+}
+
+/// The sweep's point for the runs `r` with `particles` and random-kidnap
+/// rate `rate` (per metre).
+fn stress_point(particles: usize, rate: f64, r: &ScenarioRun) -> StressPoint {
+    let n = r.records.len().max(1) as f64;
+    let kidnaps: Vec<_> = r
+        .records
+        .iter()
+        .flat_map(|x| x.metrics.kidnaps.iter())
+        .collect();
+    let rec: Vec<f64> = kidnaps.iter().filter_map(|k| k.recovery_s).collect();
+    StressPoint {
+        particles,
+        kidnap_rate_per_m: rate,
+        success_rate: r.summary.success_rate,
+        convergence_s: r.summary.convergence_s,
+        converged_rate: r
+            .records
+            .iter()
+            .filter(|x| x.metrics.true_convergence_s.is_some())
+            .count() as f64
+            / n,
+        kidnaps: kidnaps.len(),
+        recovered_rate: (!kidnaps.is_empty()).then(|| rec.len() as f64 / kidnaps.len() as f64),
+        recovery_s: MeanStd::of(&rec),
+        global_hz: r.summary.global_hz,
+        tracking_hz: r.summary.tracking_hz,
+        average_hz: MeanStd::of(
+            &r.records
+                .iter()
+                .filter_map(|x| x.average_hz)
+                .collect::<Vec<_>>(),
+        ),
+        seeds: r.summary.seeds.clone(),
+    }
+}
+
+/// Prints a point as a row of the table `run` prints.
+fn print_point(p: &StressPoint) {
+    println!(
+        "{:>9} {:>8} {:>7.0}% {:>9.0}% {:>15} {:>8} {:>10} {:>12} {:>11}",
+        p.particles,
+        p.kidnap_rate_per_m,
+        100.0 * p.success_rate,
+        100.0 * p.converged_rate,
+        fmt_ms(&p.convergence_s, 2),
+        p.kidnaps,
+        p.recovered_rate
+            .map_or("-".into(), |v| format!("{:.0}%", 100.0 * v)),
+        fmt_ms(&p.global_hz, 1),
+        fmt_ms(&p.tracking_hz, 0),
+    );
 }

@@ -1,9 +1,9 @@
 //! `enmbench test`: the regression suite (or one shard of it), one line per
 //! scenario, JUnit XML for CI, `suite.json` for `enmbench report`.
 
-use crate::localizer::ObservationKind;
+use crate::cmd::run::SuiteOptions;
 use crate::scenario::record::SuiteResult;
-use crate::scenario::suite::{self, RunSettings};
+use crate::scenario::suite;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::path::PathBuf;
@@ -20,15 +20,8 @@ pub struct TestArgs {
     /// Run shard K of N (1 <= K <= N): the sorted scenario names dealt round-robin.
     #[arg(long, value_parser = suite::parse_shard)]
     pub shard: Option<(usize, usize)>,
-    /// Number of seeds per scenario, 1 to 10000 (default: each scenario's).
-    #[arg(long, value_parser = crate::cli::seed_count)]
-    pub seeds: Option<usize>,
-    /// Observation model for every scenario (default: each scenario's).
-    #[arg(long, value_enum)]
-    pub observation: Option<ObservationKind>,
-    /// Results directory.
-    #[arg(long, default_value = "results")]
-    pub out: PathBuf,
+    #[command(flatten)]
+    pub suite: SuiteOptions,
     /// Only print the scenarios this shard would run.
     #[arg(long)]
     pub list: bool,
@@ -57,24 +50,18 @@ pub fn run(args: TestArgs) -> Result<()> {
         .map(|n| suite::load(n))
         .collect::<Result<Vec<_>>>()?;
     // So do unusable outputs: the results directory (created) and the JUnit file.
-    crate::outputs::prepare_dirs(&[], &[&args.out])?;
+    crate::outputs::prepare_dirs(&[], &[&args.suite.out])?;
     if let Some(j) = &args.junit {
         if let Some(p) = j.parent().filter(|p| !p.as_os_str().is_empty()) {
             crate::outputs::prepare_dirs(&[], &[p])?;
         }
         crate::outputs::check_files(&[], &[j])?;
     }
-    let settings = RunSettings {
-        observation: args.observation,
-        seeds: args.seeds,
-        particles: None,
-        kidnap_rate_per_m: None,
-        record: false,
-    };
+    let settings = args.suite.settings(false);
     let mut summaries = Vec::new();
     let mut records = Vec::new();
     for sc in &scenarios {
-        let r = suite::run_scenario(sc, &settings, Some(&args.out))
+        let r = suite::run_scenario(sc, &settings, Some(&args.suite.out))
             .with_context(|| format!("running scenario {}", sc.name))?;
         println!("{}", suite::summary_line(&r.summary));
         summaries.push(r.summary);
@@ -87,7 +74,7 @@ pub fn run(args: TestArgs) -> Result<()> {
         passed,
         wall_s: start.elapsed().as_secs_f64(),
     };
-    suite::write_json(&args.out.join("suite.json"), &result)?;
+    suite::write_json(&args.suite.out.join("suite.json"), &result)?;
     if let Some(j) = &args.junit {
         suite::write_output(j, suite::junit_xml(&result, &records).as_bytes())?;
     }
@@ -101,7 +88,7 @@ pub fn run(args: TestArgs) -> Result<()> {
         result.wall_s,
         simulated,
         simulated / result.wall_s.max(1e-9),
-        args.out.display()
+        args.suite.out.display()
     );
     if failed > 0 {
         bail!("{failed} scenario(s) failed");
