@@ -19,8 +19,8 @@
 
 use crate::fast::is_paper_shape;
 use crate::lane::{F32s, Lane, simd_dispatch};
+use crate::loss::{Batch, ChunkGrad, Gradient, LossParams, reduce_chunks, sigmoid};
 use crate::net::Network;
-use crate::train::{Batch, ChunkGrad, Gradient, LossParams, sigmoid};
 
 /// Rays per parallel chunk of this kernel (fixed: it defines the reduction
 /// order).
@@ -929,5 +929,5 @@ pub fn loss_and_gradient_fast(
     lp: &LossParams,
 ) -> Option<Gradient> {
     let chunks = batch_chunks(net, batch, lp)?;
-    Some(crate::train::reduce_chunks(net, batch, lp, &chunks))
+    Some(reduce_chunks(net, batch, lp, &chunks))
 }

@@ -31,14 +31,17 @@ pub mod error;
 pub mod fast;
 pub mod fast_train;
 pub mod fsutil;
+pub mod gradient;
 pub mod io;
 pub mod lane;
+pub mod loss;
 pub mod net;
 pub mod query;
 pub mod train;
 
 pub use error::EnmError;
-pub use train::{LossTerms, PosedScan, TrainConfig, TrainProgress, TrainReport, train};
+pub use loss::LossTerms;
+pub use train::{PosedScan, TrainConfig, TrainProgress, TrainReport, train};
 
 use net::{GridGeom, NetShape, Network};
 use serde::{Deserialize, Serialize};

@@ -20,15 +20,13 @@
 //! During training the network is evaluated as is (unknown cells are not
 //! replaced by [`crate::UNKNOWN_DISTANCE`], so gradients can reach them).
 
-use crate::lane::{F32s, Lane, Real, simd_dispatch};
-use crate::net::{
-    MlpGrad, Network, PsdfTape, SdfTape, positional_encoding, psdf_backward, psdf_forward,
-    sdf_backward, sdf_forward,
-};
+use crate::gradient::TRAIN_LANES;
+use crate::lane::F32s;
+use crate::loss::{Batch, LossParams, LossTerms, loss_terms};
+use crate::net::{Network, positional_encoding};
 use crate::{Enm, EnmError, ModelConfig};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::time::Instant;
@@ -219,19 +217,6 @@ impl TrainConfig {
     }
 }
 
-/// Loss terms of one iteration (means as defined in the module docs).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct LossTerms {
-    /// `bce + smooth_l1 + eikonal_weight * eikonal`.
-    pub total: f64,
-    /// Occupancy BCE.
-    pub bce: f64,
-    /// SmoothL1 of the PSDF.
-    pub smooth_l1: f64,
-    /// Eikonal term (unweighted).
-    pub eikonal: f64,
-}
-
 /// Progress of a training run, sent after every iteration.
 #[derive(Clone, Copy, Debug)]
 pub struct TrainProgress {
@@ -274,42 +259,6 @@ pub struct TrainReport {
     pub known_fraction: f64,
 }
 
-/// A batch of training samples (map frame, metres), grouped by ray: ray `r`
-/// owns surface samples `r * surf_per_ray ..` and free samples
-/// `r * free_per_ray ..`.
-#[derive(Clone, Debug)]
-pub struct Batch<S> {
-    /// Rays in the batch.
-    pub n_rays: usize,
-    /// Surface samples per ray.
-    pub surf_per_ray: usize,
-    /// Free samples per ray.
-    pub free_per_ray: usize,
-    /// Surface sample positions and signed targets `t`.
-    pub surf_x: Vec<S>,
-    /// See `surf_x`.
-    pub surf_y: Vec<S>,
-    /// See `surf_x`.
-    pub surf_t: Vec<S>,
-    /// Positional encoding of each ray direction (`pe_len` per ray).
-    pub ray_pe: Vec<S>,
-    /// Free sample positions.
-    pub free_x: Vec<S>,
-    /// See `free_x`.
-    pub free_y: Vec<S>,
-}
-
-/// Loss weights and constants used by the gradient computation.
-#[derive(Clone, Copy, Debug)]
-pub struct LossParams {
-    /// BCE slope k.
-    pub bce_scale: f64,
-    /// Eikonal weight.
-    pub eikonal_weight: f64,
-    /// Eikonal central-difference step, metres.
-    pub eikonal_eps: f64,
-}
-
 impl From<&TrainConfig> for LossParams {
     fn from(c: &TrainConfig) -> Self {
         LossParams {
@@ -318,292 +267,6 @@ impl From<&TrainConfig> for LossParams {
             eikonal_eps: c.eikonal_eps as f64,
         }
     }
-}
-
-/// Rays per parallel chunk (fixed: it defines the reduction order).
-pub const CHUNK_RAYS: usize = 32;
-/// Lanes of the training kernel (fixed: it defines the summation order).
-pub const TRAIN_LANES: usize = 8;
-
-/// Gradient of one chunk: loss sums, MLP gradient (flat, parameter order)
-/// and grid-gradient entries (corner index, `feature_dim` values each).
-pub(crate) struct ChunkGrad<S> {
-    pub(crate) bce: f64,
-    pub(crate) sl1: f64,
-    pub(crate) eik: f64,
-    pub(crate) mlp: Vec<f64>,
-    pub(crate) corner: Vec<u32>,
-    pub(crate) val: Vec<S>,
-}
-
-/// Full gradient of a batch: loss terms, MLP gradient (parameter order of
-/// [`Network::layers`], per layer weights then biases) and grid gradient
-/// (dense, same layout as the features).
-pub struct Gradient {
-    /// Loss terms.
-    pub loss: LossTerms,
-    /// MLP gradient.
-    pub mlp: Vec<f64>,
-    /// Grid-feature gradient.
-    pub grid: Vec<f64>,
-}
-
-#[inline(always)]
-pub(crate) fn sigmoid<S: Real>(z: S) -> S {
-    let one = S::from_f64(1.0);
-    if z >= S::zero() {
-        one / (one + (-z).exp())
-    } else {
-        let e = z.exp();
-        e / (one + e)
-    }
-}
-
-/// BCE with logits `z` and label `y`: `(loss, dloss/dz)`.
-#[inline(always)]
-pub(crate) fn bce_logits<S: Real>(z: S, y: S) -> (S, S) {
-    let az = if z >= S::zero() { z } else { -z };
-    let mz = if z >= S::zero() { z } else { S::zero() };
-    let loss = mz - z * y + (-az).exp().ln_1p();
-    (loss, sigmoid(z) - y)
-}
-
-/// Gradient of one chunk of rays `r0..r1`.
-#[inline(always)]
-fn chunk_gradient<V: Lane>(
-    net: &Network<V::S>,
-    batch: &Batch<V::S>,
-    lp: &LossParams,
-    r0: usize,
-    r1: usize,
-) -> ChunkGrad<V::S> {
-    type S<V> = <V as Lane>::S;
-    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
-    let n_surf = batch.surf_x.len().max(1) as f64;
-    let d = net.shape.feature_dim;
-    let pel = net.shape.pe_len();
-    let k = S::<V>::from_f64(lp.bce_scale);
-    let zero = V::S::zero();
-    let mut g = MlpGrad::<V>::new(net);
-    let mut out = ChunkGrad {
-        bce: 0.0,
-        sl1: 0.0,
-        eik: 0.0,
-        mlp: vec![0.0; net.mlp_param_count()],
-        corner: Vec::new(),
-        val: Vec::new(),
-    };
-    let nl = net.sdf.len();
-    let mut tapes: Vec<SdfTape<V>> = (0..5).map(|_| SdfTape::new(nl)).collect();
-    let mut ptape = PsdfTape::<V>::new(net.psdf.len());
-    let (corner, val) = (&mut out.corner, &mut out.val);
-    let mut push = |_l: usize, c: usize, gv: &[V::S]| {
-        if gv.iter().any(|v| *v != V::S::zero()) {
-            corner.push(c as u32);
-            val.extend_from_slice(gv);
-        }
-    };
-    let _ = d;
-    // Surface samples.
-    let (s0, s1) = (r0 * batch.surf_per_ray, r1 * batch.surf_per_ray);
-    let eps = S::<V>::from_f64(lp.eikonal_eps);
-    let inv2eps = S::<V>::from_f64(0.5 / lp.eikonal_eps);
-    let wbce = S::<V>::from_f64(1.0 / n_all);
-    let wsl1 = S::<V>::from_f64(1.0 / n_surf);
-    let weik = S::<V>::from_f64(lp.eikonal_weight / n_surf);
-    let mut pe_buf = [V::splat(zero); crate::net::MAX_WIDTH];
-    let mut i = s0;
-    while i < s1 {
-        let m = (s1 - i).min(V::N);
-        let mut xs = [zero; 16];
-        let mut ys = [zero; 16];
-        let mut t = V::splat(zero);
-        let pe = &mut pe_buf[..pel];
-        for l in 0..V::N {
-            let j = i + l.min(m - 1);
-            xs[l] = batch.surf_x[j];
-            ys[l] = batch.surf_y[j];
-            t.set(l, batch.surf_t[j]);
-            let r = j / batch.surf_per_ray;
-            for (q, p) in pe.iter_mut().enumerate() {
-                p.set(l, batch.ray_pe[r * pel + q]);
-            }
-        }
-        let n = V::N;
-        sdf_forward(net, &xs[..n], &ys[..n], &mut tapes[0]);
-        psdf_forward(net, &tapes[0], pe, &mut ptape);
-        // Eikonal probes: +x, -x, +y, -y.
-        let mut px = xs;
-        let mut py = ys;
-        for (p, (dx, dy)) in [(eps, zero), (-eps, zero), (zero, eps), (zero, -eps)]
-            .into_iter()
-            .enumerate()
-        {
-            for l in 0..n {
-                px[l] = xs[l] + dx;
-                py[l] = ys[l] + dy;
-            }
-            sdf_forward(net, &px[..n], &py[..n], &mut tapes[p + 1]);
-        }
-        let mut ds0 = V::splat(zero);
-        let mut dp = V::splat(zero);
-        let mut de = [V::splat(zero); 4];
-        for l in 0..m {
-            let s = tapes[0].s.get(l);
-            let tl = t.get(l);
-            // BCE on occupancy.
-            let (lb, dz) = bce_logits(-k * s, sigmoid(-k * tl));
-            out.bce += lb.to_f64();
-            ds0.set(l, -k * dz * wbce);
-            // SmoothL1 on the PSDF.
-            let e = ptape.p.get(l) - tl;
-            let one = S::<V>::from_f64(1.0);
-            let (ls, dls) = if e < one && e > -one {
-                (S::<V>::from_f64(0.5) * e * e, e)
-            } else if e >= one {
-                (e - S::<V>::from_f64(0.5), one)
-            } else {
-                (-e - S::<V>::from_f64(0.5), -one)
-            };
-            out.sl1 += ls.to_f64();
-            dp.set(l, dls * wsl1);
-            // Eikonal.
-            let gx = (tapes[1].s.get(l) - tapes[2].s.get(l)) * inv2eps;
-            let gy = (tapes[3].s.get(l) - tapes[4].s.get(l)) * inv2eps;
-            let gn = (gx * gx + gy * gy).sqrt();
-            let r = one - gn;
-            out.eik += (r * r).to_f64();
-            if gn > zero {
-                let dg = S::<V>::from_f64(-2.0) * r * weik;
-                let cx = dg * gx / gn * inv2eps;
-                let cy = dg * gy / gn * inv2eps;
-                de[0].set(l, cx);
-                de[1].set(l, -cx);
-                de[2].set(l, cy);
-                de[3].set(l, -cy);
-            }
-        }
-        for p in 0..4 {
-            sdf_backward(net, &tapes[p + 1], de[p], None, &mut g, &mut push);
-        }
-        let mut demb = [V::splat(zero); crate::net::MAX_WIDTH];
-        let e = net.shape.sdf_width;
-        psdf_backward(net, &ptape, dp, &mut g, &mut demb[..e]);
-        sdf_backward(net, &tapes[0], ds0, Some(&demb[..e]), &mut g, &mut push);
-        i += V::N;
-    }
-    // Free samples.
-    let (f0, f1) = (r0 * batch.free_per_ray, r1 * batch.free_per_ray);
-    let mut i = f0;
-    while i < f1 {
-        let m = (f1 - i).min(V::N);
-        let mut xs = [zero; 16];
-        let mut ys = [zero; 16];
-        for l in 0..V::N {
-            let j = i + l.min(m - 1);
-            xs[l] = batch.free_x[j];
-            ys[l] = batch.free_y[j];
-        }
-        let n = V::N;
-        sdf_forward(net, &xs[..n], &ys[..n], &mut tapes[0]);
-        let mut ds = V::splat(zero);
-        for l in 0..m {
-            let s = tapes[0].s.get(l);
-            let (lb, dz) = bce_logits(-k * s, zero);
-            out.bce += lb.to_f64();
-            ds.set(l, -k * dz * wbce);
-        }
-        sdf_backward(net, &tapes[0], ds, None, &mut g, &mut push);
-        i += V::N;
-    }
-    g.add_to(&mut out.mlp);
-    out
-}
-
-simd_dispatch!(fn chunk_gradient_fast<V: Lane>(
-    net: &Network<V::S>,
-    batch: &Batch<V::S>,
-    lp: &LossParams,
-    r0: usize,
-    r1: usize,
-) -> ChunkGrad<V::S> => chunk_gradient::<V>);
-
-/// Chunk gradients of a batch in chunk order (parallel).
-fn batch_chunks<V: Lane>(
-    net: &Network<V::S>,
-    batch: &Batch<V::S>,
-    lp: &LossParams,
-) -> Vec<ChunkGrad<V::S>> {
-    let n_chunks = batch.n_rays.div_ceil(CHUNK_RAYS);
-    (0..n_chunks)
-        .into_par_iter()
-        .map(|c| {
-            let r0 = c * CHUNK_RAYS;
-            let r1 = (r0 + CHUNK_RAYS).min(batch.n_rays);
-            chunk_gradient_fast::<V>(net, batch, lp, r0, r1)
-        })
-        .collect()
-}
-
-fn loss_terms(bce: f64, sl1: f64, eik: f64, batch_all: f64, batch_surf: f64, w: f64) -> LossTerms {
-    let bce = bce / batch_all;
-    let smooth_l1 = sl1 / batch_surf;
-    let eikonal = eik / batch_surf;
-    LossTerms {
-        total: bce + smooth_l1 + w * eikonal,
-        bce,
-        smooth_l1,
-        eikonal,
-    }
-}
-
-/// Loss and full gradient of `batch` in lanes of type `V` (e.g. `f64` for
-/// finite-difference checks, `F32s<8>` as in training).
-pub fn loss_and_gradient<V: Lane>(
-    net: &Network<V::S>,
-    batch: &Batch<V::S>,
-    lp: &LossParams,
-) -> Gradient {
-    let chunks = batch_chunks::<V>(net, batch, lp);
-    reduce_chunks(net, batch, lp, &chunks)
-}
-
-/// Fixed-order (chunk order) reduction of chunk gradients.
-pub(crate) fn reduce_chunks<S: Real>(
-    net: &Network<S>,
-    batch: &Batch<S>,
-    lp: &LossParams,
-    chunks: &[ChunkGrad<S>],
-) -> Gradient {
-    let mut mlp = vec![0.0; net.mlp_param_count()];
-    let mut grid = vec![0.0; net.features.len()];
-    let d = net.shape.feature_dim;
-    let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
-    for c in chunks {
-        b += c.bce;
-        s += c.sl1;
-        e += c.eik;
-        for (a, v) in mlp.iter_mut().zip(&c.mlp) {
-            *a += v;
-        }
-        for (q, &corner) in c.corner.iter().enumerate() {
-            for i in 0..d {
-                grid[corner as usize * d + i] += c.val[q * d + i].to_f64();
-            }
-        }
-    }
-    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
-    let n_surf = batch.surf_x.len().max(1) as f64;
-    Gradient {
-        loss: loss_terms(b, s, e, n_all, n_surf, lp.eikonal_weight),
-        mlp,
-        grid,
-    }
-}
-
-/// Loss only (no gradient), in lanes of type `V`.
-pub fn loss<V: Lane>(net: &Network<V::S>, batch: &Batch<V::S>, lp: &LossParams) -> LossTerms {
-    loss_and_gradient::<V>(net, batch, lp).loss
 }
 
 /// A valid ray of the training pool.
@@ -865,8 +528,9 @@ pub fn train(
         };
         for it in 0..cfg.iterations {
             sample_batch(cfg, &pool, &pool_pe, pel, it, &mut batch);
-            let chunks = crate::fast_train::batch_chunks(&net, &batch, &lp)
-                .unwrap_or_else(|| batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp));
+            let chunks = crate::fast_train::batch_chunks(&net, &batch, &lp).unwrap_or_else(|| {
+                crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp)
+            });
             // Fixed-order reduction.
             let mut mlp_grad = vec![0.0f64; n_mlp];
             let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);

@@ -4,8 +4,9 @@
 mod common;
 
 use enm::fast_train::loss_and_gradient_fast;
+use enm::gradient::{loss, loss_and_gradient};
+use enm::loss::{Batch, LossParams};
 use enm::net::{Network, positional_encoding};
-use enm::train::{Batch, LossParams, loss, loss_and_gradient};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 

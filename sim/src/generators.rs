@@ -236,9 +236,9 @@ impl Corridor {
                 return Err(format!(
                     "pillar_spacing {} m along a length of {} m gives {} pillars, more than the \
                      limit of {MAX_PILLARS} (sim::generators::MAX_PILLARS); increase pillar_spacing",
-                    crate::world::compact(self.pillar_spacing),
-                    crate::world::compact(self.length),
-                    crate::world::compact(pillars.floor())
+                    crate::text::compact(self.pillar_spacing),
+                    crate::text::compact(self.length),
+                    crate::text::compact(pillars.floor())
                 ));
             }
         }
@@ -307,7 +307,7 @@ fn positive(name: &str, v: f64) -> Result<(), String> {
     } else {
         Err(format!(
             "{name} must be > 0 m, got {}",
-            crate::world::compact(v)
+            crate::text::compact(v)
         ))
     }
 }

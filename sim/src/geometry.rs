@@ -945,11 +945,11 @@ fn edge_split_length(shapes: &[Shape]) -> f64 {
 #[error(
     "the area spans {} x {} m; at {} m per cell the grid would have {} cells, more than the \
      limit of {} (sim::geometry::MAX_RASTER_CELLS)",
-    crate::world::compact(size.x),
-    crate::world::compact(size.y),
-    crate::world::compact(*resolution),
-    crate::world::compact(*cells),
-    crate::world::compact(MAX_RASTER_CELLS as f64)
+    crate::text::compact(size.x),
+    crate::text::compact(size.y),
+    crate::text::compact(*resolution),
+    crate::text::compact(*cells),
+    crate::text::compact(MAX_RASTER_CELLS as f64)
 )]
 pub struct RasterTooLarge {
     /// Width and height of the area, metres.

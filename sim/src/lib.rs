@@ -8,7 +8,8 @@ mod bvh;
 pub mod generators;
 pub mod geometry;
 pub mod map_import;
-mod render;
+pub mod render;
+pub mod text;
 pub mod world;
 
 pub use geometry::{OccupancyGrid, Pose2, Shape, SolidKind, StaticGeometry};

@@ -256,7 +256,8 @@ pub fn import_map(
     yaml_text: &str,
     load: &dyn Fn(&str) -> Result<Vec<u8>, String>,
 ) -> Result<ImportedMap, MapImportError> {
-    use crate::world::{MAX_COORDINATE, compact};
+    use crate::text::compact;
+    use crate::world::MAX_COORDINATE;
     check_yaml_size_and_depth(yaml_text)?;
     let y: MapYaml = serde_yaml_ng::from_str(yaml_text).map_err(|e| {
         plain(format!(

@@ -1,12 +1,16 @@
 //! Top-down PNG rendering of a world (`map` frame, y up).
 
 use crate::geometry::SolidKind;
-use crate::world::{World, WorldError, compact};
+use crate::text::compact;
+use crate::world::{World, WorldError};
 use image::{ImageFormat, Rgb, RgbImage};
 use rapier2d::glamx::DVec2;
 use std::path::Path;
 
-use crate::world::MAX_RENDER_PIXELS as MAX_PIXELS;
+/// Largest image [`World::render_png`] writes, pixels: 64 million, e.g.
+/// 8000 x 8000 (a 200 m x 200 m floor at 40 pixels per metre).
+pub const MAX_RENDER_PIXELS: f64 = 64.0e6;
+
 /// Border around the drawn content, metres.
 const MARGIN: f64 = 0.5;
 
@@ -24,6 +28,16 @@ const ROUTE_COLOURS: [Rgb<u8>; 5] = [
     Rgb([120, 40, 200]),
     Rgb([220, 40, 40]),
 ];
+
+impl World {
+    /// Render a top-down PNG (map-frame y up) at `pixels_per_metre`: walls
+    /// black, furniture grey, imported map cells dark grey, people's paths
+    /// orange, routes in distinct colours, the mapping route blue and the
+    /// start pose green.
+    pub fn render_png(&self, path: &Path, pixels_per_metre: f64) -> Result<(), WorldError> {
+        render_world(self, path, pixels_per_metre)
+    }
+}
 
 struct Canvas {
     img: RgbImage,
@@ -80,7 +94,7 @@ impl Canvas {
     }
 }
 
-pub(crate) fn render_world(world: &World, path: &Path, ppm: f64) -> Result<(), WorldError> {
+fn render_world(world: &World, path: &Path, ppm: f64) -> Result<(), WorldError> {
     let fail = |message: String| WorldError::Render {
         path: path.display().to_string(),
         message,
@@ -106,11 +120,11 @@ pub(crate) fn render_world(world: &World, path: &Path, ppm: f64) -> Result<(), W
     let extent = max - min;
     let size = extent * ppm;
     let pixels = size.x.ceil().max(1.0) * size.y.ceil().max(1.0);
-    if pixels.is_nan() || pixels > MAX_PIXELS {
-        let most = (MAX_PIXELS / (extent.x * extent.y)).sqrt();
+    if pixels.is_nan() || pixels > MAX_RENDER_PIXELS {
+        let most = (MAX_RENDER_PIXELS / (extent.x * extent.y)).sqrt();
         return Err(fail(format!(
             "the world spans {} x {} m; at {} pixels per metre the image would have {} x {} = {} \
-             pixels, more than the limit of {} (sim::world::MAX_RENDER_PIXELS); use at most {} pixels \
+             pixels, more than the limit of {} (sim::render::MAX_RENDER_PIXELS); use at most {} pixels \
              per metre",
             compact(extent.x),
             compact(extent.y),
@@ -118,7 +132,7 @@ pub(crate) fn render_world(world: &World, path: &Path, ppm: f64) -> Result<(), W
             compact(size.x.ceil()),
             compact(size.y.ceil()),
             compact(pixels),
-            compact(MAX_PIXELS),
+            compact(MAX_RENDER_PIXELS),
             compact((most * 1000.0).floor() / 1000.0)
         )));
     }

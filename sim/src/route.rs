@@ -10,7 +10,8 @@
 
 use crate::geometry::{Pose2, StaticGeometry};
 use crate::robot::wrap_angle;
-use crate::world::{MAX_COORDINATE, World, compact};
+use crate::text::compact;
+use crate::world::{MAX_COORDINATE, World};
 use rapier2d::glamx::DVec2;
 use serde::{Deserialize, Serialize};
 use std::path::Path;

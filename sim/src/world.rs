@@ -86,11 +86,12 @@
 //! 790 m x 790 m); generators within [`generators::MAX_ROOMS`] rooms and
 //! [`generators::MAX_PILLARS`] pillars; imported maps within
 //! [`map_import::MAX_MAP_PIXELS`] pixels and [`map_import::MAX_MAP_RECTS`]
-//! rectangles; renders within [`MAX_RENDER_PIXELS`].
+//! rectangles; renders within [`crate::render::MAX_RENDER_PIXELS`].
 
 use crate::generators::{self, Corridor, OfficeRow, Placement, Sides};
 use crate::geometry::{Pose2, Shape, SolidKind, StaticGeometry};
 use crate::map_import;
+pub use crate::text::compact;
 use rapier2d::glamx::DVec2;
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -129,37 +130,6 @@ pub const MAX_COORDINATE: f64 = 1e6;
 pub const MAP_RESOLUTION: f64 = 0.05;
 /// Free border around the solids' bounds in the `/map` grid, metres.
 pub const MAP_MARGIN: f64 = 0.5;
-/// Largest image [`World::render_png`] writes, pixels: 64 million, e.g.
-/// 8000 x 8000 (a 200 m x 200 m floor at 40 pixels per metre).
-pub const MAX_RENDER_PIXELS: f64 = 64.0e6;
-
-/// A number as short text for messages: up to 6 significant digits, in
-/// exponent form (`4e14`, `1e308`) beyond 1e7 or below 1e-4.
-pub fn compact(v: f64) -> String {
-    if !v.is_finite() || v == 0.0 {
-        return format!("{v}");
-    }
-    let a = v.abs();
-    if (1e-4..1e7).contains(&a) {
-        let digits = (5 - a.log10().floor() as i32).clamp(0, 9) as usize;
-        let s = format!("{v:.digits$}");
-        if s.contains('.') {
-            s.trim_end_matches('0').trim_end_matches('.').to_string()
-        } else {
-            s
-        }
-    } else {
-        let s = format!("{v:.5e}");
-        let (m, e) = s.split_once('e').unwrap_or((&s, "0"));
-        let m = if m.contains('.') {
-            m.trim_end_matches('0').trim_end_matches('.')
-        } else {
-            m
-        };
-        format!("{m}e{e}")
-    }
-}
-
 /// Error loading or validating a world.
 #[derive(Debug, thiserror::Error)]
 pub enum WorldError {
@@ -1039,14 +1009,6 @@ impl World {
         route
             .windows(2)
             .position(|w| !self.geometry.segment_clear(w[0], w[1], clearance))
-    }
-
-    /// Render a top-down PNG (map-frame y up) at `pixels_per_metre`: walls
-    /// black, furniture grey, imported map cells dark grey, people's paths
-    /// orange, routes in distinct colours, the mapping route blue and the
-    /// start pose green.
-    pub fn render_png(&self, path: &Path, pixels_per_metre: f64) -> Result<(), WorldError> {
-        crate::render::render_world(self, path, pixels_per_metre)
     }
 }
 

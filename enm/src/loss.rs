@@ -1,0 +1,159 @@
+//! The training loss and its gradient containers: a batch of samples
+//! ([`Batch`]), the loss weights ([`LossParams`]), the per-term loss values
+//! ([`LossTerms`]), per-chunk and full gradients ([`ChunkGrad`],
+//! [`Gradient`]) with their fixed-order reduction, and the scalar loss
+//! functions shared by the generic ([`crate::gradient`]) and the paper-size
+//! ([`crate::fast_train`]) gradient kernels. The loss itself is defined in
+//! the [`crate::train`] module docs.
+
+use crate::lane::Real;
+use crate::net::Network;
+use serde::{Deserialize, Serialize};
+
+/// Loss terms of one iteration (means as defined in the [`crate::train`]
+/// module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LossTerms {
+    /// `bce + smooth_l1 + eikonal_weight * eikonal`.
+    pub total: f64,
+    /// Occupancy BCE.
+    pub bce: f64,
+    /// SmoothL1 of the PSDF.
+    pub smooth_l1: f64,
+    /// Eikonal term (unweighted).
+    pub eikonal: f64,
+}
+
+/// A batch of training samples (map frame, metres), grouped by ray: ray `r`
+/// owns surface samples `r * surf_per_ray ..` and free samples
+/// `r * free_per_ray ..`.
+#[derive(Clone, Debug)]
+pub struct Batch<S> {
+    /// Rays in the batch.
+    pub n_rays: usize,
+    /// Surface samples per ray.
+    pub surf_per_ray: usize,
+    /// Free samples per ray.
+    pub free_per_ray: usize,
+    /// Surface sample positions and signed targets `t`.
+    pub surf_x: Vec<S>,
+    /// See `surf_x`.
+    pub surf_y: Vec<S>,
+    /// See `surf_x`.
+    pub surf_t: Vec<S>,
+    /// Positional encoding of each ray direction (`pe_len` per ray).
+    pub ray_pe: Vec<S>,
+    /// Free sample positions.
+    pub free_x: Vec<S>,
+    /// See `free_x`.
+    pub free_y: Vec<S>,
+}
+
+/// Loss weights and constants used by the gradient computation.
+#[derive(Clone, Copy, Debug)]
+pub struct LossParams {
+    /// BCE slope k.
+    pub bce_scale: f64,
+    /// Eikonal weight.
+    pub eikonal_weight: f64,
+    /// Eikonal central-difference step, metres.
+    pub eikonal_eps: f64,
+}
+
+/// Gradient of one chunk: loss sums, MLP gradient (flat, parameter order)
+/// and grid-gradient entries (corner index, `feature_dim` values each).
+pub(crate) struct ChunkGrad<S> {
+    pub(crate) bce: f64,
+    pub(crate) sl1: f64,
+    pub(crate) eik: f64,
+    pub(crate) mlp: Vec<f64>,
+    pub(crate) corner: Vec<u32>,
+    pub(crate) val: Vec<S>,
+}
+
+/// Full gradient of a batch: loss terms, MLP gradient (parameter order of
+/// [`Network::layers`], per layer weights then biases) and grid gradient
+/// (dense, same layout as the features).
+pub struct Gradient {
+    /// Loss terms.
+    pub loss: LossTerms,
+    /// MLP gradient.
+    pub mlp: Vec<f64>,
+    /// Grid-feature gradient.
+    pub grid: Vec<f64>,
+}
+
+/// Logistic function `1 / (1 + exp(-z))`, evaluated without overflow.
+#[inline(always)]
+pub(crate) fn sigmoid<S: Real>(z: S) -> S {
+    let one = S::from_f64(1.0);
+    if z >= S::zero() {
+        one / (one + (-z).exp())
+    } else {
+        let e = z.exp();
+        e / (one + e)
+    }
+}
+
+/// BCE with logits `z` and label `y`: `(loss, dloss/dz)`.
+#[inline(always)]
+pub(crate) fn bce_logits<S: Real>(z: S, y: S) -> (S, S) {
+    let az = if z >= S::zero() { z } else { -z };
+    let mz = if z >= S::zero() { z } else { S::zero() };
+    let loss = mz - z * y + (-az).exp().ln_1p();
+    (loss, sigmoid(z) - y)
+}
+
+/// Loss terms from the sums of one batch: `batch_all` samples in all,
+/// `batch_surf` surface samples, Eikonal weight `w`.
+pub(crate) fn loss_terms(
+    bce: f64,
+    sl1: f64,
+    eik: f64,
+    batch_all: f64,
+    batch_surf: f64,
+    w: f64,
+) -> LossTerms {
+    let bce = bce / batch_all;
+    let smooth_l1 = sl1 / batch_surf;
+    let eikonal = eik / batch_surf;
+    LossTerms {
+        total: bce + smooth_l1 + w * eikonal,
+        bce,
+        smooth_l1,
+        eikonal,
+    }
+}
+
+/// Fixed-order (chunk order) reduction of chunk gradients.
+pub(crate) fn reduce_chunks<S: Real>(
+    net: &Network<S>,
+    batch: &Batch<S>,
+    lp: &LossParams,
+    chunks: &[ChunkGrad<S>],
+) -> Gradient {
+    let mut mlp = vec![0.0; net.mlp_param_count()];
+    let mut grid = vec![0.0; net.features.len()];
+    let d = net.shape.feature_dim;
+    let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
+    for c in chunks {
+        b += c.bce;
+        s += c.sl1;
+        e += c.eik;
+        for (a, v) in mlp.iter_mut().zip(&c.mlp) {
+            *a += v;
+        }
+        for (q, &corner) in c.corner.iter().enumerate() {
+            for i in 0..d {
+                grid[corner as usize * d + i] += c.val[q * d + i].to_f64();
+            }
+        }
+    }
+    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
+    let n_surf = batch.surf_x.len().max(1) as f64;
+    Gradient {
+        loss: loss_terms(b, s, e, n_all, n_surf, lp.eikonal_weight),
+        mlp,
+        grid,
+    }
+}
