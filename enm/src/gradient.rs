@@ -170,7 +170,7 @@ fn chunk_gradient<V: Lane>(
     out
 }
 
-simd_dispatch!(fn chunk_gradient_fast<V: Lane>(
+simd_dispatch!(fn chunk_gradient_dispatched<V: Lane>(
     net: &Network<V::S>,
     batch: &Batch<V::S>,
     lp: &LossParams,
@@ -190,7 +190,7 @@ pub(crate) fn batch_chunks<V: Lane>(
         .map(|c| {
             let r0 = c * CHUNK_RAYS;
             let r1 = (r0 + CHUNK_RAYS).min(batch.n_rays);
-            chunk_gradient_fast::<V>(net, batch, lp, r0, r1)
+            chunk_gradient_dispatched::<V>(net, batch, lp, r0, r1)
         })
         .collect()
 }

@@ -6,11 +6,11 @@
 //!   recipe ([`TrainConfig`]), hand-written forward/backward passes and Adam.
 //! - [`Enm::query_batch`] is the batched, SIMD, parallel query kernel;
 //!   [`Enm::query_reference`] is the plain scalar reference it matches
-//!   (within 1e-5). For the paper's sizes a specialized kernel ([`fast`])
+//!   (within 1e-5). For the paper's sizes a specialized kernel ([`paper_kernel`])
 //!   with compile-time sizes and a direction table for the first PSDF layer
 //!   is used; other sizes use the generic lane kernel ([`query`]).
 //! - Training with the paper's sizes uses the specialized gradient kernel
-//!   [`fast_train`] (tested against the generic f64 path, itself checked
+//!   [`paper_gradient`] (tested against the generic f64 path, itself checked
 //!   against finite differences).
 //! - [`PosedScan`] carries an optional sweep-end pose: beams are de-skewed by
 //!   interpolating the laser pose over the sweep ([`PosedScan::beam`]).
@@ -28,14 +28,14 @@
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 pub mod error;
-pub mod fast;
-pub mod fast_train;
 pub mod fsutil;
 pub mod gradient;
 pub mod io;
 pub mod lane;
 pub mod loss;
 pub mod net;
+pub mod paper_gradient;
+pub mod paper_kernel;
 pub mod query;
 pub mod train;
 
@@ -204,7 +204,7 @@ pub struct Enm {
     pub(crate) net: Network<f32>,
     pub(crate) known: Vec<bool>,
     /// Specialized kernel data for the paper sizes (`None` otherwise).
-    pub(crate) fast: Option<std::sync::Arc<fast::PaperNet>>,
+    pub(crate) paper: Option<std::sync::Arc<paper_kernel::PaperNet>>,
     pub(crate) recipe_json: String,
     pub(crate) data_hash: String,
 }
@@ -219,12 +219,12 @@ impl Enm {
         data_hash: String,
     ) -> Self {
         let known = query::known_cells(&net);
-        let fast = fast::PaperNet::new(&net).map(std::sync::Arc::new);
+        let paper = paper_kernel::PaperNet::new(&net).map(std::sync::Arc::new);
         Enm {
             config,
             net,
             known,
-            fast,
+            paper,
             recipe_json,
             data_hash,
         }
@@ -294,7 +294,7 @@ impl Enm {
     ) {
         query::query(
             &self.net,
-            self.fast.as_deref(),
+            self.paper.as_deref(),
             &self.known,
             xs,
             ys,
@@ -328,7 +328,7 @@ impl Enm {
     ) {
         query::query_truncated(
             &self.net,
-            self.fast.as_deref(),
+            self.paper.as_deref(),
             &self.known,
             xs,
             ys,
@@ -343,7 +343,7 @@ impl Enm {
     pub fn sdf_batch(&self, xs: &[f32], ys: &[f32], sdf: &mut [f32]) {
         query::query(
             &self.net,
-            self.fast.as_deref(),
+            self.paper.as_deref(),
             &self.known,
             xs,
             ys,
@@ -386,15 +386,15 @@ impl Enm {
     }
 
     /// Plain scalar reference of one query `(sdf, psdf)` (metres), for tests
-    /// and validation of the fast path (agrees within 1e-5).
+    /// and validation of the batched kernels (agrees within 1e-5).
     pub fn query_reference(&self, x: f32, y: f32, angle: f32) -> (f32, f32) {
         query::reference(&self.net, x, y, angle)
     }
 
     /// Whether the specialized paper-size kernel is used, with its direction
     /// table's interval count and measured relative error.
-    pub fn fast_kernel_stats(&self) -> Option<(usize, f64)> {
-        self.fast.as_ref().map(|f| f.table_stats())
+    pub fn paper_kernel_stats(&self) -> Option<(usize, f64)> {
+        self.paper.as_ref().map(|f| f.table_stats())
     }
 
     /// Map-frame bounds of the feature grid: (min_x, min_y, max_x, max_y), metres.

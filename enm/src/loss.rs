@@ -3,7 +3,7 @@
 //! ([`LossTerms`]), per-chunk and full gradients ([`ChunkGrad`],
 //! [`Gradient`]) with their fixed-order reduction, and the scalar loss
 //! functions shared by the generic ([`crate::gradient`]) and the paper-size
-//! ([`crate::fast_train`]) gradient kernels. The loss itself is defined in
+//! ([`crate::paper_gradient`]) gradient kernels. The loss itself is defined in
 //! the [`crate::train`] module docs.
 
 use crate::lane::Real;

@@ -10,9 +10,9 @@
 //! kernel are bit-identical (only exactly rounded operations, fixed order).
 
 use crate::UNKNOWN_DISTANCE;
-use crate::fast::{GROUP, GroupWork, PaperNet};
 use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::net::{MAX_WIDTH, Network, positional_encoding};
+use crate::paper_kernel::{GROUP, GroupWork, PaperNet};
 use rayon::prelude::*;
 
 /// Queries per SIMD group.
@@ -127,7 +127,7 @@ impl Scratch {
 
 /// Evaluates one chunk. `angles`/`psdf` are `None` for SDF-only queries.
 #[inline(always)]
-fn chunk_kernel(
+fn chunk_kernel_generic(
     net: &Network<f32>,
     known: &[bool],
     xs: &[f32],
@@ -193,7 +193,7 @@ fn chunk_kernel(
 /// The paper-size kernel of one chunk: one branch-free pass locates every
 /// query, interpolates its features and compacts the known ones (inside the
 /// grid, a cell with a non-zero corner, finite angle); then groups of
-/// [`GROUP`] known queries run through [`crate::fast::eval_group`].
+/// [`GROUP`] known queries run through [`crate::paper_kernel::eval_group`].
 #[inline(always)]
 fn chunk_kernel_paper<const AVX: bool>(
     net: &Network<f32>,
@@ -223,7 +223,7 @@ fn chunk_kernel_paper<const AVX: bool>(
         }
         let mut s = [0.0f32; GROUP];
         let mut p = [0.0f32; GROUP];
-        crate::fast::eval_group::<AVX>(
+        crate::paper_kernel::eval_group::<AVX>(
             pn,
             &feat,
             angles.map(|_| &ang),
@@ -357,7 +357,7 @@ fn locate_known<const AVX: bool>(
 
 /// Runs [`chunk_kernel_paper`] compiled for AVX2 + FMA when the CPU has them
 /// (runtime detection), portable otherwise; both give identical bits.
-fn chunk_paper_dispatch(
+fn chunk_kernel_paper_dispatched(
     net: &Network<f32>,
     pn: &PaperNet,
     xs: &[f32],
@@ -396,7 +396,7 @@ fn chunk_paper_dispatch(
 /// `psdf = NaN`; unknown ones [`UNKNOWN_DISTANCE`] for both. Computed values
 /// are bit-identical to [`chunk_kernel_paper`].
 #[inline(always)]
-fn chunk_kernel_paper_trunc<const AVX: bool>(
+fn chunk_kernel_paper_truncated<const AVX: bool>(
     net: &Network<f32>,
     pn: &PaperNet,
     xs: &[f32],
@@ -427,7 +427,7 @@ fn chunk_kernel_paper_trunc<const AVX: bool>(
         let mut s = [0.0f32; GROUP];
         let mut p = [0.0f32; GROUP];
         let mut e = [[0.0f32; D]; GROUP];
-        let all = crate::fast::eval_group_truncated::<AVX>(
+        let all = crate::paper_kernel::eval_group_truncated::<AVX>(
             pn,
             &feat,
             &ang,
@@ -473,7 +473,7 @@ fn chunk_kernel_paper_trunc<const AVX: bool>(
                 ang[l] = angles[sc.surv[j] as usize];
             }
             let mut p = [0.0f32; GROUP];
-            crate::fast::eval_psdf_group::<AVX>(pn, &emb, &ang, &mut sc.work, &mut p);
+            crate::paper_kernel::eval_psdf_group::<AVX>(pn, &emb, &ang, &mut sc.work, &mut p);
             for l in 0..k {
                 psdf[sc.surv[pending + l] as usize] = p[l];
             }
@@ -482,8 +482,8 @@ fn chunk_kernel_paper_trunc<const AVX: bool>(
     }
 }
 
-/// Runs [`chunk_kernel_paper_trunc`] with AVX2 + FMA when available.
-fn chunk_paper_trunc_dispatch(
+/// Runs [`chunk_kernel_paper_truncated`] with AVX2 + FMA when available.
+fn chunk_kernel_paper_truncatedated_dispatched(
     net: &Network<f32>,
     pn: &PaperNet,
     xs: &[f32],
@@ -508,17 +508,17 @@ fn chunk_paper_trunc_dispatch(
             psdf: &mut [f32],
             sc: &mut Scratch,
         ) {
-            chunk_kernel_paper_trunc::<true>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
+            chunk_kernel_paper_truncated::<true>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
         }
         if crate::lane::simd_level() == crate::lane::SimdLevel::Avx2Fma {
             // SAFETY: AVX2 and FMA were detected at runtime.
             return unsafe { avx2(net, pn, xs, ys, angles, tau, sdf, psdf, sc) };
         }
     }
-    chunk_kernel_paper_trunc::<false>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
+    chunk_kernel_paper_truncated::<false>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
 }
 
-simd_dispatch!(fn chunk_kernel_fast(
+simd_dispatch!(fn chunk_kernel_generic_dispatched(
     net: &Network<f32>,
     known: &[bool],
     xs: &[f32],
@@ -527,7 +527,7 @@ simd_dispatch!(fn chunk_kernel_fast(
     sdf: &mut [f32],
     psdf: Option<&mut [f32]>,
     sc: &mut Scratch,
-) -> () => chunk_kernel);
+) -> () => chunk_kernel_generic);
 
 /// Network evaluation for one full group of known points.
 #[inline(always)]
@@ -625,7 +625,7 @@ fn eval_group(
 /// Batched query over all inputs, parallel over chunks.
 pub fn query(
     net: &Network<f32>,
-    fast: Option<&PaperNet>,
+    paper: Option<&PaperNet>,
     known: &[bool],
     xs: &[f32],
     ys: &[f32],
@@ -644,11 +644,11 @@ pub fn query(
     let run = |off: usize, s: &mut [f32], p: Option<&mut [f32]>, sc: &mut Scratch| {
         let m = s.len();
         let a = angles.map(|a| &a[off..off + m]);
-        if let Some(pn) = fast {
+        if let Some(pn) = paper {
             let (x, y) = (&xs[off..off + m], &ys[off..off + m]);
-            return chunk_paper_dispatch(net, pn, x, y, a, s, p, sc);
+            return chunk_kernel_paper_dispatched(net, pn, x, y, a, s, p, sc);
         }
-        chunk_kernel_fast(
+        chunk_kernel_generic_dispatched(
             net,
             known,
             &xs[off..off + m],
@@ -686,7 +686,7 @@ pub fn query(
 /// parallel over chunks of [`CHUNK`].
 pub fn query_truncated(
     net: &Network<f32>,
-    fast: Option<&PaperNet>,
+    paper: Option<&PaperNet>,
     known: &[bool],
     xs: &[f32],
     ys: &[f32],
@@ -703,12 +703,12 @@ pub fn query_truncated(
     let run = |off: usize, s: &mut [f32], p: &mut [f32], sc: &mut Scratch| {
         let m = s.len();
         let (x, y, a) = (&xs[off..off + m], &ys[off..off + m], &angles[off..off + m]);
-        if let Some(pn) = fast {
-            return chunk_paper_trunc_dispatch(net, pn, x, y, a, tau, s, p, sc);
+        if let Some(pn) = paper {
+            return chunk_kernel_paper_truncatedated_dispatched(net, pn, x, y, a, tau, s, p, sc);
         }
         // Other sizes: the full generic kernel, then the skipped known
         // queries are marked (same values, no saving).
-        chunk_kernel_fast(net, known, x, y, Some(a), s, Some(&mut *p), sc);
+        chunk_kernel_generic_dispatched(net, known, x, y, Some(a), s, Some(&mut *p), sc);
         for i in 0..m {
             let is_known = a[i].is_finite()
                 && net

@@ -528,9 +528,10 @@ pub fn train(
         };
         for it in 0..cfg.iterations {
             sample_batch(cfg, &pool, &pool_pe, pel, it, &mut batch);
-            let chunks = crate::fast_train::batch_chunks(&net, &batch, &lp).unwrap_or_else(|| {
-                crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp)
-            });
+            let chunks =
+                crate::paper_gradient::batch_chunks(&net, &batch, &lp).unwrap_or_else(|| {
+                    crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp)
+                });
             // Fixed-order reduction.
             let mut mlp_grad = vec![0.0f64; n_mlp];
             let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);

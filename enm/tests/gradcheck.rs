@@ -3,10 +3,10 @@
 
 mod common;
 
-use enm::fast_train::loss_and_gradient_fast;
 use enm::gradient::{loss, loss_and_gradient};
 use enm::loss::{Batch, LossParams};
 use enm::net::{Network, positional_encoding};
+use enm::paper_gradient::loss_and_gradient_paper;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
@@ -145,7 +145,7 @@ fn to_f32(b: &Batch<f64>) -> Batch<f32> {
 /// same f32-representable inputs, for several ray counts (partial lane groups
 /// and several chunks).
 #[test]
-fn fast_training_kernel_matches_generic_f64_gradient() {
+fn paper_training_kernel_matches_generic_f64_gradient() {
     for (seed, n_rays, eik_w) in [(3u64, 3usize, 0.1), (4, 45, 0.1), (5, 70, 20.0)] {
         let lp = LossParams {
             bce_scale: 20.0,
@@ -169,20 +169,20 @@ fn fast_training_kernel_matches_generic_f64_gradient() {
                 free_y: c(&b32.free_y),
             }
         };
-        let fast = loss_and_gradient_fast(&net32, &b32, &lp).expect("paper shape");
+        let paper = loss_and_gradient_paper(&net32, &b32, &lp).expect("paper shape");
         // The portable build of the kernel gives the same bits.
         enm::lane::force_portable(true);
-        let portable = loss_and_gradient_fast(&net32, &b32, &lp).unwrap();
+        let portable = loss_and_gradient_paper(&net32, &b32, &lp).unwrap();
         enm::lane::force_portable(false);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&portable.mlp), bits(&fast.mlp));
-        assert_eq!(bits(&portable.grid), bits(&fast.grid));
-        assert_eq!(portable.loss, fast.loss);
+        assert_eq!(bits(&portable.mlp), bits(&paper.mlp));
+        assert_eq!(bits(&portable.grid), bits(&paper.grid));
+        assert_eq!(portable.loss, paper.loss);
         let slow = loss_and_gradient::<f64>(&net64, &b64, &lp);
         let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-12);
-        assert!(rel(fast.loss.bce, slow.loss.bce) < 1e-5, "bce");
-        assert!(rel(fast.loss.smooth_l1, slow.loss.smooth_l1) < 1e-5, "sl1");
-        assert!(rel(fast.loss.eikonal, slow.loss.eikonal) < 1e-4, "eik");
+        assert!(rel(paper.loss.bce, slow.loss.bce) < 1e-5, "bce");
+        assert!(rel(paper.loss.smooth_l1, slow.loss.smooth_l1) < 1e-5, "sl1");
+        assert!(rel(paper.loss.eikonal, slow.loss.eikonal) < 1e-4, "eik");
         let check = |a: &[f64], b: &[f64], what: &str| {
             assert_eq!(a.len(), b.len());
             let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -193,18 +193,18 @@ fn fast_training_kernel_matches_generic_f64_gradient() {
                 worst = worst.max(e / scale);
                 assert!(
                     e <= 2e-5 * scale,
-                    "{what} {i}: fast {x:e} vs generic f64 {y:e} (scale {scale:e})"
+                    "{what} {i}: paper {x:e} vs generic f64 {y:e} (scale {scale:e})"
                 );
             }
             eprintln!("{n_rays} rays, {what}: worst error {worst:e} of max |g|");
         };
-        check(&fast.grid, &slow.grid, "grid");
+        check(&paper.grid, &slow.grid, "grid");
         // Per layer (weights and biases), in parameter order.
         let mut k = 0;
         for (li, l) in net64.layers().iter().enumerate() {
             let n = l.w.len() + l.b.len();
             check(
-                &fast.mlp[k..k + n],
+                &paper.mlp[k..k + n],
                 &slow.mlp[k..k + n],
                 &format!("layer {li}"),
             );

@@ -205,7 +205,7 @@ fn generic_kernel_for_other_sizes_matches_reference() {
         ..ModelConfig::default()
     };
     let enm = Enm::from_network(cfg, net, String::new(), String::new());
-    assert!(enm.fast_kernel_stats().is_none());
+    assert!(enm.paper_kernel_stats().is_none());
     let (xs, ys, a) = queries(&enm, 10_000, 21);
     let (known, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
     eprintln!("generic kernel: {known} known, max error {err:e}");
@@ -227,10 +227,10 @@ fn generic_kernel_for_other_sizes_matches_reference() {
 fn direction_table_is_accurate_for_large_angles() {
     let enm = model(7);
     let (n, err) = enm
-        .fast_kernel_stats()
-        .expect("paper shape uses the fast kernel");
+        .paper_kernel_stats()
+        .expect("paper shape uses the paper-size kernel");
     eprintln!("direction table: {n} intervals, measured relative error {err:e}");
-    assert!(err <= enm::fast::DIR_TABLE_TOL, "{err:e}");
+    assert!(err <= enm::paper_kernel::DIR_TABLE_TOL, "{err:e}");
     // Angles far outside [-pi, pi), and exactly at the interval ends.
     let (xs, ys, mut a) = queries(&enm, 20_000, 8);
     for (i, v) in a.iter_mut().enumerate() {

@@ -59,8 +59,8 @@ fn box_room_reaches_sdf_mae_below_3cm() {
         mae2 * 100.0,
         report.restarts
     );
-    // The trained model's fast query kernel agrees with the scalar reference.
-    let (n, err) = enm.fast_kernel_stats().expect("paper shape");
+    // The trained model's paper-size query kernel agrees with the scalar reference.
+    let (n, err) = enm.paper_kernel_stats().expect("paper shape");
     eprintln!("direction table of the trained model: {n} intervals, error {err:e}");
     let (mut worst, mut known) = (0.0f32, 0);
     let (mut xs, mut ys, mut a) = (vec![], vec![], vec![]);
@@ -318,7 +318,7 @@ fn other_network_sizes_train_on_the_generic_path() {
     };
     let (a, ra) = run(1);
     let (b, _) = run(2);
-    assert!(a.fast_kernel_stats().is_none());
+    assert!(a.paper_kernel_stats().is_none());
     assert_eq!(weights_bits(&a), weights_bits(&b));
     assert!(ra.final_loss.total.is_finite());
     assert!(a.network().features.iter().any(|v| *v != 0.0));

@@ -1,5 +1,5 @@
 //! Specialized training gradient for the paper's network sizes (see
-//! [`crate::fast::is_paper_shape`]), f32 in lanes of 8.
+//! [`crate::paper_kernel::is_paper_shape`]), f32 in lanes of 8.
 //!
 //! Layout: the lanes hold 8 RAYS of a chunk; for each group of 8 rays all the
 //! SDF evaluations (every surface sample with its four Eikonal probes, then
@@ -17,14 +17,14 @@
 //! portable builds give identical bits (same code, only exactly rounded
 //! operations in a fixed order).
 
-use crate::fast::is_paper_shape;
 use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::loss::{Batch, ChunkGrad, Gradient, LossParams, reduce_chunks, sigmoid};
 use crate::net::Network;
+use crate::paper_kernel::is_paper_shape;
 
 /// Rays per parallel chunk of this kernel (fixed: it defines the reduction
 /// order).
-pub const FAST_CHUNK_RAYS: usize = 64;
+pub const PAPER_CHUNK_RAYS: usize = 64;
 
 /// BCE with logits `z` and label `y`: `(loss, dloss/dz)`, the same operations
 /// as the generic `bce_logits` with the exponential shared by the loss and
@@ -335,7 +335,7 @@ impl Scratch {
             p: vec![z; spr],
             dp: vec![z; spr],
             tv: vec![[0.0; L]; spr],
-            grid: SparseGrid::new(FAST_CHUNK_RAYS * ne * 4),
+            grid: SparseGrid::new(PAPER_CHUNK_RAYS * ne * 4),
         }
     }
 }
@@ -882,7 +882,7 @@ fn chunk_gradient(
     }
 }
 
-simd_dispatch!(fn chunk_gradient_simd(
+simd_dispatch!(fn chunk_gradient_dispatched(
     net: &Network<f32>,
     w: &Weights,
     batch: &Batch<f32>,
@@ -904,16 +904,16 @@ pub(crate) fn batch_chunks(
     }
     let w = Weights::new(net);
     let (spr, fpr) = (batch.surf_per_ray, batch.free_per_ray);
-    let n_chunks = batch.n_rays.div_ceil(FAST_CHUNK_RAYS);
+    let n_chunks = batch.n_rays.div_ceil(PAPER_CHUNK_RAYS);
     Some(
         (0..n_chunks)
             .into_par_iter()
             .map_init(
                 || Scratch::new(spr, fpr),
                 |sc, c| {
-                    let r0 = c * FAST_CHUNK_RAYS;
-                    let r1 = (r0 + FAST_CHUNK_RAYS).min(batch.n_rays);
-                    chunk_gradient_simd(net, &w, batch, lp, r0, r1, sc)
+                    let r0 = c * PAPER_CHUNK_RAYS;
+                    let r1 = (r0 + PAPER_CHUNK_RAYS).min(batch.n_rays);
+                    chunk_gradient_dispatched(net, &w, batch, lp, r0, r1, sc)
                 },
             )
             .collect(),
@@ -923,7 +923,7 @@ pub(crate) fn batch_chunks(
 /// Loss and full gradient of `batch` with the specialized f32 kernel used in
 /// training (for tests against the generic f64 path), or `None` when the
 /// network does not have the paper shape.
-pub fn loss_and_gradient_fast(
+pub fn loss_and_gradient_paper(
     net: &Network<f32>,
     batch: &Batch<f32>,
     lp: &LossParams,
