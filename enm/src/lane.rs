@@ -281,8 +281,35 @@ impl<const L: usize> Lane for F32s<L> {
 /// compiled for AVX2 + FMA when the CPU has them (runtime detection) and as
 /// portable code otherwise. Both builds give bit-identical results: only
 /// exactly rounded operations are used, in the same order.
+///
+/// Two forms:
+/// - `=> inner` (or `=> inner::<T>` for a generic `inner`): both builds call
+///   the same `inner`;
+/// - `=> inner::<AVX>` for an `inner<const AVX: bool>`: the AVX2 build calls
+///   `inner::<true>` (which may use x86-64 intrinsics such as prefetches),
+///   the portable one `inner::<false>`.
+///
+/// Attributes (doc comments) before `fn` are kept on `$name`.
 macro_rules! simd_dispatch {
-    (fn $name:ident $(<$($g:ident : $b:path),*>)? ($($a:ident : $t:ty),* $(,)?) -> $r:ty => $inner:path) => {
+    ($(#[$m:meta])* fn $name:ident ($($a:ident : $t:ty),* $(,)?) -> $r:ty => $inner:ident::<AVX>) => {
+        $(#[$m])*
+        fn $name($($a: $t),*) -> $r {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                fn avx2($($a: $t),*) -> $r {
+                    $inner::<true>($($a),*)
+                }
+                if $crate::lane::simd_level() == $crate::lane::SimdLevel::Avx2Fma {
+                    // SAFETY: AVX2 and FMA were detected at runtime.
+                    return unsafe { avx2($($a),*) };
+                }
+            }
+            $inner::<false>($($a),*)
+        }
+    };
+    ($(#[$m:meta])* fn $name:ident $(<$($g:ident : $b:path),*>)? ($($a:ident : $t:ty),* $(,)?) -> $r:ty => $inner:path) => {
+        $(#[$m])*
         fn $name $(<$($g: $b),*>)? ($($a: $t),*) -> $r {
             #[cfg(target_arch = "x86_64")]
             {

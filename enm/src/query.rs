@@ -355,40 +355,20 @@ fn locate_known<const AVX: bool>(
     n
 }
 
-/// Runs [`chunk_kernel_paper`] compiled for AVX2 + FMA when the CPU has them
-/// (runtime detection), portable otherwise; both give identical bits.
-fn chunk_kernel_paper_dispatched(
-    net: &Network<f32>,
-    pn: &PaperNet,
-    xs: &[f32],
-    ys: &[f32],
-    angles: Option<&[f32]>,
-    sdf: &mut [f32],
-    psdf: Option<&mut [f32]>,
-    sc: &mut Scratch,
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2(
-            net: &Network<f32>,
-            pn: &PaperNet,
-            xs: &[f32],
-            ys: &[f32],
-            angles: Option<&[f32]>,
-            sdf: &mut [f32],
-            psdf: Option<&mut [f32]>,
-            sc: &mut Scratch,
-        ) {
-            chunk_kernel_paper::<true>(net, pn, xs, ys, angles, sdf, psdf, sc)
-        }
-        if crate::lane::simd_level() == crate::lane::SimdLevel::Avx2Fma {
-            // SAFETY: AVX2 and FMA were detected at runtime.
-            return unsafe { avx2(net, pn, xs, ys, angles, sdf, psdf, sc) };
-        }
-    }
-    chunk_kernel_paper::<false>(net, pn, xs, ys, angles, sdf, psdf, sc)
-}
+simd_dispatch!(
+    /// Runs [`chunk_kernel_paper`] compiled for AVX2 + FMA when the CPU has
+    /// them (runtime detection), portable otherwise; both give identical bits.
+    fn chunk_kernel_paper_dispatched(
+        net: &Network<f32>,
+        pn: &PaperNet,
+        xs: &[f32],
+        ys: &[f32],
+        angles: Option<&[f32]>,
+        sdf: &mut [f32],
+        psdf: Option<&mut [f32]>,
+        sc: &mut Scratch,
+    ) -> () => chunk_kernel_paper::<AVX>
+);
 
 /// The truncated paper-size kernel of one chunk: the SDF branch for every
 /// known query, then the PSDF branch only for the known queries with
@@ -482,41 +462,20 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
     }
 }
 
-/// Runs [`chunk_kernel_paper_truncated`] with AVX2 + FMA when available.
-fn chunk_kernel_paper_truncatedated_dispatched(
-    net: &Network<f32>,
-    pn: &PaperNet,
-    xs: &[f32],
-    ys: &[f32],
-    angles: &[f32],
-    tau: f32,
-    sdf: &mut [f32],
-    psdf: &mut [f32],
-    sc: &mut Scratch,
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2(
-            net: &Network<f32>,
-            pn: &PaperNet,
-            xs: &[f32],
-            ys: &[f32],
-            angles: &[f32],
-            tau: f32,
-            sdf: &mut [f32],
-            psdf: &mut [f32],
-            sc: &mut Scratch,
-        ) {
-            chunk_kernel_paper_truncated::<true>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
-        }
-        if crate::lane::simd_level() == crate::lane::SimdLevel::Avx2Fma {
-            // SAFETY: AVX2 and FMA were detected at runtime.
-            return unsafe { avx2(net, pn, xs, ys, angles, tau, sdf, psdf, sc) };
-        }
-    }
-    chunk_kernel_paper_truncated::<false>(net, pn, xs, ys, angles, tau, sdf, psdf, sc)
-}
+simd_dispatch!(
+    /// Runs [`chunk_kernel_paper_truncated`] with AVX2 + FMA when available.
+    fn chunk_kernel_paper_truncated_dispatched(
+        net: &Network<f32>,
+        pn: &PaperNet,
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        tau: f32,
+        sdf: &mut [f32],
+        psdf: &mut [f32],
+        sc: &mut Scratch,
+    ) -> () => chunk_kernel_paper_truncated::<AVX>
+);
 
 simd_dispatch!(fn chunk_kernel_generic_dispatched(
     net: &Network<f32>,
@@ -704,7 +663,7 @@ pub fn query_truncated(
         let m = s.len();
         let (x, y, a) = (&xs[off..off + m], &ys[off..off + m], &angles[off..off + m]);
         if let Some(pn) = paper {
-            return chunk_kernel_paper_truncatedated_dispatched(net, pn, x, y, a, tau, s, p, sc);
+            return chunk_kernel_paper_truncated_dispatched(net, pn, x, y, a, tau, s, p, sc);
         }
         // Other sizes: the full generic kernel, then the skipped known
         // queries are marked (same values, no saving).
