@@ -10,6 +10,7 @@ pub mod geometry;
 pub mod map_import;
 pub mod render;
 pub mod text;
+pub mod toml_error;
 pub mod world;
 
 pub use geometry::{OccupancyGrid, Pose2, Shape, SolidKind, StaticGeometry};

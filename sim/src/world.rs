@@ -92,6 +92,7 @@ use crate::generators::{self, Corridor, OfficeRow, Placement, Sides};
 use crate::geometry::{Pose2, Shape, SolidKind, StaticGeometry};
 use crate::map_import;
 pub use crate::text::compact;
+use crate::toml_error::{column_of, line_of};
 use rapier2d::glamx::DVec2;
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -434,21 +435,6 @@ struct PersonSpec {
 
 fn v(p: P2) -> DVec2 {
     DVec2::new(p[0], p[1])
-}
-
-/// 1-based line of byte offset `pos` in `text`.
-fn line_of(text: &str, pos: usize) -> usize {
-    text.as_bytes()[..pos.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
-}
-
-fn column_of(text: &str, pos: usize) -> usize {
-    let pos = pos.min(text.len());
-    let start = text[..pos].rfind('\n').map_or(0, |i| i + 1);
-    text[start..pos].chars().count() + 1
 }
 
 /// Validation error context: file name and text for line numbers.

@@ -4,6 +4,7 @@
 
 use crate::localizer::LocalizerConfig;
 use serde::Deserialize;
+use sim::toml_error::line_of;
 use sim::world::compact;
 use sim::{DVec2, LidarConfig, OdometryConfig, Person, Pose2, Route, SimConfig, Simulation, World};
 use std::path::{Path, PathBuf};
@@ -278,11 +279,6 @@ impl Scenario {
             ..SimConfig::default()
         }
     }
-}
-
-/// 1-based line of a byte offset.
-pub fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
 }
 
 struct Ctx<'a> {
