@@ -674,287 +674,32 @@ impl World {
             }
         })?;
         let ctx = Ctx { file, text };
-        let mut shapes: Vec<Shape> = Vec::new();
-        let mut kinds: Vec<SolidKind> = Vec::new();
-        let mut tours: Vec<DVec2> = Vec::new();
-
+        let mut solids = Solids::default();
         for (k, w) in spec.wall.iter().enumerate() {
-            let span = Some(w.span());
-            let w = w.get_ref();
-            let what = format!("wall #{}", k + 1);
-            if !(w.thickness > 0.0 && w.thickness.is_finite()) {
-                return ctx.err(
-                    ctx.at_key(span, "thickness"),
-                    format!("{what}: thickness must be > 0 m, got {}", w.thickness),
-                );
-            }
-            if w.points.len() < 2 {
-                return ctx.err(
-                    span,
-                    format!("{what}: needs at least 2 points, got {}", w.points.len()),
-                );
-            }
-            if w.closed && w.points.len() < 3 {
-                return ctx.err(
-                    span,
-                    format!("{what}: a closed wall needs at least 3 points"),
-                );
-            }
-            ctx.coords(ctx.at_key(span.clone(), "points"), &what, &w.points)?;
-            let pts: Vec<DVec2> = w.points.iter().map(|&p| v(p)).collect();
-            let first = shapes.len();
-            let n = pts.len();
-            let segs = if w.closed { n } else { n - 1 };
-            for i in 0..segs {
-                let (a, b) = (pts[i], pts[(i + 1) % n]);
-                match Shape::thick_segment(a, b, w.thickness) {
-                    Some(s) => {
-                        shapes.push(s);
-                        kinds.push(SolidKind::Wall);
-                    }
-                    None => {
-                        return ctx.err(
-                            span,
-                            format!(
-                                "{what}: segment {} has zero length (repeated point [{}, {}])",
-                                i + 1,
-                                compact(a.x),
-                                compact(a.y)
-                            ),
-                        );
-                    }
-                }
-            }
-            ctx.extent(
-                ctx.at_key(span, "thickness"),
-                &what,
-                &shapes[first..],
-                "check its thickness",
-            )?;
+            solids.add_wall(&ctx, k, w)?;
         }
         for (k, b) in spec.boxes.iter().enumerate() {
-            let span = Some(b.span());
-            let b = b.get_ref();
-            let what = format!("box #{}", k + 1);
-            ctx.coord(
-                ctx.at_key(span.clone(), "center"),
-                &what,
-                "center",
-                b.center,
-            )?;
-            if !finite_all(&[b.center[0], b.center[1], b.rotation, b.size[0], b.size[1]]) {
-                return ctx.err(span, format!("box #{}: values must be finite", k + 1));
-            }
-            if !(b.size[0] > 0.0 && b.size[1] > 0.0) {
-                return ctx.err(
-                    ctx.at_key(span, "size"),
-                    format!("box #{}: size must be > 0 m, got {:?}", k + 1, b.size),
-                );
-            }
-            let shape = Shape::oriented_box(v(b.center), v(b.size), b.rotation);
-            ctx.extent(
-                ctx.at_key(span, "size"),
-                &what,
-                std::slice::from_ref(&shape),
-                "check its size",
-            )?;
-            shapes.push(shape);
-            kinds.push(SolidKind::Furniture);
+            solids.add_box(&ctx, k, b)?;
         }
         for (k, c) in spec.circle.iter().enumerate() {
-            let span = Some(c.span());
-            let c = c.get_ref();
-            let what = format!("circle #{}", k + 1);
-            ctx.coord(
-                ctx.at_key(span.clone(), "center"),
-                &what,
-                "center",
-                c.center,
-            )?;
-            let s = Shape::Circle {
-                center: v(c.center),
-                radius: c.radius,
-            };
-            if let Err(e) = s.validate() {
-                return ctx.err(span, format!("{what}: {e}"));
-            }
-            ctx.extent(
-                ctx.at_key(span, "radius"),
-                &what,
-                std::slice::from_ref(&s),
-                "check its radius",
-            )?;
-            shapes.push(s);
-            kinds.push(SolidKind::Furniture);
+            solids.add_circle(&ctx, k, c)?;
         }
         for (k, p) in spec.polygon.iter().enumerate() {
-            let span = Some(p.span());
-            ctx.coords(
-                ctx.at_key(span.clone(), "points"),
-                &format!("polygon #{}", k + 1),
-                &p.get_ref().points,
-            )?;
-            let mut pts: Vec<DVec2> = p.get_ref().points.iter().map(|&p| v(p)).collect();
-            if pts.len() >= 3 && crate::geometry::polygon_area(&pts) < 0.0 {
-                pts.reverse();
-            }
-            let s = Shape::Polygon(pts);
-            if let Err(e) = s.validate() {
-                return ctx.err(span, format!("polygon #{}: {e}", k + 1));
-            }
-            shapes.push(s);
-            kinds.push(SolidKind::Furniture);
+            solids.add_polygon(&ctx, k, p)?;
         }
         for (k, o) in spec.office_row.iter().enumerate() {
-            let span = Some(o.span());
-            let o = o.get_ref();
-            let g = OfficeRow {
-                placement: Placement {
-                    origin: v(o.origin),
-                    rotation: o.rotation,
-                },
-                count: o.count,
-                room_width: o.room_size[0],
-                room_depth: o.room_size[1],
-                door_width: o.door_width,
-                corridor_width: o.corridor_width,
-                wall_thickness: o.wall_thickness,
-                sides: match o.sides {
-                    SidesSpec::Left => Sides::Left,
-                    SidesSpec::Right => Sides::Right,
-                    SidesSpec::Both => Sides::Both,
-                },
-                closed_ends: o.closed_ends,
-            };
-            let what = format!("office_row #{}", k + 1);
-            ctx.coord(
-                ctx.at_key(span.clone(), "origin"),
-                &what,
-                "origin",
-                o.origin,
-            )?;
-            if !o.rotation.is_finite() {
-                return ctx.err(
-                    ctx.at_key(span, "rotation"),
-                    format!("{what}: rotation must be finite, got {}", o.rotation),
-                );
-            }
-            if let Err(e) = g.validate() {
-                return ctx.err(span, format!("{what}: {e}"));
-            }
-            let out = g.generate();
-            ctx.extent(
-                span,
-                &what,
-                &out.walls,
-                "check count, room_size and corridor_width",
-            )?;
-            push_generated(&mut shapes, &mut kinds, &mut tours, out);
+            solids.add_office_row(&ctx, k, o)?;
         }
         for (k, c) in spec.corridor.iter().enumerate() {
-            let span = Some(c.span());
-            let c = c.get_ref();
-            let g = Corridor {
-                placement: Placement {
-                    origin: v(c.origin),
-                    rotation: c.rotation,
-                },
-                length: c.length,
-                width: c.width,
-                wall_thickness: c.wall_thickness,
-                pillar_spacing: c.pillar_spacing,
-                pillar_size: v(c.pillar_size),
-                closed_ends: c.closed_ends,
-            };
-            let what = format!("corridor #{}", k + 1);
-            ctx.coord(
-                ctx.at_key(span.clone(), "origin"),
-                &what,
-                "origin",
-                c.origin,
-            )?;
-            if !c.rotation.is_finite() {
-                return ctx.err(
-                    ctx.at_key(span, "rotation"),
-                    format!("{what}: rotation must be finite, got {}", c.rotation),
-                );
-            }
-            if let Err(e) = g.validate() {
-                return ctx.err(span, format!("{what}: {e}"));
-            }
-            let out = g.generate();
-            ctx.extent(span, &what, &out.walls, "check length and width")?;
-            push_generated(&mut shapes, &mut kinds, &mut tours, out);
+            solids.add_corridor(&ctx, k, c)?;
         }
         if let Some(map) = &spec.map {
-            let (data, src2) = src
-                .read(map.get_ref(), map_import::MAX_MAP_YAML_BYTES as u64)
-                .or_else(|e| ctx.err(Some(map.span()), e))?;
-            let yaml = String::from_utf8(data).or_else(|_| {
-                ctx.err(
-                    Some(map.span()),
-                    format!("map `{}` is not UTF-8 YAML", map.get_ref()),
-                )
-            })?;
-            let (s, k) = import_shapes(&yaml, map.get_ref(), &src2)?;
-            shapes.extend(s);
-            kinds.extend(k);
+            solids.add_map(&ctx, &src, map)?;
         }
-
-        let mut people = Vec::new();
-        for (k, p) in spec.person.iter().enumerate() {
-            let span = Some(p.span());
-            let p = p.get_ref();
-            let what = format!("person #{}", k + 1);
-            if !(p.radius > 0.0 && p.radius.is_finite()) {
-                return ctx.err(
-                    ctx.at_key(span, "radius"),
-                    format!("{what}: radius must be > 0 m, got {}", p.radius),
-                );
-            }
-            if !(p.speed > 0.0 && p.speed.is_finite()) {
-                return ctx.err(
-                    ctx.at_key(span, "speed"),
-                    format!("{what}: speed must be > 0 m/s, got {}", p.speed),
-                );
-            }
-            if !(p.start_time >= 0.0 && p.start_time.is_finite()) {
-                return ctx.err(
-                    ctx.at_key(span, "start_time"),
-                    format!("{what}: start_time must be >= 0 s, got {}", p.start_time),
-                );
-            }
-            if p.path.is_empty() {
-                return ctx.err(span, format!("{what}: path needs at least one point"));
-            }
-            ctx.coords(ctx.at_key(span.clone(), "path"), &what, &p.path)?;
-            people.push((
-                span,
-                Person {
-                    radius: p.radius,
-                    path: p.path.iter().map(|&q| v(q)).collect(),
-                    speed: p.speed,
-                    start_time: p.start_time,
-                    looped: p.looped,
-                },
-            ));
-        }
-        for (name, r) in &spec.routes {
-            ctx.coords(Some(r.span()), &format!("route `{name}`"), r.get_ref())?;
-        }
-        if let Some(r) = &spec.mapping_route {
-            ctx.coords(Some(r.span()), "mapping_route", r.get_ref())?;
-        }
-        if let Some(st) = &spec.start {
-            let [x, y, yaw] = *st.get_ref();
-            ctx.coord(Some(st.span()), "start", "position", [x, y])?;
-            if !yaw.is_finite() {
-                return ctx.err(
-                    Some(st.span()),
-                    format!("start: yaw must be finite, got {yaw}"),
-                );
-            }
-        }
+        let people = (spec.person.iter().enumerate())
+            .map(|(k, p)| person(&ctx, k, p))
+            .collect::<Result<Vec<_>, _>>()?;
+        check_route_coordinates(&ctx, &spec)?;
         let mut routes = BTreeMap::new();
         for (name, r) in &spec.routes {
             routes.insert(
@@ -979,6 +724,11 @@ impl World {
                 .unwrap_or("world")
                 .to_string()
         });
+        let Solids {
+            shapes,
+            kinds,
+            tours,
+        } = solids;
         let tour = authored_tour.or((!tours.is_empty()).then_some((None, tours)));
         finish(&ctx, name, shapes, kinds, people, tour, start, routes)
     }
@@ -996,6 +746,347 @@ impl World {
             .windows(2)
             .position(|w| !self.geometry.segment_clear(w[0], w[1], clearance))
     }
+}
+
+/// Solids collected from a world file, in file order, with the mapping
+/// waypoints of its generators (map frame, metres).
+#[derive(Default)]
+struct Solids {
+    shapes: Vec<Shape>,
+    kinds: Vec<SolidKind>,
+    tours: Vec<DVec2>,
+}
+
+impl Solids {
+    /// Adds the thick segments of wall #`k + 1` (0-based `k`).
+    fn add_wall(&mut self, ctx: &Ctx, k: usize, w: &Spanned<WallSpec>) -> Result<(), WorldError> {
+        let span = Some(w.span());
+        let w = w.get_ref();
+        let what = format!("wall #{}", k + 1);
+        if !(w.thickness > 0.0 && w.thickness.is_finite()) {
+            return ctx.err(
+                ctx.at_key(span, "thickness"),
+                format!("{what}: thickness must be > 0 m, got {}", w.thickness),
+            );
+        }
+        if w.points.len() < 2 {
+            return ctx.err(
+                span,
+                format!("{what}: needs at least 2 points, got {}", w.points.len()),
+            );
+        }
+        if w.closed && w.points.len() < 3 {
+            return ctx.err(
+                span,
+                format!("{what}: a closed wall needs at least 3 points"),
+            );
+        }
+        ctx.coords(ctx.at_key(span.clone(), "points"), &what, &w.points)?;
+        let pts: Vec<DVec2> = w.points.iter().map(|&p| v(p)).collect();
+        let first = self.shapes.len();
+        let n = pts.len();
+        let segs = if w.closed { n } else { n - 1 };
+        for i in 0..segs {
+            let (a, b) = (pts[i], pts[(i + 1) % n]);
+            match Shape::thick_segment(a, b, w.thickness) {
+                Some(s) => {
+                    self.shapes.push(s);
+                    self.kinds.push(SolidKind::Wall);
+                }
+                None => {
+                    return ctx.err(
+                        span,
+                        format!(
+                            "{what}: segment {} has zero length (repeated point [{}, {}])",
+                            i + 1,
+                            compact(a.x),
+                            compact(a.y)
+                        ),
+                    );
+                }
+            }
+        }
+        ctx.extent(
+            ctx.at_key(span, "thickness"),
+            &what,
+            &self.shapes[first..],
+            "check its thickness",
+        )?;
+        Ok(())
+    }
+
+    /// Adds box #`k + 1` (0-based `k`).
+    fn add_box(&mut self, ctx: &Ctx, k: usize, b: &Spanned<BoxSpec>) -> Result<(), WorldError> {
+        let span = Some(b.span());
+        let b = b.get_ref();
+        let what = format!("box #{}", k + 1);
+        ctx.coord(
+            ctx.at_key(span.clone(), "center"),
+            &what,
+            "center",
+            b.center,
+        )?;
+        if !finite_all(&[b.center[0], b.center[1], b.rotation, b.size[0], b.size[1]]) {
+            return ctx.err(span, format!("box #{}: values must be finite", k + 1));
+        }
+        if !(b.size[0] > 0.0 && b.size[1] > 0.0) {
+            return ctx.err(
+                ctx.at_key(span, "size"),
+                format!("box #{}: size must be > 0 m, got {:?}", k + 1, b.size),
+            );
+        }
+        let shape = Shape::oriented_box(v(b.center), v(b.size), b.rotation);
+        ctx.extent(
+            ctx.at_key(span, "size"),
+            &what,
+            std::slice::from_ref(&shape),
+            "check its size",
+        )?;
+        self.shapes.push(shape);
+        self.kinds.push(SolidKind::Furniture);
+        Ok(())
+    }
+
+    /// Adds circle #`k + 1` (0-based `k`).
+    fn add_circle(
+        &mut self,
+        ctx: &Ctx,
+        k: usize,
+        c: &Spanned<CircleSpec>,
+    ) -> Result<(), WorldError> {
+        let span = Some(c.span());
+        let c = c.get_ref();
+        let what = format!("circle #{}", k + 1);
+        ctx.coord(
+            ctx.at_key(span.clone(), "center"),
+            &what,
+            "center",
+            c.center,
+        )?;
+        let s = Shape::Circle {
+            center: v(c.center),
+            radius: c.radius,
+        };
+        if let Err(e) = s.validate() {
+            return ctx.err(span, format!("{what}: {e}"));
+        }
+        ctx.extent(
+            ctx.at_key(span, "radius"),
+            &what,
+            std::slice::from_ref(&s),
+            "check its radius",
+        )?;
+        self.shapes.push(s);
+        self.kinds.push(SolidKind::Furniture);
+        Ok(())
+    }
+
+    /// Adds polygon #`k + 1` (0-based `k`), counter-clockwise.
+    fn add_polygon(
+        &mut self,
+        ctx: &Ctx,
+        k: usize,
+        p: &Spanned<PolygonSpec>,
+    ) -> Result<(), WorldError> {
+        let span = Some(p.span());
+        ctx.coords(
+            ctx.at_key(span.clone(), "points"),
+            &format!("polygon #{}", k + 1),
+            &p.get_ref().points,
+        )?;
+        let mut pts: Vec<DVec2> = p.get_ref().points.iter().map(|&p| v(p)).collect();
+        if pts.len() >= 3 && crate::geometry::polygon_area(&pts) < 0.0 {
+            pts.reverse();
+        }
+        let s = Shape::Polygon(pts);
+        if let Err(e) = s.validate() {
+            return ctx.err(span, format!("polygon #{}: {e}", k + 1));
+        }
+        self.shapes.push(s);
+        self.kinds.push(SolidKind::Furniture);
+        Ok(())
+    }
+
+    /// Adds the walls (and tour waypoints) of office row #`k + 1` (0-based `k`).
+    fn add_office_row(
+        &mut self,
+        ctx: &Ctx,
+        k: usize,
+        o: &Spanned<OfficeRowSpec>,
+    ) -> Result<(), WorldError> {
+        let span = Some(o.span());
+        let o = o.get_ref();
+        let g = OfficeRow {
+            placement: Placement {
+                origin: v(o.origin),
+                rotation: o.rotation,
+            },
+            count: o.count,
+            room_width: o.room_size[0],
+            room_depth: o.room_size[1],
+            door_width: o.door_width,
+            corridor_width: o.corridor_width,
+            wall_thickness: o.wall_thickness,
+            sides: match o.sides {
+                SidesSpec::Left => Sides::Left,
+                SidesSpec::Right => Sides::Right,
+                SidesSpec::Both => Sides::Both,
+            },
+            closed_ends: o.closed_ends,
+        };
+        let what = format!("office_row #{}", k + 1);
+        ctx.coord(
+            ctx.at_key(span.clone(), "origin"),
+            &what,
+            "origin",
+            o.origin,
+        )?;
+        if !o.rotation.is_finite() {
+            return ctx.err(
+                ctx.at_key(span, "rotation"),
+                format!("{what}: rotation must be finite, got {}", o.rotation),
+            );
+        }
+        if let Err(e) = g.validate() {
+            return ctx.err(span, format!("{what}: {e}"));
+        }
+        let out = g.generate();
+        ctx.extent(
+            span,
+            &what,
+            &out.walls,
+            "check count, room_size and corridor_width",
+        )?;
+        push_generated(&mut self.shapes, &mut self.kinds, &mut self.tours, out);
+        Ok(())
+    }
+
+    /// Adds the walls, pillars (and tour waypoints) of corridor #`k + 1` (0-based `k`).
+    fn add_corridor(
+        &mut self,
+        ctx: &Ctx,
+        k: usize,
+        c: &Spanned<CorridorSpec>,
+    ) -> Result<(), WorldError> {
+        let span = Some(c.span());
+        let c = c.get_ref();
+        let g = Corridor {
+            placement: Placement {
+                origin: v(c.origin),
+                rotation: c.rotation,
+            },
+            length: c.length,
+            width: c.width,
+            wall_thickness: c.wall_thickness,
+            pillar_spacing: c.pillar_spacing,
+            pillar_size: v(c.pillar_size),
+            closed_ends: c.closed_ends,
+        };
+        let what = format!("corridor #{}", k + 1);
+        ctx.coord(
+            ctx.at_key(span.clone(), "origin"),
+            &what,
+            "origin",
+            c.origin,
+        )?;
+        if !c.rotation.is_finite() {
+            return ctx.err(
+                ctx.at_key(span, "rotation"),
+                format!("{what}: rotation must be finite, got {}", c.rotation),
+            );
+        }
+        if let Err(e) = g.validate() {
+            return ctx.err(span, format!("{what}: {e}"));
+        }
+        let out = g.generate();
+        ctx.extent(span, &what, &out.walls, "check length and width")?;
+        push_generated(&mut self.shapes, &mut self.kinds, &mut self.tours, out);
+        Ok(())
+    }
+
+    /// Adds the occupied cells of the map_server map named by `map` (a path
+    /// relative to the world file's `src`).
+    fn add_map(
+        &mut self,
+        ctx: &Ctx,
+        src: &Source,
+        map: &Spanned<String>,
+    ) -> Result<(), WorldError> {
+        let (data, src2) = src
+            .read(map.get_ref(), map_import::MAX_MAP_YAML_BYTES as u64)
+            .or_else(|e| ctx.err(Some(map.span()), e))?;
+        let yaml = String::from_utf8(data).or_else(|_| {
+            ctx.err(
+                Some(map.span()),
+                format!("map `{}` is not UTF-8 YAML", map.get_ref()),
+            )
+        })?;
+        let (s, k) = import_shapes(&yaml, map.get_ref(), &src2)?;
+        self.shapes.extend(s);
+        self.kinds.extend(k);
+        Ok(())
+    }
+}
+
+/// Person #`k + 1` (0-based `k`) of a world file, with its span.
+fn person(ctx: &Ctx, k: usize, p: &Spanned<PersonSpec>) -> Result<(Spn, Person), WorldError> {
+    let span = Some(p.span());
+    let p = p.get_ref();
+    let what = format!("person #{}", k + 1);
+    if !(p.radius > 0.0 && p.radius.is_finite()) {
+        return ctx.err(
+            ctx.at_key(span, "radius"),
+            format!("{what}: radius must be > 0 m, got {}", p.radius),
+        );
+    }
+    if !(p.speed > 0.0 && p.speed.is_finite()) {
+        return ctx.err(
+            ctx.at_key(span, "speed"),
+            format!("{what}: speed must be > 0 m/s, got {}", p.speed),
+        );
+    }
+    if !(p.start_time >= 0.0 && p.start_time.is_finite()) {
+        return ctx.err(
+            ctx.at_key(span, "start_time"),
+            format!("{what}: start_time must be >= 0 s, got {}", p.start_time),
+        );
+    }
+    if p.path.is_empty() {
+        return ctx.err(span, format!("{what}: path needs at least one point"));
+    }
+    ctx.coords(ctx.at_key(span.clone(), "path"), &what, &p.path)?;
+    Ok((
+        span,
+        Person {
+            radius: p.radius,
+            path: p.path.iter().map(|&q| v(q)).collect(),
+            speed: p.speed,
+            start_time: p.start_time,
+            looped: p.looped,
+        },
+    ))
+}
+
+/// Checks that the routes, the mapping route and the start of a world file
+/// are finite and within [`MAX_COORDINATE`].
+fn check_route_coordinates(ctx: &Ctx, spec: &WorldSpec) -> Result<(), WorldError> {
+    for (name, r) in &spec.routes {
+        ctx.coords(Some(r.span()), &format!("route `{name}`"), r.get_ref())?;
+    }
+    if let Some(r) = &spec.mapping_route {
+        ctx.coords(Some(r.span()), "mapping_route", r.get_ref())?;
+    }
+    if let Some(st) = &spec.start {
+        let [x, y, yaw] = *st.get_ref();
+        ctx.coord(Some(st.span()), "start", "position", [x, y])?;
+        if !yaw.is_finite() {
+            return ctx.err(
+                Some(st.span()),
+                format!("start: yaw must be finite, got {yaw}"),
+            );
+        }
+    }
+    Ok(())
 }
 
 fn push_generated(
@@ -1060,47 +1151,89 @@ fn finish(
     }
     check_map_size(ctx, &shapes)?;
     let geometry = StaticGeometry::with_kinds(shapes, kinds);
-    let check_points = |what: &str,
-                        span: &Spn,
-                        pts: &[DVec2],
-                        clearance: f64|
-     -> Result<(), WorldError> {
-        for (i, p) in pts.iter().enumerate() {
-            if !p.is_finite() {
-                return ctx.err(
-                    span.clone(),
-                    format!("{what}: waypoint {} is not finite", i + 1),
-                );
-            }
-            if !geometry.is_free(*p, clearance) {
-                let d = geometry.signed_distance(*p);
-                return ctx.err(
-                    span.clone(),
-                    format!(
-                        "{what}: waypoint {} [{}, {}] is {} (needs {clearance} m clearance, has {:.3} m)",
-                        i + 1,
-                        p.x,
-                        p.y,
-                        if d <= 0.0 { "inside a wall or obstacle" } else { "too close to a wall or obstacle" },
-                        d
-                    ),
-                );
-            }
-        }
-        Ok(())
-    };
     for (name, (span, pts)) in &routes {
         if pts.is_empty() {
             return ctx.err(span.clone(), format!("route `{name}` is empty"));
         }
-        check_points(&format!("route `{name}`"), span, pts, WAYPOINT_CLEARANCE)?;
+        check_waypoints(
+            ctx,
+            &geometry,
+            &format!("route `{name}`"),
+            span,
+            pts,
+            WAYPOINT_CLEARANCE,
+        )?;
     }
     for (k, (span, p)) in people.iter().enumerate() {
-        check_points(&format!("person #{} path", k + 1), span, &p.path, 0.0)?;
+        check_waypoints(
+            ctx,
+            &geometry,
+            &format!("person #{} path", k + 1),
+            span,
+            &p.path,
+            0.0,
+        )?;
     }
     if let Some((span, t)) = &tour {
-        check_points("mapping_route", span, t, WAYPOINT_CLEARANCE)?;
+        check_waypoints(ctx, &geometry, "mapping_route", span, t, WAYPOINT_CLEARANCE)?;
     }
+    let start = start_pose(ctx, &geometry, start, &tour)?;
+    let mapping_route = mapping_route_or_auto_tour(&geometry, &start, tour);
+    Ok(World {
+        name,
+        geometry,
+        people: people.into_iter().map(|(_, p)| p).collect(),
+        routes: routes.into_iter().map(|(k, (_, v))| (k, v)).collect(),
+        start,
+        mapping_route,
+    })
+}
+
+/// Checks that every waypoint of `pts` (map frame, metres) is finite and
+/// keeps `clearance` metres from every solid; `what` names the path.
+fn check_waypoints(
+    ctx: &Ctx,
+    geometry: &StaticGeometry,
+    what: &str,
+    span: &Spn,
+    pts: &[DVec2],
+    clearance: f64,
+) -> Result<(), WorldError> {
+    for (i, p) in pts.iter().enumerate() {
+        if !p.is_finite() {
+            return ctx.err(
+                span.clone(),
+                format!("{what}: waypoint {} is not finite", i + 1),
+            );
+        }
+        if !geometry.is_free(*p, clearance) {
+            let d = geometry.signed_distance(*p);
+            return ctx.err(
+                span.clone(),
+                format!(
+                    "{what}: waypoint {} [{}, {}] is {} (needs {clearance} m clearance, has {:.3} m)",
+                    i + 1,
+                    p.x,
+                    p.y,
+                    if d <= 0.0 { "inside a wall or obstacle" } else { "too close to a wall or obstacle" },
+                    d
+                ),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The start pose (map frame): the file's `start` (which must keep
+/// [`START_CLEARANCE`]), else the first waypoint of the mapping `tour`
+/// facing the second, else the most open point of the world facing +x; an
+/// implicit start must keep [`START_CLEARANCE`] too.
+fn start_pose(
+    ctx: &Ctx,
+    geometry: &StaticGeometry,
+    start: Option<(Spn, [f64; 3])>,
+    tour: &Option<(Spn, Vec<DVec2>)>,
+) -> Result<Pose2, WorldError> {
     let start = match start {
         Some((span, s)) => {
             if !finite_all(&s) {
@@ -1121,9 +1254,9 @@ fn finish(
             }
             Pose2::new(s[0], s[1], s[2])
         }
-        None => match &tour {
+        None => match tour {
             Some((_, t)) if !t.is_empty() => pose_along(t),
-            _ => match most_open_point(&geometry) {
+            _ => match most_open_point(geometry) {
                 Some(p) => Pose2::new(p.x, p.y, 0.0),
                 None => {
                     return ctx.err(
@@ -1145,28 +1278,30 @@ fn finish(
             ),
         );
     }
-    let mapping_route = match tour {
+    Ok(start)
+}
+
+/// The mapping route: the authored (or generated) `tour`, else an automatic
+/// tour from `start` over the whole world.
+fn mapping_route_or_auto_tour(
+    geometry: &StaticGeometry,
+    start: &Pose2,
+    tour: Option<(Spn, Vec<DVec2>)>,
+) -> Vec<DVec2> {
+    match tour {
         Some((_, t)) => t,
         None => {
             let (lo, hi) = geometry.bounds();
             let scale = tour_grid_scale(hi - lo);
             generators::auto_tour(
-                &geometry,
+                geometry,
                 start.position(),
                 AUTO_TOUR_SPACING * scale,
                 AUTO_TOUR_CLEARANCE,
                 AUTO_TOUR_RADIUS * scale,
             )
         }
-    };
-    Ok(World {
-        name,
-        geometry,
-        people: people.into_iter().map(|(_, p)| p).collect(),
-        routes: routes.into_iter().map(|(k, (_, v))| (k, v)).collect(),
-        start,
-        mapping_route,
-    })
+    }
 }
 
 /// Checks that the `/map` of a world with `shapes` (at [`MAP_RESOLUTION`],
