@@ -16,6 +16,8 @@
 //! identical runs in consecutive rows, which keeps the shape count small.
 
 use crate::geometry::Shape;
+use crate::text::compact;
+use crate::world::MAX_COORDINATE;
 use rapier2d::glamx::DVec2;
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -256,8 +258,56 @@ pub fn import_map(
     yaml_text: &str,
     load: &dyn Fn(&str) -> Result<Vec<u8>, String>,
 ) -> Result<ImportedMap, MapImportError> {
-    use crate::text::compact;
-    use crate::world::MAX_COORDINATE;
+    let MapSettings {
+        y,
+        origin,
+        negate,
+        mode,
+    } = read_settings(yaml_text)?;
+    let rgb = load_image(&y, origin, load)?;
+    let (width, height) = (rgb.width() as usize, rgb.height() as usize);
+    let occupied_at = |col: usize, row: usize| -> bool {
+        let px = rgb.get_pixel(col as u32, row as u32).0;
+        let v = (px[0] as f64 + px[1] as f64 + px[2] as f64) / 3.0;
+        match mode {
+            MapMode::Raw => v > y.occupied_thresh * 100.0 && v <= 100.0,
+            MapMode::Trinary | MapMode::Scale => {
+                let p = if negate {
+                    v / 255.0
+                } else {
+                    (255.0 - v) / 255.0
+                };
+                p > y.occupied_thresh
+            }
+        }
+    };
+    let res = y.resolution;
+    let (rects, occupied_cells) =
+        merge_occupied(&y.image, res, origin, width, height, occupied_at)?;
+    Ok(ImportedMap {
+        resolution: res,
+        origin,
+        width,
+        height,
+        negate,
+        mode,
+        rects,
+        occupied_cells,
+    })
+}
+
+/// The checked settings of a `map_server` YAML.
+struct MapSettings {
+    y: MapYaml,
+    /// Pose of the lower-left corner: x, y (metres), yaw (radians).
+    origin: [f64; 3],
+    negate: bool,
+    mode: MapMode,
+}
+
+/// Parses and checks the YAML (size, depth, keys, value ranges, origin
+/// within [`crate::world::MAX_COORDINATE`]).
+fn read_settings(yaml_text: &str) -> Result<MapSettings, MapImportError> {
     check_yaml_size_and_depth(yaml_text)?;
     let y: MapYaml = serde_yaml_ng::from_str(yaml_text).map_err(|e| {
         plain(format!(
@@ -332,6 +382,22 @@ pub fn import_map(
             ));
         }
     };
+    Ok(MapSettings {
+        y,
+        origin,
+        negate,
+        mode,
+    })
+}
+
+/// Loads and decodes the map image, after checking its size against
+/// [`MAX_MAP_PIXELS`] and its extent against [`crate::world::MAX_COORDINATE`]
+/// (before anything is allocated for the pixels).
+fn load_image(
+    y: &MapYaml,
+    origin: [f64; 3],
+    load: &dyn Fn(&str) -> Result<Vec<u8>, String>,
+) -> Result<image::RgbImage, MapImportError> {
     let bytes = load(&y.image).map_err(|m| at("image", m))?;
     let undecodable = |e: image::ImageError| {
         at(
@@ -377,27 +443,25 @@ pub fn import_map(
     }
     let img = image::load_from_memory(&bytes).map_err(undecodable)?;
     let rgb = img.to_rgb8();
-    let (width, height) = (rgb.width() as usize, rgb.height() as usize);
-    if width == 0 || height == 0 {
+    if rgb.width() == 0 || rgb.height() == 0 {
         return Err(at("image", format!("map image `{}` is empty", y.image)));
     }
-    let occupied_at = |col: usize, row: usize| -> bool {
-        let px = rgb.get_pixel(col as u32, row as u32).0;
-        let v = (px[0] as f64 + px[1] as f64 + px[2] as f64) / 3.0;
-        match mode {
-            MapMode::Raw => v > y.occupied_thresh * 100.0 && v <= 100.0,
-            MapMode::Trinary | MapMode::Scale => {
-                let p = if negate {
-                    v / 255.0
-                } else {
-                    (255.0 - v) / 255.0
-                };
-                p > y.occupied_thresh
-            }
-        }
-    };
+    Ok(rgb)
+}
 
-    let res = y.resolution;
+/// Merges the occupied pixels of a `width` x `height` image (`occupied_at(col,
+/// row)`, row 0 at the top) into map-frame rectangles: runs along each row,
+/// then identical runs of consecutive rows. Returns the rectangles and the
+/// number of occupied pixels; more than [`MAX_MAP_RECTS`] rectangles is an
+/// error naming `image_name`.
+fn merge_occupied(
+    image_name: &str,
+    res: f64,
+    origin: [f64; 3],
+    width: usize,
+    height: usize,
+    occupied_at: impl Fn(usize, usize) -> bool,
+) -> Result<(Vec<Shape>, usize), MapImportError> {
     let (s, c) = (libm::sin(origin[2]), libm::cos(origin[2]));
     let o = DVec2::new(origin[0], origin[1]);
     let to_map = |col: usize, row_from_bottom: usize| -> DVec2 {
@@ -450,21 +514,12 @@ pub fn import_map(
                     "the occupied pixels of map image `{}` merge into more than {} rectangles \
                      (sim::map_import::MAX_MAP_RECTS) by row {row} of {height}: the image is too \
                      speckled; clean it (remove isolated pixels) or crop it",
-                    y.image,
+                    image_name,
                     compact(MAX_MAP_RECTS as f64)
                 ),
             ));
         }
         active = next;
     }
-    Ok(ImportedMap {
-        resolution: res,
-        origin,
-        width,
-        height,
-        negate,
-        mode,
-        rects,
-        occupied_cells,
-    })
+    Ok((rects, occupied_cells))
 }
