@@ -824,168 +824,12 @@ impl Lidar {
         s.best.clear();
         s.best.resize(n, self.cfg.range_max);
 
-        // Beam poses: walk the history intervals; within an interval the
-        // motion is linear in time, so each beam's heading comes from the
-        // interval start by a small exact rotation.
-        let samples = history.samples();
-        let mut k = history.locate(t0)?;
-        let yaw0 = history.sample_at(t0)?.yaw;
-        let (mut dmin, mut dmax) = (0.0f64, 0.0f64);
-        let (mx, my) = (self.cfg.mount_x, self.cfg.mount_y);
-        s.origins.resize(n, DVec2::ZERO);
-        s.dirs.resize(n, DVec2::ZERO);
-        s.times.resize(n, 0.0);
-        let mut i = 0;
-        while i < n {
-            while k + 1 < samples.len() && samples[k + 1].t <= t0 + i as f64 * dt_beam {
-                k += 1;
-            }
-            let a = samples[k];
-            let (t_next, b) = if k + 1 < samples.len() {
-                (samples[k + 1].t, samples[k + 1])
-            } else {
-                // Past the last sample: only a beam exactly at it is valid.
-                if t0 + i as f64 * dt_beam != a.t {
-                    return None;
-                }
-                (f64::INFINITY, a)
-            };
-            let moving = b.epoch == a.epoch && b.t > a.t;
-            let inv = if moving { 1.0 / (b.t - a.t) } else { 0.0 };
-            let (dx, dy, dyaw) = if moving {
-                (b.x - a.x, b.y - a.y, b.yaw - a.yaw)
-            } else {
-                (0.0, 0.0, 0.0)
-            };
-            let (ca, sa) = (libm::cos(a.yaw), libm::sin(a.yaw));
-            // First beam at or after t_next (same comparison as the loop
-            // above, so the split is exact).
-            let beam_t = |j: usize| t0 + j as f64 * dt_beam;
-            let end = if t_next.is_finite() {
-                let guess = libm::ceil((t_next - t0) / dt_beam).max(i as f64);
-                let mut end = (guess as usize).min(n);
-                while end > i && beam_t(end - 1) >= t_next {
-                    end -= 1;
-                }
-                while end < n && beam_t(end) < t_next {
-                    end += 1;
-                }
-                end
-            } else {
-                i + 1
-            };
-            let a_yaw = a.yaw;
-            for (j, ((o, d), (tm, &(bc, bs)))) in s.origins[i..end]
-                .iter_mut()
-                .zip(s.dirs[i..end].iter_mut())
-                .zip(s.times[i..end].iter_mut().zip(&self.beam_dirs[i..end]))
-                .enumerate()
-            {
-                let t = beam_t(i + j);
-                let f = (t - a.t) * inv;
-                let rot = dyaw * f;
-                let (x, y) = (a.x + dx * f, a.y + dy * f);
-                let (dc, ds) = cos_sin_small(rot);
-                let (c, sn) = (ca * dc - sa * ds, sa * dc + ca * ds);
-                *o = DVec2::new(x + c * mx - sn * my, y + sn * mx + c * my);
-                *d = DVec2::new(c * bc - sn * bs, sn * bc + c * bs);
-                *tm = t;
-                let dev = a_yaw + rot - yaw0;
-                dmin = dmin.min(dev);
-                dmax = dmax.max(dev);
-            }
-            i = end;
-            if t_next.is_infinite() && i < n {
-                return None;
-            }
-        }
-        // Beam origins lie in a disc around the middle of their bounding box.
-        let mut lo = DVec2::splat(f64::INFINITY);
-        let mut hi = DVec2::splat(f64::NEG_INFINITY);
-        for o in &s.origins {
-            lo = lo.min(*o);
-            hi = hi.max(*o);
-        }
-        let c = (lo + hi) * 0.5;
-        let r2 = s
-            .origins
-            .iter()
-            .map(|o| o.distance_squared(c))
-            .fold(0.0, f64::max);
-        let r = libm::sqrt(r2) * (1.0 + 1e-12) + 1e-9;
-        let sb = SweepBounds {
-            c,
-            r,
-            base: yaw0 + self.cfg.mount_yaw + self.cfg.angle_min,
-            dmin: dmin - 1e-12,
-            dmax: dmax + 1e-12,
-            inc: self.cfg.angle_increment,
-            n,
-        };
+        let (yaw0, dmin, dmax) = beam_poses(&self.cfg, &self.beam_dirs, history, t0, s)?;
+        let sb = sweep_bounds(&self.cfg, &s.origins, yaw0, dmin, dmax);
         self.caster.cast_sweep(&sb, s, self.cfg.range_max);
-
-        // People: bounding disc over the sweep, exact position per beam.
-        let t_end = t0 + (n - 1) as f64 * dt_beam;
-        for person in people {
-            let p0 = person.position_at(t0);
-            let p1 = person.position_at(t_end);
-            let Some(centre) = p0.or(p1) else { continue };
-            let reach = if person.speed.is_finite() {
-                person.speed.abs() * (t_end - t0)
-            } else {
-                f64::INFINITY
-            };
-            if !(person.radius.is_finite() && person.radius > 0.0) {
-                continue;
-            }
-            let bound = person.radius + reach + 1e-6;
-            let mut pos = |t: f64| person.position_at(t);
-            cast_disc_into(
-                &sb,
-                &s.origins,
-                &s.dirs,
-                &mut s.best,
-                centre,
-                bound.min(1e6),
-                Some(MovingDisc {
-                    times: &s.times,
-                    radius: person.radius,
-                    position: &mut pos,
-                }),
-            );
-        }
-
-        // Noise and conversion to ROS conventions. One Gaussian and one
-        // uniform are drawn per beam whatever the outcome, so the noise
-        // sequence depends only on the seed and the beam count.
+        cast_people(&sb, s, people, t0, t0 + (n - 1) as f64 * dt_beam);
         let cfg = &self.cfg;
-        let ranges = s
-            .best
-            .iter()
-            .map(|&truth| {
-                let z = self.range_rng.standard_normal();
-                let u = self.dropout_rng.uniform();
-                if u < cfg.dropout_probability {
-                    return f32::NAN;
-                }
-                if truth >= cfg.range_max {
-                    return f32::INFINITY;
-                }
-                let sigma = if truth < cfg.sigma_switch_range {
-                    cfg.sigma_near
-                } else {
-                    cfg.sigma_far
-                };
-                let r = truth + sigma * z;
-                if r < cfg.range_min {
-                    f32::NEG_INFINITY
-                } else if r >= cfg.range_max {
-                    f32::INFINITY
-                } else {
-                    r as f32
-                }
-            })
-            .collect();
+        let ranges = noisy_ranges(cfg, &s.best, &mut self.range_rng, &mut self.dropout_rng);
         self.rays_cast += n as u64;
         Some(LaserScan {
             stamp_ns,
@@ -999,6 +843,207 @@ impl Lidar {
             ranges,
         })
     }
+}
+
+/// Fills `s.origins`, `s.dirs` and `s.times` with every beam's map-frame
+/// origin (metres), unit direction and time (seconds) for a sweep starting
+/// at `t0` (seconds), from the laser poses of `history`. Returns the body yaw
+/// at `t0` (radians) and the least and greatest yaw change over the sweep
+/// (radians), or `None` if the history does not cover the sweep.
+fn beam_poses(
+    cfg: &LidarConfig,
+    beam_dirs: &[(f64, f64)],
+    history: &PoseHistory,
+    t0: f64,
+    s: &mut ScanScratch,
+) -> Option<(f64, f64, f64)> {
+    let n = cfg.num_beams();
+    let dt_beam = cfg.time_increment();
+    // Beam poses: walk the history intervals; within an interval the
+    // motion is linear in time, so each beam's heading comes from the
+    // interval start by a small exact rotation.
+    let samples = history.samples();
+    let mut k = history.locate(t0)?;
+    let yaw0 = history.sample_at(t0)?.yaw;
+    let (mut dmin, mut dmax) = (0.0f64, 0.0f64);
+    let (mx, my) = (cfg.mount_x, cfg.mount_y);
+    s.origins.resize(n, DVec2::ZERO);
+    s.dirs.resize(n, DVec2::ZERO);
+    s.times.resize(n, 0.0);
+    let mut i = 0;
+    while i < n {
+        while k + 1 < samples.len() && samples[k + 1].t <= t0 + i as f64 * dt_beam {
+            k += 1;
+        }
+        let a = samples[k];
+        let (t_next, b) = if k + 1 < samples.len() {
+            (samples[k + 1].t, samples[k + 1])
+        } else {
+            // Past the last sample: only a beam exactly at it is valid.
+            if t0 + i as f64 * dt_beam != a.t {
+                return None;
+            }
+            (f64::INFINITY, a)
+        };
+        let moving = b.epoch == a.epoch && b.t > a.t;
+        let inv = if moving { 1.0 / (b.t - a.t) } else { 0.0 };
+        let (dx, dy, dyaw) = if moving {
+            (b.x - a.x, b.y - a.y, b.yaw - a.yaw)
+        } else {
+            (0.0, 0.0, 0.0)
+        };
+        let (ca, sa) = (libm::cos(a.yaw), libm::sin(a.yaw));
+        // First beam at or after t_next (same comparison as the loop
+        // above, so the split is exact).
+        let beam_t = |j: usize| t0 + j as f64 * dt_beam;
+        let end = if t_next.is_finite() {
+            let guess = libm::ceil((t_next - t0) / dt_beam).max(i as f64);
+            let mut end = (guess as usize).min(n);
+            while end > i && beam_t(end - 1) >= t_next {
+                end -= 1;
+            }
+            while end < n && beam_t(end) < t_next {
+                end += 1;
+            }
+            end
+        } else {
+            i + 1
+        };
+        let a_yaw = a.yaw;
+        for (j, ((o, d), (tm, &(bc, bs)))) in s.origins[i..end]
+            .iter_mut()
+            .zip(s.dirs[i..end].iter_mut())
+            .zip(s.times[i..end].iter_mut().zip(&beam_dirs[i..end]))
+            .enumerate()
+        {
+            let t = beam_t(i + j);
+            let f = (t - a.t) * inv;
+            let rot = dyaw * f;
+            let (x, y) = (a.x + dx * f, a.y + dy * f);
+            let (dc, ds) = cos_sin_small(rot);
+            let (c, sn) = (ca * dc - sa * ds, sa * dc + ca * ds);
+            *o = DVec2::new(x + c * mx - sn * my, y + sn * mx + c * my);
+            *d = DVec2::new(c * bc - sn * bs, sn * bc + c * bs);
+            *tm = t;
+            let dev = a_yaw + rot - yaw0;
+            dmin = dmin.min(dev);
+            dmax = dmax.max(dev);
+        }
+        i = end;
+        if t_next.is_infinite() && i < n {
+            return None;
+        }
+    }
+    Some((yaw0, dmin, dmax))
+}
+
+/// Bounds of a sweep whose beams start at `origins` (map frame, metres):
+/// a disc around every origin, and the range of the beam angles relative to
+/// the nominal `base + i * inc` (from the body yaw `yaw0` at the first beam
+/// and the least and greatest yaw change `dmin`, `dmax`, radians).
+fn sweep_bounds(
+    cfg: &LidarConfig,
+    origins: &[DVec2],
+    yaw0: f64,
+    dmin: f64,
+    dmax: f64,
+) -> SweepBounds {
+    // Beam origins lie in a disc around the middle of their bounding box.
+    let mut lo = DVec2::splat(f64::INFINITY);
+    let mut hi = DVec2::splat(f64::NEG_INFINITY);
+    for o in origins {
+        lo = lo.min(*o);
+        hi = hi.max(*o);
+    }
+    let c = (lo + hi) * 0.5;
+    let r2 = origins
+        .iter()
+        .map(|o| o.distance_squared(c))
+        .fold(0.0, f64::max);
+    let r = libm::sqrt(r2) * (1.0 + 1e-12) + 1e-9;
+    SweepBounds {
+        c,
+        r,
+        base: yaw0 + cfg.mount_yaw + cfg.angle_min,
+        dmin: dmin - 1e-12,
+        dmax: dmax + 1e-12,
+        inc: cfg.angle_increment,
+        n: origins.len(),
+    }
+}
+
+/// Casts the beams of a sweep (`s.origins`, `s.dirs`, `s.times`) against
+/// the moving `people` (a bounding disc over the sweep from `t0` to `t_end`,
+/// seconds, then the exact position per beam), lowering `s.best`.
+fn cast_people(sb: &SweepBounds, s: &mut ScanScratch, people: &[Person], t0: f64, t_end: f64) {
+    // People: bounding disc over the sweep, exact position per beam.
+    for person in people {
+        let p0 = person.position_at(t0);
+        let p1 = person.position_at(t_end);
+        let Some(centre) = p0.or(p1) else { continue };
+        let reach = if person.speed.is_finite() {
+            person.speed.abs() * (t_end - t0)
+        } else {
+            f64::INFINITY
+        };
+        if !(person.radius.is_finite() && person.radius > 0.0) {
+            continue;
+        }
+        let bound = person.radius + reach + 1e-6;
+        let mut pos = |t: f64| person.position_at(t);
+        cast_disc_into(
+            sb,
+            &s.origins,
+            &s.dirs,
+            &mut s.best,
+            centre,
+            bound.min(1e6),
+            Some(MovingDisc {
+                times: &s.times,
+                radius: person.radius,
+                position: &mut pos,
+            }),
+        );
+    }
+}
+
+/// The ranges of a scan (metres, ROS conventions) from the true distances
+/// `best`: noise, dropouts (NaN), `+inf` for no return and `-inf` below the
+/// minimum range.
+fn noisy_ranges(
+    cfg: &LidarConfig,
+    best: &[f64],
+    range_rng: &mut NoiseRng,
+    dropout_rng: &mut NoiseRng,
+) -> Vec<f32> {
+    // Noise and conversion to ROS conventions. One Gaussian and one
+    // uniform are drawn per beam whatever the outcome, so the noise
+    // sequence depends only on the seed and the beam count.
+    best.iter()
+        .map(|&truth| {
+            let z = range_rng.standard_normal();
+            let u = dropout_rng.uniform();
+            if u < cfg.dropout_probability {
+                return f32::NAN;
+            }
+            if truth >= cfg.range_max {
+                return f32::INFINITY;
+            }
+            let sigma = if truth < cfg.sigma_switch_range {
+                cfg.sigma_near
+            } else {
+                cfg.sigma_far
+            };
+            let r = truth + sigma * z;
+            if r < cfg.range_min {
+                f32::NEG_INFINITY
+            } else if r >= cfg.range_max {
+                f32::INFINITY
+            } else {
+                r as f32
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]
