@@ -8,6 +8,7 @@
 
 use crate::geometry::{Shape, StaticGeometry};
 use rapier2d::glamx::DVec2;
+use std::collections::VecDeque;
 
 /// Most rooms of one `office_row` (per side).
 pub const MAX_ROOMS: usize = 1000;
@@ -331,85 +332,159 @@ pub fn auto_tour(
     clearance: f64,
     radius: f64,
 ) -> Vec<DVec2> {
-    use std::collections::VecDeque;
-    let (min, max) = geometry.bounds();
-    if spacing.is_nan()
-        || spacing <= 0.0
-        || radius.is_nan()
-        || radius < 0.0
-        || (max - min).min_element() <= 0.0
-    {
+    let Some(graph) = TourGraph::new(geometry, spacing, clearance, radius) else {
         return Vec::new();
-    }
-    let nx = ((max.x - min.x) / spacing).floor() as usize + 1;
-    let ny = ((max.y - min.y) / spacing).floor() as usize + 1;
-    if nx.saturating_mul(ny) > 1_000_000 {
-        return Vec::new();
-    }
-    let offset = ((max - min) - DVec2::new((nx - 1) as f64, (ny - 1) as f64) * spacing) * 0.5;
-    let pos = |k: usize| min + offset + DVec2::new((k % nx) as f64, (k / nx) as f64) * spacing;
-    let free: Vec<bool> = (0..nx * ny)
-        .map(|k| geometry.is_free(pos(k), clearance))
-        .collect();
-    // Edges to the +x and +y neighbours (the graph is undirected).
-    let mut right = vec![false; nx * ny];
-    let mut up = vec![false; nx * ny];
-    for k in 0..nx * ny {
-        if !free[k] {
-            continue;
-        }
-        if k % nx + 1 < nx && free[k + 1] {
-            right[k] = geometry.segment_clear(pos(k), pos(k + 1), clearance);
-        }
-        if k / nx + 1 < ny && free[k + nx] {
-            up[k] = geometry.segment_clear(pos(k), pos(k + nx), clearance);
-        }
-    }
-    let neighbours = |k: usize| {
-        let mut out = [usize::MAX; 4];
-        if right[k] {
-            out[0] = k + 1;
-        }
-        if up[k] {
-            out[1] = k + nx;
-        }
-        if !k.is_multiple_of(nx) && right[k - 1] {
-            out[2] = k - 1;
-        }
-        if k >= nx && up[k - nx] {
-            out[3] = k - nx;
-        }
-        out
     };
-    // Start: the free point nearest to `start` with a clear line to it.
-    let mut first = None;
-    let mut best = f64::INFINITY;
-    for k in (0..nx * ny).filter(|&k| free[k]) {
-        let d = (pos(k) - start).length();
-        if d < best && geometry.segment_clear(start, pos(k), clearance) {
-            best = d;
-            first = Some(k);
-        }
-    }
-    let Some(first) = first else {
+    let Some(first) = graph.nearest_start(geometry, start, clearance) else {
         return Vec::new();
     };
     let reach = (radius / spacing).floor() as u32;
-    let mut covered = vec![false; nx * ny];
-    let mut dist = vec![u32::MAX; nx * ny];
-    let cover_from = |k: usize, covered: &mut Vec<bool>, dist: &mut Vec<u32>| {
-        // Graph ball of `reach` steps (and `radius` metres) around k.
+    let n = graph.nx * graph.ny;
+    let mut covered = vec![false; n];
+    let mut dist = vec![u32::MAX; n];
+    let mut walk = vec![first];
+    graph.cover_from(first, reach, radius, &mut covered, &mut dist);
+    let mut parent = vec![usize::MAX; n];
+    let mut current = first;
+    while let Some(path) = graph.path_to_uncovered(current, &covered, &mut parent) {
+        for &k in path.iter().rev().skip(1) {
+            walk.push(k);
+            graph.cover_from(k, reach, radius, &mut covered, &mut dist);
+        }
+        current = path[0];
+    }
+    let pts: Vec<DVec2> = walk.iter().map(|&k| graph.pos(k)).collect();
+    shortcut(geometry, &pts, clearance, radius * 0.5)
+}
+
+/// The grid graph of an automatic tour (see [`auto_tour`]): `nx` x `ny`
+/// points `spacing` metres apart, centred on the geometry's bounds; a point
+/// is free when it keeps the clearance, and neighbours along x or y are
+/// linked when the segment between them keeps it too.
+struct TourGraph {
+    nx: usize,
+    ny: usize,
+    /// Map-frame position of point 0, metres.
+    corner: DVec2,
+    spacing: f64,
+    free: Vec<bool>,
+    /// Edge to the +x neighbour (the graph is undirected).
+    right: Vec<bool>,
+    /// Edge to the +y neighbour.
+    up: Vec<bool>,
+}
+
+impl TourGraph {
+    /// The graph, or `None` for a degenerate spacing, radius or geometry, or
+    /// a grid of more than a million points.
+    fn new(geometry: &StaticGeometry, spacing: f64, clearance: f64, radius: f64) -> Option<Self> {
+        let (min, max) = geometry.bounds();
+        if spacing.is_nan()
+            || spacing <= 0.0
+            || radius.is_nan()
+            || radius < 0.0
+            || (max - min).min_element() <= 0.0
+        {
+            return None;
+        }
+        let nx = ((max.x - min.x) / spacing).floor() as usize + 1;
+        let ny = ((max.y - min.y) / spacing).floor() as usize + 1;
+        if nx.saturating_mul(ny) > 1_000_000 {
+            return None;
+        }
+        let offset = ((max - min) - DVec2::new((nx - 1) as f64, (ny - 1) as f64) * spacing) * 0.5;
+        let mut g = TourGraph {
+            nx,
+            ny,
+            corner: min + offset,
+            spacing,
+            free: Vec::new(),
+            right: vec![false; nx * ny],
+            up: vec![false; nx * ny],
+        };
+        g.free = (0..nx * ny)
+            .map(|k| geometry.is_free(g.pos(k), clearance))
+            .collect();
+        for k in 0..nx * ny {
+            if !g.free[k] {
+                continue;
+            }
+            if k % nx + 1 < nx && g.free[k + 1] {
+                g.right[k] = geometry.segment_clear(g.pos(k), g.pos(k + 1), clearance);
+            }
+            if k / nx + 1 < ny && g.free[k + nx] {
+                g.up[k] = geometry.segment_clear(g.pos(k), g.pos(k + nx), clearance);
+            }
+        }
+        Some(g)
+    }
+
+    /// Map-frame position of point `k`, metres.
+    fn pos(&self, k: usize) -> DVec2 {
+        self.corner + DVec2::new((k % self.nx) as f64, (k / self.nx) as f64) * self.spacing
+    }
+
+    /// The linked neighbours of `k` (+x, +y, -x, -y; `usize::MAX` where
+    /// there is no edge).
+    fn neighbours(&self, k: usize) -> [usize; 4] {
+        let nx = self.nx;
+        let mut out = [usize::MAX; 4];
+        if self.right[k] {
+            out[0] = k + 1;
+        }
+        if self.up[k] {
+            out[1] = k + nx;
+        }
+        if !k.is_multiple_of(nx) && self.right[k - 1] {
+            out[2] = k - 1;
+        }
+        if k >= nx && self.up[k - nx] {
+            out[3] = k - nx;
+        }
+        out
+    }
+
+    /// The free point nearest to `start` with a clear line to it.
+    fn nearest_start(
+        &self,
+        geometry: &StaticGeometry,
+        start: DVec2,
+        clearance: f64,
+    ) -> Option<usize> {
+        let mut first = None;
+        let mut best = f64::INFINITY;
+        for k in (0..self.nx * self.ny).filter(|&k| self.free[k]) {
+            let d = (self.pos(k) - start).length();
+            if d < best && geometry.segment_clear(start, self.pos(k), clearance) {
+                best = d;
+                first = Some(k);
+            }
+        }
+        first
+    }
+
+    /// Marks as covered the points of the graph ball of `reach` steps around
+    /// `k` that lie within `radius` metres of it. `dist` is all `u32::MAX`
+    /// before and after.
+    fn cover_from(
+        &self,
+        k: usize,
+        reach: u32,
+        radius: f64,
+        covered: &mut [bool],
+        dist: &mut [u32],
+    ) {
         let mut queue = VecDeque::from([k]);
         let mut touched = vec![k];
         dist[k] = 0;
         while let Some(c) = queue.pop_front() {
-            if (pos(c) - pos(k)).length() <= radius {
+            if (self.pos(c) - self.pos(k)).length() <= radius {
                 covered[c] = true;
             }
             if dist[c] >= reach {
                 continue;
             }
-            for n in neighbours(c) {
+            for n in self.neighbours(c) {
                 if n != usize::MAX && dist[n] == u32::MAX {
                     dist[n] = dist[c] + 1;
                     touched.push(n);
@@ -420,13 +495,18 @@ pub fn auto_tour(
         for t in touched {
             dist[t] = u32::MAX;
         }
-    };
-    let mut walk = vec![first];
-    cover_from(first, &mut covered, &mut dist);
-    let mut parent = vec![usize::MAX; nx * ny];
-    let mut current = first;
-    loop {
-        // Breadth-first search for the nearest uncovered point.
+    }
+
+    /// Breadth-first search from `current` for the nearest uncovered point:
+    /// the graph path from it back to `current` (goal first), or `None`
+    /// when every reachable point is covered. `parent` is all `usize::MAX`
+    /// before and after.
+    fn path_to_uncovered(
+        &self,
+        current: usize,
+        covered: &[bool],
+        parent: &mut [usize],
+    ) -> Option<Vec<usize>> {
         let mut queue = VecDeque::from([current]);
         let mut seen = vec![current];
         parent[current] = current;
@@ -436,7 +516,7 @@ pub fn auto_tour(
                 goal = Some(c);
                 break;
             }
-            for n in neighbours(c) {
+            for n in self.neighbours(c) {
                 if n != usize::MAX && parent[n] == usize::MAX {
                     parent[n] = c;
                     seen.push(n);
@@ -444,25 +524,19 @@ pub fn auto_tour(
                 }
             }
         }
-        let Some(goal) = goal else {
-            break;
-        };
-        let mut path = vec![goal];
-        while *path.last().expect("non-empty") != current {
-            let c = *path.last().expect("non-empty");
-            path.push(parent[c]);
-        }
+        let path = goal.map(|goal| {
+            let mut path = vec![goal];
+            while *path.last().expect("non-empty") != current {
+                let c = *path.last().expect("non-empty");
+                path.push(parent[c]);
+            }
+            path
+        });
         for s in seen {
             parent[s] = usize::MAX;
         }
-        for &k in path.iter().rev().skip(1) {
-            walk.push(k);
-            cover_from(k, &mut covered, &mut dist);
-        }
-        current = goal;
+        path
     }
-    let pts: Vec<DVec2> = walk.iter().map(|&k| pos(k)).collect();
-    shortcut(geometry, &pts, clearance, radius * 0.5)
 }
 
 /// Greedy simplification of a walk (see [`auto_tour`]).
