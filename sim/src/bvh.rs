@@ -41,6 +41,16 @@ impl Aabb {
         }
     }
 
+    /// The four corners, counter-clockwise from `min`.
+    pub fn corners(self) -> [DVec2; 4] {
+        [
+            self.min,
+            DVec2::new(self.max.x, self.min.y),
+            self.max,
+            DVec2::new(self.min.x, self.max.y),
+        ]
+    }
+
     fn half_perimeter(self) -> f64 {
         let e = (self.max - self.min).max(DVec2::ZERO);
         e.x + e.y

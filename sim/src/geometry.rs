@@ -1086,12 +1086,7 @@ impl Prim {
             return false;
         }
         // Separating axis: the segment's normal.
-        let corners = [
-            b.min,
-            DVec2::new(b.max.x, b.min.y),
-            b.max,
-            DVec2::new(b.min.x, b.max.y),
-        ];
+        let corners = b.corners();
         let side = |c: DVec2| self.e.perp_dot(c - self.p);
         let all_left = corners.iter().all(|&c| side(c) > 0.0);
         let all_right = corners.iter().all(|&c| side(c) < 0.0);
@@ -1396,12 +1391,7 @@ fn shape_overlaps_box(s: &Shape, b: Aabb, eps: f64) -> bool {
             {
                 return false;
             }
-            let corners = [
-                b.min,
-                DVec2::new(b.max.x, b.min.y),
-                b.max,
-                DVec2::new(b.min.x, b.max.y),
-            ];
+            let corners = b.corners();
             let n = v.len();
             for i in 0..n {
                 let a = v[i];
