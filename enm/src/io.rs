@@ -202,81 +202,139 @@ impl Enm {
 
     /// Parses model bytes; `path` is only used in error messages.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Enm, EnmError> {
-        let p = || path.to_path_buf();
         let not_st = |e: safetensors::SafeTensorError| EnmError::NotSafetensors {
-            path: p(),
+            path: path.to_path_buf(),
             reason: format!("{e:?}"),
         };
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(not_st)?;
         let st = SafeTensors::deserialize(bytes).map_err(not_st)?;
         let empty = HashMap::new();
-        let meta = header.metadata().as_ref().unwrap_or(&empty);
-        let version = meta.get("format_version").cloned();
-        if meta.get("format").map(String::as_str) != Some("enm")
+        let meta = Meta {
+            map: header.metadata().as_ref().unwrap_or(&empty),
+            path,
+        };
+        meta.check_format()?;
+        let config = meta.model_config()?;
+        let grid = meta.grid_placement(&config)?;
+        let shape = config.shape();
+        let fs = meta.feature_grid_shape(&st, &config, &grid)?;
+        let geom = GridGeom::new([grid.ox, grid.oy], grid.res, fs[1], fs[0]);
+        let mut net = Network::<f32>::zeros(shape, geom, grid.ln_eps as f64);
+        meta.check_layer_sizes(&net)?;
+        let read = |name: &str, expected: &[usize]| read_tensor(&st, path, name, expected);
+        net.features = read("grid.features", &[fs[0], fs[1], shape.feature_dim])?;
+        let names = layer_names(&net);
+        for (name, layer) in names.into_iter().zip(net.layers_mut()) {
+            layer.w = read(&format!("{name}.weight"), &[layer.n_out, layer.n_in])?;
+            layer.b = read(&format!("{name}.bias"), &[layer.n_out])?;
+        }
+        let recipe = meta.map.get("train_recipe").cloned().unwrap_or_default();
+        let hash = meta.map.get("data_hash").cloned().unwrap_or_default();
+        let mut config = config;
+        config.grid_res = grid.res;
+        Ok(Enm::from_network(config, net, recipe, hash))
+    }
+}
+
+/// The metadata of a model file, with its path for error messages.
+struct Meta<'a> {
+    map: &'a HashMap<String, String>,
+    path: &'a Path,
+}
+
+/// Grid placement and layer-norm epsilon read from the metadata.
+struct GridPlacement {
+    /// Map-frame origin of corner (0, 0), metres.
+    ox: f32,
+    oy: f32,
+    /// Cell size, metres.
+    res: f32,
+    ln_eps: f32,
+}
+
+/// `a` and `b` agree to about 1e-6 (relative, absolute near 0).
+fn close(a: f32, b: f32) -> bool {
+    (a - b).abs() <= 1e-6 * (1.0 + a.abs().max(b.abs()))
+}
+
+impl Meta<'_> {
+    fn p(&self) -> std::path::PathBuf {
+        self.path.to_path_buf()
+    }
+
+    /// A [`EnmError::BadMetadata`] for `key`.
+    fn bad(&self, key: &str, reason: String) -> EnmError {
+        EnmError::BadMetadata {
+            path: self.p(),
+            key: key.into(),
+            reason,
+        }
+    }
+
+    fn get(&self, key: &str) -> Result<&String, EnmError> {
+        self.map
+            .get(key)
+            .ok_or_else(|| self.bad(key, "is missing".into()))
+    }
+
+    fn num(&self, key: &str) -> Result<f32, EnmError> {
+        let s = self.get(key)?;
+        s.parse::<f32>()
+            .map_err(|_| self.bad(key, format!("is not a number: {s:?}")))
+    }
+
+    /// `format = "enm"` and `format_version` = [`FORMAT_VERSION`].
+    fn check_format(&self) -> Result<(), EnmError> {
+        let version = self.map.get("format_version").cloned();
+        if self.map.get("format").map(String::as_str) != Some("enm")
             || version.as_deref() != Some(&FORMAT_VERSION.to_string())
         {
             return Err(EnmError::FormatVersion {
-                path: p(),
+                path: self.p(),
                 found: version,
                 supported: FORMAT_VERSION,
             });
         }
-        let get = |key: &str| -> Result<&String, EnmError> {
-            meta.get(key).ok_or_else(|| EnmError::BadMetadata {
-                path: p(),
-                key: key.into(),
-                reason: "is missing".into(),
-            })
-        };
-        let num = |key: &str| -> Result<f32, EnmError> {
-            let s = get(key)?;
-            s.parse::<f32>().map_err(|_| EnmError::BadMetadata {
-                path: p(),
-                key: key.into(),
-                reason: format!("is not a number: {s:?}"),
-            })
-        };
-        let config: ModelConfig =
-            serde_json::from_str(get("model_config")?).map_err(|e| EnmError::BadMetadata {
-                path: p(),
-                key: "model_config".into(),
-                reason: format!("is not valid JSON: {e}"),
-            })?;
-        config.validate().map_err(|e| EnmError::BadMetadata {
-            path: p(),
-            key: "model_config".into(),
-            reason: e.to_string(),
-        })?;
+        Ok(())
+    }
+
+    /// `model_config`: valid JSON, a valid configuration, at most
+    /// [`MAX_LAYERS`] hidden layers per MLP.
+    fn model_config(&self) -> Result<ModelConfig, EnmError> {
+        let config: ModelConfig = serde_json::from_str(self.get("model_config")?)
+            .map_err(|e| self.bad("model_config", format!("is not valid JSON: {e}")))?;
+        config
+            .validate()
+            .map_err(|e| self.bad("model_config", e.to_string()))?;
         if config.sdf_layers > MAX_LAYERS || config.psdf_layers > MAX_LAYERS {
-            return Err(EnmError::BadMetadata {
-                path: p(),
-                key: "model_config".into(),
-                reason: format!(
+            return Err(self.bad(
+                "model_config",
+                format!(
                     "has {} SDF and {} PSDF hidden layers; a model file may have at most \
                      {MAX_LAYERS} of each (enm::io::MAX_LAYERS)",
                     config.sdf_layers, config.psdf_layers
                 ),
-            });
+            ));
         }
-        let ox = num("grid.origin_x")?;
-        let oy = num("grid.origin_y")?;
-        let res = num("grid.resolution")?;
-        let ln_eps = num("layer_norm_eps")?;
+        Ok(config)
+    }
+
+    /// Grid origin and resolution, layer-norm epsilon, and the optional
+    /// keys that must agree with them and with `config` (`grid.origin`,
+    /// `pe_bands`, `unknown_distance`).
+    fn grid_placement(&self, config: &ModelConfig) -> Result<GridPlacement, EnmError> {
+        let ox = self.num("grid.origin_x")?;
+        let oy = self.num("grid.origin_y")?;
+        let res = self.num("grid.resolution")?;
+        let ln_eps = self.num("layer_norm_eps")?;
         if !(res.is_finite() && res > 0.0 && ox.is_finite() && oy.is_finite()) {
-            return Err(EnmError::BadMetadata {
-                path: p(),
-                key: "grid.resolution".into(),
-                reason: "grid origin/resolution must be finite, resolution > 0".into(),
-            });
+            return Err(self.bad(
+                "grid.resolution",
+                "grid origin/resolution must be finite, resolution > 0".into(),
+            ));
         }
-        let contradicts = |key: &str, reason: String| EnmError::BadMetadata {
-            path: p(),
-            key: key.into(),
-            reason,
-        };
-        let close = |a: f32, b: f32| (a - b).abs() <= 1e-6 * (1.0 + a.abs().max(b.abs()));
         if !close(config.grid_res, res) {
-            return Err(contradicts(
+            return Err(self.bad(
                 "grid.resolution",
                 format!(
                     "({res} m) contradicts model_config.grid_res ({} m)",
@@ -285,7 +343,7 @@ impl Enm {
             ));
         }
         if !(ln_eps.is_finite() && ln_eps > 0.0 && close(ln_eps, config.layer_norm_eps)) {
-            return Err(contradicts(
+            return Err(self.bad(
                 "layer_norm_eps",
                 format!(
                     "({ln_eps}) must be > 0 and equal model_config.layer_norm_eps ({})",
@@ -293,20 +351,20 @@ impl Enm {
                 ),
             ));
         }
-        if let Some(o) = meta.get("grid.origin") {
+        if let Some(o) = self.map.get("grid.origin") {
             let parsed: Option<[f32; 2]> = serde_json::from_str(o).ok();
             if !parsed.is_some_and(|[x, y]| close(x, ox) && close(y, oy)) {
-                return Err(contradicts(
+                return Err(self.bad(
                     "grid.origin",
                     format!("({o}) contradicts grid.origin_x / grid.origin_y ({ox}, {oy})"),
                 ));
             }
         }
         let shape = config.shape();
-        if let Some(b) = meta.get("pe_bands")
+        if let Some(b) = self.map.get("pe_bands")
             && b.parse::<usize>().ok() != Some(shape.pe_bands)
         {
-            return Err(contradicts(
+            return Err(self.bad(
                 "pe_bands",
                 format!(
                     "({b}) contradicts model_config.pe_bands ({})",
@@ -314,10 +372,10 @@ impl Enm {
                 ),
             ));
         }
-        if let Some(u) = meta.get("unknown_distance")
+        if let Some(u) = self.map.get("unknown_distance")
             && u.parse::<f32>().ok() != Some(UNKNOWN_DISTANCE)
         {
-            return Err(contradicts(
+            return Err(self.bad(
                 "unknown_distance",
                 format!(
                     "({u} m) differs from the {UNKNOWN_DISTANCE} m this build predicts in unknown \
@@ -325,31 +383,49 @@ impl Enm {
                 ),
             ));
         }
+        Ok(GridPlacement {
+            ox,
+            oy,
+            res,
+            ln_eps,
+        })
+    }
+
+    /// The corner counts `[H, W]` (rows along y, columns along x) of the
+    /// `grid.features` tensor (`[H, W, feature_dim]`), checked against `grid.shape`, a finite far
+    /// corner and `model_config.bounds`.
+    fn feature_grid_shape(
+        &self,
+        st: &SafeTensors,
+        config: &ModelConfig,
+        grid: &GridPlacement,
+    ) -> Result<[usize; 2], EnmError> {
+        let shape = config.shape();
+        let GridPlacement { ox, oy, res, .. } = *grid;
         let feat = st
             .tensor("grid.features")
             .map_err(|_| EnmError::MissingTensor {
-                path: p(),
+                path: self.p(),
                 name: "grid.features".into(),
             })?;
         let fs = feat.shape();
         if fs.len() != 3 || fs[2] != shape.feature_dim || fs[0] < 2 || fs[1] < 2 {
             return Err(EnmError::BadTensor {
-                path: p(),
+                path: self.p(),
                 name: "grid.features".into(),
                 expected: format!("shape [H >= 2, W >= 2, {}]", shape.feature_dim),
                 found: format!("shape {fs:?}"),
             });
         }
-        if let Some(g) = meta.get("grid.shape") {
+        if let Some(g) = self.map.get("grid.shape") {
             let parsed: Option<Vec<usize>> = serde_json::from_str(g).ok();
             if parsed.as_deref() != Some(fs) {
-                return Err(contradicts(
+                return Err(self.bad(
                     "grid.shape",
                     format!("({g}) contradicts tensor 'grid.features' of shape {fs:?}"),
                 ));
             }
         }
-        let geom = GridGeom::new([ox, oy], res, fs[1], fs[0]);
         let far = [
             ox as f64 + res as f64 * (fs[1] - 1) as f64,
             oy as f64 + res as f64 * (fs[0] - 1) as f64,
@@ -359,7 +435,7 @@ impl Enm {
             .all(|v| v.is_finite() && v.abs() < f32::MAX as f64)
         {
             return Err(EnmError::BadTensor {
-                path: p(),
+                path: self.p(),
                 name: "grid.features".into(),
                 expected: "a grid whose far corner is a finite f32 map position".into(),
                 found: format!("shape {fs:?} at resolution {res} m from ({ox}, {oy})"),
@@ -367,7 +443,7 @@ impl Enm {
         }
         if let Some(b) = config.bounds {
             let want = config.geometry_for(b).map_err(|e| {
-                contradicts(
+                self.bad(
                     "model_config",
                     format!("bounds {b:?} give an unusable grid: {e}"),
                 )
@@ -375,7 +451,7 @@ impl Enm {
             let origin_ok = close(want.origin[0], ox) && close(want.origin[1], oy);
             if !(origin_ok && want.nx == fs[1] && want.ny == fs[0]) {
                 return Err(EnmError::BadTensor {
-                    path: p(),
+                    path: self.p(),
                     name: "grid.features".into(),
                     expected: format!(
                         "{} x {} corners from ({}, {}) for model_config.bounds {b:?} at {} m",
@@ -385,8 +461,12 @@ impl Enm {
                 });
             }
         }
-        let mut net = Network::<f32>::zeros(shape, geom, ln_eps as f64);
-        if let Some(ls) = meta.get("layer_sizes") {
+        Ok([fs[0], fs[1]])
+    }
+
+    /// The optional `layer_sizes` must match the network `config` gives.
+    fn check_layer_sizes(&self, net: &Network<f32>) -> Result<(), EnmError> {
+        if let Some(ls) = self.map.get("layer_sizes") {
             let sizes = |ls: &[Linear<f32>], head: &Linear<f32>| -> Vec<[usize; 2]> {
                 ls.iter()
                     .chain(std::iter::once(head))
@@ -399,57 +479,55 @@ impl Enm {
             });
             let found: Option<serde_json::Value> = serde_json::from_str(ls).ok();
             if found.as_ref() != Some(&want) {
-                return Err(contradicts(
+                return Err(self.bad(
                     "layer_sizes",
                     format!("({ls}) contradicts model_config, which gives {want}"),
                 ));
             }
         }
-        let read = |name: &str, expected: &[usize]| -> Result<Vec<f32>, EnmError> {
-            let t = st.tensor(name).map_err(|_| EnmError::MissingTensor {
-                path: p(),
-                name: name.into(),
-            })?;
-            if t.dtype() != Dtype::F32 || t.shape() != expected {
-                return Err(EnmError::BadTensor {
-                    path: p(),
-                    name: name.into(),
-                    expected: format!("F32 {expected:?}"),
-                    found: format!("{:?} {:?}", t.dtype(), t.shape()),
-                });
-            }
-            let v: Vec<f32> = t
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
-            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                let bad = v.iter().filter(|x| !x.is_finite()).count();
-                return Err(EnmError::BadTensor {
-                    path: p(),
-                    name: name.into(),
-                    expected: "finite values only (the model is corrupt or training diverged: \
-                               re-train it)"
-                        .into(),
-                    found: format!(
-                        "{bad} non-finite value(s) of {}, the first ({}) at element {i}",
-                        v.len(),
-                        v[i]
-                    ),
-                });
-            }
-            Ok(v)
-        };
-        net.features = read("grid.features", &[fs[0], fs[1], shape.feature_dim])?;
-        let names = layer_names(&net);
-        for (name, layer) in names.into_iter().zip(net.layers_mut()) {
-            layer.w = read(&format!("{name}.weight"), &[layer.n_out, layer.n_in])?;
-            layer.b = read(&format!("{name}.bias"), &[layer.n_out])?;
-        }
-        let recipe = meta.get("train_recipe").cloned().unwrap_or_default();
-        let hash = meta.get("data_hash").cloned().unwrap_or_default();
-        let mut config = config;
-        config.grid_res = res;
-        Ok(Enm::from_network(config, net, recipe, hash))
+        Ok(())
     }
+}
+
+/// Tensor `name` of `st`: F32 of shape `expected`, all values finite.
+fn read_tensor(
+    st: &SafeTensors,
+    path: &Path,
+    name: &str,
+    expected: &[usize],
+) -> Result<Vec<f32>, EnmError> {
+    let p = || path.to_path_buf();
+    let t = st.tensor(name).map_err(|_| EnmError::MissingTensor {
+        path: p(),
+        name: name.into(),
+    })?;
+    if t.dtype() != Dtype::F32 || t.shape() != expected {
+        return Err(EnmError::BadTensor {
+            path: p(),
+            name: name.into(),
+            expected: format!("F32 {expected:?}"),
+            found: format!("{:?} {:?}", t.dtype(), t.shape()),
+        });
+    }
+    let v: Vec<f32> = t
+        .data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        let bad = v.iter().filter(|x| !x.is_finite()).count();
+        return Err(EnmError::BadTensor {
+            path: p(),
+            name: name.into(),
+            expected: "finite values only (the model is corrupt or training diverged: \
+                       re-train it)"
+                .into(),
+            found: format!(
+                "{bad} non-finite value(s) of {}, the first ({}) at element {i}",
+                v.len(),
+                v[i]
+            ),
+        });
+    }
+    Ok(v)
 }
