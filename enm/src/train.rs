@@ -22,8 +22,9 @@
 
 use crate::gradient::TRAIN_LANES;
 use crate::lane::F32s;
+use crate::loss::ChunkGrad;
 use crate::loss::{Batch, LossParams, LossTerms, loss_terms};
-use crate::net::{Network, positional_encoding};
+use crate::net::{NetShape, Network, positional_encoding};
 use crate::{Enm, EnmError, ModelConfig};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -398,6 +399,60 @@ pub fn train(
 ) -> Result<(Enm, TrainReport), EnmError> {
     let start = Instant::now();
     cfg.validate()?;
+    let (bb, dropped) = scan_extent(scans)?;
+    let mc = &cfg.model;
+    let bounds = mc.bounds.unwrap_or([
+        (bb[0] - mc.grid_margin as f64) as f32,
+        (bb[1] - mc.grid_margin as f64) as f32,
+        (bb[2] + mc.grid_margin as f64) as f32,
+        (bb[3] + mc.grid_margin as f64) as f32,
+    ]);
+    let geom = mc.geometry_for(bounds)?;
+    let shape = mc.shape();
+    let pool = RayPool::new(scans, cfg.frame_step, &shape);
+    if pool.rays.is_empty() {
+        return Err(EnmError::NoValidScans {
+            scans: scans.len(),
+            dropped,
+        });
+    }
+    let hash = data_hash(scans);
+    let lp = LossParams::from(cfg);
+    let mut attempt = 0usize;
+    let (net, last) = loop {
+        let net = Network::<f32>::zeros(shape, geom, mc.layer_norm_eps as f64);
+        if let Some(done) = run_attempt(cfg, &pool, net, &lp, attempt, progress) {
+            break done;
+        }
+        attempt += 1;
+        if attempt > cfg.max_restarts {
+            return Err(EnmError::DeadStart { attempts: attempt });
+        }
+    };
+    let recipe = serde_json::to_string(cfg).unwrap_or_default();
+    let enm = Enm::from_network(cfg.model.clone(), net, recipe, hash.clone());
+    let report = TrainReport {
+        seconds: start.elapsed().as_secs_f64(),
+        final_loss: last,
+        iterations: cfg.iterations,
+        scans_total: scans.len(),
+        scans_used: pool.scans_used,
+        rays_in_pool: pool.rays.len(),
+        rays_sampled: (cfg.iterations * cfg.batch_rays) as u64,
+        returns_dropped: dropped,
+        restarts: attempt,
+        data_hash: hash,
+        grid_size: [geom.nx, geom.ny],
+        known_fraction: enm.known_fraction(),
+    };
+    Ok((enm, report))
+}
+
+/// Checks every scan's poses and angles, and returns the map-frame bounds
+/// `[min_x, min_y, max_x, max_y]` (metres) of the valid end points and the
+/// laser positions of scans with a valid return, with the number of dropped
+/// returns.
+fn scan_extent(scans: &[PosedScan]) -> Result<([f64; 4], u64), EnmError> {
     // Validate scans, count drops, collect bounds.
     let mut dropped = 0u64;
     let mut bb = [
@@ -458,177 +513,205 @@ pub fn train(
             dropped,
         });
     }
-    let mc = &cfg.model;
-    let bounds = mc.bounds.unwrap_or([
-        (bb[0] - mc.grid_margin as f64) as f32,
-        (bb[1] - mc.grid_margin as f64) as f32,
-        (bb[2] + mc.grid_margin as f64) as f32,
-        (bb[3] + mc.grid_margin as f64) as f32,
-    ]);
-    let geom = mc.geometry_for(bounds)?;
-    let shape = mc.shape();
-    // Training pool: every frame_step-th scan.
-    let pel = shape.pe_len();
-    let mut pool: Vec<PoolRay> = Vec::new();
-    let mut pool_pe: Vec<f32> = Vec::new();
-    let mut scans_used = 0;
-    for s in scans.iter().step_by(cfg.frame_step) {
-        scans_used += 1;
-        for (i, &r) in s.ranges.iter().enumerate() {
-            if !valid_return(r, s) {
-                continue;
+    Ok((bb, dropped))
+}
+
+/// The training pool: the valid rays of every `frame_step`-th scan, with the
+/// positional encoding of each ray's direction.
+struct RayPool {
+    rays: Vec<PoolRay>,
+    /// `pe_len` values per ray.
+    pe: Vec<f32>,
+    pe_len: usize,
+    /// Scans the rays come from.
+    scans_used: usize,
+}
+
+impl RayPool {
+    fn new(scans: &[PosedScan], frame_step: usize, shape: &NetShape) -> Self {
+        let pel = shape.pe_len();
+        let mut pool: Vec<PoolRay> = Vec::new();
+        let mut pool_pe: Vec<f32> = Vec::new();
+        let mut scans_used = 0;
+        for s in scans.iter().step_by(frame_step) {
+            scans_used += 1;
+            for (i, &r) in s.ranges.iter().enumerate() {
+                if !valid_return(r, s) {
+                    continue;
+                }
+                let ([px, py], a) = s.beam(i);
+                pool.push(PoolRay {
+                    ox: px as f32,
+                    oy: py as f32,
+                    dx: libm::cos(a) as f32,
+                    dy: libm::sin(a) as f32,
+                    range: r,
+                });
+                let mut pe = vec![0.0f64; pel];
+                positional_encoding(a, shape.pe_bands, &mut pe);
+                pool_pe.extend(pe.iter().map(|v| *v as f32));
             }
-            let ([px, py], a) = s.beam(i);
-            pool.push(PoolRay {
-                ox: px as f32,
-                oy: py as f32,
-                dx: libm::cos(a) as f32,
-                dy: libm::sin(a) as f32,
-                range: r,
-            });
-            let mut pe = vec![0.0f64; pel];
-            positional_encoding(a, shape.pe_bands, &mut pe);
-            pool_pe.extend(pe.iter().map(|v| *v as f32));
+        }
+        RayPool {
+            rays: pool,
+            pe: pool_pe,
+            pe_len: pel,
+            scans_used,
         }
     }
-    if pool.is_empty() {
-        return Err(EnmError::NoValidScans {
-            scans: scans.len(),
-            dropped,
+}
+
+/// One training attempt from a freshly initialized MLP (seed derived from
+/// `attempt`) on `net` (zero features): the network and the loss terms of
+/// the last iteration, or `None` on a dead start (no gradient reached the
+/// grid during the first `dead_start_iterations`).
+fn run_attempt(
+    cfg: &TrainConfig,
+    pool: &RayPool,
+    mut net: Network<f32>,
+    lp: &LossParams,
+    attempt: usize,
+    progress: &mut dyn FnMut(&TrainProgress),
+) -> Option<(Network<f32>, LossTerms)> {
+    init_mlp(&mut net, cfg.seed, attempt as u64);
+    let mut opt = Optimizer::new(&net);
+    let mut last = LossTerms::default();
+    let pel = pool.pe_len;
+    let (spr, fpr) = (cfg.n_truncated + cfg.n_occupied, cfg.n_free);
+    let mut batch = Batch::<f32> {
+        n_rays: cfg.batch_rays,
+        surf_per_ray: spr,
+        free_per_ray: fpr,
+        surf_x: Vec::with_capacity(cfg.batch_rays * spr),
+        surf_y: Vec::with_capacity(cfg.batch_rays * spr),
+        surf_t: Vec::with_capacity(cfg.batch_rays * spr),
+        ray_pe: Vec::with_capacity(cfg.batch_rays * pel),
+        free_x: Vec::with_capacity(cfg.batch_rays * fpr),
+        free_y: Vec::with_capacity(cfg.batch_rays * fpr),
+    };
+    for it in 0..cfg.iterations {
+        sample_batch(cfg, &pool.rays, &pool.pe, pel, it, &mut batch);
+        let chunks = crate::paper_gradient::batch_chunks(&net, &batch, lp).unwrap_or_else(|| {
+            crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, lp)
+        });
+        let (mlp_grad, [b, s, e], grid_nonzero) = opt.accumulate(&chunks);
+        let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
+        last = loss_terms(b, s, e, n_all, batch.surf_x.len() as f64, lp.eikonal_weight);
+        if it < cfg.dead_start_iterations && !grid_nonzero {
+            return None;
+        }
+        opt.step(&mut net, &mlp_grad, &AdamStep::new(cfg, it + 1));
+        progress(&TrainProgress {
+            iteration: it + 1,
+            iterations: cfg.iterations,
+            loss: last,
+            restarts: attempt,
         });
     }
-    let hash = data_hash(scans);
-    let lp = LossParams::from(cfg);
-    let spr = cfg.n_truncated + cfg.n_occupied;
-    let fpr = cfg.n_free;
-    let d = shape.feature_dim;
+    Some((net, last))
+}
 
-    let mut attempt = 0usize;
-    'restart: loop {
-        let mut net = Network::<f32>::zeros(shape, geom, mc.layer_norm_eps as f64);
-        init_mlp(&mut net, cfg.seed, attempt as u64);
+/// Adam state of a training attempt, and the grid gradient of the current
+/// iteration (dense, same layout as the features) with the corners that
+/// ever received one.
+struct Optimizer {
+    adam_mlp: Adam,
+    adam_grid: Adam,
+    grid_grad: Vec<f32>,
+    active_flag: Vec<bool>,
+    active: Vec<u32>,
+    /// The MLP parameters, flat (parameter order of [`Network::layers`]).
+    flat: Vec<f32>,
+    feature_dim: usize,
+}
+
+impl Optimizer {
+    fn new(net: &Network<f32>) -> Self {
         let n_mlp = net.mlp_param_count();
-        let mut adam_mlp = Adam::new(n_mlp);
-        let mut adam_grid = Adam::new(net.features.len());
-        let mut grid_grad = vec![0.0f32; net.features.len()];
-        let mut active_flag = vec![false; geom.nx * geom.ny];
-        let mut active: Vec<u32> = Vec::new();
-        let mut flat = vec![0.0f32; n_mlp];
-        let mut last = LossTerms::default();
-        let mut batch = Batch::<f32> {
-            n_rays: cfg.batch_rays,
-            surf_per_ray: spr,
-            free_per_ray: fpr,
-            surf_x: Vec::with_capacity(cfg.batch_rays * spr),
-            surf_y: Vec::with_capacity(cfg.batch_rays * spr),
-            surf_t: Vec::with_capacity(cfg.batch_rays * spr),
-            ray_pe: Vec::with_capacity(cfg.batch_rays * pel),
-            free_x: Vec::with_capacity(cfg.batch_rays * fpr),
-            free_y: Vec::with_capacity(cfg.batch_rays * fpr),
-        };
-        for it in 0..cfg.iterations {
-            sample_batch(cfg, &pool, &pool_pe, pel, it, &mut batch);
-            let chunks =
-                crate::paper_gradient::batch_chunks(&net, &batch, &lp).unwrap_or_else(|| {
-                    crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, &lp)
-                });
-            // Fixed-order reduction.
-            let mut mlp_grad = vec![0.0f64; n_mlp];
-            let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
-            let mut grid_nonzero = false;
-            for c in &chunks {
-                b += c.bce;
-                s += c.sl1;
-                e += c.eik;
-                for (a, v) in mlp_grad.iter_mut().zip(&c.mlp) {
-                    *a += v;
-                }
-                for (q, &corner) in c.corner.iter().enumerate() {
-                    let corner = corner as usize;
-                    if !active_flag[corner] {
-                        active_flag[corner] = true;
-                        active.push(corner as u32);
-                    }
-                    let gsl = &mut grid_grad[corner * d..corner * d + d];
-                    for i in 0..d {
-                        gsl[i] += c.val[q * d + i];
-                    }
-                    grid_nonzero = true;
-                }
-            }
-            let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
-            last = loss_terms(b, s, e, n_all, batch.surf_x.len() as f64, lp.eikonal_weight);
-            if it < cfg.dead_start_iterations && !grid_nonzero {
-                attempt += 1;
-                if attempt > cfg.max_restarts {
-                    return Err(EnmError::DeadStart { attempts: attempt });
-                }
-                continue 'restart;
-            }
-            // Adam (PyTorch semantics: every parameter steps; parameters that
-            // never received a gradient have zero moments and stay put, so
-            // only the active grid corners need visiting).
-            let step = AdamStep::new(cfg, it + 1);
-            let mut k = 0;
-            for layer in net.layers() {
-                for v in layer.w.iter().chain(layer.b.iter()) {
-                    flat[k] = *v;
-                    k += 1;
-                }
-            }
-            for i in 0..n_mlp {
-                adam_elem(
-                    &mut flat[i],
-                    &mut adam_mlp.m[i],
-                    &mut adam_mlp.v[i],
-                    mlp_grad[i] as f32,
-                    &step,
-                );
-            }
-            let mut k = 0;
-            for layer in net.layers_mut() {
-                for v in layer.w.iter_mut().chain(layer.b.iter_mut()) {
-                    *v = flat[k];
-                    k += 1;
-                }
-            }
-            for &c in &active {
-                let o = c as usize * d;
-                for i in o..o + d {
-                    adam_elem(
-                        &mut net.features[i],
-                        &mut adam_grid.m[i],
-                        &mut adam_grid.v[i],
-                        grid_grad[i],
-                        &step,
-                    );
-                    grid_grad[i] = 0.0;
-                }
-            }
-            progress(&TrainProgress {
-                iteration: it + 1,
-                iterations: cfg.iterations,
-                loss: last,
-                restarts: attempt,
-            });
+        Optimizer {
+            adam_mlp: Adam::new(n_mlp),
+            adam_grid: Adam::new(net.features.len()),
+            grid_grad: vec![0.0f32; net.features.len()],
+            active_flag: vec![false; net.geom.nx * net.geom.ny],
+            active: Vec::new(),
+            flat: vec![0.0f32; n_mlp],
+            feature_dim: net.shape.feature_dim,
         }
-        let recipe = serde_json::to_string(cfg).unwrap_or_default();
-        let enm = Enm::from_network(cfg.model.clone(), net, recipe, hash.clone());
-        let report = TrainReport {
-            seconds: start.elapsed().as_secs_f64(),
-            final_loss: last,
-            iterations: cfg.iterations,
-            scans_total: scans.len(),
-            scans_used,
-            rays_in_pool: pool.len(),
-            rays_sampled: (cfg.iterations * cfg.batch_rays) as u64,
-            returns_dropped: dropped,
-            restarts: attempt,
-            data_hash: hash,
-            grid_size: [geom.nx, geom.ny],
-            known_fraction: enm.known_fraction(),
-        };
-        return Ok((enm, report));
+    }
+
+    /// Fixed-order (chunk order) reduction: the MLP gradient, the loss sums
+    /// (BCE, SmoothL1, Eikonal) and whether any grid gradient arrived; the
+    /// grid gradient goes to `grid_grad`.
+    fn accumulate(&mut self, chunks: &[ChunkGrad<f32>]) -> (Vec<f64>, [f64; 3], bool) {
+        let d = self.feature_dim;
+        let mut mlp_grad = vec![0.0f64; self.flat.len()];
+        let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
+        let mut grid_nonzero = false;
+        for c in chunks {
+            b += c.bce;
+            s += c.sl1;
+            e += c.eik;
+            for (a, v) in mlp_grad.iter_mut().zip(&c.mlp) {
+                *a += v;
+            }
+            for (q, &corner) in c.corner.iter().enumerate() {
+                let corner = corner as usize;
+                if !self.active_flag[corner] {
+                    self.active_flag[corner] = true;
+                    self.active.push(corner as u32);
+                }
+                let gsl = &mut self.grid_grad[corner * d..corner * d + d];
+                for i in 0..d {
+                    gsl[i] += c.val[q * d + i];
+                }
+                grid_nonzero = true;
+            }
+        }
+        (mlp_grad, [b, s, e], grid_nonzero)
+    }
+
+    /// One Adam step of every parameter (PyTorch semantics: parameters that
+    /// never received a gradient have zero moments and stay put, so only the
+    /// active grid corners are visited); clears the grid gradient.
+    fn step(&mut self, net: &mut Network<f32>, mlp_grad: &[f64], step: &AdamStep) {
+        let d = self.feature_dim;
+        let flat = &mut self.flat;
+        let mut k = 0;
+        for layer in net.layers() {
+            for v in layer.w.iter().chain(layer.b.iter()) {
+                flat[k] = *v;
+                k += 1;
+            }
+        }
+        for i in 0..flat.len() {
+            adam_elem(
+                &mut flat[i],
+                &mut self.adam_mlp.m[i],
+                &mut self.adam_mlp.v[i],
+                mlp_grad[i] as f32,
+                step,
+            );
+        }
+        let mut k = 0;
+        for layer in net.layers_mut() {
+            for v in layer.w.iter_mut().chain(layer.b.iter_mut()) {
+                *v = flat[k];
+                k += 1;
+            }
+        }
+        for &c in &self.active {
+            let o = c as usize * d;
+            for i in o..o + d {
+                adam_elem(
+                    &mut net.features[i],
+                    &mut self.adam_grid.m[i],
+                    &mut self.adam_grid.v[i],
+                    self.grid_grad[i],
+                    step,
+                );
+                self.grid_grad[i] = 0.0;
+            }
+        }
     }
 }
 
