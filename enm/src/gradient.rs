@@ -30,7 +30,6 @@ fn chunk_gradient<V: Lane>(
     type S<V> = <V as Lane>::S;
     let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
     let n_surf = batch.surf_x.len().max(1) as f64;
-    let d = net.shape.feature_dim;
     let pel = net.shape.pe_len();
     let k = S::<V>::from_f64(lp.bce_scale);
     let zero = V::S::zero();
@@ -43,8 +42,7 @@ fn chunk_gradient<V: Lane>(
         corner: Vec::new(),
         val: Vec::new(),
     };
-    let nl = net.sdf.len();
-    let mut tapes: Vec<SdfTape<V>> = (0..5).map(|_| SdfTape::new(nl)).collect();
+    let mut tapes: Vec<SdfTape<V>> = (0..5).map(|_| SdfTape::new(net.sdf.len())).collect();
     let mut ptape = PsdfTape::<V>::new(net.psdf.len());
     let (corner, val) = (&mut out.corner, &mut out.val);
     let mut push = |_l: usize, c: usize, gv: &[V::S]| {
@@ -53,85 +51,47 @@ fn chunk_gradient<V: Lane>(
             val.extend_from_slice(gv);
         }
     };
-    let _ = d;
     // Surface samples.
     let (s0, s1) = (r0 * batch.surf_per_ray, r1 * batch.surf_per_ray);
     let eps = S::<V>::from_f64(lp.eikonal_eps);
-    let inv2eps = S::<V>::from_f64(0.5 / lp.eikonal_eps);
     let wbce = S::<V>::from_f64(1.0 / n_all);
-    let wsl1 = S::<V>::from_f64(1.0 / n_surf);
-    let weik = S::<V>::from_f64(lp.eikonal_weight / n_surf);
+    let lw = LossWeights {
+        k,
+        wbce,
+        wsl1: S::<V>::from_f64(1.0 / n_surf),
+        weik: S::<V>::from_f64(lp.eikonal_weight / n_surf),
+        inv2eps: S::<V>::from_f64(0.5 / lp.eikonal_eps),
+    };
     let mut pe_buf = [V::splat(zero); crate::net::MAX_WIDTH];
     let mut i = s0;
     while i < s1 {
         let m = (s1 - i).min(V::N);
-        let mut xs = [zero; 16];
-        let mut ys = [zero; 16];
-        let mut t = V::splat(zero);
-        let pe = &mut pe_buf[..pel];
-        for l in 0..V::N {
-            let j = i + l.min(m - 1);
-            xs[l] = batch.surf_x[j];
-            ys[l] = batch.surf_y[j];
-            t.set(l, batch.surf_t[j]);
-            let r = j / batch.surf_per_ray;
-            for (q, p) in pe.iter_mut().enumerate() {
-                p.set(l, batch.ray_pe[r * pel + q]);
-            }
-        }
-        let n = V::N;
-        sdf_forward(net, &xs[..n], &ys[..n], &mut tapes[0]);
-        psdf_forward(net, &tapes[0], pe, &mut ptape);
-        // Eikonal probes: +x, -x, +y, -y.
-        let mut px = xs;
-        let mut py = ys;
-        for (p, (dx, dy)) in [(eps, zero), (-eps, zero), (zero, eps), (zero, -eps)]
-            .into_iter()
-            .enumerate()
-        {
-            for l in 0..n {
-                px[l] = xs[l] + dx;
-                py[l] = ys[l] + dy;
-            }
-            sdf_forward(net, &px[..n], &py[..n], &mut tapes[p + 1]);
-        }
+        let t = surface_forward(
+            net,
+            batch,
+            i,
+            m,
+            eps,
+            &mut pe_buf[..pel],
+            &mut tapes,
+            &mut ptape,
+        );
         let mut ds0 = V::splat(zero);
         let mut dp = V::splat(zero);
         let mut de = [V::splat(zero); 4];
         for l in 0..m {
-            let s = tapes[0].s.get(l);
-            let tl = t.get(l);
-            // BCE on occupancy.
-            let (lb, dz) = bce_logits(-k * s, sigmoid(-k * tl));
-            out.bce += lb.to_f64();
-            ds0.set(l, -k * dz * wbce);
-            // SmoothL1 on the PSDF.
-            let e = ptape.p.get(l) - tl;
-            let one = S::<V>::from_f64(1.0);
-            let (ls, dls) = if e < one && e > -one {
-                (S::<V>::from_f64(0.5) * e * e, e)
-            } else if e >= one {
-                (e - S::<V>::from_f64(0.5), one)
-            } else {
-                (-e - S::<V>::from_f64(0.5), -one)
-            };
-            out.sl1 += ls.to_f64();
-            dp.set(l, dls * wsl1);
-            // Eikonal.
-            let gx = (tapes[1].s.get(l) - tapes[2].s.get(l)) * inv2eps;
-            let gy = (tapes[3].s.get(l) - tapes[4].s.get(l)) * inv2eps;
-            let gn = (gx * gx + gy * gy).sqrt();
-            let r = one - gn;
-            out.eik += (r * r).to_f64();
-            if gn > zero {
-                let dg = S::<V>::from_f64(-2.0) * r * weik;
-                let cx = dg * gx / gn * inv2eps;
-                let cy = dg * gy / gn * inv2eps;
-                de[0].set(l, cx);
-                de[1].set(l, -cx);
-                de[2].set(l, cy);
-                de[3].set(l, -cy);
-            }
+            let sums = [&mut out.bce, &mut out.sl1, &mut out.eik];
+            surface_lane_losses(
+                l,
+                &tapes,
+                &ptape,
+                t.get(l),
+                &lw,
+                sums,
+                &mut ds0,
+                &mut dp,
+                &mut de,
+            );
         }
         for p in 0..4 {
             sdf_backward(net, &tapes[p + 1], de[p], None, &mut g, &mut push);
@@ -144,6 +104,150 @@ fn chunk_gradient<V: Lane>(
     }
     // Free samples.
     let (f0, f1) = (r0 * batch.free_per_ray, r1 * batch.free_per_ray);
+    free_samples(
+        net,
+        batch,
+        f0,
+        f1,
+        k,
+        wbce,
+        &mut tapes[0],
+        &mut g,
+        &mut push,
+        &mut out.bce,
+    );
+    g.add_to(&mut out.mlp);
+    out
+}
+
+/// Forward passes of the surface samples `i .. i + m` (lanes past `m`
+/// repeat the last sample): SDF (`tapes[0]`), PSDF (`ptape`, ray encodings
+/// in `pe`) and the four Eikonal probes at `eps` metres (+x, -x, +y, -y:
+/// `tapes[1..5]`). Returns the samples' targets.
+#[inline(always)]
+fn surface_forward<V: Lane>(
+    net: &Network<V::S>,
+    batch: &Batch<V::S>,
+    i: usize,
+    m: usize,
+    eps: V::S,
+    pe: &mut [V],
+    tapes: &mut [SdfTape<V>],
+    ptape: &mut PsdfTape<V>,
+) -> V {
+    let zero = V::S::zero();
+    let pel = pe.len();
+    let mut xs = [zero; 16];
+    let mut ys = [zero; 16];
+    let mut t = V::splat(zero);
+    for l in 0..V::N {
+        let j = i + l.min(m - 1);
+        xs[l] = batch.surf_x[j];
+        ys[l] = batch.surf_y[j];
+        t.set(l, batch.surf_t[j]);
+        let r = j / batch.surf_per_ray;
+        for (q, p) in pe.iter_mut().enumerate() {
+            p.set(l, batch.ray_pe[r * pel + q]);
+        }
+    }
+    let n = V::N;
+    sdf_forward(net, &xs[..n], &ys[..n], &mut tapes[0]);
+    psdf_forward(net, &tapes[0], pe, ptape);
+    // Eikonal probes: +x, -x, +y, -y.
+    let mut px = xs;
+    let mut py = ys;
+    for (p, (dx, dy)) in [(eps, zero), (-eps, zero), (zero, eps), (zero, -eps)]
+        .into_iter()
+        .enumerate()
+    {
+        for l in 0..n {
+            px[l] = xs[l] + dx;
+            py[l] = ys[l] + dy;
+        }
+        sdf_forward(net, &px[..n], &py[..n], &mut tapes[p + 1]);
+    }
+    t
+}
+
+/// Loss constants of a batch: BCE slope `k` and the per-sample weights of
+/// the BCE, SmoothL1 and Eikonal terms, and `1 / (2 eikonal_eps)` (1/m).
+struct LossWeights<S> {
+    k: S,
+    wbce: S,
+    wsl1: S,
+    weik: S,
+    inv2eps: S,
+}
+
+/// Losses of lane `l` of a group of surface samples (target `tl`, SDF
+/// evaluations `tapes[0]` and its four Eikonal probes `tapes[1..5]`, PSDF
+/// `ptape`): adds BCE, SmoothL1 and squared Eikonal residual to `sums`,
+/// and sets lane `l` of dL/ds (`ds0`), dL/dpsdf (`dp`) and dL/d(probe)
+/// (`de`).
+#[inline(always)]
+fn surface_lane_losses<V: Lane>(
+    l: usize,
+    tapes: &[SdfTape<V>],
+    ptape: &PsdfTape<V>,
+    tl: V::S,
+    lw: &LossWeights<V::S>,
+    sums: [&mut f64; 3],
+    ds0: &mut V,
+    dp: &mut V,
+    de: &mut [V; 4],
+) {
+    type S<V> = <V as Lane>::S;
+    let zero = V::S::zero();
+    let s = tapes[0].s.get(l);
+    // BCE on occupancy.
+    let (lb, dz) = bce_logits(-lw.k * s, sigmoid(-lw.k * tl));
+    *sums[0] += lb.to_f64();
+    ds0.set(l, -lw.k * dz * lw.wbce);
+    // SmoothL1 on the PSDF.
+    let e = ptape.p.get(l) - tl;
+    let one = S::<V>::from_f64(1.0);
+    let (ls, dls) = if e < one && e > -one {
+        (S::<V>::from_f64(0.5) * e * e, e)
+    } else if e >= one {
+        (e - S::<V>::from_f64(0.5), one)
+    } else {
+        (-e - S::<V>::from_f64(0.5), -one)
+    };
+    *sums[1] += ls.to_f64();
+    dp.set(l, dls * lw.wsl1);
+    // Eikonal.
+    let gx = (tapes[1].s.get(l) - tapes[2].s.get(l)) * lw.inv2eps;
+    let gy = (tapes[3].s.get(l) - tapes[4].s.get(l)) * lw.inv2eps;
+    let gn = (gx * gx + gy * gy).sqrt();
+    let r = one - gn;
+    *sums[2] += (r * r).to_f64();
+    if gn > zero {
+        let dg = S::<V>::from_f64(-2.0) * r * lw.weik;
+        let cx = dg * gx / gn * lw.inv2eps;
+        let cy = dg * gy / gn * lw.inv2eps;
+        de[0].set(l, cx);
+        de[1].set(l, -cx);
+        de[2].set(l, cy);
+        de[3].set(l, -cy);
+    }
+}
+
+/// BCE gradient of the free samples `f0..f1` (target: free), in groups of
+/// `V::N`; adds the loss to `bce`.
+#[inline(always)]
+fn free_samples<V: Lane>(
+    net: &Network<V::S>,
+    batch: &Batch<V::S>,
+    f0: usize,
+    f1: usize,
+    k: V::S,
+    wbce: V::S,
+    tape: &mut SdfTape<V>,
+    g: &mut MlpGrad<V>,
+    push: &mut impl FnMut(usize, usize, &[V::S]),
+    bce: &mut f64,
+) {
+    let zero = V::S::zero();
     let mut i = f0;
     while i < f1 {
         let m = (f1 - i).min(V::N);
@@ -155,19 +259,17 @@ fn chunk_gradient<V: Lane>(
             ys[l] = batch.free_y[j];
         }
         let n = V::N;
-        sdf_forward(net, &xs[..n], &ys[..n], &mut tapes[0]);
+        sdf_forward(net, &xs[..n], &ys[..n], tape);
         let mut ds = V::splat(zero);
         for l in 0..m {
-            let s = tapes[0].s.get(l);
+            let s = tape.s.get(l);
             let (lb, dz) = bce_logits(-k * s, zero);
-            out.bce += lb.to_f64();
+            *bce += lb.to_f64();
             ds.set(l, -k * dz * wbce);
         }
-        sdf_backward(net, &tapes[0], ds, None, &mut g, &mut push);
+        sdf_backward(net, tape, ds, None, g, push);
         i += V::N;
     }
-    g.add_to(&mut out.mlp);
-    out
 }
 
 simd_dispatch!(fn chunk_gradient_dispatched<V: Lane>(
