@@ -140,19 +140,26 @@ struct Grads {
 }
 
 impl Grads {
+    /// All accumulators zero.
+    const ZERO: Grads = {
+        let z = F32s([0.0; L]);
+        Grads {
+            sw: [[[z; W]; W]; NS],
+            sb: [[z; W]; NS],
+            shw: [z; W],
+            shb: z,
+            w1e: [[z; W]; P],
+            w1d: [[z; PE]; P],
+            b1: [z; P],
+            pw: [[[z; P]; P]; 2],
+            pb: [[z; P]; 2],
+            phw: [z; P],
+            phb: z,
+        }
+    };
+
     fn zero(&mut self) {
-        let z = V::splat(0.0);
-        self.sw = [[[z; W]; W]; NS];
-        self.sb = [[z; W]; NS];
-        self.shw = [z; W];
-        self.shb = z;
-        self.w1e = [[z; W]; P];
-        self.w1d = [[z; PE]; P];
-        self.b1 = [z; P];
-        self.pw = [[[z; P]; P]; 2];
-        self.pb = [[z; P]; 2];
-        self.phw = [z; P];
-        self.phb = z;
+        *self = Grads::ZERO;
     }
 
     /// Lane sums in the parameter order of [`Network::layers`] (per layer:
@@ -306,20 +313,7 @@ impl Scratch {
             h: [[z; W]; NS],
             s: z,
         };
-        let mut g = Box::new(Grads {
-            sw: [[[z; W]; W]; NS],
-            sb: [[z; W]; NS],
-            shw: [z; W],
-            shb: z,
-            w1e: [[z; W]; P],
-            w1d: [[z; PE]; P],
-            b1: [z; P],
-            pw: [[[z; P]; P]; 2],
-            pb: [[z; P]; 2],
-            phw: [z; P],
-            phb: z,
-        });
-        g.zero();
+        let g = Box::new(Grads::ZERO);
         Scratch {
             g,
             tapes: vec![tape; ne],
@@ -641,7 +635,9 @@ struct Sums {
     eik: f64,
 }
 
-/// Gradient of the group of rays `ra .. ra + m` (`m <= 8`).
+/// Gradient of the group of rays `ra .. ra + m` (`m <= 8`): the SDF and
+/// PSDF forward passes, the losses, then the backward passes; MLP gradients
+/// go to `sc.g`, grid gradients to `sc.grid`, loss sums to `sums`.
 #[inline(always)]
 fn group_gradient(
     net: &Network<f32>,
@@ -653,11 +649,21 @@ fn group_gradient(
     sc: &mut Scratch,
     sums: &mut Sums,
 ) {
-    let spr = batch.surf_per_ray;
-    let fpr = batch.free_per_ray;
+    let (pe, dir) = direction_part(w, batch, ra, m);
+    sdf_forward_group(net, w, batch, lp, ra, m, sc);
+    psdf_forward_group(w, &dir, batch.surf_per_ray, sc);
+    group_losses(batch, lp, m, sc, sums);
+    psdf_backward_group(w, &pe, batch.surf_per_ray, sc);
+    sdf_backward_group(net, w, batch, m, sc);
+}
+
+/// The positional encodings of the group's rays (lanes past `m` repeat the
+/// last ray) and the direction part of the first PSDF layer
+/// (`b + W_d PE`), once per ray.
+#[inline(always)]
+fn direction_part(w: &Weights, batch: &Batch<f32>, ra: usize, m: usize) -> ([V; PE], [V; P]) {
     let z0 = V::splat(0.0);
     let ray = |l: usize| ra + l.min(m - 1);
-    // Direction part of the first PSDF layer, once per ray.
     let mut pe = [z0; PE];
     for l in 0..L {
         let r = ray(l);
@@ -673,6 +679,25 @@ fn group_gradient(
         }
         dir[o] = a;
     }
+    (pe, dir)
+}
+
+/// SDF forward of every surface sample with its four Eikonal probes
+/// (`sc.tapes[5 s .. 5 s + 5]`), then of the free samples; stores the
+/// surface targets in `sc.tv` and the SDF embeddings in `sc.emb`.
+#[inline(always)]
+fn sdf_forward_group(
+    net: &Network<f32>,
+    w: &Weights,
+    batch: &Batch<f32>,
+    lp: &LossParams,
+    ra: usize,
+    m: usize,
+    sc: &mut Scratch,
+) {
+    let spr = batch.surf_per_ray;
+    let fpr = batch.free_per_ray;
+    let ray = |l: usize| ra + l.min(m - 1);
     // SDF forward: every surface sample with its four probes, then the free
     // samples.
     let eps = lp.eikonal_eps as f32;
@@ -712,7 +737,13 @@ fn group_gradient(
         }
         sdf_forward(net, w, &x, &y, &mut sc.tapes[spr * 5 + f]);
     }
-    // PSDF forward.
+}
+
+/// PSDF forward of the surface samples: the first layer from the
+/// embeddings and the per-ray direction part `dir`, then the 22 x 22 layers
+/// and the head (`sc.h1`, `sc.h2`, `sc.h3`, `sc.p`).
+#[inline(always)]
+fn psdf_forward_group(w: &Weights, dir: &[V; P], spr: usize, sc: &mut Scratch) {
     for s in 0..spr {
         for o in 0..P {
             let mut a = dir[o];
@@ -731,7 +762,16 @@ fn group_gradient(
         }
         sc.p[s] = a;
     }
-    // Losses and their gradients (lanes < m only; padding lanes get zero).
+}
+
+/// Losses of the group and their gradients with respect to every SDF
+/// evaluation (`sc.ds`) and PSDF output (`sc.dp`); lanes `>= m` (padding)
+/// get zero.
+#[inline(always)]
+fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch, sums: &mut Sums) {
+    let spr = batch.surf_per_ray;
+    let fpr = batch.free_per_ray;
+    let z0 = V::splat(0.0);
     let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
     let n_surf = batch.surf_x.len().max(1) as f64;
     let k = lp.bce_scale as f32;
@@ -786,7 +826,14 @@ fn group_gradient(
             sc.ds[e].0[l] = -k * dz * wbce;
         }
     }
-    // PSDF backward.
+}
+
+/// PSDF backward: MLP gradients of the PSDF branch (the first layer's
+/// direction part per ray, from the rays' encodings `pe`) and the
+/// embedding gradients `sc.demb`.
+#[inline(always)]
+fn psdf_backward_group(w: &Weights, pe: &[V; PE], spr: usize, sc: &mut Scratch) {
+    let z0 = V::splat(0.0);
     let g = &mut *sc.g;
     for s in 0..spr {
         let dp = sc.dp[s];
@@ -822,8 +869,22 @@ fn group_gradient(
         }
     }
     dense(&w.w1et, None, &sc.d1, &mut sc.demb, false);
-    // SDF backward of every evaluation; grid gradients per lane, a sample
-    // with its probes at once.
+}
+
+/// SDF backward of every evaluation, with the grid gradients scattered per
+/// lane (`m` real lanes), a sample with its probes at once.
+#[inline(always)]
+fn sdf_backward_group(
+    net: &Network<f32>,
+    w: &Weights,
+    batch: &Batch<f32>,
+    m: usize,
+    sc: &mut Scratch,
+) {
+    let spr = batch.surf_per_ray;
+    let fpr = batch.free_per_ray;
+    let z0 = V::splat(0.0);
+    let g = &mut *sc.g;
     let nx = net.geom.nx as u32;
     let mut dfs = [[z0; D]; 5];
     for s in 0..spr {
