@@ -242,31 +242,21 @@ fn chunk_kernel_paper<const AVX: bool>(
     }
 }
 
-/// Passes 1 and 2 of the paper-size kernel: every output is set to
-/// [`UNKNOWN_DISTANCE`], and the `n` known queries (returned) are compacted
-/// into `sc.idx` (query index) and `sc.feat` (interpolated features).
+/// Pass 1 of the paper-size kernel (vectorizable): the cell index plus one
+/// (`sc.cell`) and the bilinear fractions (`sc.fx`, `sc.fy`) of every query;
+/// outside points (and non-finite angles) get 0, and are dropped in pass 2.
 #[inline(always)]
-fn locate_known<const AVX: bool>(
+fn locate_cells(
     net: &Network<f32>,
     xs: &[f32],
     ys: &[f32],
     angles: Option<&[f32]>,
-    sdf: &mut [f32],
-    psdf: Option<&mut [f32]>,
     sc: &mut Scratch,
-) -> usize {
-    const D: usize = 4;
-    let mut psdf = psdf;
+) {
     let g = &net.geom;
     let (nx, ny) = (g.nx, g.ny);
     let (mx, my) = ((nx - 1) as f32, (ny - 1) as f32);
-    let feats = &net.features;
     let n_all = xs.len();
-    sc.idx.resize(n_all, 0);
-    sc.feat.resize(n_all, [0.0; D]);
-    // Pass 1 (vectorizable): cell index and fractions; outside points (and
-    // non-finite angles) get cell 0, which always exists, and are dropped in
-    // pass 2.
     sc.cell.resize(n_all, 0);
     sc.fx.resize(n_all, 0.0);
     sc.fy.resize(n_all, 0.0);
@@ -301,6 +291,29 @@ fn locate_known<const AVX: bool>(
             }
         }
     }
+}
+
+/// Passes 1 and 2 of the paper-size kernel: every output is set to
+/// [`UNKNOWN_DISTANCE`], and the `n` known queries (returned) are compacted
+/// into `sc.idx` (query index) and `sc.feat` (interpolated features).
+#[inline(always)]
+fn locate_known<const AVX: bool>(
+    net: &Network<f32>,
+    xs: &[f32],
+    ys: &[f32],
+    angles: Option<&[f32]>,
+    sdf: &mut [f32],
+    psdf: Option<&mut [f32]>,
+    sc: &mut Scratch,
+) -> usize {
+    const D: usize = 4;
+    let mut psdf = psdf;
+    let nx = net.geom.nx;
+    let feats = &net.features;
+    let n_all = xs.len();
+    sc.idx.resize(n_all, 0);
+    sc.feat.resize(n_all, [0.0; D]);
+    locate_cells(net, xs, ys, angles, sc);
     // Pass 2: interpolation (with the grid rows of a later query prefetched)
     // and compaction of the known queries.
     const AHEAD: usize = 12;
