@@ -1,0 +1,307 @@
+//! The filter's settings and their validation.
+
+use crate::error::MclError;
+use crate::estimate::EstimateConfig;
+use crate::motion::{OdometryMotionModel, PaperMotionModel};
+use crate::resample::ModeFloor;
+
+/// Which motion model the filter builds.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MotionKind {
+    /// The paper's `std = sqrt(C |u|)` model (default).
+    Paper(PaperMotionModel),
+    /// Thrun's odometry model with alpha1..alpha4 (nav2 "DifferentialMotionModel").
+    Odometry(OdometryMotionModel),
+}
+
+impl Default for MotionKind {
+    fn default() -> Self {
+        Self::Paper(PaperMotionModel::default())
+    }
+}
+
+/// KLD-sampling parameters (Fox 2003).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KldConfig {
+    /// Fewest particles after resampling.
+    pub min_particles: usize,
+    /// Most particles after resampling.
+    pub max_particles: usize,
+    /// Bin edge in x and y, metres.
+    pub bin_xy: f64,
+    /// Bin edge in yaw, radians.
+    pub bin_yaw: f64,
+    /// Bound on the K-L divergence (nav2 `pf_err` 0.05).
+    pub epsilon: f64,
+    /// Upper standard-normal quantile of the confidence (2.326 for 99 %;
+    /// nav2's `pf_z` 0.99 is the confidence, not the quantile).
+    pub z: f64,
+}
+
+impl Default for KldConfig {
+    fn default() -> Self {
+        Self {
+            min_particles: 500,
+            max_particles: 80_000,
+            bin_xy: 0.5,
+            bin_yaw: 10f64.to_radians(),
+            epsilon: 0.05,
+            z: 2.326,
+        }
+    }
+}
+
+impl KldConfig {
+    /// `1 <= min_particles <= max_particles`, `epsilon > 0`, bins > 0,
+    /// finite `z`.
+    pub fn is_valid(&self) -> bool {
+        self.min_particles >= 1
+            && self.max_particles >= self.min_particles
+            && self.epsilon > 0.0
+            && self.bin_xy > 0.0
+            && self.bin_yaw > 0.0
+            && self.z.is_finite()
+    }
+}
+
+/// Particle-count control.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CountPolicy {
+    /// The paper's rule (default): global initialization with `n_global`;
+    /// once the unweighted position std of the set (sqrt(var_x + var_y)) is
+    /// below `converge_std` metres, keep the `n_tracking` heaviest particles.
+    Paper {
+        /// Convergence threshold, metres (paper: 0.3).
+        converge_std: f64,
+    },
+    /// KLD-sampling: the count after each resampling adapts to the spread.
+    Kld(KldConfig),
+    /// The count never changes (`n_global` after `init_global`, `n_tracking`
+    /// after `init_gaussian`), except by re-expansion.
+    Fixed,
+}
+
+impl Default for CountPolicy {
+    fn default() -> Self {
+        Self::Paper { converge_std: 0.3 }
+    }
+}
+
+/// Filter parameters. Defaults follow the paper (DESIGN §4) plus the
+/// test-bench additions (augmented MCL, re-expansion, clustered estimate).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FilterConfig {
+    /// Particles for global localization (paper: 80,000).
+    pub n_global: usize,
+    /// Particles while tracking (paper: 1,000).
+    pub n_tracking: usize,
+    /// Motion model.
+    pub motion: MotionKind,
+    /// Particle-count control.
+    pub count: CountPolicy,
+    /// Observation update only after the robot moved more than this since
+    /// the last update, metres (paper: 0.01).
+    pub update_min_distance: f64,
+    /// ... or turned more than this, radians (paper: 1 deg).
+    pub update_min_angle: f64,
+    /// Resample only when N_eff < N/2 (off by default: the paper resamples at
+    /// every update).
+    pub selective_resampling: bool,
+    /// Rate of the slow average of the likelihood (Probabilistic Robotics
+    /// 8.3.3, 0 < alpha_slow << alpha_fast).
+    pub alpha_slow: f64,
+    /// Rate of the fast average.
+    pub alpha_fast: f64,
+    /// Augmented MCL: at resampling, replace a fraction
+    /// max(0, 1 - w_fast / w_slow) of the particles by random free-space ones.
+    pub inject_random: bool,
+    /// Re-expand to `n_global` particles (uniform over free space) when the
+    /// filter is lost.
+    pub reexpand: bool,
+    /// Lost means `w_fast < lost_ratio * w_slow` ...
+    pub lost_ratio: f64,
+    /// ... for this many consecutive updates.
+    pub lost_updates: u32,
+    /// Share of the weight given to the new uniform particles at a
+    /// re-expansion (the tracked ones keep the rest); 1 (or 0) gives every
+    /// particle the same weight.
+    pub reexpand_uniform_mass: f64,
+    /// What drives `w_slow`/`w_fast` and the lost test (see [`Health`]).
+    pub health: Health,
+    /// Exponent on the likelihood while the filter is in the global phase
+    /// (1 is the paper; 0 < beta <= 1). A sharp likelihood (the ENM's
+    /// lambda = 20) gives all the weight of the first update to whichever
+    /// particle happened to land closest to a matching pose, which in a row
+    /// of identical rooms is as likely a look-alike as the truth; tempering
+    /// keeps the look-alikes alive until the scans tell them apart.
+    pub global_tempering: f64,
+    /// Keep every plausible mode of a global search populated (see
+    /// [`ModeFloor`]); `None` (the default) is plain resampling.
+    pub mode_floor: Option<ModeFloor>,
+    /// With the paper's count rule: bound the particle count of each
+    /// resampling during the global phase by KLD-sampling (Fox 2003,
+    /// Probabilistic Robotics table 8.4), between `min_particles` and
+    /// `max_particles`. The first update still weighs the whole uniform
+    /// set; after it, the set holds as many particles as the spread of the
+    /// belief needs (with the nav2 bounds `epsilon = 0.05`, 99 %: about
+    /// 1,200 for 90 occupied 0.5 m x 10 deg bins, 11,000 for 1,000 bins),
+    /// and grows back when the belief spreads. With a [`ModeFloor`], every
+    /// live bin keeps its full floor on top of that: the draw is
+    /// `max(kld, floors) + floors` particles, `floors = min_particles *
+    /// live bins`. `None` (the default, the paper) keeps `n_global` until
+    /// the shrink to tracking.
+    pub global_kld: Option<KldConfig>,
+    /// Pose estimator.
+    pub estimate: EstimateConfig,
+}
+
+/// The statistic behind augmented MCL's `w_slow`/`w_fast` averages (random
+/// injection and the lost test).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Health {
+    /// `w_avg` is the weighted mean likelihood of the whole set
+    /// (Probabilistic Robotics 8.3.3), on the model's normalized scale.
+    MeanLikelihood,
+    /// The weighted mean likelihood with the cost of occluded beams
+    /// forgiven, as measured on the heaviest particle. Its per-beam terms
+    /// ([`ObservationModel::beam_terms`]) are split into beams that pass
+    /// through a mapped surface (by more than `margin` metres) and beams
+    /// that end before one. The second kind may end on a person or another
+    /// obstacle missing from the map, so its term counts no worse than
+    /// `short_term`; the first kind cannot, and keeps its full term. `w_avg`
+    /// is multiplied by `exp(tolerant fit - full fit)` of that particle. So
+    /// people walking through the scan do not read as a kidnap, while after
+    /// a kidnap the beams that pass through walls still do. Models without
+    /// beam terms fall back to [`Health::MeanLikelihood`].
+    OcclusionTolerant {
+        /// Metres before the end point within which a surface along the
+        /// beam does not count as passed through (range noise, fit error).
+        margin: f64,
+        /// Floor of the term of a beam that does not pass through a surface
+        /// (normalized log-likelihood, <= 0; for the ENM with lambda = 20,
+        /// -1 is 0.05 m of cost).
+        short_term: f64,
+    },
+}
+
+impl Default for Health {
+    /// Occlusion tolerant, with a 0.3 m margin and a floor of -1.
+    fn default() -> Self {
+        Health::OcclusionTolerant {
+            margin: 0.3,
+            short_term: -1.0,
+        }
+    }
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self {
+            n_global: 80_000,
+            n_tracking: 1_000,
+            motion: MotionKind::default(),
+            count: CountPolicy::default(),
+            update_min_distance: 0.01,
+            update_min_angle: 1f64.to_radians(),
+            selective_resampling: false,
+            alpha_slow: 0.001,
+            alpha_fast: 0.1,
+            inject_random: true,
+            reexpand: true,
+            lost_ratio: 0.1,
+            lost_updates: 10,
+            reexpand_uniform_mass: 0.5,
+            health: Health::default(),
+            global_tempering: 1.0,
+            mode_floor: None,
+            global_kld: None,
+            estimate: EstimateConfig::default(),
+        }
+    }
+}
+
+impl FilterConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), MclError> {
+        let bad = |m: String| Err(MclError::InvalidConfig(m));
+        if self.n_global == 0 || self.n_tracking == 0 {
+            return bad("n_global and n_tracking must be at least 1".into());
+        }
+        if !(self.update_min_distance >= 0.0 && self.update_min_angle >= 0.0) {
+            return bad("update_min_distance / update_min_angle must be >= 0".into());
+        }
+        let rate = |a: f64| a > 0.0 && a <= 1.0;
+        if !(rate(self.alpha_slow) && rate(self.alpha_fast)) {
+            return bad(format!(
+                "alpha_slow {} and alpha_fast {} must be in (0, 1] (e.g. 0.001 and 0.1)",
+                self.alpha_slow, self.alpha_fast
+            ));
+        }
+        if !(self.lost_ratio >= 0.0 && self.lost_ratio <= 1.0) {
+            return bad(format!("lost_ratio {} must be in [0, 1]", self.lost_ratio));
+        }
+        if let Health::OcclusionTolerant { margin, short_term } = self.health
+            && !(margin >= 0.0 && margin.is_finite() && short_term <= 0.0)
+        {
+            return bad(format!(
+                "occlusion-tolerant health: margin {margin} must be >= 0 metres and \
+                 short_term {short_term} <= 0"
+            ));
+        }
+        if !(self.global_tempering > 0.0 && self.global_tempering <= 1.0) {
+            return bad(format!(
+                "global_tempering {} must be in (0, 1]",
+                self.global_tempering
+            ));
+        }
+        if let Some(m) = &self.mode_floor
+            && !(m.cell > 0.0
+                && m.cell.is_finite()
+                && m.yaw_bin > 0.0
+                && m.yaw_bin.is_finite()
+                && m.log_ratio >= 0.0
+                && m.log_ratio.is_finite()
+                && m.fit_margin.is_none_or(|f| f >= 0.0 && f.is_finite())
+                && m.fit_log_ratio >= 0.0
+                && m.fit_log_ratio.is_finite()
+                && m.roughen.iter().all(|r| *r >= 0.0 && r.is_finite()))
+        {
+            return bad(format!(
+                "mode floor: cell {} m and yaw bin {} rad must be > 0, log ratio {}, fit margin \
+                 {:?}, fit log ratio {} and roughening {:?} >= 0 (all finite)",
+                m.cell, m.yaw_bin, m.log_ratio, m.fit_margin, m.fit_log_ratio, m.roughen
+            ));
+        }
+        if let Some(k) = &self.global_kld
+            && !k.is_valid()
+        {
+            return bad(format!(
+                "global KLD bound: need 1 <= min ({}) <= max ({}) particles, epsilon {} > 0, \
+                 bins {} m and {} rad > 0, finite z {}",
+                k.min_particles, k.max_particles, k.epsilon, k.bin_xy, k.bin_yaw, k.z
+            ));
+        }
+        let e = &self.estimate;
+        if !(e.bin_xy > 0.0 && e.bin_yaw > 0.0) {
+            return bad("estimate bins must be > 0".into());
+        }
+        match &self.count {
+            CountPolicy::Paper { converge_std }
+                if converge_std.is_nan() || *converge_std <= 0.0 =>
+            {
+                bad("converge_std must be > 0 metres".into())
+            }
+            CountPolicy::Kld(k) if !k.is_valid() => {
+                bad("KLD: need 1 <= min <= max particles, epsilon > 0, bins > 0".into())
+            }
+            _ => Ok(()),
+        }
+    }
+
+    pub(super) fn converge_std(&self) -> f64 {
+        match &self.count {
+            CountPolicy::Paper { converge_std } => *converge_std,
+            _ => 0.3,
+        }
+    }
+}
