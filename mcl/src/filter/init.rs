@@ -70,7 +70,17 @@ impl Filter {
         Ok(())
     }
 
+    /// Starts a new particle-count regime (initialization, shrink): the
+    /// regime state restarts and the next update runs whatever the motion.
     pub(super) fn reset_regime(&mut self) {
+        self.restart_regime_state();
+        self.since_update = Pose2::identity();
+        self.force_update = true;
+    }
+
+    /// The state that belongs to one regime: fresh-injection tail, mode-floor
+    /// findings, the likelihood averages and the lost test.
+    fn restart_regime_state(&mut self) {
         self.fresh_tail = 0;
         self.modes_apart = false;
         self.live_bins = 0;
@@ -78,8 +88,17 @@ impl Filter {
         self.w_fast = 0.0;
         self.lost_count = 0;
         self.lost = false;
-        self.since_update = Pose2::identity();
-        self.force_update = true;
+    }
+
+    /// Re-expands (see [`Filter::reexpand`]) when the filter is lost,
+    /// re-expansion is on and the set is below the full global set; returns
+    /// whether it did.
+    pub(super) fn reexpand_if_lost(&mut self) -> Result<bool, MclError> {
+        if self.lost && self.config.reexpand && self.below_global_set() {
+            self.reexpand()?;
+            return Ok(true);
+        }
+        Ok(false)
     }
 
     /// Adds uniform free-space particles up to `n_global`. The belief becomes
@@ -89,7 +108,7 @@ impl Filter {
     /// fits as well as anything else) then converges straight back onto the
     /// tracked pose, while after a real kidnap the tracked particles' poor
     /// likelihood hands the weight to the new ones within a few updates.
-    pub(super) fn reexpand(&mut self) -> Result<(), MclError> {
+    fn reexpand(&mut self) -> Result<(), MclError> {
         let old = self.particles.len();
         let extra = self.config.n_global - old;
         let poses = sample_free_space(self.free.as_ref(), extra, &mut self.rng)?;
@@ -110,14 +129,10 @@ impl Filter {
             }
             self.particles.set_uniform();
         }
-        self.fresh_tail = 0;
-        self.modes_apart = false;
-        self.live_bins = 0;
+        // A new regime, but the update gate stays as it is: this update
+        // goes on to weigh the new set.
         self.phase = Phase::Global;
-        self.w_slow = 0.0;
-        self.w_fast = 0.0;
-        self.lost_count = 0;
-        self.lost = false;
+        self.restart_regime_state();
         Ok(())
     }
 }

@@ -7,8 +7,7 @@ mod count;
 mod health;
 mod init;
 mod stats;
-
-use std::time::Instant;
+mod update;
 
 pub use config::{CountPolicy, FilterConfig, Health, KldConfig, MotionKind};
 pub use init::cholesky_psd;
@@ -17,13 +16,12 @@ pub use stats::{Phase, SkipReason, Timings, UpdateOutcome, UpdateStats};
 use crate::error::MclError;
 use crate::estimate::{Estimate, estimate};
 use crate::free_space::FreeSpace;
-use crate::motion::{MotionModel, apply_motion};
+use crate::motion::MotionModel;
 use crate::observation::ObservationModel;
-use crate::particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
+use crate::particles::ParticleSet;
 use crate::pose::Pose2;
 use crate::resample::{Resampler, SystematicResampler};
 use crate::rng::{McRng, rng_from_seed};
-use crate::scan::Scan;
 
 /// Monte Carlo localization filter.
 ///
@@ -217,214 +215,5 @@ impl Filter {
     /// update re-expands exactly as after a detected loss.
     pub fn declare_lost(&mut self) {
         self.lost = true;
-    }
-
-    /// Processes one scan.
-    ///
-    /// `odom` is the robot pose in the `odom` frame at the scan time (only
-    /// differences between calls are used); `scan` is in the `laser` frame;
-    /// `mount` is the `base_link -> laser` pose. The relative odometry since
-    /// the previous call moves the particles; the observation step runs if the
-    /// robot moved more than the configured distance or angle since the last
-    /// observation step (or right after an initialization). A scan without a
-    /// valid beam leaves the weights untouched.
-    pub fn update(
-        &mut self,
-        odom: Pose2,
-        scan: &Scan,
-        mount: Pose2,
-    ) -> Result<UpdateOutcome, MclError> {
-        let t0 = Instant::now();
-        if self.particles.is_empty() {
-            return Err(MclError::InvalidConfig(
-                "the filter has no particles: call init_global or init_gaussian first".into(),
-            ));
-        }
-        if !odom.is_finite() || !mount.is_finite() {
-            return Err(MclError::InvalidPose(
-                "odometry or laser mount pose contains NaN or infinity".into(),
-            ));
-        }
-        if scan.ranges.len() != scan.angles.len() {
-            return Err(MclError::InvalidScan(format!(
-                "{} ranges but {} angles",
-                scan.ranges.len(),
-                scan.angles.len()
-            )));
-        }
-        let mut timings = Timings::default();
-
-        // Motion: always applied.
-        let u = match self.last_odom {
-            Some(prev) => prev.between(&odom),
-            None => Pose2::identity(),
-        };
-        self.last_odom = Some(odom);
-        if u != Pose2::identity() {
-            let t = Instant::now();
-            apply_motion(self.motion.as_ref(), &u, &mut self.particles, &mut self.rng);
-            timings.motion = t.elapsed();
-            self.since_update = self.since_update.compose(&u);
-        }
-        let moved = libm::hypot(self.since_update.x, self.since_update.y)
-            > self.config.update_min_distance
-            || self.since_update.yaw.abs() > self.config.update_min_angle;
-        if !(moved || self.force_update) {
-            timings.total = t0.elapsed();
-            return Ok(self.skipped(SkipReason::NotMoved, timings));
-        }
-
-        let mut stats = UpdateStats::default();
-        // 1. Re-expansion when lost.
-        let t = Instant::now();
-        if self.lost && self.config.reexpand && self.below_global_set() {
-            self.reexpand()?;
-            stats.reexpanded = true;
-        }
-
-        // 2. Observation.
-        let n = self.particles.len();
-        self.loglik.resize(n, 0.0);
-        let nb = if self.phase == Phase::Global {
-            self.observation
-                .log_likelihoods_global(&self.particles, scan, &mount, &mut self.loglik)
-        } else {
-            self.observation
-                .log_likelihoods(&self.particles, scan, &mount, &mut self.loglik)
-        };
-        timings.observation = t.elapsed();
-        if nb > 0 {
-            self.fresh_tail = 0;
-        }
-        if nb == 0 {
-            timings.total = t0.elapsed();
-            return Ok(self.skipped(SkipReason::NoValidBeams, timings));
-        }
-        let t = Instant::now();
-        for l in self.loglik.iter_mut() {
-            if l.is_nan() {
-                *l = f64::NEG_INFINITY;
-            } else if *l == f64::INFINITY {
-                *l = f64::MAX;
-            }
-        }
-
-        // 3. Average likelihood on the normalized scale.
-        let mut terms = Vec::with_capacity(n);
-        let mut mean_q = 0.0;
-        self.fit.clear();
-        for i in 0..n {
-            let q = self
-                .observation
-                .normalized_log_likelihood(self.loglik[i], nb);
-            let q = if q.is_nan() {
-                MIN_LOG_WEIGHT
-            } else {
-                q.clamp(MIN_LOG_WEIGHT, 700.0)
-            };
-            mean_q += libm::exp(self.particles.logw[i]) * q;
-            terms.push(self.particles.logw[i] + q);
-            self.fit.push(q);
-        }
-        let mut w_avg = log_sum_exp(&terms)
-            .map_or(0.0, libm::exp)
-            .clamp(0.0, 1.0e300);
-
-        // 4. Weight, normalize; health; count control.
-        let beta = if self.phase == Phase::Global {
-            self.config.global_tempering
-        } else {
-            1.0
-        };
-        for (w, &l) in self.particles.logw.iter_mut().zip(&self.loglik) {
-            *w += beta * l;
-        }
-        self.particles.normalize();
-        let n_eff = self.particles.n_eff();
-        let (best_fit, best_full) = match self.config.health {
-            Health::OcclusionTolerant { margin, short_term } => {
-                self.tolerant_best_fit(scan, &mount, margin, short_term)
-            }
-            Health::MeanLikelihood => (f64::NAN, f64::NAN),
-        };
-        let forgiven = best_fit - best_full;
-        if forgiven > 0.0 {
-            w_avg = (w_avg * libm::exp(forgiven.min(700.0))).clamp(0.0, 1.0e300);
-        }
-        if self.w_slow <= 0.0 {
-            self.w_slow = w_avg;
-            self.w_fast = w_avg;
-        } else {
-            self.w_slow += self.config.alpha_slow * (w_avg - self.w_slow);
-            self.w_fast += self.config.alpha_fast * (w_avg - self.w_fast);
-        }
-        if let CountPolicy::Paper { converge_std } = self.config.count
-            && self.phase == Phase::Global
-            && (self.particles.len() > self.config.n_tracking || self.config.global_kld.is_some())
-            && !self.modes_apart
-            && self.particles.position_std() < converge_std
-        {
-            let mut keep = self.particles.indices_by_weight();
-            keep.truncate(self.config.n_tracking);
-            self.particles.select(&keep);
-            self.particles.normalize();
-            self.phase = Phase::Tracking;
-            self.reset_regime();
-            stats.shrunk = true;
-        }
-
-        // 5. Resampling with injection.
-        let resample = !self.config.selective_resampling || n_eff < 0.5 * n as f64;
-        let mut injected = 0;
-        if resample {
-            injected = self.resample()?;
-        }
-        timings.resample = t.elapsed();
-
-        // 6. Lost detection (the averages restart after a shrink).
-        if !stats.shrunk && self.below_global_set() && self.w_slow > 0.0 {
-            if self.w_fast < self.config.lost_ratio * self.w_slow {
-                self.lost_count += 1;
-            } else {
-                self.lost_count = 0;
-            }
-            self.lost = self.lost_count >= self.config.lost_updates;
-        }
-        self.since_update = Pose2::identity();
-        self.force_update = stats.shrunk;
-
-        let position_std = self.particles.position_std();
-        stats.n_particles = self.particles.len();
-        stats.n_eff = n_eff;
-        stats.w_avg = w_avg;
-        stats.w_slow = self.w_slow;
-        stats.w_fast = self.w_fast;
-        stats.injected = injected;
-        stats.mean_log_likelihood = mean_q;
-        stats.best_fit = best_fit;
-        stats.valid_beams = nb;
-        stats.resampled = resample;
-        stats.position_std = position_std;
-        stats.live_bins = self.live_bins;
-        stats.converged = position_std < self.config.converge_std();
-        stats.lost = self.lost;
-        stats.phase = Some(self.phase);
-        self.stats = stats.clone();
-        timings.total = t0.elapsed();
-        Ok(UpdateOutcome {
-            updated: true,
-            skipped: None,
-            stats,
-            timings,
-        })
-    }
-
-    fn skipped(&self, reason: SkipReason, timings: Timings) -> UpdateOutcome {
-        UpdateOutcome {
-            updated: false,
-            skipped: Some(reason),
-            stats: self.stats.clone(),
-            timings,
-        }
     }
 }
