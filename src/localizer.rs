@@ -65,7 +65,7 @@ pub struct LocalizerConfig {
     /// falls below this share of the slow one for 10 updates.
     pub lost_ratio: f64,
     /// Exponent on the likelihood during global search (1 is the paper; see
-    /// `mcl::FilterConfig::global_tempering`).
+    /// `mcl::GlobalSearch::tempering`).
     pub global_tempering: f64,
     /// Mode-preserving resampling during global search (see
     /// `mcl::ModeFloor`): every mode within e^-10 of the heaviest, or whose
@@ -93,7 +93,7 @@ pub struct LocalizerConfig {
     pub open_space: bool,
     /// During global search, bound the particle count of every resampling by
     /// KLD-sampling (between `tracking_particles` and `particles`; see
-    /// `mcl::FilterConfig::global_kld`): the first update weighs all
+    /// `mcl::GlobalSearch::kld`): the first update weighs all
     /// `particles`, later ones only as many as the belief's spread needs.
     /// False keeps `particles` until the shrink to tracking (the paper).
     pub kld_search: bool,
@@ -233,16 +233,21 @@ impl Localizer {
         let mut fcfg = FilterConfig {
             n_global: cfg.particles,
             n_tracking: cfg.tracking_particles.min(cfg.particles),
-            inject_random: cfg.recovery && cfg.injection,
-            reexpand: cfg.recovery,
-            lost_ratio: cfg.lost_ratio,
-            global_tempering: cfg.global_tempering,
-            mode_floor: cfg.mode_floor.then(mcl::ModeFloor::default),
-            global_kld: cfg.kld_search.then(|| mcl::KldConfig {
-                min_particles: cfg.tracking_particles.min(cfg.particles),
-                max_particles: cfg.particles,
-                ..mcl::KldConfig::default()
-            }),
+            recovery: mcl::Recovery {
+                inject_random: cfg.recovery && cfg.injection,
+                reexpand: cfg.recovery,
+                lost_ratio: cfg.lost_ratio,
+                ..mcl::Recovery::default()
+            },
+            global_search: mcl::GlobalSearch {
+                tempering: cfg.global_tempering,
+                mode_floor: cfg.mode_floor.then(mcl::ModeFloor::default),
+                kld: cfg.kld_search.then(|| mcl::KldConfig {
+                    min_particles: cfg.tracking_particles.min(cfg.particles),
+                    max_particles: cfg.particles,
+                    ..mcl::KldConfig::default()
+                }),
+            },
             ..FilterConfig::default()
         };
         edit(&mut fcfg);

@@ -35,8 +35,8 @@ pub use error::MclError;
 pub use estimate::{Estimate, EstimateConfig, EstimatorKind};
 pub use exact::{DistanceFn, ExactObservation};
 pub use filter::{
-    CountPolicy, Filter, FilterConfig, Health, KldConfig, MotionKind, Phase, SkipReason, Timings,
-    UpdateOutcome, UpdateStats, cholesky_psd,
+    CountPolicy, Filter, FilterConfig, GlobalSearch, Health, KldConfig, MotionKind, Phase,
+    Recovery, SkipReason, Timings, UpdateOutcome, UpdateStats, cholesky_psd,
 };
 pub use free_space::{
     EnmFreeSpace, FnFreeSpace, FreePredicate, FreeSpace, GridFreeSpace, sample_free_space,

@@ -1,7 +1,8 @@
 //! Resampling policies and KLD-sampling's sample-size bound.
 
 use crate::particles::{ParticleSet, log_sum_exp};
-use crate::rng::{McRng, uniform};
+use crate::pose::wrap_angle;
+use crate::rng::{McRng, gaussian, uniform};
 
 /// Draws `n_out` particle indices with probability proportional to the
 /// weights.
@@ -138,6 +139,23 @@ impl Default for ModeFloor {
             fit_margin: Some(DEFAULT_FIT_MARGIN),
             fit_log_ratio: 30.0,
             roughen: [0.03, 0.015],
+        }
+    }
+}
+
+impl ModeFloor {
+    /// Adds the roughening jitter ([`ModeFloor::roughen`]) to every
+    /// particle: Gaussian, `roughen[0]` metres in x and y, `roughen[1]`
+    /// radians in yaw, three draws per particle in order; nothing (and no
+    /// draw) when both are 0.
+    pub fn roughen_particles(&self, particles: &mut ParticleSet, rng: &mut McRng) {
+        let [sxy, syaw] = self.roughen;
+        if sxy > 0.0 || syaw > 0.0 {
+            for k in 0..particles.len() {
+                particles.x[k] += sxy * gaussian(rng);
+                particles.y[k] += sxy * gaussian(rng);
+                particles.yaw[k] = wrap_angle(particles.yaw[k] + syaw * gaussian(rng));
+            }
         }
     }
 }

@@ -50,13 +50,15 @@ fn one_and_two_threads_give_identical_results() {
         FilterConfig {
             n_global: 9000,
             n_tracking: 300,
-            global_tempering: 0.25,
-            mode_floor: Some(mcl::ModeFloor::default()),
-            global_kld: Some(KldConfig {
-                min_particles: 300,
-                max_particles: 9000,
-                ..Default::default()
-            }),
+            global_search: mcl::GlobalSearch {
+                tempering: 0.25,
+                mode_floor: Some(mcl::ModeFloor::default()),
+                kld: Some(KldConfig {
+                    min_particles: 300,
+                    max_particles: 9000,
+                    ..Default::default()
+                }),
+            },
             ..Default::default()
         },
     ];

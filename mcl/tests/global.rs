@@ -55,11 +55,14 @@ fn a_kld_bounded_search_weighs_every_particle_once_then_fewer_and_converges() {
     let cfg = FilterConfig {
         n_global: 20_000,
         n_tracking: 500,
-        global_kld: Some(mcl::KldConfig {
-            min_particles: 500,
-            max_particles: 20_000,
+        global_search: mcl::GlobalSearch {
+            kld: Some(mcl::KldConfig {
+                min_particles: 500,
+                max_particles: 20_000,
+                ..Default::default()
+            }),
             ..Default::default()
-        }),
+        },
         ..Default::default()
     };
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
@@ -109,7 +112,10 @@ fn a_bad_kld_bound_for_the_global_search_is_rejected() {
         },
     ] {
         let cfg = FilterConfig {
-            global_kld: Some(k.clone()),
+            global_search: mcl::GlobalSearch {
+                kld: Some(k.clone()),
+                ..Default::default()
+            },
             ..Default::default()
         };
         assert!(cfg.validate().is_err(), "{k:?} accepted");

@@ -102,10 +102,13 @@ fn tracking_filter(health: Health, steps: usize) -> (Arc<World>, Filter, Vec<Pos
     let cfg = FilterConfig {
         n_global: 20_000,
         n_tracking: 500,
-        alpha_slow: 0.01,
-        alpha_fast: 0.3,
-        lost_updates: 5,
-        health,
+        recovery: mcl::Recovery {
+            alpha_slow: 0.01,
+            alpha_fast: 0.3,
+            lost_updates: 5,
+            health,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
@@ -212,7 +215,10 @@ fn bad_health_settings_are_rejected() {
         },
     ] {
         let cfg = FilterConfig {
-            health,
+            recovery: mcl::Recovery {
+                health,
+                ..Default::default()
+            },
             ..Default::default()
         };
         assert!(cfg.validate().is_err(), "{health:?} accepted");

@@ -16,11 +16,14 @@ fn kidnap_run(recovery: bool) -> (f64, Vec<mcl::UpdateStats>) {
     let cfg = FilterConfig {
         n_global: 20_000,
         n_tracking: 500,
-        inject_random: recovery,
-        reexpand: recovery,
-        alpha_slow: 0.01,
-        alpha_fast: 0.3,
-        lost_updates: 5,
+        recovery: mcl::Recovery {
+            inject_random: recovery,
+            reexpand: recovery,
+            alpha_slow: 0.01,
+            alpha_fast: 0.3,
+            lost_updates: 5,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
@@ -86,7 +89,10 @@ fn false_lost_alarms_do_not_move_the_estimate() {
         let cfg = FilterConfig {
             n_global: 20_000,
             n_tracking: 300,
-            reexpand_uniform_mass: 0.5,
+            recovery: mcl::Recovery {
+                reexpand_uniform_mass: 0.5,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);

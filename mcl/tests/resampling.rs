@@ -278,17 +278,23 @@ fn bad_mode_floor_is_rejected() {
     ];
     for floor in bad {
         let cfg = mcl::FilterConfig {
-            mode_floor: Some(floor),
+            global_search: mcl::GlobalSearch {
+                mode_floor: Some(floor),
+                ..Default::default()
+            },
             ..Default::default()
         };
         assert!(cfg.validate().is_err(), "{floor:?} accepted");
     }
     let ok = mcl::FilterConfig {
-        mode_floor: Some(mcl::ModeFloor {
-            fit_margin: None,
-            roughen: [0.0, 0.0],
-            ..base
-        }),
+        global_search: mcl::GlobalSearch {
+            mode_floor: Some(mcl::ModeFloor {
+                fit_margin: None,
+                roughen: [0.0, 0.0],
+                ..base
+            }),
+            ..Default::default()
+        },
         ..Default::default()
     };
     assert!(ok.validate().is_ok());

@@ -20,7 +20,10 @@ fn both_rooms_alive(global_tempering: f64, seeds: u64) -> usize {
         let cfg = FilterConfig {
             n_global: 3_000,
             n_tracking: 500,
-            global_tempering,
+            global_search: mcl::GlobalSearch {
+                tempering: global_tempering,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
@@ -53,7 +56,10 @@ fn tempering_keeps_look_alikes_alive_during_global_search() {
 fn bad_tempering_is_rejected() {
     for beta in [0.0, -0.5, 1.5, f64::NAN] {
         let cfg = FilterConfig {
-            global_tempering: beta,
+            global_search: mcl::GlobalSearch {
+                tempering: beta,
+                ..Default::default()
+            },
             ..Default::default()
         };
         assert!(cfg.validate().is_err(), "{beta} accepted");
@@ -134,7 +140,10 @@ fn ends_in_room_a(cfg: FilterConfig, model: Scripted, steps: usize, seed: u64) -
     let cfg = FilterConfig {
         n_global: 3_000,
         n_tracking: 500,
-        inject_random: false,
+        recovery: mcl::Recovery {
+            inject_random: false,
+            ..cfg.recovery
+        },
         ..cfg
     };
     let path = common::circle_path(1.5, 1.7, 0.5, 0.05, steps);
@@ -156,8 +165,11 @@ fn ends_in_room_a(cfg: FilterConfig, model: Scripted, steps: usize, seed: u64) -
 /// fell 6.25 nats (tempered) behind its twin during updates 10 to 14.
 fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64) -> bool {
     let cfg = FilterConfig {
-        mode_floor,
-        global_tempering: TEMPERING,
+        global_search: mcl::GlobalSearch {
+            mode_floor,
+            tempering: TEMPERING,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let model = Scripted::new(Pose2::identity(), 10, 5, LEAD, LEAD, SLOPE);
@@ -225,9 +237,15 @@ fn weights_only() -> mcl::ModeFloor {
 /// is off, so only the particles kept in A can bring it back.
 fn survives_a_long_ambiguity(floor: mcl::ModeFloor, seed: u64) -> bool {
     let cfg = FilterConfig {
-        mode_floor: Some(floor),
-        reexpand: false,
-        global_tempering: 1.0,
+        global_search: mcl::GlobalSearch {
+            mode_floor: Some(floor),
+            tempering: 1.0,
+            ..Default::default()
+        },
+        recovery: mcl::Recovery {
+            reexpand: false,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let model = Scripted::new(Pose2::identity(), 5, 120, 0.1, 5.0, 5.0);
@@ -330,8 +348,14 @@ fn roughening_spreads_the_copies_of_a_global_search() {
         let cfg = FilterConfig {
             n_global: 2_000,
             n_tracking: 500,
-            mode_floor: Some(floor),
-            inject_random: false,
+            global_search: mcl::GlobalSearch {
+                mode_floor: Some(floor),
+                ..Default::default()
+            },
+            recovery: mcl::Recovery {
+                inject_random: false,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let model = Scripted::new(pose, usize::MAX, 0, 0.0, 0.0, SLOPE);

@@ -190,7 +190,10 @@ fn bad_input_is_an_error_not_a_panic() {
     assert!(f.update(Pose2::identity(), &broken, MOUNT).is_err());
     assert!(Scan::new(vec![1.0], vec![], 0.0, 1.0).is_err());
     let bad_cfg = FilterConfig {
-        alpha_slow: 0.0,
+        recovery: mcl::Recovery {
+            alpha_slow: 0.0,
+            ..Default::default()
+        },
         ..Default::default()
     };
     assert!(

@@ -408,7 +408,7 @@ fn bench_filter(
     let mut loc = Localizer::new_with(cfg, maps, mount, 0, |f| {
         f.count = mcl::CountPolicy::Fixed;
         f.n_tracking = f.n_global;
-        f.global_kld = None;
+        f.global_search.kld = None;
     })?;
     let steady = update_seconds(&mut loc, drive, 5, plan.steady_updates, true)?.0;
     // The search as the localizer runs it: the global updates after the

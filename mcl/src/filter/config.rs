@@ -1,7 +1,7 @@
 //! The filter's settings and their validation.
 
 use crate::error::MclError;
-use crate::estimate::EstimateConfig;
+use crate::estimate::{EstimateConfig, EstimatorKind};
 use crate::motion::{OdometryMotionModel, PaperMotionModel};
 use crate::resample::ModeFloor;
 
@@ -87,8 +87,11 @@ impl Default for CountPolicy {
     }
 }
 
-/// Filter parameters. Defaults follow the paper (DESIGN §4) plus the
-/// test-bench additions (augmented MCL, re-expansion, clustered estimate).
+/// Filter parameters. [`FilterConfig::default`] is the bench's filter
+/// ([`FilterConfig::bench`]): the paper (DESIGN §4) plus augmented MCL,
+/// re-expansion and the clustered estimate. Settings that apply only
+/// during global search are in [`GlobalSearch`], kidnap recovery in
+/// [`Recovery`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct FilterConfig {
     /// Particles for global localization (paper: 80,000).
@@ -107,11 +110,67 @@ pub struct FilterConfig {
     /// Resample only when N_eff < N/2 (off by default: the paper resamples at
     /// every update).
     pub selective_resampling: bool,
+    /// What changes while the filter searches globally ([`Phase::Global`](super::Phase::Global)).
+    pub global_search: GlobalSearch,
+    /// Kidnap recovery: the likelihood averages, random injection,
+    /// re-expansion and the lost test.
+    pub recovery: Recovery,
+    /// Pose estimator.
+    pub estimate: EstimateConfig,
+}
+
+/// Settings that apply only during global search (the filter applies them
+/// by its phase in one place). The default is the paper's plain search.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GlobalSearch {
+    /// Exponent on the likelihood while the filter is in the global phase
+    /// (1 is the paper; 0 < beta <= 1). A sharp likelihood (the ENM's
+    /// lambda = 20) gives all the weight of the first update to whichever
+    /// particle happened to land closest to a matching pose, which in a row
+    /// of identical rooms is as likely a look-alike as the truth; tempering
+    /// keeps the look-alikes alive until the scans tell them apart.
+    pub tempering: f64,
+    /// Keep every plausible mode of a global search populated (see
+    /// [`ModeFloor`], which also holds the roughening of its draw); `None`
+    /// (the default) is plain resampling.
+    pub mode_floor: Option<ModeFloor>,
+    /// With the paper's count rule: bound the particle count of each
+    /// resampling during the global phase by KLD-sampling (Fox 2003,
+    /// Probabilistic Robotics table 8.4), between `min_particles` and
+    /// `max_particles`. The first update still weighs the whole uniform
+    /// set; after it, the set holds as many particles as the spread of the
+    /// belief needs (with the nav2 bounds `epsilon = 0.05`, 99 %: about
+    /// 1,200 for 90 occupied 0.5 m x 10 deg bins, 11,000 for 1,000 bins),
+    /// and grows back when the belief spreads. With a [`ModeFloor`], every
+    /// live bin keeps its full floor on top of that: the draw is
+    /// `max(kld, floors) + floors` particles, `floors = min_particles *
+    /// live bins`. `None` (the default, the paper) keeps `n_global` until
+    /// the shrink to tracking.
+    pub kld: Option<KldConfig>,
+}
+
+impl Default for GlobalSearch {
+    /// The paper's: no tempering, plain resampling, `n_global` particles.
+    fn default() -> Self {
+        Self {
+            tempering: 1.0,
+            mode_floor: None,
+            kld: None,
+        }
+    }
+}
+
+/// Kidnap recovery (augmented MCL, Probabilistic Robotics 8.3.3, plus
+/// re-expansion). The default is the bench's: both on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recovery {
     /// Rate of the slow average of the likelihood (Probabilistic Robotics
     /// 8.3.3, 0 < alpha_slow << alpha_fast).
     pub alpha_slow: f64,
     /// Rate of the fast average.
     pub alpha_fast: f64,
+    /// What drives `w_slow`/`w_fast` and the lost test (see [`Health`]).
+    pub health: Health,
     /// Augmented MCL: at resampling, replace a fraction
     /// max(0, 1 - w_fast / w_slow) of the particles by random free-space ones.
     pub inject_random: bool,
@@ -126,33 +185,37 @@ pub struct FilterConfig {
     /// re-expansion (the tracked ones keep the rest); 1 (or 0) gives every
     /// particle the same weight.
     pub reexpand_uniform_mass: f64,
-    /// What drives `w_slow`/`w_fast` and the lost test (see [`Health`]).
-    pub health: Health,
-    /// Exponent on the likelihood while the filter is in the global phase
-    /// (1 is the paper; 0 < beta <= 1). A sharp likelihood (the ENM's
-    /// lambda = 20) gives all the weight of the first update to whichever
-    /// particle happened to land closest to a matching pose, which in a row
-    /// of identical rooms is as likely a look-alike as the truth; tempering
-    /// keeps the look-alikes alive until the scans tell them apart.
-    pub global_tempering: f64,
-    /// Keep every plausible mode of a global search populated (see
-    /// [`ModeFloor`]); `None` (the default) is plain resampling.
-    pub mode_floor: Option<ModeFloor>,
-    /// With the paper's count rule: bound the particle count of each
-    /// resampling during the global phase by KLD-sampling (Fox 2003,
-    /// Probabilistic Robotics table 8.4), between `min_particles` and
-    /// `max_particles`. The first update still weighs the whole uniform
-    /// set; after it, the set holds as many particles as the spread of the
-    /// belief needs (with the nav2 bounds `epsilon = 0.05`, 99 %: about
-    /// 1,200 for 90 occupied 0.5 m x 10 deg bins, 11,000 for 1,000 bins),
-    /// and grows back when the belief spreads. With a [`ModeFloor`], every
-    /// live bin keeps its full floor on top of that: the draw is
-    /// `max(kld, floors) + floors` particles, `floors = min_particles *
-    /// live bins`. `None` (the default, the paper) keeps `n_global` until
-    /// the shrink to tracking.
-    pub global_kld: Option<KldConfig>,
-    /// Pose estimator.
-    pub estimate: EstimateConfig,
+}
+
+impl Default for Recovery {
+    /// Injection and re-expansion on; alphas 0.001 / 0.1; lost below 0.1 of
+    /// `w_slow` for 10 updates; half the weight to the new particles of a
+    /// re-expansion; occlusion-tolerant health.
+    fn default() -> Self {
+        Self {
+            alpha_slow: 0.001,
+            alpha_fast: 0.1,
+            health: Health::default(),
+            inject_random: true,
+            reexpand: true,
+            lost_ratio: 0.1,
+            lost_updates: 10,
+            reexpand_uniform_mass: 0.5,
+        }
+    }
+}
+
+impl Recovery {
+    /// No injection and no re-expansion (the paper; nav2's
+    /// `recovery_alpha_slow = recovery_alpha_fast = 0`); the rest as the
+    /// default, so the averages and the lost flag are still reported.
+    pub fn off() -> Self {
+        Self {
+            inject_random: false,
+            reexpand: false,
+            ..Self::default()
+        }
+    }
 }
 
 /// The statistic behind augmented MCL's `w_slow`/`w_fast` averages (random
@@ -195,7 +258,17 @@ impl Default for Health {
 }
 
 impl Default for FilterConfig {
+    /// [`FilterConfig::bench`].
     fn default() -> Self {
+        Self::bench()
+    }
+}
+
+impl FilterConfig {
+    /// The bench's filter (the default): the paper's counts, motion model,
+    /// update gate and plain global search, plus kidnap recovery
+    /// ([`Recovery::default`]) and the clustered estimate.
+    pub fn bench() -> Self {
         Self {
             n_global: 80_000,
             n_tracking: 1_000,
@@ -204,23 +277,58 @@ impl Default for FilterConfig {
             update_min_distance: 0.01,
             update_min_angle: 1f64.to_radians(),
             selective_resampling: false,
-            alpha_slow: 0.001,
-            alpha_fast: 0.1,
-            inject_random: true,
-            reexpand: true,
-            lost_ratio: 0.1,
-            lost_updates: 10,
-            reexpand_uniform_mass: 0.5,
-            health: Health::default(),
-            global_tempering: 1.0,
-            mode_floor: None,
-            global_kld: None,
+            global_search: GlobalSearch::default(),
+            recovery: Recovery::default(),
             estimate: EstimateConfig::default(),
         }
     }
-}
 
-impl FilterConfig {
+    /// The publication's filter (DESIGN §4): 80,000 particles, the best
+    /// 1,000 kept once the position std is below 0.3 m, the `sqrt(C |u|)`
+    /// motion model, updates past 0.01 m or 1 deg, systematic resampling at
+    /// every update, no tempering, no mode floor, no KLD bound, no recovery
+    /// (the textbook's mean likelihood still feeds the reported averages),
+    /// and the mean of the best 80 % of the particles as the estimate.
+    pub fn paper() -> Self {
+        Self {
+            recovery: Recovery {
+                health: Health::MeanLikelihood,
+                ..Recovery::off()
+            },
+            estimate: EstimateConfig {
+                kind: EstimatorKind::BestFraction(0.8),
+                ..EstimateConfig::default()
+            },
+            ..Self::bench()
+        }
+    }
+
+    /// The likelihood-field baseline as the bench runs it (nav2 AMCL's
+    /// behaviour where it differs from the bench's filter): recovery off
+    /// (nav2's alphas are 0), the untempered likelihood and plain resampling
+    /// during global search, whose count KLD-sampling bounds between the
+    /// tracking and the global count (as nav2's `pf_err` 0.05, `pf_z`
+    /// 0.99). The lost test reports at 0.3 of `w_slow`. Motion model, update
+    /// gate and estimate stay the bench's.
+    pub fn nav2_amcl() -> Self {
+        let bench = Self::bench();
+        Self {
+            global_search: GlobalSearch {
+                kld: Some(KldConfig {
+                    min_particles: bench.n_tracking,
+                    max_particles: bench.n_global,
+                    ..KldConfig::default()
+                }),
+                ..GlobalSearch::default()
+            },
+            recovery: Recovery {
+                lost_ratio: 0.3,
+                ..Recovery::off()
+            },
+            ..bench
+        }
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<(), MclError> {
         let bad = |m: String| Err(MclError::InvalidConfig(m));
@@ -231,16 +339,19 @@ impl FilterConfig {
             return bad("update_min_distance / update_min_angle must be >= 0".into());
         }
         let rate = |a: f64| a > 0.0 && a <= 1.0;
-        if !(rate(self.alpha_slow) && rate(self.alpha_fast)) {
+        if !(rate(self.recovery.alpha_slow) && rate(self.recovery.alpha_fast)) {
             return bad(format!(
                 "alpha_slow {} and alpha_fast {} must be in (0, 1] (e.g. 0.001 and 0.1)",
-                self.alpha_slow, self.alpha_fast
+                self.recovery.alpha_slow, self.recovery.alpha_fast
             ));
         }
-        if !(self.lost_ratio >= 0.0 && self.lost_ratio <= 1.0) {
-            return bad(format!("lost_ratio {} must be in [0, 1]", self.lost_ratio));
+        if !(self.recovery.lost_ratio >= 0.0 && self.recovery.lost_ratio <= 1.0) {
+            return bad(format!(
+                "lost_ratio {} must be in [0, 1]",
+                self.recovery.lost_ratio
+            ));
         }
-        if let Health::OcclusionTolerant { margin, short_term } = self.health
+        if let Health::OcclusionTolerant { margin, short_term } = self.recovery.health
             && !(margin >= 0.0 && margin.is_finite() && short_term <= 0.0)
         {
             return bad(format!(
@@ -248,13 +359,13 @@ impl FilterConfig {
                  short_term {short_term} <= 0"
             ));
         }
-        if !(self.global_tempering > 0.0 && self.global_tempering <= 1.0) {
+        if !(self.global_search.tempering > 0.0 && self.global_search.tempering <= 1.0) {
             return bad(format!(
                 "global_tempering {} must be in (0, 1]",
-                self.global_tempering
+                self.global_search.tempering
             ));
         }
-        if let Some(m) = &self.mode_floor
+        if let Some(m) = &self.global_search.mode_floor
             && !(m.cell > 0.0
                 && m.cell.is_finite()
                 && m.yaw_bin > 0.0
@@ -272,7 +383,7 @@ impl FilterConfig {
                 m.cell, m.yaw_bin, m.log_ratio, m.fit_margin, m.fit_log_ratio, m.roughen
             ));
         }
-        if let Some(k) = &self.global_kld
+        if let Some(k) = &self.global_search.kld
             && !k.is_valid()
         {
             return bad(format!(

@@ -3,89 +3,36 @@
 
 use std::collections::HashSet;
 
-use super::{CountPolicy, Filter, KldConfig, Phase};
+use super::{CountPolicy, Filter, KldConfig};
 use crate::error::MclError;
 use crate::estimate::bin_keys;
 use crate::free_space::sample_free_space;
-use crate::pose::wrap_angle;
-use crate::resample::{floored_resample_sized, kld_sample_count};
-use crate::rng::{gaussian, index_below, uniform};
+use crate::resample::{ModeFloor, floored_resample_sized, kld_sample_count};
+use crate::rng::{index_below, uniform};
 
 impl Filter {
     /// Resamples the normalized set; returns the number of injected particles.
     pub(super) fn resample(&mut self) -> Result<usize, MclError> {
+        if let CountPolicy::Kld(k) = &self.config.count {
+            let k = k.clone();
+            return self.resample_kld(&self.particles.weights(), &k);
+        }
         // The KLD bound of a bounded global search (the proportional part of
-        // the draw).
-        let kld = match (&self.config.count, &self.config.global_kld) {
-            (CountPolicy::Kld(k), _) => {
-                return self.resample_kld(&self.particles.weights(), &k.clone());
-            }
-            (CountPolicy::Paper { .. }, Some(k)) if self.phase == Phase::Global => {
-                let k = k.clone();
-                let n = self.kld_prefix(&self.particles.weights(), &k).len();
-                Some((n, k.min_particles, k.max_particles))
-            }
+        // the draw): its size and the bounds.
+        let search_kld = match self.config.count {
+            CountPolicy::Paper { .. } => self.search().and_then(|s| s.kld.clone()),
             _ => None,
         };
-        let n_out = kld.map_or(self.particles.len(), |k| k.0);
+        let kld = search_kld.map(|k| {
+            let n = self.kld_prefix(&self.particles.weights(), &k).len();
+            (n, k.min_particles, k.max_particles)
+        });
         self.modes_apart = false;
         self.live_bins = 0;
-        if let (Phase::Global, Some(floor)) = (self.phase, self.config.mode_floor) {
-            // Random injection is sized on the set before the draw.
-            let fixed = self.particles.len();
-            let n_inj = self.injection_count(fixed);
-            let fit = (self.fit.len() == self.particles.len()).then_some(self.fit.as_slice());
-            // With a KLD bound, every live bin keeps its full floor on top of
-            // a proportional draw at least as large as all floors together.
-            let size = |live: usize| {
-                let total = match kld {
-                    Some((n, lo, hi)) => {
-                        let floors = floor.min_particles.saturating_mul(live);
-                        n.max(floors).saturating_add(floors).clamp(lo, hi)
-                    }
-                    None => fixed,
-                };
-                total.saturating_sub(n_inj)
-            };
-            let d = floored_resample_sized(
-                &self.particles,
-                &self.particles.logw,
-                fit,
-                size,
-                &floor,
-                self.resampler.as_ref(),
-                &mut self.rng,
-            );
-            let n_out = d.indices.len() + n_inj;
-            self.modes_apart = d.modes_apart;
-            self.live_bins = d.live_bins;
-            self.particles.select(&d.indices);
-            self.particles.logw.copy_from_slice(&d.logw);
-            let [sxy, syaw] = floor.roughen;
-            if sxy > 0.0 || syaw > 0.0 {
-                let p = &mut self.particles;
-                for k in 0..p.len() {
-                    p.x[k] += sxy * gaussian(&mut self.rng);
-                    p.y[k] += sxy * gaussian(&mut self.rng);
-                    p.yaw[k] = wrap_angle(p.yaw[k] + syaw * gaussian(&mut self.rng));
-                }
-            }
-            self.particles.normalize();
-            // Injected particles get the mean weight 1 / n_out.
-            let keep = libm::log((n_out - n_inj) as f64 / n_out as f64);
-            for w in self.particles.logw.iter_mut() {
-                *w += keep;
-            }
-            let before = self.particles.len();
-            self.inject(n_inj)?;
-            let lw = -libm::log(n_out as f64);
-            for w in &mut self.particles.logw[before..] {
-                *w = lw;
-            }
-            self.fresh_tail = n_inj;
-            return Ok(n_inj);
+        if let Some(floor) = self.search().and_then(|s| s.mode_floor) {
+            return self.resample_floored(&floor, kld);
         }
-        // (The floored draw above works from the log-weights.)
+        let n_out = kld.map_or(self.particles.len(), |k| k.0);
         let n_inj = self.injection_count(n_out);
         let weights = self.particles.weights();
         let idx = self
@@ -94,6 +41,62 @@ impl Filter {
         self.particles.select(&idx);
         self.inject(n_inj)?;
         self.particles.set_uniform();
+        self.fresh_tail = n_inj;
+        Ok(n_inj)
+    }
+
+    /// The global search's resampling with a [`ModeFloor`] (from the
+    /// log-weights), sized by `kld` = (proportional draw, min, max) when the
+    /// count is KLD-bounded; the copies are roughened, and injected
+    /// particles get the mean weight. Returns the number injected.
+    fn resample_floored(
+        &mut self,
+        floor: &ModeFloor,
+        kld: Option<(usize, usize, usize)>,
+    ) -> Result<usize, MclError> {
+        // Random injection is sized on the set before the draw.
+        let fixed = self.particles.len();
+        let n_inj = self.injection_count(fixed);
+        let fit = (self.fit.len() == self.particles.len()).then_some(self.fit.as_slice());
+        // With a KLD bound, every live bin keeps its full floor on top of
+        // a proportional draw at least as large as all floors together.
+        let size = |live: usize| {
+            let total = match kld {
+                Some((n, lo, hi)) => {
+                    let floors = floor.min_particles.saturating_mul(live);
+                    n.max(floors).saturating_add(floors).clamp(lo, hi)
+                }
+                None => fixed,
+            };
+            total.saturating_sub(n_inj)
+        };
+        let d = floored_resample_sized(
+            &self.particles,
+            &self.particles.logw,
+            fit,
+            size,
+            floor,
+            self.resampler.as_ref(),
+            &mut self.rng,
+        );
+        let n_out = d.indices.len() + n_inj;
+        self.modes_apart = d.modes_apart;
+        self.live_bins = d.live_bins;
+        self.particles.select(&d.indices);
+        self.particles.logw.copy_from_slice(&d.logw);
+        floor.roughen_particles(&mut self.particles, &mut self.rng);
+        self.particles.normalize();
+        // Injected particles get the mean weight 1 / n_out.
+        let keep = libm::log((n_out - n_inj) as f64 / n_out as f64);
+        for w in self.particles.logw.iter_mut() {
+            *w += keep;
+        }
+        let before = self.particles.len();
+        self.inject(n_inj)?;
+        let lw = -libm::log(n_out as f64);
+        for w in &mut self.particles.logw[before..] {
+            *w = lw;
+        }
         self.fresh_tail = n_inj;
         Ok(n_inj)
     }
@@ -150,13 +153,13 @@ impl Filter {
     /// KLD-bounded global search that has not shrunk yet counts as the
     /// search): lost detection and re-expansion apply only then.
     pub(super) fn below_global_set(&self) -> bool {
-        let searching = self.phase == Phase::Global && self.config.global_kld.is_some();
+        let searching = self.search().is_some_and(|s| s.kld.is_some());
         !searching && self.particles.len() < self.config.n_global
     }
 
     /// Augmented MCL: stochastic rounding of max(0, 1 - w_fast/w_slow) * n.
     pub(super) fn injection_count(&mut self, n: usize) -> usize {
-        if !self.config.inject_random || self.w_slow <= 0.0 {
+        if !self.config.recovery.inject_random || self.w_slow <= 0.0 {
             return 0;
         }
         let p = (1.0 - self.w_fast / self.w_slow).clamp(0.0, 1.0);

@@ -12,7 +12,7 @@ impl Filter {
     /// `w_slow` and `w_fast` towards `w.w_avg` (they restart from it after a
     /// regime change).
     pub(super) fn update_averages(&mut self, scan: &Scan, mount: &Pose2, w: &mut Weighing) {
-        let (best_fit, best_full) = match self.config.health {
+        let (best_fit, best_full) = match self.config.recovery.health {
             Health::OcclusionTolerant { margin, short_term } => {
                 self.tolerant_best_fit(scan, mount, margin, short_term)
             }
@@ -27,8 +27,8 @@ impl Filter {
             self.w_slow = w.w_avg;
             self.w_fast = w.w_avg;
         } else {
-            self.w_slow += self.config.alpha_slow * (w.w_avg - self.w_slow);
-            self.w_fast += self.config.alpha_fast * (w.w_avg - self.w_fast);
+            self.w_slow += self.config.recovery.alpha_slow * (w.w_avg - self.w_slow);
+            self.w_fast += self.config.recovery.alpha_fast * (w.w_avg - self.w_fast);
         }
     }
 
@@ -36,12 +36,12 @@ impl Filter {
     /// consecutive updates, counted only while below the full global set.
     pub(super) fn lost_test(&mut self) {
         if self.below_global_set() && self.w_slow > 0.0 {
-            if self.w_fast < self.config.lost_ratio * self.w_slow {
+            if self.w_fast < self.config.recovery.lost_ratio * self.w_slow {
                 self.lost_count += 1;
             } else {
                 self.lost_count = 0;
             }
-            self.lost = self.lost_count >= self.config.lost_updates;
+            self.lost = self.lost_count >= self.config.recovery.lost_updates;
         }
     }
 

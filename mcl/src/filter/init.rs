@@ -94,7 +94,7 @@ impl Filter {
     /// re-expansion is on and the set is below the full global set; returns
     /// whether it did.
     pub(super) fn reexpand_if_lost(&mut self) -> Result<bool, MclError> {
-        if self.lost && self.config.reexpand && self.below_global_set() {
+        if self.lost && self.config.recovery.reexpand && self.below_global_set() {
             self.reexpand()?;
             return Ok(true);
         }
@@ -113,7 +113,7 @@ impl Filter {
         let extra = self.config.n_global - old;
         let poses = sample_free_space(self.free.as_ref(), extra, &mut self.rng)?;
         self.particles.set_uniform();
-        let e = self.config.reexpand_uniform_mass.clamp(0.0, 1.0);
+        let e = self.config.recovery.reexpand_uniform_mass.clamp(0.0, 1.0);
         if old > 0 && extra > 0 && e > 0.0 && e < 1.0 {
             let lw_old = libm::log((1.0 - e) / old as f64);
             let lw_new = libm::log(e / extra as f64);

@@ -9,7 +9,9 @@ mod init;
 mod stats;
 mod update;
 
-pub use config::{CountPolicy, FilterConfig, Health, KldConfig, MotionKind};
+pub use config::{
+    CountPolicy, FilterConfig, GlobalSearch, Health, KldConfig, MotionKind, Recovery,
+};
 pub use init::cholesky_psd;
 pub use stats::{Phase, SkipReason, Timings, UpdateOutcome, UpdateStats};
 
@@ -30,7 +32,7 @@ use crate::rng::{McRng, rng_from_seed};
 /// The observation step is:
 ///
 /// 1. (if lost) re-expand to `n_global` particles;
-/// 2. weight: `logw += beta * ln p(scan | pose)`, with `beta = global_tempering`
+/// 2. weight: `logw += beta * ln p(scan | pose)`, with `beta = global_search.tempering`
 ///    in the global phase and 1 while tracking;
 /// 3. average likelihood: `w_avg = sum_i w_i exp(q_i)` (see [`Health`] for
 ///    the occlusion-tolerant correction) where `q_i` is the
@@ -40,7 +42,7 @@ use crate::rng::{McRng, rng_from_seed};
 ///    product of beam likelihoods would; `w_slow`, `w_fast` follow it;
 /// 4. normalize (log-sum-exp), particle-count control (paper rule);
 /// 5. resample (systematic; during global search with the mode floor and,
-///    with `global_kld`, to a KLD-sized set) with augmented-MCL injection;
+///    with `global_search.kld`, to a KLD-sized set) with augmented-MCL injection;
 /// 6. lost detection: `w_fast < lost_ratio * w_slow` for `lost_updates`
 ///    consecutive updates (only while below `n_global` particles).
 ///
@@ -204,10 +206,19 @@ impl Filter {
             }
             estimate(&p, &self.config.estimate)
         };
-        if matches!(self.config.count, CountPolicy::Paper { .. }) && self.phase == Phase::Global {
+        if matches!(self.config.count, CountPolicy::Paper { .. }) && self.search().is_some() {
             e.converged = false;
         }
         e
+    }
+
+    /// The global-search settings while the filter searches globally
+    /// ([`Phase::Global`]), `None` while tracking: the one place where the
+    /// phase switches on the tempering, the mode floor, the KLD bound of the
+    /// search and the observation model's global-search likelihood
+    /// ([`ObservationModel::log_likelihoods_global`]).
+    fn search(&self) -> Option<&GlobalSearch> {
+        (self.phase == Phase::Global).then_some(&self.config.global_search)
     }
 
     /// Treats the filter as lost from now on (as an external kidnap detector

@@ -151,7 +151,7 @@ impl Filter {
     /// has weighed them, injected particles count in the estimate.
     fn observe(&mut self, scan: &Scan, mount: &Pose2) -> usize {
         self.loglik.resize(self.particles.len(), 0.0);
-        let nb = if self.phase == Phase::Global {
+        let nb = if self.search().is_some() {
             self.observation
                 .log_likelihoods_global(&self.particles, scan, mount, &mut self.loglik)
         } else {
@@ -219,14 +219,10 @@ impl Filter {
         (w_avg, mean_q)
     }
 
-    /// The exponent on the likelihood: `global_tempering` during global
-    /// search, 1 while tracking.
+    /// The exponent on the likelihood: [`GlobalSearch::tempering`](super::GlobalSearch::tempering) during
+    /// global search, 1 while tracking.
     fn tempering(&self) -> f64 {
-        if self.phase == Phase::Global {
-            self.config.global_tempering
-        } else {
-            1.0
-        }
+        self.search().map_or(1.0, |s| s.tempering)
     }
 
     /// The paper's count rule: once the global set's unweighted position
@@ -234,8 +230,8 @@ impl Filter {
     /// `n_tracking` heaviest particles. Returns whether it shrank.
     fn shrink_if_converged(&mut self) -> bool {
         if let CountPolicy::Paper { converge_std } = self.config.count
-            && self.phase == Phase::Global
-            && (self.particles.len() > self.config.n_tracking || self.config.global_kld.is_some())
+            && let Some(search) = self.search()
+            && (self.particles.len() > self.config.n_tracking || search.kld.is_some())
             && !self.modes_apart
             && self.particles.position_std() < converge_std
         {
