@@ -41,10 +41,47 @@ impl ObservationKind {
     }
 }
 
+/// A named set of localizer settings: the filter it builds on
+/// (`mcl::FilterConfig::bench`, `paper` or `nav2_amcl`) and the defaults of
+/// the other keys ([`LocalizerConfig::preset`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// The bench's localizer (the default): ENM, recovery, tempered global
+    /// search with the mode floor and a KLD bound.
+    #[default]
+    Bench,
+    /// The publication's localizer (DESIGN §4).
+    Paper,
+    /// The likelihood-field baseline: nav2 AMCL's behaviour.
+    Nav2Amcl,
+}
+
+impl Preset {
+    /// Whether this is the default preset (left out when serialized, so
+    /// configs without one write as before).
+    pub fn is_bench(&self) -> bool {
+        *self == Preset::Bench
+    }
+
+    /// The filter configuration that the localizer's keys are applied to.
+    pub fn filter(self) -> FilterConfig {
+        match self {
+            Preset::Bench => FilterConfig::bench(),
+            Preset::Paper => FilterConfig::paper(),
+            Preset::Nav2Amcl => FilterConfig::nav2_amcl(),
+        }
+    }
+}
+
 /// Localizer settings (the scenario files' `[localizer]` table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LocalizerConfig {
+    /// The named settings this configuration starts from (see [`Preset`]);
+    /// in a scenario file, the keys it sets override the preset's.
+    #[serde(skip_serializing_if = "Preset::is_bench")]
+    pub preset: Preset,
     /// Observation model.
     pub observation: ObservationKind,
     /// Particles for global localization.
@@ -100,8 +137,70 @@ pub struct LocalizerConfig {
 }
 
 impl Default for LocalizerConfig {
+    /// [`LocalizerConfig::bench`].
     fn default() -> Self {
+        Self::bench()
+    }
+}
+
+impl LocalizerConfig {
+    /// The settings of `preset`.
+    pub fn preset(preset: Preset) -> Self {
+        match preset {
+            Preset::Bench => Self::bench(),
+            Preset::Paper => Self::paper(),
+            Preset::Nav2Amcl => Self::nav2_amcl(),
+        }
+    }
+
+    /// The publication's localizer (DESIGN §4) on `mcl::FilterConfig::paper`:
+    /// the ENM with lambda 20 and 128 beams, 80,000 particles then 1,000, no
+    /// recovery, no tempering, no mode floor, no KLD bound, every particle
+    /// on every beam and the plain truncated cost (no open-space level).
+    /// The ENM's 1 m cost truncation and the de-skew have no paper setting
+    /// here and stay the bench's.
+    pub fn paper() -> Self {
         Self {
+            preset: Preset::Paper,
+            recovery: false,
+            global_tempering: 1.0,
+            mode_floor: false,
+            screening: false,
+            open_space: false,
+            kld_search: false,
+            ..Self::bench()
+        }
+    }
+
+    /// The likelihood-field baseline on `mcl::FilterConfig::nav2_amcl`:
+    /// nav2 AMCL's recovery off, untempered likelihood and plain resampling
+    /// during global search (the KLD bound of the search stays).
+    pub fn nav2_amcl() -> Self {
+        Self {
+            preset: Preset::Nav2Amcl,
+            observation: ObservationKind::LikelihoodField,
+            ..Self::bench()
+        }
+        .with_nav2_amcl_filter()
+    }
+
+    /// This configuration with the filter of [`LocalizerConfig::nav2_amcl`]:
+    /// its preset (the filter it builds on), recovery (off), tempering (none)
+    /// and mode floor (none); the observation model, particle counts, beams,
+    /// start, KLD bound and lost ratio stay. The scenario runner gives it to
+    /// the likelihood-field baseline.
+    pub fn with_nav2_amcl_filter(mut self) -> Self {
+        self.preset = Preset::Nav2Amcl;
+        self.recovery = false;
+        self.global_tempering = 1.0;
+        self.mode_floor = false;
+        self
+    }
+
+    /// The bench's localizer (the default) on `mcl::FilterConfig::bench`.
+    pub fn bench() -> Self {
+        Self {
+            preset: Preset::Bench,
             observation: ObservationKind::Enm,
             particles: 80_000,
             tracking_particles: 1_000,
@@ -118,6 +217,36 @@ impl Default for LocalizerConfig {
             screening: true,
             open_space: true,
             kld_search: true,
+        }
+    }
+}
+
+impl LocalizerConfig {
+    /// The filter configuration these settings give: the preset's filter
+    /// with the particle counts, recovery, lost ratio and global search
+    /// set from the keys.
+    pub fn filter_config(&self) -> FilterConfig {
+        let base = self.preset.filter();
+        let tracking = self.tracking_particles.min(self.particles);
+        FilterConfig {
+            n_global: self.particles,
+            n_tracking: tracking,
+            recovery: mcl::Recovery {
+                inject_random: self.recovery && self.injection,
+                reexpand: self.recovery,
+                lost_ratio: self.lost_ratio,
+                ..base.recovery.clone()
+            },
+            global_search: mcl::GlobalSearch {
+                tempering: self.global_tempering,
+                mode_floor: self.mode_floor.then(mcl::ModeFloor::default),
+                kld: self.kld_search.then(|| mcl::KldConfig {
+                    min_particles: tracking,
+                    max_particles: self.particles,
+                    ..mcl::KldConfig::default()
+                }),
+            },
+            ..base
         }
     }
 }
@@ -230,26 +359,7 @@ impl Localizer {
                 (Box::new(o), Box::new(FnFreeSpace::new(ex.bounds, ex.free)))
             }
         };
-        let mut fcfg = FilterConfig {
-            n_global: cfg.particles,
-            n_tracking: cfg.tracking_particles.min(cfg.particles),
-            recovery: mcl::Recovery {
-                inject_random: cfg.recovery && cfg.injection,
-                reexpand: cfg.recovery,
-                lost_ratio: cfg.lost_ratio,
-                ..mcl::Recovery::default()
-            },
-            global_search: mcl::GlobalSearch {
-                tempering: cfg.global_tempering,
-                mode_floor: cfg.mode_floor.then(mcl::ModeFloor::default),
-                kld: cfg.kld_search.then(|| mcl::KldConfig {
-                    min_particles: cfg.tracking_particles.min(cfg.particles),
-                    max_particles: cfg.particles,
-                    ..mcl::KldConfig::default()
-                }),
-            },
-            ..FilterConfig::default()
-        };
+        let mut fcfg = cfg.filter_config();
         edit(&mut fcfg);
         let mut filter = Filter::new(fcfg, obs, free, seed)?;
         match cfg.initial_pose {
@@ -412,5 +522,121 @@ mod tests {
         // Without motion nothing changes.
         let plain = deskewed_scan(&s, &mount, None).unwrap();
         assert_eq!(plain.angles[2], 0.5);
+    }
+
+    /// The filter that the localizer built for the likelihood-field
+    /// baseline before presets: the suite's override (recovery, tempering
+    /// and mode floor reset) of the default settings, on the default filter.
+    fn former_likelihood_field_filter() -> FilterConfig {
+        FilterConfig {
+            n_global: 80_000,
+            n_tracking: 1_000,
+            recovery: mcl::Recovery {
+                inject_random: false,
+                reexpand: false,
+                lost_ratio: 0.3,
+                ..mcl::Recovery::default()
+            },
+            global_search: mcl::GlobalSearch {
+                tempering: 1.0,
+                mode_floor: None,
+                kld: Some(mcl::KldConfig {
+                    min_particles: 1_000,
+                    max_particles: 80_000,
+                    ..mcl::KldConfig::default()
+                }),
+            },
+            ..FilterConfig::default()
+        }
+    }
+
+    #[test]
+    fn the_nav2_amcl_preset_is_the_former_likelihood_field_override() {
+        let former = LocalizerConfig {
+            observation: ObservationKind::LikelihoodField,
+            recovery: false,
+            global_tempering: 1.0,
+            mode_floor: false,
+            ..LocalizerConfig::default()
+        };
+        let nav2 = LocalizerConfig::nav2_amcl();
+        assert_eq!(
+            nav2,
+            LocalizerConfig {
+                preset: Preset::Nav2Amcl,
+                ..former.clone()
+            }
+        );
+        assert_eq!(former.filter_config(), former_likelihood_field_filter());
+        assert_eq!(nav2.filter_config(), former_likelihood_field_filter());
+        assert_eq!(FilterConfig::nav2_amcl(), former_likelihood_field_filter());
+        assert_eq!(
+            LocalizerConfig::default()
+                .with_nav2_amcl_filter()
+                .filter_config(),
+            former_likelihood_field_filter()
+        );
+    }
+
+    #[test]
+    fn the_bench_preset_is_the_default_and_builds_the_filter_as_before() {
+        let c = LocalizerConfig::default();
+        assert_eq!(c, LocalizerConfig::bench());
+        assert_eq!(c, LocalizerConfig::preset(Preset::Bench));
+        assert_eq!(
+            c.filter_config(),
+            FilterConfig {
+                n_global: 80_000,
+                n_tracking: 1_000,
+                recovery: mcl::Recovery {
+                    inject_random: false,
+                    reexpand: true,
+                    lost_ratio: 0.3,
+                    ..mcl::Recovery::default()
+                },
+                global_search: mcl::GlobalSearch {
+                    tempering: 0.25,
+                    mode_floor: Some(mcl::ModeFloor::default()),
+                    kld: Some(mcl::KldConfig {
+                        min_particles: 1_000,
+                        max_particles: 80_000,
+                        ..mcl::KldConfig::default()
+                    }),
+                },
+                ..FilterConfig::default()
+            }
+        );
+        // Configs without a preset serialize as before (no `preset` key).
+        assert!(!toml::to_string(&c).unwrap().contains("preset"));
+        assert!(
+            toml::to_string(&LocalizerConfig::paper())
+                .unwrap()
+                .contains("preset = \"paper\"")
+        );
+    }
+
+    #[test]
+    fn the_paper_preset_is_the_publication() {
+        let p = LocalizerConfig::paper();
+        assert_eq!(p, LocalizerConfig::preset(Preset::Paper));
+        assert_eq!(p.observation, ObservationKind::Enm);
+        assert_eq!((p.particles, p.tracking_particles), (80_000, 1_000));
+        assert_eq!((p.beams, p.lambda), (None, 20.0));
+        assert!(!p.recovery && !p.mode_floor && !p.kld_search);
+        assert!(!p.screening && !p.open_space);
+        assert_eq!(p.global_tempering, 1.0);
+        let f = p.filter_config();
+        assert!(!f.recovery.inject_random && !f.recovery.reexpand);
+        assert_eq!(f.global_search, mcl::GlobalSearch::default());
+        assert_eq!(f.recovery.health, mcl::Health::MeanLikelihood);
+        assert_eq!(f.estimate, FilterConfig::paper().estimate);
+        assert_eq!(f.estimate.kind, mcl::EstimatorKind::BestFraction(0.8));
+        // Every preset's settings survive the round trip through TOML that
+        // a scenario file's preset takes.
+        for preset in [Preset::Bench, Preset::Paper, Preset::Nav2Amcl] {
+            let c = LocalizerConfig::preset(preset);
+            let back: LocalizerConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+            assert_eq!(back, c, "{preset:?}");
+        }
     }
 }

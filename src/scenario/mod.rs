@@ -38,6 +38,8 @@
 //! slip_variance_per_m = 1e-6
 //!
 //! [localizer]                   # LocalizerConfig
+//! preset = "bench"              # bench | paper | nav2_amcl: the defaults of the keys
+//!                               # below and the filter they set (the keys override it)
 //! observation = "enm"           # enm | likelihood-field | exact (the --observation flag overrides)
 //! particles = 80000             # global search
 //! tracking_particles = 1000     # after convergence
@@ -107,7 +109,19 @@
 //! exponential and keep recovery on by default. The baseline also keeps
 //! nav2's untempered likelihood and plain resampling during global search
 //! (`localizer.global_tempering` is set to 1 and `localizer.mode_floor` to
-//! false for it).
+//! false for it): it runs on the `nav2_amcl` preset's filter
+//! (`LocalizerConfig::with_nav2_amcl_filter`), with the scenario's particle
+//! counts, beams and start.
+//!
+//! # Presets
+//!
+//! `preset` names a set of localizer settings: `bench` (the default: the
+//! values shown above), `paper` (the publication's localizer: ENM, no
+//! recovery, tempering, mode floor, KLD bound, screening or open-space
+//! level, and its filter's mean-of-the-best-80 % estimate) or `nav2_amcl`
+//! (the likelihood-field baseline). Every key the table sets overrides the
+//! preset's value; `preset = "paper"` with `mode_floor = true` is the paper
+//! with the mode floor.
 //!
 //! ```toml
 //! likelihood_field_recovery = false   # default

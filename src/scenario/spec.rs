@@ -308,6 +308,30 @@ fn finite_point(p: [f64; 2]) -> bool {
     p.iter().all(|v| v.is_finite())
 }
 
+/// The `[localizer]` table of `text` over the preset it names (`preset =
+/// "paper"`): the preset's settings ([`LocalizerConfig::preset`]) with every
+/// key the table sets taken from the table. `parsed` is the table as
+/// deserialized (over the bench's defaults), which is the answer for the
+/// bench preset or none.
+fn localizer_over_preset(text: &str, parsed: LocalizerConfig) -> LocalizerConfig {
+    if parsed.preset.is_bench() {
+        return parsed;
+    }
+    let keys = text
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|t| t.get("localizer")?.as_table().cloned());
+    let (Some(keys), Ok(toml::Value::Table(mut merged))) = (
+        keys,
+        toml::Value::try_from(LocalizerConfig::preset(parsed.preset)),
+    ) else {
+        return parsed;
+    };
+    merged.extend(keys);
+    // The keys deserialized once already, so they do over the preset too.
+    toml::Value::Table(merged).try_into().unwrap_or(parsed)
+}
+
 /// Parses and validates a scenario. `file` names the text in errors; `dir`
 /// resolves relative paths (model files, route files); `default_name` is
 /// used when the file has no `name`.
@@ -372,7 +396,7 @@ pub fn parse(
     // Localizer.
     let localizer = match &spec.localizer {
         Some(l) => {
-            let c = l.get_ref().clone();
+            let c = localizer_over_preset(text, l.get_ref().clone());
             let at = |key: &str| key_span(text, key).or(Some(l.span()));
             if c.particles == 0 || c.tracking_particles == 0 {
                 return cx.err(
@@ -1218,5 +1242,52 @@ recover_within_s = 10.0
             "{}",
             errors[1]
         );
+    }
+
+    #[test]
+    fn a_scenario_naming_a_preset_gets_it_and_its_keys_override_it() {
+        use crate::localizer::Preset;
+        let with = |lines: &str| {
+            let text = GOOD.replace(
+                "[localizer]\nparticles = 500\ntracking_particles = 100\n",
+                &format!("[localizer]\n{lines}"),
+            );
+            assert_ne!(text, GOOD);
+            parse_str(&text).unwrap().localizer
+        };
+        // No preset, or the bench's: today's defaults.
+        assert_eq!(with(""), LocalizerConfig::default());
+        assert_eq!(with("preset = \"bench\"\n"), LocalizerConfig::bench());
+        // A preset alone gives exactly its settings.
+        assert_eq!(with("preset = \"paper\"\n"), LocalizerConfig::paper());
+        assert_eq!(
+            with("preset = \"nav2_amcl\"\n"),
+            LocalizerConfig::nav2_amcl()
+        );
+        // Keys set next to it override it, the others stay the preset's.
+        let c = with(
+            "preset = \"paper\"\nparticles = 500\ntracking_particles = 100\nmode_floor = true\n",
+        );
+        assert_eq!(
+            c,
+            LocalizerConfig {
+                particles: 500,
+                tracking_particles: 100,
+                mode_floor: true,
+                ..LocalizerConfig::paper()
+            }
+        );
+        assert_eq!(c.preset, Preset::Paper);
+        assert!(!c.recovery && !c.screening && c.global_tempering == 1.0);
+        // A key is validated after the preset is applied.
+        let text = GOOD.replace(
+            "[localizer]\n",
+            "[localizer]\npreset = \"paper\"\nglobal_tempering = 2.0\n",
+        );
+        assert!(parse_str(&text).is_err());
+        // An unknown preset names the line.
+        let text = GOOD.replace("[localizer]\n", "[localizer]\npreset = \"amcl\"\n");
+        let e = parse_str(&text).unwrap_err();
+        assert_eq!(e.line, Some(line_containing(&text, "preset")), "{e}");
     }
 }

@@ -182,16 +182,13 @@ pub fn effective(sc: &Scenario, s: &RunSettings) -> (Scenario, LocalizerConfig, 
     if let Some(o) = s.observation {
         cfg.observation = o;
     }
-    // The likelihood-field baseline runs with nav2's defaults (recovery
-    // off) unless the scenario asks otherwise: with augmented MCL on, the
-    // w_slow / w_fast averages of its product-of-beams likelihood fire
-    // spuriously and the filter diverges while tracking (see the module docs).
-    // nav2 does not temper its likelihood during global search either, nor
-    // keep modes alive with a floor.
+    // The likelihood-field baseline runs with nav2 AMCL's filter (the
+    // `nav2_amcl` preset: recovery off, no tempering, no mode floor) unless
+    // the scenario asks otherwise: with augmented MCL on, the w_slow / w_fast
+    // averages of its product-of-beams likelihood fire spuriously and the
+    // filter diverges while tracking (see the module docs).
     if cfg.observation == ObservationKind::LikelihoodField && !sc.likelihood_field_recovery {
-        cfg.recovery = false;
-        cfg.global_tempering = 1.0;
-        cfg.mode_floor = false;
+        cfg = cfg.with_nav2_amcl_filter();
     }
     if let Some(p) = s.particles {
         cfg.particles = p;
@@ -573,6 +570,20 @@ mod tests {
         assert!(!cfg.recovery);
         assert_eq!(cfg.global_tempering, 1.0);
         assert!(!cfg.mode_floor);
+        // Exactly what the former override (recovery, tempering and mode
+        // floor reset) gave, on the nav2_amcl preset's filter.
+        assert_eq!(
+            cfg,
+            LocalizerConfig {
+                preset: crate::localizer::Preset::Nav2Amcl,
+                particles: 500,
+                tracking_particles: 300,
+                recovery: false,
+                global_tempering: 1.0,
+                mode_floor: false,
+                ..sc.localizer.clone()
+            }
+        );
         assert_eq!(cfg.particles, 500);
         assert_eq!(cfg.tracking_particles, 300);
         assert_eq!(seeds, vec![0, 1, 2]);

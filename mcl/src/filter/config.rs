@@ -416,3 +416,64 @@ impl FilterConfig {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bench_filter_is_the_default() {
+        assert_eq!(FilterConfig::default(), FilterConfig::bench());
+        let b = FilterConfig::bench();
+        assert!(b.recovery.inject_random && b.recovery.reexpand);
+        assert_eq!(b.global_search, GlobalSearch::default());
+        assert_eq!(b.estimate.kind, EstimatorKind::Clustered);
+    }
+
+    #[test]
+    fn the_paper_filter_is_what_design_section_4_says() {
+        let p = FilterConfig::paper();
+        assert!(p.validate().is_ok());
+        assert_eq!((p.n_global, p.n_tracking), (80_000, 1_000));
+        assert_eq!(p.count, CountPolicy::Paper { converge_std: 0.3 });
+        assert_eq!(p.motion, MotionKind::Paper(PaperMotionModel::default()));
+        assert_eq!(p.update_min_distance, 0.01);
+        assert_eq!(p.update_min_angle, 1f64.to_radians());
+        assert!(!p.selective_resampling);
+        // No tempering, mode floor or KLD bound; no recovery.
+        assert_eq!(p.global_search.tempering, 1.0);
+        assert_eq!(p.global_search.mode_floor, None);
+        assert_eq!(p.global_search.kld, None);
+        assert!(!p.recovery.inject_random && !p.recovery.reexpand);
+        assert_eq!(p.recovery.health, Health::MeanLikelihood);
+        // The mean of the best 80 % of the particles.
+        assert_eq!(p.estimate.kind, EstimatorKind::BestFraction(0.8));
+    }
+
+    #[test]
+    fn the_nav2_amcl_filter_has_recovery_off_and_a_plain_kld_bounded_search() {
+        let n = FilterConfig::nav2_amcl();
+        assert!(n.validate().is_ok());
+        assert!(!n.recovery.inject_random && !n.recovery.reexpand);
+        assert_eq!(n.recovery.lost_ratio, 0.3);
+        assert_eq!(n.global_search.tempering, 1.0);
+        assert_eq!(n.global_search.mode_floor, None);
+        let k = n.global_search.kld.clone().unwrap();
+        assert_eq!((k.min_particles, k.max_particles), (1_000, 80_000));
+        assert_eq!((k.epsilon, k.z), (0.05, 2.326));
+        // Everything else is the bench's filter.
+        assert_eq!(
+            FilterConfig {
+                global_search: GlobalSearch::default(),
+                recovery: Recovery {
+                    lost_ratio: 0.1,
+                    inject_random: true,
+                    reexpand: true,
+                    ..n.recovery.clone()
+                },
+                ..n
+            },
+            FilterConfig::bench()
+        );
+    }
+}
