@@ -576,6 +576,7 @@ mod tests {
             cfg,
             LocalizerConfig {
                 preset: crate::localizer::Preset::Nav2Amcl,
+                observation: ObservationKind::LikelihoodField,
                 particles: 500,
                 tracking_particles: 300,
                 recovery: false,
