@@ -9,6 +9,7 @@ mod events;
 mod fuzz;
 mod localizer;
 mod logs;
+mod maps;
 mod metrics;
 mod outputs;
 mod peak;
@@ -16,6 +17,7 @@ mod progress;
 mod report;
 mod ros;
 mod scenario;
+mod session;
 mod summary;
 mod tf;
 

@@ -1,13 +1,15 @@
 //! Conversion of simulator output into ROS 2 messages, and the recorder that
 //! writes a simulation to MCAP with the topics of the recording format:
 //! `/scan`, `/odom`, `/ground_truth`, `/tf`, `/tf_static`, `/map`, `/world`,
-//! and the scripted events on `/enmbench/events` ([`crate::events`]).
+//! and the scripted events on `/enmbench/events` ([`crate::events`]); and the
+//! messages the localizer publishes (`/tf` `map -> odom`, `/mcl/pose`,
+//! `/mcl/particles`).
 
 use anyhow::Result;
 use logio::msg::{
     ColorRGBA, Header, LaserScan, MapMetaData, Marker, MarkerArray, OccupancyGrid, Odometry, Point,
-    Pose, PoseWithCovariance, TFMessage, Time, Transform, TransformStamped, Twist,
-    TwistWithCovariance, Vector3,
+    Pose, PoseArray, PoseWithCovariance, PoseWithCovarianceStamped, TFMessage, Time, Transform,
+    TransformStamped, Twist, TwistWithCovariance, Vector3,
 };
 use logio::{BagWriter, Qos};
 use sim::{Pose2, Shape, SimEvent, World};
@@ -282,5 +284,57 @@ impl Recorder {
     /// place together with the other outputs of the run.
     pub fn finish_pending(self) -> Result<logio::fsutil::PendingFile> {
         Ok(self.bag.finish_pending()?)
+    }
+}
+
+/// The `/tf` message `map -> odom` that places the odometry frame so that the
+/// robot's base sits at the estimate: `map_T_odom = map_T_base * (odom_T_base)^-1`,
+/// with `odom` the odometry pose (base in `odom_frame`) at the same stamp.
+pub fn map_to_odom_msg(
+    stamp_ns: u64,
+    estimate: &mcl::Pose2,
+    odom: &mcl::Pose2,
+    odom_frame: &str,
+) -> TFMessage {
+    let p = estimate.compose(&odom.inverse());
+    TFMessage {
+        transforms: vec![TransformStamped {
+            header: Header::new(stamp_ns, MAP_FRAME),
+            child_frame_id: odom_frame.to_string(),
+            transform: Transform::planar(p.x, p.y, p.yaw),
+        }],
+    }
+}
+
+/// The `/mcl/pose` message of an estimate.
+pub fn pose_msg(stamp_ns: u64, e: &mcl::Estimate) -> PoseWithCovarianceStamped {
+    let mut cov = [0.0; 36];
+    // ROS order: x, y, z, roll, pitch, yaw.
+    let idx = [0usize, 1, 5];
+    for (a, &ia) in idx.iter().enumerate() {
+        for (b, &ib) in idx.iter().enumerate() {
+            cov[ia * 6 + ib] = e.covariance[(a, b)];
+        }
+    }
+    PoseWithCovarianceStamped {
+        header: Header::new(stamp_ns, MAP_FRAME),
+        pose: PoseWithCovariance {
+            pose: Pose::planar(e.pose.x, e.pose.y, e.pose.yaw),
+            covariance: cov,
+        },
+    }
+}
+
+/// The `/mcl/particles` message: at most `max` particles, evenly decimated.
+pub fn particles_msg(stamp_ns: u64, p: &mcl::ParticleSet, max: usize) -> PoseArray {
+    let n = p.x.len();
+    let step = n.div_ceil(max.max(1)).max(1);
+    let poses = (0..n)
+        .step_by(step)
+        .map(|i| Pose::planar(p.x[i], p.y[i], p.yaw[i]))
+        .collect();
+    PoseArray {
+        header: Header::new(stamp_ns, MAP_FRAME),
+        poses,
     }
 }

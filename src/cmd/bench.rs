@@ -23,8 +23,8 @@ use serde_json::json;
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData};
 use crate::peak::{self, FmaPeak};
 use crate::ros::to_mcl;
-use crate::scenario::runner::{arc, odom_at};
 use crate::scenario::suite;
+use crate::session::sim_scan_odometry;
 use crate::summary::write_summary;
 use mcl::enm::Enm;
 use sim::{Route, SimConfig, SimEvent, Simulation, World};
@@ -338,13 +338,13 @@ fn record_drive(sc: &crate::scenario::spec::Scenario, seconds: f64) -> Result<Ve
         });
         for s in pending.drain(..) {
             let Some(o) = odom else { continue };
-            let sweep_s = s.ranges.len().saturating_sub(1) as f64 * s.time_increment as f64;
+            let (odom, sweep) = sim_scan_odometry(&o, &s);
             let truth = gt
                 .filter(|g: &sim::OdomSample| g.stamp_ns == s.stamp_ns)
                 .map(|g| to_mcl(g.pose));
             out.push(DriveScan {
-                odom: odom_at(&o, s.stamp_ns),
-                sweep: arc(o.v, o.w, sweep_s),
+                odom,
+                sweep,
                 truth,
                 scan: s,
             });

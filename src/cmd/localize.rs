@@ -1,27 +1,23 @@
 //! `enmbench localize`: run the particle filter offline over a ROS 2 log.
 
-use crate::localizer::{
-    ExactMap, Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData,
-};
+use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData};
 use crate::logs::{
     PoseTrack, base_frame, beam_stamp, laser_mount, read_pose_track, read_scans, topic_frames,
 };
-use crate::metrics::{self, Frame};
+use crate::maps::{exact_map, grid_from_msg, grid_from_world};
+use crate::metrics;
 use crate::outputs::{self, Batch};
 use crate::progress;
 use crate::ros;
+use crate::session::{Publish, Rates, Session};
 use crate::summary::summary_for;
 use crate::tf::{TfTree, frame_name};
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use logio::msg::{
-    Header, OccupancyGrid, Pose, PoseArray, PoseWithCovariance, PoseWithCovarianceStamped,
-    TFMessage, Transform, TransformStamped,
-};
+use logio::msg::{OccupancyGrid, TFMessage, TransformStamped};
 use logio::tum::write_tum;
-use logio::{BagReader, BagWriter, TumPose};
+use logio::{BagReader, BagWriter};
 use mcl::enm::Enm;
-use mcl::{Estimate, GridMap, Phase};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -120,88 +116,6 @@ pub fn parse_pose(s: &str) -> Result<[f64; 3], String> {
     }
 }
 
-/// Converts a ROS occupancy grid (identity-orientation origin) into the filter's grid.
-pub fn grid_from_msg(m: &OccupancyGrid) -> Result<GridMap> {
-    let (ox, oy, oyaw) = m.info.origin.to_planar();
-    if oyaw.abs() > 1e-6 {
-        bail!("rotated occupancy-grid origins (yaw {oyaw} rad) are not supported");
-    }
-    Ok(GridMap::new(
-        m.info.resolution as f64,
-        ox,
-        oy,
-        m.info.width as usize,
-        m.info.height as usize,
-        m.data.clone(),
-    )?)
-}
-
-/// The exact geometry of a world as distance and free-space functions.
-pub fn exact_map(world: &sim::World) -> ExactMap {
-    let geo = Arc::new(world.geometry.clone());
-    let (lo, hi) = geo.bounds();
-    let (g1, g2) = (geo.clone(), geo);
-    ExactMap {
-        distance: Arc::new(move |x, y| g1.signed_distance(sim::DVec2::new(x, y))),
-        bounds: [lo.x, lo.y, hi.x, hi.y],
-        free: Arc::new(move |x, y| g2.is_free(sim::DVec2::new(x, y), 0.2)),
-    }
-}
-
-/// Rasterizes a world (or a map_server YAML loaded as a world) into a grid.
-pub fn grid_from_world(world: &sim::World) -> Result<GridMap> {
-    grid_from_msg(&ros::map_msg(world, 0))
-}
-
-/// Filter rates: updates per second of filter time, per phase.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
-pub struct Rates {
-    pub global_hz: Option<f64>,
-    pub tracking_hz: Option<f64>,
-    pub average_hz: Option<f64>,
-    pub global_updates: usize,
-    pub tracking_updates: usize,
-}
-
-impl Rates {
-    /// Accumulates one filter call.
-    pub fn add(&mut self, acc: &mut [f64; 2], phase: Phase, seconds: f64) {
-        match phase {
-            Phase::Tracking => {
-                self.tracking_updates += 1;
-                acc[1] += seconds;
-            }
-            _ => {
-                self.global_updates += 1;
-                acc[0] += seconds;
-            }
-        }
-        let hz = |n: usize, s: f64| (n > 0 && s > 0.0).then(|| n as f64 / s);
-        self.global_hz = hz(self.global_updates, acc[0]);
-        self.tracking_hz = hz(self.tracking_updates, acc[1]);
-        self.average_hz = hz(self.global_updates + self.tracking_updates, acc[0] + acc[1]);
-    }
-}
-
-/// The `/tf` message `map -> odom` that places the odometry frame so that the
-/// robot's base sits at the estimate: `map_T_odom = map_T_base * (odom_T_base)^-1`,
-/// with `odom` the odometry pose (base in `odom_frame`) at the same stamp.
-pub fn map_to_odom_msg(
-    stamp_ns: u64,
-    estimate: &mcl::Pose2,
-    odom: &mcl::Pose2,
-    odom_frame: &str,
-) -> TFMessage {
-    let p = estimate.compose(&odom.inverse());
-    TFMessage {
-        transforms: vec![TransformStamped {
-            header: Header::new(stamp_ns, ros::MAP_FRAME),
-            child_frame_id: odom_frame.to_string(),
-            transform: Transform::planar(p.x, p.y, p.yaw),
-        }],
-    }
-}
-
 /// Copies every input message to the output, except a `map -> odom_frame`
 /// transform on `/tf`: the localizer's own estimate takes its place (two
 /// publishers of one edge would make the tree jump between them).
@@ -233,39 +147,6 @@ fn copy_input(bag: &BagReader, w: &mut BagWriter, odom_frame: &str) -> Result<()
     Ok(())
 }
 
-/// The `/mcl/pose` message of an estimate.
-pub fn pose_msg(stamp_ns: u64, e: &Estimate) -> PoseWithCovarianceStamped {
-    let mut cov = [0.0; 36];
-    // ROS order: x, y, z, roll, pitch, yaw.
-    let idx = [0usize, 1, 5];
-    for (a, &ia) in idx.iter().enumerate() {
-        for (b, &ib) in idx.iter().enumerate() {
-            cov[ia * 6 + ib] = e.covariance[(a, b)];
-        }
-    }
-    PoseWithCovarianceStamped {
-        header: Header::new(stamp_ns, ros::MAP_FRAME),
-        pose: PoseWithCovariance {
-            pose: Pose::planar(e.pose.x, e.pose.y, e.pose.yaw),
-            covariance: cov,
-        },
-    }
-}
-
-/// The `/mcl/particles` message: at most `max` particles, evenly decimated.
-pub fn particles_msg(stamp_ns: u64, p: &mcl::ParticleSet, max: usize) -> PoseArray {
-    let n = p.x.len();
-    let step = n.div_ceil(max.max(1)).max(1);
-    let poses = (0..n)
-        .step_by(step)
-        .map(|i| Pose::planar(p.x[i], p.y[i], p.yaw[i]))
-        .collect();
-    PoseArray {
-        header: Header::new(stamp_ns, ros::MAP_FRAME),
-        poses,
-    }
-}
-
 /// The summary written by `localize`: next to `--out`, else `--trajectory`, else the input
 /// (`run.localize.summary.json`); none when that output is a device or FIFO.
 fn localize_summary_path(args: &LocalizeArgs) -> Option<PathBuf> {
@@ -291,13 +172,13 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
     check_outputs_first(&args, summary_out.as_deref())?;
     let log = InputLog::read(&args)?;
     let maps = load_maps(&args, &log.bag)?;
-    let mut loc = Localizer::new(&localizer_config(&args), &maps, log.mount, args.seed)?;
+    let loc = Localizer::new(&localizer_config(&args), &maps, log.mount, args.seed)?;
     let mut writer = match &args.out {
         Some(p) => Some(BagWriter::create(p)?),
         None => None,
     };
-    let run = track(&args, &log, &mut loc, writer.as_mut())?;
-    run.refuse_if_blind(&args, log.scans.len())?;
+    let (run, unusable) = track(&args, &log, loc, writer.as_mut())?;
+    refuse_if_blind(&args, &run.rates, unusable, log.scans.len())?;
     // Every output goes to a temporary file first and all appear together at the end: a
     // failure in one (e.g. the trajectory) leaves none of them behind.
     let mut batch = Batch::default();
@@ -329,7 +210,7 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
         "scans": log.scans.len(),
         "rates": run.rates,
         "declared_convergence_s": run.declared_s,
-        "unusable_scans": run.unusable,
+        "unusable_scans": unusable,
         "metrics": m,
     });
     if let Some(p) = &summary_out {
@@ -486,63 +367,57 @@ fn localizer_config(args: &LocalizeArgs) -> LocalizerConfig {
     }
 }
 
-/// What one pass of the filter over the log gave.
-#[derive(Default)]
-struct Tracked {
-    rates: Rates,
-    /// The estimate at every scan with odometry (map frame).
-    traj: Vec<TumPose>,
-    /// Estimate against ground truth, where the log has it.
-    frames: Vec<Frame>,
-    /// First declared convergence, seconds after the first scan.
-    declared_s: Option<f64>,
-    /// Scans without a single usable range.
+/// Warns about scans without a valid beam, and fails if no update ran at all.
+fn refuse_if_blind(
+    args: &LocalizeArgs,
+    rates: &Rates,
     unusable: usize,
-}
-
-impl Tracked {
-    /// Warns about scans without a valid beam, and fails if no update ran at all.
-    fn refuse_if_blind(&self, args: &LocalizeArgs, scans: usize) -> Result<()> {
-        let unusable = self.unusable;
-        if unusable > 0 {
-            eprintln!(
-                "warning: {unusable} of {scans} scans on {} in {} have no valid beam (every \
-                 range NaN, +Inf or outside [range_min, range_max)); they give the filter no \
-                 observation",
-                args.scan_topic,
-                args.input.display()
-            );
-        }
-        if self.rates.global_updates + self.rates.tracking_updates == 0 {
-            bail!(
-                "no observation update ran over {scans} scans of {}{}: the filter saw nothing; \
-                 check the scan topic and its ranges (no output was written)",
-                args.input.display(),
-                if unusable > 0 {
-                    format!(" ({unusable} scans without a valid beam)")
-                } else {
-                    String::new()
-                }
-            );
-        }
-        Ok(())
+    scans: usize,
+) -> Result<()> {
+    if unusable > 0 {
+        eprintln!(
+            "warning: {unusable} of {scans} scans on {} in {} have no valid beam (every \
+             range NaN, +Inf or outside [range_min, range_max)); they give the filter no \
+             observation",
+            args.scan_topic,
+            args.input.display()
+        );
     }
+    if rates.global_updates + rates.tracking_updates == 0 {
+        bail!(
+            "no observation update ran over {scans} scans of {}{}: the filter saw nothing; \
+             check the scan topic and its ranges (no output was written)",
+            args.input.display(),
+            if unusable > 0 {
+                format!(" ({unusable} scans without a valid beam)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(())
 }
 
 /// Runs the filter over every scan that has odometry; with `writer`, publishes
-/// `map -> odom`, `/mcl/pose` and `/mcl/particles` as it goes.
+/// `map -> odom`, `/mcl/pose` and `/mcl/particles` as it goes. Returns the
+/// session and the number of scans without a usable range.
 fn track(
     args: &LocalizeArgs,
     log: &InputLog,
-    loc: &mut Localizer,
+    loc: Localizer,
     mut writer: Option<&mut BagWriter>,
-) -> Result<Tracked> {
+) -> Result<(Session, usize)> {
     /// Odometry and ground truth are held this long past their ends, nanoseconds.
     const TOL: u64 = 50_000_000;
+    let publish = Publish {
+        tf_odom_frame: Some(log.odom_frame.clone()),
+        converged: false,
+        max_particles: args.max_particles_out,
+        particles_period_ns: 0,
+    };
     let bar = progress::bar(log.scans.len() as u64, "localize");
-    let mut out = Tracked::default();
-    let mut acc = [0.0; 2];
-    let t0 = log.scans[0].header.stamp.to_nanos();
+    let mut session = Session::new(loc, log.scans[0].header.stamp.to_nanos());
+    let mut unusable = 0;
     for (k, s) in log.scans.iter().enumerate() {
         bar.set_position(k as u64);
         let t = s.header.stamp.to_nanos();
@@ -550,41 +425,29 @@ fn track(
             continue;
         };
         if !has_valid_beam(s) {
-            out.unusable += 1;
+            unusable += 1;
         }
         let sweep = log
             .odom
             .at(beam_stamp(s, s.ranges.len().saturating_sub(1)), TOL)
             .map(|end| o.between(&end));
-        let step = loc.step(&ScanData::from(s), o, sweep)?;
-        if step.updated {
-            out.rates.add(&mut acc, step.phase, step.seconds);
-        }
-        let e = &step.estimate;
-        if e.converged && out.declared_s.is_none() {
-            out.declared_s = Some((t - t0) as f64 * 1e-9);
-        }
-        out.traj
-            .push(TumPose::planar(t, e.pose.x, e.pose.y, e.pose.yaw));
+        let step = session.step(&ScanData::from(s), t, o, sweep)?;
         if let Some(g) = log.gt.as_ref().and_then(|g| g.at(t, TOL)) {
-            out.frames.push(Frame {
-                t: (t - t0) as f64 * 1e-9,
-                est: e.pose.into(),
-                gt: g.into(),
-                declared: e.converged,
-            });
+            session.score(t, &step.estimate, g);
         }
         if let Some(w) = writer.as_deref_mut() {
-            w.write("/tf", t, &map_to_odom_msg(t, &e.pose, &o, &log.odom_frame))?;
-            w.write("/mcl/pose", t, &pose_msg(t, e))?;
-            if step.updated {
-                let p = particles_msg(t, loc.filter().particles(), args.max_particles_out);
-                w.write("/mcl/particles", t, &p)?;
+            let m = session.messages(&publish, t, &step, &o);
+            if let Some(tf) = &m.tf {
+                w.write("/tf", t, tf)?;
+            }
+            w.write("/mcl/pose", t, &m.pose)?;
+            if let Some(p) = &m.particles {
+                w.write("/mcl/particles", t, p)?;
             }
         }
     }
     bar.finish_and_clear();
-    Ok(out)
+    Ok((session, unusable))
 }
 
 fn fmt_hz(v: Option<f64>) -> String {
@@ -643,17 +506,5 @@ mod tests {
         assert!(parse_pose("1,2").unwrap_err().contains("three"));
         assert!(parse_pose("1,2,nan").is_err());
         assert!(parse_pose("a,b,c").unwrap_err().contains("x,y,yaw"));
-    }
-
-    #[test]
-    fn rates_split_by_phase() {
-        let mut r = Rates::default();
-        let mut acc = [0.0; 2];
-        r.add(&mut acc, Phase::Global, 0.5);
-        r.add(&mut acc, Phase::Global, 0.5);
-        r.add(&mut acc, Phase::Tracking, 0.01);
-        assert_eq!(r.global_hz, Some(2.0));
-        assert!((r.tracking_hz.unwrap() - 100.0).abs() < 1e-9);
-        assert!((r.average_hz.unwrap() - 3.0 / 1.01).abs() < 1e-9);
     }
 }

@@ -36,14 +36,13 @@
 //! warm-up legitimately raises the peak; the failure message says when that
 //! happened.
 
-use crate::cmd::localize::Rates;
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData, Step};
 use crate::progress;
 use crate::ros::to_mcl;
 use crate::scenario::record::Check;
-use crate::scenario::runner::{arc, odom_at};
 use crate::scenario::spec::{MappingSource, Scenario};
 use crate::scenario::suite;
+use crate::session::{Rates, sim_scan_odometry};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::ProgressBar;
@@ -803,14 +802,10 @@ impl SoakLoop {
         let Some(o) = self.last_odom else {
             return Ok(());
         };
-        let sweep_s = s.ranges.len().saturating_sub(1) as f64 * s.time_increment as f64;
+        let (odom, sweep) = sim_scan_odometry(&o, s);
         let step = self
             .loc
-            .step(
-                &ScanData::from(s),
-                odom_at(&o, s.stamp_ns),
-                Some(arc(o.v, o.w, sweep_s)),
-            )
+            .step(&ScanData::from(s), odom, Some(sweep))
             .with_context(|| format!("filter update at t = {:.3} s", s.stamp_ns as f64 * 1e-9))?;
         if step.updated {
             self.on_update(&step, s.stamp_ns);

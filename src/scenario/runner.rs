@@ -10,11 +10,11 @@
 
 use super::record::{Check, RunRecord, TimelinePoint};
 use super::spec::{Expectations, KidnapTarget, Scenario};
-use crate::cmd::localize::{Rates, particles_msg, pose_msg};
 use crate::events::{self, Event};
-use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ScanData};
+use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ScanData, Step};
 use crate::metrics::{self, FALSE_CONVERGENCE_M, Frame, RunMetrics};
 use crate::ros::{Recorder, to_mcl};
+use crate::session::{Publish, Session, sim_scan_odometry};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use logio::msg::{BoolMsg, PoseArray, PoseWithCovarianceStamped};
@@ -39,29 +39,6 @@ pub struct RunOutput {
     pub record: RunRecord,
     pub est: Vec<TumPose>,
     pub gt: Vec<TumPose>,
-}
-
-/// Planar motion of a constant twist (v m/s, w rad/s) over `dt` seconds, in
-/// the frame at its start (exact arc).
-pub fn arc(v: f64, w: f64, dt: f64) -> mcl::Pose2 {
-    let th = w * dt;
-    let d = v * dt;
-    let chord = if th.abs() < 1e-9 {
-        d
-    } else {
-        d * libm::sin(0.5 * th) / (0.5 * th)
-    };
-    mcl::Pose2::new(chord * libm::cos(0.5 * th), chord * libm::sin(0.5 * th), th)
-}
-
-/// The odometry pose at `stamp_ns`: the sample extrapolated with its twist.
-pub fn odom_at(o: &OdomSample, stamp_ns: u64) -> mcl::Pose2 {
-    let p = to_mcl(o.pose);
-    if stamp_ns <= o.stamp_ns {
-        return p;
-    }
-    let dt = (stamp_ns - o.stamp_ns) as f64 * 1e-9;
-    p.compose(&arc(o.v, o.w, dt))
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -153,35 +130,289 @@ pub fn run_one(
     bar: Option<&ProgressBar>,
 ) -> Result<RunOutput> {
     let wall = Instant::now();
-    let mut sim = Simulation::new(&sc.world, sc.route.clone(), sc.sim_config(seed))
-        .with_context(|| format!("setting up scenario {}", sc.name))?;
-    let mount = to_mcl(sim.base_to_laser());
-    let mut loc = Localizer::new(cfg, maps, mount, seed)?;
-    let clearance = sim.config().robot.route_clearance;
-    let sweep_ns = libm::ceil(sc.lidar.sweep_duration() * 1e9) as u64;
-    let slice_ns = libm::round(1e9 / sc.lidar.rate_hz) as u64;
-    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x6b69_646e_6170_0001);
+    let mut run = ScenarioRun::start(sc, cfg, maps, seed, record)?;
+    while !run.sim.is_finished() {
+        let (prev, now) = run.step_slice()?;
+        if let Some(b) = bar {
+            b.inc((now - prev) / 1_000_000);
+        }
+        run.apply_due_actions()?;
+        run.maybe_random_kidnap()?;
+    }
+    if let (Some(rec), Some(path)) = (run.recorder.take(), record) {
+        write_recording(rec, &run.published, path)?;
+    }
+    Ok(run.finish(cfg, seed, wall))
+}
 
-    let mut recorder = match record {
-        Some(p) => Some(Recorder::create(
-            &p.with_extension("sim.mcap"),
-            &sc.world,
-            sim.base_to_laser(),
-        )?),
-        None => None,
-    };
-    if let Some(r) = recorder.as_mut() {
-        r.event(&events::run_header(sc, seed, cfg.observation.name()))?;
-        for ev in events::scripted(sc) {
+/// The `/mcl/*` messages of a recorded run, in publication order per topic.
+#[derive(Default)]
+struct Published {
+    poses: Vec<(u64, PoseWithCovarianceStamped)>,
+    converged: Vec<(u64, BoolMsg)>,
+    particles: Vec<(u64, PoseArray)>,
+}
+
+/// A scenario run in progress: the simulation, the localization session and
+/// the scripted actions still to come.
+struct ScenarioRun<'a> {
+    sc: &'a Scenario,
+    sim: Simulation,
+    session: Session,
+    recorder: Option<Recorder>,
+    publish: Publish,
+    published: Published,
+    /// Scripted actions at physics times (nanoseconds), in order.
+    actions: Vec<(u64, Action)>,
+    next_action: usize,
+    /// Random kidnaps: when and where.
+    rng: Pcg64Mcg,
+    /// Route clearance of the robot, metres.
+    clearance: f64,
+    /// One LiDAR sweep and one scan period, nanoseconds.
+    sweep_ns: u64,
+    slice_ns: u64,
+    end_ns: u64,
+    /// Simulated time run so far, nanoseconds.
+    emitted: u64,
+    last_odom: Option<OdomSample>,
+    last_gt: Option<OdomSample>,
+    timeline: Vec<TimelinePoint>,
+    kidnap_times: Vec<f64>,
+    /// Distance driven at the last random-kidnap draw, metres.
+    last_distance: f64,
+}
+
+impl<'a> ScenarioRun<'a> {
+    /// Sets up the simulation, the localizer and (with `record`) the
+    /// recorder with the run header and the scripted events.
+    fn start(
+        sc: &'a Scenario,
+        cfg: &LocalizerConfig,
+        maps: &MapInputs,
+        seed: u64,
+        record: Option<&Path>,
+    ) -> Result<Self> {
+        let sim = Simulation::new(&sc.world, sc.route.clone(), sc.sim_config(seed))
+            .with_context(|| format!("setting up scenario {}", sc.name))?;
+        let mount = to_mcl(sim.base_to_laser());
+        let loc = Localizer::new(cfg, maps, mount, seed)?;
+        let mut recorder = match record {
+            Some(p) => Some(Recorder::create(
+                &p.with_extension("sim.mcap"),
+                &sc.world,
+                sim.base_to_laser(),
+            )?),
+            None => None,
+        };
+        if let Some(r) = recorder.as_mut() {
+            r.event(&events::run_header(sc, seed, cfg.observation.name()))?;
+            for ev in events::scripted(sc) {
+                r.event(&ev)?;
+            }
+        }
+        Ok(Self {
+            sc,
+            clearance: sim.config().robot.route_clearance,
+            sweep_ns: libm::ceil(sc.lidar.sweep_duration() * 1e9) as u64,
+            slice_ns: libm::round(1e9 / sc.lidar.rate_hz) as u64,
+            end_ns: sim.end_ns(),
+            sim,
+            session: Session::new(loc, 0),
+            recorder,
+            publish: Publish {
+                tf_odom_frame: None,
+                converged: true,
+                max_particles: MAX_PARTICLES_OUT,
+                particles_period_ns: PARTICLES_PERIOD_NS,
+            },
+            published: Published::default(),
+            actions: scripted_actions(sc),
+            next_action: 0,
+            rng: Pcg64Mcg::seed_from_u64(seed ^ 0x6b69_646e_6170_0001),
+            emitted: 0,
+            last_odom: None,
+            last_gt: None,
+            timeline: Vec::new(),
+            kidnap_times: Vec::new(),
+            last_distance: 0.0,
+        })
+    }
+
+    /// Simulates up to one scan period, stopping a sweep before the next
+    /// scripted action, and handles its events; returns the simulated time
+    /// before and after, nanoseconds.
+    fn step_slice(&mut self) -> Result<(u64, u64)> {
+        let mut target = (self.emitted + self.slice_ns).min(self.end_ns);
+        if let Some(&(t, _)) = self.actions.get(self.next_action) {
+            target = target.min(t.saturating_sub(self.sweep_ns).max(self.emitted));
+        }
+        let prev = self.emitted;
+        let mut events: Vec<SimEvent> = Vec::new();
+        self.sim.step_until(target, |ev| events.push(ev.clone()));
+        self.emitted = target;
+        for ev in &events {
+            if let Some(r) = self.recorder.as_mut() {
+                r.record(ev)?;
+            }
+            match ev {
+                SimEvent::Odometry(o) => self.last_odom = Some(*o),
+                SimEvent::GroundTruth(g) => self.last_gt = Some(*g),
+                SimEvent::Collision(_) => {}
+                SimEvent::Scan(s) => self.on_scan(s)?,
+            }
+        }
+        Ok((prev, target))
+    }
+
+    /// Runs the filter on a scan (once odometry has arrived), keeps its
+    /// messages for a recording and scores it where the scan has ground
+    /// truth.
+    fn on_scan(&mut self, s: &sim::LaserScan) -> Result<()> {
+        let Some(o) = self.last_odom else {
+            return Ok(());
+        };
+        let (odom, sweep) = sim_scan_odometry(&o, s);
+        let step = self
+            .session
+            .step(&ScanData::from(s), s.stamp_ns, odom, Some(sweep))?;
+        if self.recorder.is_some() {
+            let m = self
+                .session
+                .messages(&self.publish, s.stamp_ns, &step, &odom);
+            let p = &mut self.published;
+            p.poses.push((s.stamp_ns, m.pose));
+            p.converged.extend(m.converged.map(|c| (s.stamp_ns, c)));
+            p.particles.extend(m.particles.map(|a| (s.stamp_ns, a)));
+        }
+        let Some(g) = self.last_gt.filter(|g| g.stamp_ns == s.stamp_ns) else {
+            return Ok(());
+        };
+        let frame = self
+            .session
+            .score(s.stamp_ns, &step.estimate, to_mcl(g.pose));
+        self.timeline.push(timeline_point(frame, &step));
+        Ok(())
+    }
+
+    /// Applies the scripted actions that are due (a sweep ahead of their
+    /// time, so that no scan straddles a kidnap).
+    fn apply_due_actions(&mut self) -> Result<()> {
+        while let Some(&(t, a)) = self.actions.get(self.next_action) {
+            if t.saturating_sub(self.sweep_ns) > self.emitted {
+                break;
+            }
+            self.next_action += 1;
+            match a {
+                Action::Lidar(on) => self.sim.set_lidar_enabled(on),
+                Action::Slip(f) => self.sim.set_odometry_slip_factor(f)?,
+                Action::Kidnap(i) => {
+                    let k = &self.sc.kidnaps[i];
+                    let mut ev = self.kidnap(k.to, k.route_after.as_ref())?;
+                    if let Event::Kidnap { scheduled_s, .. } = &mut ev {
+                        *scheduled_s = Some(k.at_s);
+                    }
+                    self.note_kidnap(ev)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Random kidnaps: a probability rate per metre travelled.
+    fn maybe_random_kidnap(&mut self) -> Result<()> {
+        let d = self.sim.stats().distance_m;
+        if self.sc.random_kidnap_per_m > 0.0 && d > self.last_distance {
+            let p = 1.0 - libm::exp(-self.sc.random_kidnap_per_m * (d - self.last_distance));
+            let u: f64 = rand::RngExt::random(&mut self.rng);
+            if u < p && self.emitted + self.sweep_ns < self.end_ns {
+                let ev = self.kidnap(KidnapTarget::Random, None)?;
+                self.note_kidnap(ev)?;
+            }
+        }
+        self.last_distance = d;
+        Ok(())
+    }
+
+    /// Records a kidnap event and keeps its time.
+    fn note_kidnap(&mut self, ev: Event) -> Result<()> {
+        if let Some(r) = self.recorder.as_mut() {
             r.event(&ev)?;
         }
+        self.kidnap_times.push(ev.time_s());
+        Ok(())
     }
-    let mut mcl_poses: Vec<(u64, PoseWithCovarianceStamped)> = Vec::new();
-    let mut mcl_converged: Vec<(u64, BoolMsg)> = Vec::new();
-    let mut mcl_particles: Vec<(u64, PoseArray)> = Vec::new();
-    let mut last_particles_ns: Option<u64> = None;
 
-    // Scripted actions at physics times.
+    /// Teleports the robot to `target` and sets its route after the kidnap
+    /// (`route_after`, else the scenario's route from the nearest reachable
+    /// waypoint, else standing still).
+    fn kidnap(&mut self, target: KidnapTarget, route_after: Option<&Route>) -> Result<Event> {
+        let sc = self.sc;
+        let here = self.sim.ground_truth_pose();
+        let pose = match target {
+            KidnapTarget::Pose(p) => p,
+            KidnapTarget::Random => random_kidnap_target(sc, here, self.clearance, &mut self.rng)?,
+        };
+        self.sim
+            .teleport(pose)
+            .with_context(|| format!("kidnapping the robot to {pose:?}"))?;
+        let t_ns = self.sim.physics_time_ns();
+        let route = route_after
+            .cloned()
+            .or_else(|| route_after_kidnap(&sc.world, &sc.route, pose.position(), self.clearance));
+        let ok = route.is_some_and(|r| self.sim.set_route(r).is_ok());
+        if !ok {
+            // Nowhere to go: stop where it stands.
+            let stay = Route::new("stop", vec![pose.position()], false)?;
+            self.sim.set_route(stay)?;
+        }
+        Ok(Event::Kidnap {
+            t_s: t_ns as f64 * 1e-9,
+            t_ns,
+            scheduled_s: None,
+            random: target == KidnapTarget::Random,
+            from: [here.x, here.y, here.yaw],
+            to: [pose.x, pose.y, pose.yaw],
+        })
+    }
+
+    /// The record and trajectories of the finished run.
+    fn finish(self, cfg: &LocalizerConfig, seed: u64, wall: Instant) -> RunOutput {
+        let sc = self.sc;
+        let s = self.session;
+        let m = metrics::compute(&s.frames, &self.kidnap_times);
+        let checks = evaluate(&sc.expect, &m, &s.frames);
+        let passed = checks.iter().all(|c| c.passed);
+        let record = RunRecord {
+            scenario: sc.name.clone(),
+            world: sc.world.name.clone(),
+            observation: cfg.observation.name().to_string(),
+            seed,
+            duration_s: sc.duration_s,
+            metrics: m,
+            global_hz: s.rates.global_hz,
+            tracking_hz: s.rates.tracking_hz,
+            average_hz: s.rates.average_hz,
+            kidnap_times: self.kidnap_times,
+            checks,
+            passed,
+            wall_s: wall.elapsed().as_secs_f64(),
+            reexpansions: s.reexpansions,
+            injected_particles: s.injected,
+            timeline: self.timeline,
+        };
+        RunOutput {
+            record,
+            est: s.traj,
+            gt: s.gt_traj,
+        }
+    }
+}
+
+/// The scripted actions of `sc` at physics times (nanoseconds): kidnaps,
+/// LiDAR blackouts and wheel slips, in time order (a kidnap after the other
+/// actions of its instant).
+fn scripted_actions(sc: &Scenario) -> Vec<(u64, Action)> {
     let ns = |s: f64| libm::round(s * 1e9) as u64;
     let mut actions: Vec<(u64, Action)> = Vec::new();
     for (i, k) in sc.kidnaps.iter().enumerate() {
@@ -196,304 +427,85 @@ pub fn run_one(
         actions.push((ns(s.to_s), Action::Slip(1.0)));
     }
     actions.sort_by_key(|(t, a)| (*t, matches!(a, Action::Kidnap(_))));
-    let mut next_action = 0;
+    actions
+}
 
-    let mut events: Vec<SimEvent> = Vec::new();
-    let mut last_odom: Option<OdomSample> = None;
-    let mut last_gt: Option<OdomSample> = None;
-    let mut frames: Vec<Frame> = Vec::new();
-    let mut timeline: Vec<TimelinePoint> = Vec::new();
-    let mut est_traj = Vec::new();
-    let mut gt_traj = Vec::new();
-    let mut rates = Rates::default();
-    let mut acc = [0.0; 2];
-    let mut kidnap_times: Vec<f64> = Vec::new();
-    let mut last_distance = 0.0;
-    let mut reexpansions = 0usize;
-    let mut injected = 0usize;
-    let mut emitted = 0u64;
-    let end = sim.end_ns();
-
-    let kidnap = |sim: &mut Simulation,
-                  rng: &mut Pcg64Mcg,
-                  target: KidnapTarget,
-                  route_after: Option<&Route>|
-     -> Result<Event> {
-        let here = sim.ground_truth_pose();
-        let pose = match target {
-            KidnapTarget::Pose(p) => p,
-            KidnapTarget::Random => {
-                let bounds = sc.static_world.geometry.bounds();
-                let mut found = None;
-                for _ in 0..200 {
-                    let Some(p) = sc.static_world.geometry.sample_free_pose(
-                        rng,
-                        bounds,
-                        RANDOM_TARGET_CLEARANCE,
-                        1000,
-                    ) else {
-                        continue;
-                    };
-                    if p.position().distance(here.position()) < RANDOM_TARGET_MIN_JUMP {
-                        continue;
-                    }
-                    if route_after_kidnap(&sc.world, &sc.route, p.position(), clearance).is_none() {
-                        continue;
-                    }
-                    found = Some(p);
-                    break;
-                }
-                found.context("found no free, reachable pose for a random kidnap")?
-            }
+/// A free pose (map frame) for a random kidnap: clear of the walls, at least
+/// [`RANDOM_TARGET_MIN_JUMP`] from `here`, and with a route onward.
+fn random_kidnap_target(
+    sc: &Scenario,
+    here: sim::Pose2,
+    clearance: f64,
+    rng: &mut Pcg64Mcg,
+) -> Result<sim::Pose2> {
+    let geometry = &sc.static_world.geometry;
+    let bounds = geometry.bounds();
+    for _ in 0..200 {
+        let Some(p) = geometry.sample_free_pose(rng, bounds, RANDOM_TARGET_CLEARANCE, 1000) else {
+            continue;
         };
-        sim.teleport(pose)
-            .with_context(|| format!("kidnapping the robot to {pose:?}"))?;
-        let t_ns = sim.physics_time_ns();
-        let route = route_after
-            .cloned()
-            .or_else(|| route_after_kidnap(&sc.world, &sc.route, pose.position(), clearance));
-        let ok = route.is_some_and(|r| sim.set_route(r).is_ok());
-        if !ok {
-            // Nowhere to go: stop where it stands.
-            let stay = Route::new("stop", vec![pose.position()], false)?;
-            sim.set_route(stay)?;
+        if p.position().distance(here.position()) < RANDOM_TARGET_MIN_JUMP {
+            continue;
         }
-        Ok(Event::Kidnap {
-            t_s: t_ns as f64 * 1e-9,
-            t_ns,
-            scheduled_s: None,
-            random: target == KidnapTarget::Random,
-            from: [here.x, here.y, here.yaw],
-            to: [pose.x, pose.y, pose.yaw],
-        })
-    };
-    // Records a kidnap event and returns its time, seconds.
-    let note_kidnap = |ev: Event, recorder: &mut Option<Recorder>| -> Result<f64> {
-        if let Some(r) = recorder.as_mut() {
-            r.event(&ev)?;
+        if route_after_kidnap(&sc.world, &sc.route, p.position(), clearance).is_none() {
+            continue;
         }
-        Ok(ev.time_s())
-    };
-
-    while !sim.is_finished() {
-        let mut target = (emitted + slice_ns).min(end);
-        if let Some(&(t, _)) = actions.get(next_action) {
-            target = target.min(t.saturating_sub(sweep_ns).max(emitted));
-        }
-        let prev = emitted;
-        events.clear();
-        sim.step_until(target, |ev| events.push(ev.clone()));
-        emitted = target;
-        for ev in &events {
-            if let Some(r) = recorder.as_mut() {
-                r.record(ev)?;
-            }
-            match ev {
-                SimEvent::Odometry(o) => last_odom = Some(*o),
-                SimEvent::GroundTruth(g) => last_gt = Some(*g),
-                SimEvent::Collision(_) => {}
-                SimEvent::Scan(s) => {
-                    let Some(o) = last_odom else { continue };
-                    let n = s.ranges.len();
-                    let sweep_s = n.saturating_sub(1) as f64 * s.time_increment as f64;
-                    let odom = odom_at(&o, s.stamp_ns);
-                    let sweep = arc(o.v, o.w, sweep_s);
-                    let step = loc.step(&ScanData::from(s), odom, Some(sweep))?;
-                    if step.updated {
-                        rates.add(&mut acc, step.phase, step.seconds);
-                        reexpansions += usize::from(step.stats.reexpanded);
-                        injected += step.stats.injected;
-                    }
-                    let e = &step.estimate;
-                    let t = s.stamp_ns as f64 * 1e-9;
-                    est_traj.push(TumPose::planar(s.stamp_ns, e.pose.x, e.pose.y, e.pose.yaw));
-                    if recorder.is_some() {
-                        mcl_poses.push((s.stamp_ns, pose_msg(s.stamp_ns, e)));
-                        let flag = BoolMsg { data: e.converged };
-                        mcl_converged.push((s.stamp_ns, flag));
-                        if step.updated
-                            && last_particles_ns
-                                .is_none_or(|l| s.stamp_ns >= l + PARTICLES_PERIOD_NS)
-                        {
-                            last_particles_ns = Some(s.stamp_ns);
-                            mcl_particles.push((
-                                s.stamp_ns,
-                                particles_msg(
-                                    s.stamp_ns,
-                                    loc.filter().particles(),
-                                    MAX_PARTICLES_OUT,
-                                ),
-                            ));
-                        }
-                    }
-                    let Some(g) = last_gt.filter(|g| g.stamp_ns == s.stamp_ns) else {
-                        continue;
-                    };
-                    let gt = to_mcl(g.pose);
-                    gt_traj.push(TumPose::planar(s.stamp_ns, gt.x, gt.y, gt.yaw));
-                    let f = Frame {
-                        t,
-                        est: e.pose.into(),
-                        gt: gt.into(),
-                        declared: e.converged,
-                    };
-                    timeline.push(TimelinePoint {
-                        t,
-                        est: [e.pose.x, e.pose.y, e.pose.yaw],
-                        gt: [gt.x, gt.y, gt.yaw],
-                        err_m: f.location_error(),
-                        err_deg: f.yaw_error().to_degrees(),
-                        particles: step.particles,
-                        filter_s: if step.updated { step.seconds } else { 0.0 },
-                        updated: step.updated,
-                        declared: e.converged,
-                        mean_q: step.stats.mean_log_likelihood,
-                        w_ratio: if step.stats.w_slow > 0.0 {
-                            step.stats.w_fast / step.stats.w_slow
-                        } else {
-                            0.0
-                        },
-                        fit: step.stats.best_fit,
-                    });
-                    frames.push(f);
-                }
-            }
-        }
-        if let Some(b) = bar {
-            b.inc((target - prev) / 1_000_000);
-        }
-        // Scripted actions due now.
-        while let Some(&(t, a)) = actions.get(next_action) {
-            if t.saturating_sub(sweep_ns) > emitted {
-                break;
-            }
-            next_action += 1;
-            match a {
-                Action::Lidar(on) => sim.set_lidar_enabled(on),
-                Action::Slip(f) => sim.set_odometry_slip_factor(f)?,
-                Action::Kidnap(i) => {
-                    let k = &sc.kidnaps[i];
-                    let mut ev = kidnap(&mut sim, &mut rng, k.to, k.route_after.as_ref())?;
-                    if let Event::Kidnap { scheduled_s, .. } = &mut ev {
-                        *scheduled_s = Some(k.at_s);
-                    }
-                    kidnap_times.push(note_kidnap(ev, &mut recorder)?);
-                }
-            }
-        }
-        // Random kidnaps: probability rate per metre travelled.
-        let d = sim.stats().distance_m;
-        if sc.random_kidnap_per_m > 0.0 && d > last_distance {
-            let p = 1.0 - libm::exp(-sc.random_kidnap_per_m * (d - last_distance));
-            let u: f64 = rand::RngExt::random(&mut rng);
-            if u < p && emitted + sweep_ns < end {
-                let ev = kidnap(&mut sim, &mut rng, KidnapTarget::Random, None)?;
-                kidnap_times.push(note_kidnap(ev, &mut recorder)?);
-            }
-        }
-        last_distance = d;
+        return Ok(p);
     }
-    if let (Some(rec), Some(path)) = (recorder, record) {
-        let tmp = path.with_extension("sim.mcap");
-        rec.finish()?;
-        let mut w = BagWriter::create(path)?;
-        for (t, m) in &mcl_poses {
-            w.write("/mcl/pose", *t, m)?;
-        }
-        for (t, m) in &mcl_converged {
-            w.write("/mcl/converged", *t, m)?;
-        }
-        for (t, m) in &mcl_particles {
-            w.write("/mcl/particles", *t, m)?;
-        }
-        let bag = BagReader::open(&tmp)?;
-        for raw in bag.messages()? {
-            w.write_raw(&raw?)?;
-        }
-        w.finish()?;
-        drop(bag);
-        let _ = std::fs::remove_file(&tmp);
-    }
+    anyhow::bail!("found no free, reachable pose for a random kidnap")
+}
 
-    let m = metrics::compute(&frames, &kidnap_times);
-    let checks = evaluate(&sc.expect, &m, &frames);
-    let passed = checks.iter().all(|c| c.passed);
-    let record = RunRecord {
-        scenario: sc.name.clone(),
-        world: sc.world.name.clone(),
-        observation: cfg.observation.name().to_string(),
-        seed,
-        duration_s: sc.duration_s,
-        metrics: m,
-        global_hz: rates.global_hz,
-        tracking_hz: rates.tracking_hz,
-        average_hz: rates.average_hz,
-        kidnap_times,
-        checks,
-        passed,
-        wall_s: wall.elapsed().as_secs_f64(),
-        reexpansions,
-        injected_particles: injected,
-        timeline,
-    };
-    Ok(RunOutput {
-        record,
-        est: est_traj,
-        gt: gt_traj,
-    })
+/// The timeline point of a scored frame and its filter step.
+fn timeline_point(f: &Frame, step: &Step) -> TimelinePoint {
+    let e = &step.estimate;
+    TimelinePoint {
+        t: f.t,
+        est: [e.pose.x, e.pose.y, e.pose.yaw],
+        gt: [f.gt.x, f.gt.y, f.gt.yaw],
+        err_m: f.location_error(),
+        err_deg: f.yaw_error().to_degrees(),
+        particles: step.particles,
+        filter_s: if step.updated { step.seconds } else { 0.0 },
+        updated: step.updated,
+        declared: e.converged,
+        mean_q: step.stats.mean_log_likelihood,
+        w_ratio: if step.stats.w_slow > 0.0 {
+            step.stats.w_fast / step.stats.w_slow
+        } else {
+            0.0
+        },
+        fit: step.stats.best_fit,
+    }
+}
+
+/// Writes the recording of a run to `path`: the `/mcl/*` messages, then every
+/// message the recorder wrote to its temporary bag (removed afterwards).
+fn write_recording(rec: Recorder, published: &Published, path: &Path) -> Result<()> {
+    let tmp = path.with_extension("sim.mcap");
+    rec.finish()?;
+    let mut w = BagWriter::create(path)?;
+    for (t, m) in &published.poses {
+        w.write("/mcl/pose", *t, m)?;
+    }
+    for (t, m) in &published.converged {
+        w.write("/mcl/converged", *t, m)?;
+    }
+    for (t, m) in &published.particles {
+        w.write("/mcl/particles", *t, m)?;
+    }
+    let bag = BagReader::open(&tmp)?;
+    for raw in bag.messages()? {
+        w.write_raw(&raw?)?;
+    }
+    w.finish()?;
+    drop(bag);
+    let _ = std::fs::remove_file(&tmp);
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn arc_matches_small_step_integration() {
-        let (v, w, dt) = (0.7, 0.9, 0.5);
-        let mut p = mcl::Pose2::new(0.0, 0.0, 0.0);
-        let n = 100_000;
-        let h = dt / n as f64;
-        for _ in 0..n {
-            p = mcl::Pose2::new(
-                p.x + v * h * (p.yaw + 0.5 * w * h).cos(),
-                p.y + v * h * (p.yaw + 0.5 * w * h).sin(),
-                p.yaw + w * h,
-            );
-        }
-        let a = arc(v, w, dt);
-        assert!(
-            (a.x - p.x).abs() < 1e-9 && (a.y - p.y).abs() < 1e-9,
-            "{a:?} {p:?}"
-        );
-        assert!((a.yaw - 0.45).abs() < 1e-12);
-        let s = arc(1.0, 0.0, 2.0);
-        assert!((s.x - 2.0).abs() < 1e-12 && s.y == 0.0);
-    }
-
-    #[test]
-    fn odometry_is_extrapolated_to_the_scan_stamp() {
-        let o = OdomSample {
-            stamp_ns: 1_000_000_000,
-            pose: sim::Pose2 {
-                x: 1.0,
-                y: 2.0,
-                yaw: std::f64::consts::FRAC_PI_2,
-            },
-            v: 0.5,
-            w: 0.0,
-        };
-        // At or before the sample: the sample itself.
-        assert_eq!(
-            odom_at(&o, 1_000_000_000),
-            mcl::Pose2::new(1.0, 2.0, o.pose.yaw)
-        );
-        // 10 ms later, driving north at 0.5 m/s: 5 mm further north.
-        let p = odom_at(&o, 1_010_000_000);
-        assert!(
-            (p.x - 1.0).abs() < 1e-12 && (p.y - 2.005).abs() < 1e-12,
-            "{p:?}"
-        );
-    }
 
     #[test]
     fn route_after_kidnap_continues_from_the_nearest_reachable_waypoint() {
