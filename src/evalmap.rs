@@ -30,7 +30,7 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use serde::Serialize;
-use sim::{DVec2, SolidKind, StaticGeometry};
+use sim::{DVec2, PosePosition, SolidKind, StaticGeometry};
 use std::path::Path;
 
 /// Settings of one evaluation. Defaults are the figures issue 3 asks for.

@@ -37,29 +37,11 @@ pub struct Frame {
     /// Seconds from the start of the run.
     pub t: f64,
     /// Estimated pose of base_link in map.
-    pub est: Pose2Ser,
+    pub est: Pose2,
     /// Ground-truth pose of base_link in map.
-    pub gt: Pose2Ser,
+    pub gt: Pose2,
     /// The filter's own convergence flag.
     pub declared: bool,
-}
-
-/// Serializable planar pose (x, y metres; yaw radians).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Pose2Ser {
-    pub x: f64,
-    pub y: f64,
-    pub yaw: f64,
-}
-
-impl From<Pose2> for Pose2Ser {
-    fn from(p: Pose2) -> Self {
-        Self {
-            x: p.x,
-            y: p.y,
-            yaw: p.yaw,
-        }
-    }
 }
 
 impl Frame {
@@ -221,12 +203,12 @@ mod tests {
     fn frame(t: f64, dx: f64, dyaw_deg: f64, declared: bool) -> Frame {
         Frame {
             t,
-            est: Pose2Ser {
+            est: Pose2 {
                 x: 1.0 + dx,
                 y: 2.0,
                 yaw: 0.5 + dyaw_deg.to_radians(),
             },
-            gt: Pose2Ser {
+            gt: Pose2 {
                 x: 1.0,
                 y: 2.0,
                 yaw: 0.5,

@@ -10,7 +10,7 @@ use logio::msg::{
     TwistWithCovariance, Vector3,
 };
 use logio::{BagWriter, Qos};
-use sim::{Pose2, Shape, SimEvent, World};
+use sim::{Pose2, PosePosition, Shape, SimEvent, World};
 
 /// Frame names used in every recording.
 pub const MAP_FRAME: &str = "map";
@@ -25,11 +25,6 @@ pub const GROUND_TRUTH_FRAME: &str = "base_link_ground_truth";
 
 /// Resolution of the recorded `/map`, metres per cell.
 pub const MAP_RESOLUTION: f64 = sim::world::MAP_RESOLUTION;
-
-/// Converts a simulator pose into an mcl pose (both are plain x, y, yaw).
-pub fn to_mcl(p: Pose2) -> mcl::Pose2 {
-    mcl::Pose2::new(p.x, p.y, p.yaw)
-}
 
 fn transform(parent: &str, child: &str, stamp_ns: u64, p: mcl::Pose2) -> TransformStamped {
     TransformStamped {
@@ -80,18 +75,7 @@ pub fn odometry_msg(
 
 /// The simulator's scan as a ROS LaserScan in the `laser` frame.
 pub fn scan_msg(s: &sim::LaserScan) -> LaserScan {
-    LaserScan {
-        header: Header::new(s.stamp_ns, LASER_FRAME),
-        angle_min: s.angle_min,
-        angle_max: s.angle_max,
-        angle_increment: s.angle_increment,
-        time_increment: s.time_increment,
-        scan_time: s.scan_time,
-        range_min: s.range_min,
-        range_max: s.range_max,
-        ranges: s.ranges.clone(),
-        intensities: Vec::new(),
-    }
+    LaserScan::from_planar(s, LASER_FRAME)
 }
 
 /// Where the robot can be: its start and the waypoints of its routes (map
@@ -210,7 +194,7 @@ impl Recorder {
         bag.register::<MarkerArray>("/world", Qos::Latched)?;
         let t0 = 0;
         let tf_static = TFMessage {
-            transforms: vec![transform(BASE_FRAME, LASER_FRAME, t0, to_mcl(laser_mount))],
+            transforms: vec![transform(BASE_FRAME, LASER_FRAME, t0, laser_mount)],
         };
         bag.write("/tf_static", t0, &tf_static)?;
         bag.write("/map", t0, &map_msg(world, t0))?;
@@ -227,13 +211,13 @@ impl Recorder {
         match ev {
             SimEvent::Scan(s) => self.bag.write("/scan", s.stamp_ns, &scan_msg(s))?,
             SimEvent::GroundTruth(g) => {
-                let pose = to_mcl(g.pose);
+                let pose = g.pose;
                 let msg = odometry_msg(MAP_FRAME, BASE_FRAME, g.stamp_ns, pose, g.v, g.w, [0.0; 3]);
                 self.bag.write("/ground_truth", g.stamp_ns, &msg)?;
                 self.last_gt = Some((g.stamp_ns, pose));
             }
             SimEvent::Odometry(o) => {
-                let pose = to_mcl(o.pose);
+                let pose = o.pose;
                 let msg = odometry_msg(
                     ODOM_FRAME,
                     BASE_FRAME,

@@ -59,12 +59,6 @@ pub struct PosedScan {
     pub ranges: Vec<f32>,
 }
 
-/// Wraps an angle difference to `[-pi, pi)`, radians.
-fn wrap_angle(d: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    (d + PI).rem_euclid(TAU) - PI
-}
-
 impl PosedScan {
     /// Laser pose (map frame: x, y in metres, yaw in radians) at the time of
     /// beam `i`: `laser_pose`, or with `sweep_end_pose` the linear
@@ -78,7 +72,7 @@ impl PosedScan {
                 [
                     x0 + s * (x1 - x0),
                     y0 + s * (y1 - y0),
-                    a0 + s * wrap_angle(a1 - a0),
+                    a0 + s * planar::wrap_angle_shifted(a1 - a0),
                 ]
             }
             _ => [x0, y0, a0],

@@ -22,6 +22,8 @@ pub mod msg;
 pub mod planar;
 pub mod tum;
 
+pub use crate::planar::{quaternion_to_yaw, yaw_to_quaternion};
+pub use ::planar::wrap_angle;
 pub use bag::{
     BagCompression, BagOptions, BagReader, BagWriter, Messages, Qos, RawMessage, ReadOptions,
     TopicInfo,
@@ -36,5 +38,4 @@ pub use msg::{
     Time, Transform, TransformStamped, Twist, TwistWithCovariance, UVCoordinate, Vector3, decode,
     encode,
 };
-pub use planar::{quaternion_to_yaw, wrap_angle, yaw_to_quaternion};
 pub use tum::TumPose;

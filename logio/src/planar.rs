@@ -3,19 +3,7 @@
 //! Transcendental functions come from the `libm` crate, so the results are bit-identical on
 //! every machine.
 
-use crate::msg::{Point, Pose, Quaternion, Transform, Vector3};
-
-/// Wraps an angle to [-pi, pi) (radians).
-pub fn wrap_angle(a: f64) -> f64 {
-    let two_pi = 2.0 * core::f64::consts::PI;
-    let r = a - two_pi * libm::floor((a + core::f64::consts::PI) / two_pi);
-    // guard the rounding edge where r lands exactly on +pi
-    if r >= core::f64::consts::PI {
-        r - two_pi
-    } else {
-        r
-    }
-}
+use crate::msg::{Header, LaserScan, Point, Pose, Quaternion, Transform, Vector3};
 
 /// The quaternion of a rotation by `yaw` radians about +z.
 pub fn yaw_to_quaternion(yaw: f64) -> Quaternion {
@@ -75,9 +63,46 @@ impl Transform {
     }
 }
 
+impl LaserScan {
+    /// The ROS message of a planar scan, in frame `frame_id`, without
+    /// intensities.
+    pub fn from_planar(s: &::planar::LaserScan, frame_id: &str) -> Self {
+        Self {
+            header: Header::new(s.stamp_ns, frame_id),
+            angle_min: s.angle_min,
+            angle_max: s.angle_max,
+            angle_increment: s.angle_increment,
+            time_increment: s.time_increment,
+            scan_time: s.scan_time,
+            range_min: s.range_min,
+            range_max: s.range_max,
+            ranges: s.ranges.clone(),
+            intensities: Vec::new(),
+        }
+    }
+
+    /// The planar scan of this message: the stamp (nanoseconds, see
+    /// [`crate::Time::to_nanos`]) and the beams; the frame name and the
+    /// intensities are dropped.
+    pub fn to_planar(&self) -> ::planar::LaserScan {
+        ::planar::LaserScan {
+            stamp_ns: self.header.stamp.to_nanos(),
+            angle_min: self.angle_min,
+            angle_max: self.angle_max,
+            angle_increment: self.angle_increment,
+            time_increment: self.time_increment,
+            scan_time: self.scan_time,
+            range_min: self.range_min,
+            range_max: self.range_max,
+            ranges: self.ranges.clone(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ::planar::wrap_angle;
     use core::f64::consts::PI;
 
     #[test]
@@ -87,6 +112,39 @@ mod tests {
             let back = quaternion_to_yaw(&yaw_to_quaternion(yaw));
             assert!((wrap_angle(back - yaw)).abs() < 1e-12, "{yaw} -> {back}");
         }
+    }
+
+    #[test]
+    fn a_planar_scan_survives_the_ros_message() {
+        let s = ::planar::LaserScan {
+            stamp_ns: 12_345_678_901,
+            angle_min: -1.5,
+            angle_max: 1.5,
+            angle_increment: 0.75,
+            time_increment: 1e-4,
+            scan_time: 0.025,
+            range_min: 0.1,
+            range_max: 30.0,
+            ranges: vec![1.0, f32::INFINITY, f32::NAN, 2.5, 0.0],
+        };
+        let m = LaserScan::from_planar(&s, "laser");
+        assert_eq!(m.header.frame_id, "laser");
+        assert!(m.intensities.is_empty());
+        let back = m.to_planar();
+        assert_eq!(back.ranges.len(), s.ranges.len());
+        for (a, b) in back.ranges.iter().zip(&s.ranges) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+        assert_eq!(
+            ::planar::LaserScan {
+                ranges: Vec::new(),
+                ..back
+            },
+            ::planar::LaserScan {
+                ranges: Vec::new(),
+                ..s
+            }
+        );
     }
 
     #[test]
@@ -103,16 +161,5 @@ mod tests {
             w: 0.0,
         };
         assert!((quaternion_to_yaw(&q).abs() - PI).abs() < 1e-12);
-    }
-
-    #[test]
-    fn wrap() {
-        assert!((wrap_angle(3.0 * PI) + PI).abs() < 1e-12);
-        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-15);
-        assert!((wrap_angle(7.0) - (7.0 - 2.0 * PI)).abs() < 1e-12);
-        for i in -1000..1000 {
-            let w = wrap_angle(f64::from(i) * 0.05);
-            assert!((-PI..PI).contains(&w));
-        }
     }
 }

@@ -49,9 +49,9 @@ use enm::Enm;
 use rayon::prelude::*;
 use std::f64::consts::{PI, TAU};
 
+use crate::Pose2;
 use crate::observation::{BeamTerm, ObservationModel, see_through_beams};
 use crate::particles::ParticleSet;
-use crate::pose::Pose2;
 use crate::scan::{BeamEnds, Scan};
 
 /// Particles per ENM batch query inside one parallel chunk (keeps the
@@ -318,7 +318,7 @@ impl EnmObservation {
                 }
             } else {
                 for (j, p) in buf.pose.iter().enumerate() {
-                    qa[j] = crate::pose::wrap_angle(p.4 + ea) as f32;
+                    qa[j] = crate::wrap_angle(p.4 + ea) as f32;
                 }
             }
         }
@@ -652,7 +652,7 @@ fn truncated_cost(s: f32, p: f32, tau: f64, tau32: f32, cut: f32) -> f32 {
 /// Angles (radians) below this magnitude are wrapped by [`wrap_by_shift`].
 const WRAP_BY_SHIFT: f64 = 2.5 * std::f64::consts::PI;
 
-/// [`crate::pose::wrap_angle`] (the same bits) for `|a| < 2.5 pi`, where
+/// [`crate::wrap_angle`] (the same bits) for `|a| < 2.5 pi`, where
 /// `floor((a + pi) / 2 pi)` is -1, 0 or 1 away from any rounding edge: a
 /// single shift by `2 pi` chosen with selects. No `floor` (the baseline
 /// x86-64 target has it only as a library call) and no branch, so the
@@ -693,7 +693,7 @@ mod tests {
             if a.abs() >= WRAP_BY_SHIFT {
                 continue;
             }
-            let (got, want) = (wrap_by_shift(a), crate::pose::wrap_angle(a));
+            let (got, want) = (wrap_by_shift(a), crate::wrap_angle(a));
             assert_eq!(
                 got.to_bits(),
                 want.to_bits(),

@@ -8,7 +8,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::grid::floor_i64;
 use crate::particles::ParticleSet;
-use crate::pose::{Pose2, wrap_angle};
+use crate::{Pose2, wrap_angle};
 
 /// How the estimate is formed.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -8,9 +8,9 @@
 
 use std::sync::Arc;
 
+use crate::Pose2;
 use crate::observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_beams};
 use crate::particles::ParticleSet;
-use crate::pose::Pose2;
 use crate::scan::{BeamEnds, Scan};
 
 /// Distance (metres) from a map-frame point (x, y) to the nearest surface.

@@ -11,12 +11,12 @@ use crate::free_space::{FreeSpace, sample_free_space};
 use crate::motion::{MotionModel, OdometryMotionModel, PaperMotionModel, apply_motion};
 use crate::observation::ObservationModel;
 use crate::particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
-use crate::pose::{Pose2, wrap_angle};
 use crate::resample::{
     ModeFloor, Resampler, SystematicResampler, floored_resample_sized, kld_sample_count,
 };
 use crate::rng::{McRng, gaussian, index_below, rng_from_seed, uniform};
 use crate::scan::Scan;
+use crate::{Pose2, wrap_angle};
 
 /// Which motion model the filter builds.
 #[derive(Clone, Debug, PartialEq)]

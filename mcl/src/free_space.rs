@@ -5,9 +5,9 @@ use std::sync::Arc;
 
 use enm::Enm;
 
+use crate::Pose2;
 use crate::error::MclError;
 use crate::grid::{DistanceField, GridMap};
-use crate::pose::Pose2;
 use crate::rng::{McRng, uniform, uniform_in};
 
 /// A region of the `map` frame in which the robot can be.

@@ -25,7 +25,6 @@ mod likelihood_field;
 pub mod motion;
 mod observation;
 mod particles;
-mod pose;
 pub mod resample;
 pub mod rng;
 mod scan;
@@ -46,7 +45,7 @@ pub use likelihood_field::{LikelihoodField, LikelihoodFieldConfig};
 pub use motion::{MotionModel, OdometryMotionModel, PaperMotionModel, apply_motion};
 pub use observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_beams};
 pub use particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
-pub use pose::{Pose2, wrap_angle};
+pub use planar::{Pose2, wrap_angle};
 pub use resample::{
     DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, Resampler, SystematicResampler, floored_resample,
     floored_resample_sized, kld_sample_count,

@@ -13,11 +13,11 @@
 //! readings that are NaN, below the scan's `range_min`, or at/above the max
 //! range (the scan's `range_max`, and `max_range` if that is smaller).
 
+use crate::Pose2;
 use crate::error::MclError;
 use crate::grid::{DistanceField, GridMap};
 use crate::observation::{ObservationModel, for_each_chunk};
 use crate::particles::ParticleSet;
-use crate::pose::Pose2;
 use crate::scan::{BeamEnds, Scan};
 
 /// Parameters (nav2 AMCL defaults).

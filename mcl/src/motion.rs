@@ -8,8 +8,8 @@
 use rayon::prelude::*;
 
 use crate::particles::ParticleSet;
-use crate::pose::{Pose2, wrap_angle};
 use crate::rng::{CHUNK, McRng, chunk_rng, gaussian};
+use crate::{Pose2, wrap_angle};
 use rand::Rng;
 
 /// Samples a new pose for one particle given the relative odometry.

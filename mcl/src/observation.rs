@@ -2,8 +2,8 @@
 
 use rayon::prelude::*;
 
+use crate::Pose2;
 use crate::particles::ParticleSet;
-use crate::pose::Pose2;
 use crate::rng::CHUNK;
 use crate::scan::{BeamEnds, Scan};
 

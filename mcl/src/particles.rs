@@ -1,6 +1,6 @@
 //! Particles in structure-of-arrays layout with f64 log-weights.
 
-use crate::pose::{Pose2, wrap_angle};
+use crate::{Pose2, wrap_angle};
 
 /// Floor for normalized log-weights. A particle that some model rules out
 /// (log-likelihood -inf or NaN) ends at this value instead of -inf, so every

@@ -224,7 +224,7 @@ pub fn floored_resample_sized(
     let lw: Vec<f64> = clean.iter().map(|&l| l - total).collect();
     let weights: Vec<f64> = lw.iter().map(|&l| libm::exp(l)).collect();
     let key = |i: usize| -> (i64, i64, i64) {
-        let yaw = crate::pose::wrap_angle(particles.yaw[i]) + PI;
+        let yaw = crate::wrap_angle(particles.yaw[i]) + PI;
         (
             libm::floor(particles.x[i] / floor.cell) as i64,
             libm::floor(particles.y[i] / floor.cell) as i64,

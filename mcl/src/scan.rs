@@ -1,8 +1,8 @@
 //! Laser scans in the `laser` frame and the beam selection the observation
 //! models share.
 
+use crate::Pose2;
 use crate::error::MclError;
-use crate::pose::Pose2;
 
 /// One 2D laser scan, `laser` frame. Ranges follow REP 117: `+inf` means no
 /// return, NaN means an invalid reading; both are skipped, as are readings

@@ -5,7 +5,7 @@
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rand_pcg::Pcg64Mcg;
-use sim::{DVec2, World};
+use sim::{DVec2, PosePosition, World};
 use std::hint::black_box;
 
 const BEAMS: usize = 1081;

@@ -17,23 +17,16 @@
 use crate::bvh::{Aabb, Bvh};
 use rapier2d::glamx::DVec2;
 
-/// A planar pose in some frame: position in metres, heading in radians
-/// (counter-clockwise from +x).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Pose2 {
-    pub x: f64,
-    pub y: f64,
-    pub yaw: f64,
+pub use planar::Pose2;
+
+/// The position of a [`Pose2`] as a vector, for the geometry queries.
+pub trait PosePosition {
+    /// Position (metres), in the pose's frame.
+    fn position(&self) -> DVec2;
 }
 
-impl Pose2 {
-    /// Pose from position (metres) and heading (radians).
-    pub const fn new(x: f64, y: f64, yaw: f64) -> Self {
-        Self { x, y, yaw }
-    }
-
-    /// Position (metres).
-    pub fn position(&self) -> DVec2 {
+impl PosePosition for Pose2 {
+    fn position(&self) -> DVec2 {
         DVec2::new(self.x, self.y)
     }
 }

@@ -11,7 +11,7 @@ pub mod map_import;
 mod render;
 pub mod world;
 
-pub use geometry::{OccupancyGrid, Pose2, Shape, SolidKind, StaticGeometry};
+pub use geometry::{OccupancyGrid, Pose2, PosePosition, Shape, SolidKind, StaticGeometry};
 pub use rapier2d::glamx::DVec2;
 pub use world::{Person, World, WorldError};
 

@@ -190,28 +190,7 @@ impl LidarConfig {
     }
 }
 
-/// One LiDAR scan, fields as in ROS `sensor_msgs/LaserScan` (frame `laser`).
-#[derive(Clone, Debug, PartialEq)]
-pub struct LaserScan {
-    /// Time of the first beam (nanoseconds of simulated time).
-    pub stamp_ns: u64,
-    /// Angle of the first beam (radians, `laser` frame).
-    pub angle_min: f32,
-    /// Angle of the last beam (radians).
-    pub angle_max: f32,
-    /// Angle between beams (radians).
-    pub angle_increment: f32,
-    /// Time between beams (seconds).
-    pub time_increment: f32,
-    /// Time between scans (seconds).
-    pub scan_time: f32,
-    /// Minimum valid range (metres).
-    pub range_min: f32,
-    /// Maximum range (metres).
-    pub range_max: f32,
-    /// Ranges (metres); `+Inf` no return, `-Inf` too close, `NaN` dropout.
-    pub ranges: Vec<f32>,
-}
+pub use planar::LaserScan;
 
 /// One sample of the robot trajectory (`base_link` in `map`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -302,7 +281,7 @@ impl PoseHistory {
         self.sample_at(t).map(|s| Pose2 {
             x: s.x,
             y: s.y,
-            yaw: crate::robot::wrap_angle(s.yaw),
+            yaw: planar::wrap_angle_shifted(s.yaw),
         })
     }
 }
@@ -313,7 +292,7 @@ pub fn compose(a: &Pose2, b: &Pose2) -> Pose2 {
     Pose2 {
         x: a.x + c * b.x - s * b.y,
         y: a.y + s * b.x + c * b.y,
-        yaw: crate::robot::wrap_angle(a.yaw + b.yaw),
+        yaw: planar::wrap_angle_shifted(a.yaw + b.yaw),
     }
 }
 
@@ -640,7 +619,7 @@ impl ScanCaster {
                     let (va, vb) = (e.a - sb.c, e.b - sb.c);
                     let aa = libm::atan2(va.y, va.x);
                     let ab = libm::atan2(vb.y, vb.x);
-                    let diff = crate::robot::wrap_angle(ab - aa);
+                    let diff = planar::wrap_angle_shifted(ab - aa);
                     let widen = libm::asin((sb.r / dist).min(1.0));
                     (aa + 0.5 * diff, 0.5 * diff.abs() + widen + 1e-9)
                 };
@@ -1052,7 +1031,7 @@ mod tests {
             });
             for (i, c) in covered.iter().enumerate() {
                 let a = sb.base + i as f64 * sb.inc;
-                let diff = crate::robot::wrap_angle(a - m).abs();
+                let diff = planar::wrap_angle_shifted(a - m).abs();
                 if diff <= h {
                     assert!(*c, "beam {i} (angle {a}) missed for interval {m} +- {h}");
                 }

@@ -27,7 +27,7 @@
 
 use crate::geometry::Pose2;
 use crate::noise::{NoiseRng, Stream};
-use crate::robot::wrap_angle;
+use planar::wrap_angle_shifted;
 use serde::{Deserialize, Serialize};
 
 /// Encoder and error model of the wheel odometry.
@@ -229,7 +229,7 @@ impl WheelOdometry {
         };
         self.pose.x += chord * libm::cos(mid);
         self.pose.y += chord * libm::sin(mid);
-        self.pose.yaw = wrap_angle(self.pose.yaw + dth);
+        self.pose.yaw = wrap_angle_shifted(self.pose.yaw + dth);
         let dt = match self.last_stamp_ns {
             Some(prev) if stamp_ns > prev => (stamp_ns - prev) as f64 * 1e-9,
             _ => 0.0,

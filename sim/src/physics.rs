@@ -195,7 +195,7 @@ impl RobotPhysics {
         }
         self.world.step();
         let after = self.pose().yaw;
-        self.yaw_unwrapped += crate::robot::wrap_angle(after - before);
+        self.yaw_unwrapped += planar::wrap_angle_shifted(after - before);
         self.in_contact()
     }
 

@@ -1,6 +1,6 @@
 //! Top-down PNG rendering of a world (`map` frame, y up).
 
-use crate::geometry::SolidKind;
+use crate::geometry::{PosePosition, SolidKind};
 use crate::world::{World, WorldError, compact};
 use image::{ImageFormat, Rgb, RgbImage};
 use rapier2d::glamx::DVec2;

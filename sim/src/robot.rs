@@ -4,16 +4,6 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Wrap an angle (radians) to (-pi, pi].
-pub fn wrap_angle(a: f64) -> f64 {
-    use std::f64::consts::PI;
-    let mut r = libm::fmod(a + PI, 2.0 * PI);
-    if r <= 0.0 {
-        r += 2.0 * PI;
-    }
-    r - PI
-}
-
 /// Robot body and drive limits. The body is a rectangle centred on
 /// `base_link` (the middle of the wheel axle), `length` along x.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -137,20 +127,6 @@ impl VelocityLimiter {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wrap_angle_range() {
-        use std::f64::consts::PI;
-        for k in -20..=20 {
-            let a = k as f64 * 0.7;
-            let w = wrap_angle(a);
-            assert!(w > -PI - 1e-12 && w <= PI + 1e-12);
-            let turns = (a - w) / (2.0 * PI);
-            assert!((turns - turns.round()).abs() < 1e-9);
-        }
-        assert!((wrap_angle(PI) - PI).abs() < 1e-12);
-        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
-    }
 
     #[test]
     fn limiter_respects_limits() {

@@ -9,8 +9,8 @@
 //! ```
 
 use crate::geometry::{Pose2, StaticGeometry};
-use crate::robot::wrap_angle;
 use crate::world::{MAX_COORDINATE, World, compact};
+use planar::wrap_angle_shifted;
 use rapier2d::glamx::DVec2;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -497,7 +497,7 @@ impl PurePursuit {
         let alpha = libm::atan2(local.y, local.x);
         let v_cap = cfg.cruise_speed.min(v_max);
         if alpha.abs() > cfg.turn_in_place_angle {
-            let w = (cfg.turn_gain * wrap_angle(alpha)).clamp(-w_max, w_max);
+            let w = (cfg.turn_gain * wrap_angle_shifted(alpha)).clamp(-w_max, w_max);
             return (0.0, w);
         }
         let kappa = 2.0 * libm::sin(alpha) / dist;
@@ -566,7 +566,7 @@ mod tests {
             let (v, w) = pp.command(&pose, &cfg, 0.8, 1.5);
             pose.x += v * dt * pose.yaw.cos();
             pose.y += v * dt * pose.yaw.sin();
-            pose.yaw = wrap_angle(pose.yaw + w * dt);
+            pose.yaw = wrap_angle_shifted(pose.yaw + w * dt);
             let p = DVec2::new(pose.x, pose.y);
             let dev = segs
                 .iter()
@@ -617,7 +617,7 @@ mod tests {
             let (v, w) = pp.command(&pose, &cfg, 0.8, 1.5);
             pose.x += v * dt * pose.yaw.cos();
             pose.y += v * dt * pose.yaw.sin();
-            pose.yaw = wrap_angle(pose.yaw + w * dt);
+            pose.yaw = wrap_angle_shifted(pose.yaw + w * dt);
             travelled += v * dt;
             if k > 2_000 {
                 let d = dist_to_loop(DVec2::new(pose.x, pose.y));

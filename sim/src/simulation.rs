@@ -26,9 +26,10 @@ use crate::geometry::{Pose2, StaticGeometry};
 use crate::lidar::{LaserScan, Lidar, LidarConfig, PoseHistory, PoseSample, compose};
 use crate::odometry::{OdomSample, OdometryConfig, WheelOdometry};
 use crate::physics::{PhysicsError, RobotPhysics};
-use crate::robot::{RobotConfig, VelocityLimiter, wrap_angle};
+use crate::robot::{RobotConfig, VelocityLimiter};
 use crate::route::{FollowerConfig, PurePursuit, Route, RouteError, check_segment};
 use crate::world::{Person, World};
+use planar::wrap_angle_shifted;
 use rapier2d::glamx::DVec2;
 use serde::{Deserialize, Serialize};
 use std::cmp::{Ordering, Reverse};
@@ -555,7 +556,7 @@ impl Simulation {
         });
         // True motion over the step, for the wheels and the twist.
         let dyaw = yaw_after - yaw_before;
-        let mid = wrap_angle(yaw_before + 0.5 * dyaw);
+        let mid = wrap_angle_shifted(yaw_before + 0.5 * dyaw);
         let ds = (after.x - before.x) * libm::cos(mid) + (after.y - before.y) * libm::sin(mid);
         self.odometry.integrate_true_motion(ds, dyaw);
         self.last_twist = (ds / dt, dyaw / dt);

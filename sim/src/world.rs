@@ -89,7 +89,7 @@
 //! rectangles; renders within [`MAX_RENDER_PIXELS`].
 
 use crate::generators::{self, Corridor, OfficeRow, Placement, Sides};
-use crate::geometry::{Pose2, Shape, SolidKind, StaticGeometry};
+use crate::geometry::{Pose2, PosePosition, Shape, SolidKind, StaticGeometry};
 use crate::map_import;
 use rapier2d::glamx::DVec2;
 use serde::Deserialize;

@@ -2,7 +2,7 @@
 
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
-use sim::{DVec2, OccupancyGrid, Shape, StaticGeometry, World};
+use sim::{DVec2, OccupancyGrid, PosePosition, Shape, StaticGeometry, World};
 use std::f64::consts::{PI, TAU};
 
 fn unit(rng: &mut Pcg64Mcg) -> f64 {

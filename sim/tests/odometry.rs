@@ -81,7 +81,7 @@ impl Sample {
         DVec2::new(self.odom.x - self.truth.x, self.odom.y - self.truth.y).length()
     }
     fn yaw_error(&self) -> f64 {
-        sim::robot::wrap_angle(self.odom.yaw - self.truth.yaw).abs()
+        planar::wrap_angle_shifted(self.odom.yaw - self.truth.yaw).abs()
     }
 }
 

@@ -3,7 +3,7 @@
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use sim::world::{AUTO_TOUR_CLEARANCE, START_CLEARANCE, WAYPOINT_CLEARANCE};
-use sim::{DVec2, Person, World, WorldError};
+use sim::{DVec2, Person, PosePosition, World, WorldError};
 use std::path::{Path, PathBuf};
 
 /// Clearance every shipped mapping route keeps from walls, metres.

@@ -22,7 +22,6 @@ use serde_json::json;
 
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData};
 use crate::peak::{self, FmaPeak};
-use crate::ros::to_mcl;
 use crate::scenario::runner::{arc, odom_at};
 use crate::scenario::suite;
 use crate::summary::write_summary;
@@ -167,14 +166,14 @@ fn bench_simulation(
         ..SimConfig::default()
     };
     let mut sim = Simulation::new(world, route, cfg).context("setting up the mapping run")?;
-    let mount = to_mcl(sim.base_to_laser());
+    let mount = sim.base_to_laser();
     let mut scans = Vec::new();
     let mut gt = Vec::new();
     let t = Instant::now();
     let end = sim.end_ns();
     sim.step_until(end, |ev| match ev {
         SimEvent::Scan(s) => scans.push(crate::ros::scan_msg(s)),
-        SimEvent::GroundTruth(g) => gt.push((g.stamp_ns, to_mcl(g.pose))),
+        SimEvent::GroundTruth(g) => gt.push((g.stamp_ns, g.pose)),
         _ => {}
     });
     let wall = t.elapsed().as_secs_f64();
@@ -313,7 +312,7 @@ fn bench_queries(
 /// The base_link -> laser mount of the scenario's robot.
 fn drive_mount(sc: &crate::scenario::spec::Scenario) -> Result<mcl::Pose2> {
     let sim = Simulation::new(&sc.world, sc.route.clone(), sc.sim_config(0))?;
-    Ok(to_mcl(sim.base_to_laser()))
+    Ok(sim.base_to_laser())
 }
 
 /// The first `seconds` of the scenario's drive (seed 0): scans with the
@@ -341,7 +340,7 @@ fn record_drive(sc: &crate::scenario::spec::Scenario, seconds: f64) -> Result<Ve
             let sweep_s = s.ranges.len().saturating_sub(1) as f64 * s.time_increment as f64;
             let truth = gt
                 .filter(|g: &sim::OdomSample| g.stamp_ns == s.stamp_ns)
-                .map(|g| to_mcl(g.pose));
+                .map(|g| g.pose);
             out.push(DriveScan {
                 odom: odom_at(&o, s.stamp_ns),
                 sweep: arc(o.v, o.w, sweep_s),

@@ -569,8 +569,8 @@ fn track(
         if let Some(g) = log.gt.as_ref().and_then(|g| g.at(t, TOL)) {
             out.frames.push(Frame {
                 t: (t - t0) as f64 * 1e-9,
-                est: e.pose.into(),
-                gt: g.into(),
+                est: e.pose,
+                gt: g,
                 declared: e.converged,
             });
         }

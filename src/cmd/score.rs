@@ -598,8 +598,8 @@ fn score(ctx: &Recording, est: &[EstimatePose], declared: &DeclaredSource) -> Re
         };
         frames.push(Frame {
             t: e.stamp_ns as f64 * 1e-9,
-            est: e.pose.into(),
-            gt: gt.into(),
+            est: e.pose,
+            gt,
             declared: e.declared && *declared != DeclaredSource::Unavailable,
         });
         est_tum.push(TumPose::planar(e.stamp_ns, e.pose.x, e.pose.y, e.pose.yaw));

@@ -39,7 +39,6 @@
 use crate::cmd::localize::Rates;
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData, Step};
 use crate::progress;
-use crate::ros::to_mcl;
 use crate::scenario::record::Check;
 use crate::scenario::runner::{arc, odom_at};
 use crate::scenario::spec::{MappingSource, Scenario};
@@ -597,7 +596,7 @@ fn start_simulation(
         start.y + offset[1],
         start.yaw + offset[2],
     ]);
-    let mount = to_mcl(sim.base_to_laser());
+    let mount = sim.base_to_laser();
     let loc = Localizer::new(&cfg, maps, mount, seed)?;
     Ok((sim, cfg, loc))
 }
@@ -846,7 +845,7 @@ impl SoakLoop {
 
     /// Scores estimate `e` against the ground truth `truth` of its scan.
     fn score(&mut self, e: &Estimate, truth: &OdomSample) {
-        let gt = to_mcl(truth.pose);
+        let gt = truth.pose;
         let err_m = (e.pose.x - gt.x).hypot(e.pose.y - gt.y);
         let err_rad = mcl::wrap_angle(e.pose.yaw - gt.yaw).abs();
         self.last_err = Some((err_m, err_rad));

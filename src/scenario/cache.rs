@@ -12,12 +12,11 @@
 use crate::dataset::posed_scans;
 use crate::logs::PoseTrack;
 use crate::progress;
-use crate::ros::to_mcl;
 use anyhow::{Context, Result};
 use enm::PosedScan;
 use mcl::enm::Enm;
 use sha2::{Digest, Sha256};
-use sim::{Route, SimConfig, SimEvent, Simulation, World};
+use sim::{PosePosition, Route, SimConfig, SimEvent, Simulation, World};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -100,7 +99,7 @@ pub fn mapping_scans(job: &MappingJob<'_>) -> Result<Vec<PosedScan>> {
     }
     let mut sim = Simulation::new(&world, job.route.clone(), job.sim_config())
         .context("setting up the mapping run")?;
-    let mount = to_mcl(sim.base_to_laser());
+    let mount = sim.base_to_laser();
     let total_ms = (job.duration_s * 1000.0) as u64;
     let bar = progress::bar(total_ms, "mapping run");
     let mut scans = Vec::new();
@@ -112,7 +111,7 @@ pub fn mapping_scans(job: &MappingJob<'_>) -> Result<Vec<PosedScan>> {
         t += slice_ns;
         sim.step_until(t, |ev| match ev {
             SimEvent::Scan(s) => scans.push(crate::ros::scan_msg(s)),
-            SimEvent::GroundTruth(g) => gt.push((g.stamp_ns, to_mcl(g.pose))),
+            SimEvent::GroundTruth(g) => gt.push((g.stamp_ns, g.pose)),
             _ => {}
         });
         bar.set_position(t / 1_000_000);

@@ -14,14 +14,14 @@ use crate::cmd::localize::{Rates, particles_msg, pose_msg};
 use crate::events::{self, Event};
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ScanData};
 use crate::metrics::{self, FALSE_CONVERGENCE_M, Frame, RunMetrics};
-use crate::ros::{Recorder, to_mcl};
+use crate::ros::Recorder;
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use logio::msg::{BoolMsg, PoseArray, PoseWithCovarianceStamped};
 use logio::{BagReader, BagWriter, TumPose};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
-use sim::{DVec2, OdomSample, Route, SimEvent, Simulation, World};
+use sim::{DVec2, OdomSample, PosePosition, Route, SimEvent, Simulation, World};
 use std::path::Path;
 use std::time::Instant;
 
@@ -56,7 +56,7 @@ pub fn arc(v: f64, w: f64, dt: f64) -> mcl::Pose2 {
 
 /// The odometry pose at `stamp_ns`: the sample extrapolated with its twist.
 pub fn odom_at(o: &OdomSample, stamp_ns: u64) -> mcl::Pose2 {
-    let p = to_mcl(o.pose);
+    let p = o.pose;
     if stamp_ns <= o.stamp_ns {
         return p;
     }
@@ -155,7 +155,7 @@ pub fn run_one(
     let wall = Instant::now();
     let mut sim = Simulation::new(&sc.world, sc.route.clone(), sc.sim_config(seed))
         .with_context(|| format!("setting up scenario {}", sc.name))?;
-    let mount = to_mcl(sim.base_to_laser());
+    let mount = sim.base_to_laser();
     let mut loc = Localizer::new(cfg, maps, mount, seed)?;
     let clearance = sim.config().robot.route_clearance;
     let sweep_ns = libm::ceil(sc.lidar.sweep_duration() * 1e9) as u64;
@@ -329,12 +329,12 @@ pub fn run_one(
                     let Some(g) = last_gt.filter(|g| g.stamp_ns == s.stamp_ns) else {
                         continue;
                     };
-                    let gt = to_mcl(g.pose);
+                    let gt = g.pose;
                     gt_traj.push(TumPose::planar(s.stamp_ns, gt.x, gt.y, gt.yaw));
                     let f = Frame {
                         t,
-                        est: e.pose.into(),
-                        gt: gt.into(),
+                        est: e.pose,
+                        gt,
                         declared: e.converged,
                     };
                     timeline.push(TimelinePoint {
@@ -520,12 +520,12 @@ mod tests {
                 };
                 Frame {
                     t,
-                    est: metrics::Pose2Ser {
+                    est: mcl::Pose2 {
                         x: off,
                         y: 0.0,
                         yaw: 0.0,
                     },
-                    gt: metrics::Pose2Ser::default(),
+                    gt: mcl::Pose2::default(),
                     declared: t >= 3.0,
                 }
             })

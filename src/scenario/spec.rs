@@ -5,7 +5,10 @@
 use crate::localizer::LocalizerConfig;
 use serde::Deserialize;
 use sim::world::compact;
-use sim::{DVec2, LidarConfig, OdometryConfig, Person, Pose2, Route, SimConfig, Simulation, World};
+use sim::{
+    DVec2, LidarConfig, OdometryConfig, Person, Pose2, PosePosition, Route, SimConfig, Simulation,
+    World,
+};
 use std::path::{Path, PathBuf};
 use toml::Spanned;
 

@@ -1,19 +1,21 @@
-//! Plain 2D poses (metres, radians) and the few rigid-body operations the
-//! filter needs. All trigonometry goes through `libm` so results are the
-//! same on every platform.
+//! The 2D pose (metres, radians) and the few rigid-body operations on it.
 
-use std::f64::consts::PI;
+use crate::angle::wrap_angle;
 
 /// A 2D pose: position (metres) and heading `yaw` (radians, counter-clockwise
 /// from the frame's x axis). The frame is given by context (`map`, `odom`,
-/// `base_link`, `laser`).
+/// `base_link`, `laser`): a pose of `child` in `parent` is also the transform
+/// that takes points from `child` to `parent`.
+///
+/// With the `serde` feature it serializes as `{"x": .., "y": .., "yaw": ..}`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Pose2 {
     /// x position, metres.
     pub x: f64,
     /// y position, metres.
     pub y: f64,
-    /// Heading, radians.
+    /// Heading, radians (not necessarily wrapped).
     pub yaw: f64,
 }
 
@@ -35,7 +37,7 @@ impl Pose2 {
 
     /// Composition `self ∘ other`: `other` is expressed in the frame of
     /// `self`; the result is in the parent frame of `self`. The yaw is wrapped
-    /// to (-pi, pi].
+    /// to (-pi, pi] with [`wrap_angle`].
     pub fn compose(&self, other: &Pose2) -> Pose2 {
         let (s, c) = (libm::sin(self.yaw), libm::cos(self.yaw));
         Pose2 {
@@ -45,7 +47,8 @@ impl Pose2 {
         }
     }
 
-    /// Transforms a point given in this pose's frame into the parent frame.
+    /// Transforms a point (metres) given in this pose's frame into the parent
+    /// frame.
     pub fn transform_point(&self, px: f64, py: f64) -> (f64, f64) {
         let (s, c) = (libm::sin(self.yaw), libm::cos(self.yaw));
         (self.x + c * px - s * py, self.y + s * px + c * py)
@@ -69,22 +72,21 @@ impl Pose2 {
     }
 }
 
-/// Wraps an angle (radians) to (-pi, pi]. Non-finite input is returned as is.
-pub fn wrap_angle(a: f64) -> f64 {
-    if !a.is_finite() {
-        return a;
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inverse_then_compose_is_the_identity_and_between_undoes_compose() {
+        let a = Pose2::new(1.5, -2.0, 2.9);
+        let b = Pose2::new(-0.3, 0.7, -2.5);
+        let id = a.inverse().compose(&a);
+        assert!(id.x.abs() < 1e-12 && id.y.abs() < 1e-12 && id.yaw.abs() < 1e-12);
+        let d = a.between(&a.compose(&b));
+        assert!((d.x - b.x).abs() < 1e-12 && (d.y - b.y).abs() < 1e-12);
+        assert!(wrap_angle(d.yaw - b.yaw).abs() < 1e-12);
+        let (px, py) = a.transform_point(b.x, b.y);
+        let c = a.compose(&b);
+        assert_eq!((px, py), (c.x, c.y));
     }
-    if a > -PI && a <= PI {
-        return a;
-    }
-    let two_pi = 2.0 * PI;
-    let mut r = a - two_pi * libm::floor((a + PI) / two_pi);
-    // r is now in [-pi, pi); map -pi to pi so the interval is (-pi, pi].
-    if r <= -PI {
-        r += two_pi;
-    }
-    if r > PI {
-        r -= two_pi;
-    }
-    r
 }

@@ -1,0 +1,15 @@
+//! Planar basics shared by the enmbench crates: the 2D pose [`Pose2`], angle
+//! wrapping ([`wrap_angle`]) and the planar laser scan [`LaserScan`].
+//!
+//! Units are metres and radians throughout; the frame of a pose or scan is
+//! given by its context (`map`, `odom`, `base_link`, `laser`). All
+//! trigonometry goes through `libm`, so results are the same on every
+//! platform.
+
+mod angle;
+mod pose;
+mod scan;
+
+pub use angle::{wrap_angle, wrap_angle_shifted};
+pub use pose::Pose2;
+pub use scan::LaserScan;
