@@ -59,8 +59,7 @@ pub fn install_interrupt_cleanup() {
             if let Some(sig) = signals.forever().next() {
                 handling.store(true, Ordering::SeqCst);
                 INTERRUPTED.store(true, Ordering::SeqCst);
-                let mut removed = fsutil::abandon_live_temps();
-                removed.extend(enm::fsutil::abandon_live_temps());
+                let removed = fsutil::abandon_live_temps();
                 let name = match sig {
                     SIGINT => "SIGINT",
                     SIGTERM => "SIGTERM",

@@ -79,16 +79,23 @@ fn canonical_header(mut bytes: Vec<u8>) -> Vec<u8> {
     bytes
 }
 
+/// How model files are named in a temporary file and when a directory is
+/// given instead of a file.
+const MODEL_FILE: fsutil::OutputNaming = fsutil::OutputNaming {
+    fallback_name: "model",
+    directory_refusal: "the path is a directory; give a file name such as map.enm.safetensors",
+};
+
 impl Enm {
     /// Writes the model to `path` (safetensors) by the rules of
-    /// [`crate::fsutil`]: a temporary file next to it (next to a symbolic
+    /// [`fsutil`]: a temporary file next to it (next to a symbolic
     /// link's target), synced, then renamed, so a crash never leaves a
     /// truncated model; devices are written directly; directories and
     /// read-only files are refused.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), EnmError> {
         let path = path.as_ref();
         let bytes = self.serialize(path)?;
-        crate::fsutil::write_file(path, &bytes).map_err(|source| EnmError::Io {
+        fsutil::write_bytes(path, &bytes, &MODEL_FILE).map_err(|source| EnmError::Io {
             path: path.to_path_buf(),
             source,
         })

@@ -30,7 +30,6 @@
 pub mod error;
 pub mod fast;
 pub mod fast_train;
-pub mod fsutil;
 pub mod io;
 pub mod lane;
 pub mod net;

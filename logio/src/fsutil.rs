@@ -18,301 +18,24 @@
 //!   commit removes them, and [`abandon_live_temps`] (for a SIGINT/SIGTERM handler) removes all
 //!   that are live. Files of the same pattern left by processes that no longer run (a `kill -9`,
 //!   a power cut) are found and removed by [`remove_stale_temps`].
+//!
+//! The mechanics (temporary names, the registry of live temporary files, stale files) are the
+//! `fsutil` crate's, shared with `enm`; this module adds the outputs that report [`LogError`]s.
 
-use std::fs::{File, OpenOptions, Permissions};
+use std::fs::{File, Permissions};
 use std::io::{self, ErrorKind, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::sync::{Mutex, MutexGuard};
+
+use ::fsutil::{
+    Destination, OutputNaming, create_temp, create_temp_dir, destination, discard_temp,
+    rename_temp, rename_temp_dir, sibling,
+};
+pub use ::fsutil::{
+    StaleTemp, TEMP_SUFFIX, abandon_live_temps, final_target, live_temps, parent_dir,
+    probe_writable_dir, remove_stale_temps, temp_name, temp_name_pid,
+};
 
 use crate::error::LogError;
-
-/// Suffix of every temporary file.
-pub const TEMP_SUFFIX: &str = ".tmp";
-
-/// Longest file-name part kept in a temporary name, bytes (names are limited to 255 bytes).
-const MAX_NAME_IN_TEMP: usize = 200;
-
-/// Most symbolic links followed from one output path (as Linux's `MAXSYMLINKS`).
-const MAX_LINKS: usize = 40;
-
-/// Temporary files of this process that are being written, and whether new ones are refused.
-struct Registry {
-    live: Vec<PathBuf>,
-    closed: bool,
-}
-
-static REGISTRY: Mutex<Registry> = Mutex::new(Registry {
-    live: Vec::new(),
-    closed: false,
-});
-
-fn registry() -> MutexGuard<'static, Registry> {
-    REGISTRY.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// The temporary name `.NAME.PID.tmp` for `name` in this process.
-pub fn temp_name(name: &str) -> String {
-    let mut end = name.len().min(MAX_NAME_IN_TEMP);
-    while !name.is_char_boundary(end) {
-        end -= 1;
-    }
-    format!(".{}.{}{TEMP_SUFFIX}", &name[..end], std::process::id())
-}
-
-/// The process id in a temporary name written by [`temp_name`], or `None` if `name` does not
-/// follow the pattern.
-pub fn temp_name_pid(name: &str) -> Option<u32> {
-    let inner = name.strip_prefix('.')?.strip_suffix(TEMP_SUFFIX)?;
-    let (stem, pid) = inner.rsplit_once('.')?;
-    if stem.is_empty() || pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
-        return None;
-    }
-    pid.parse().ok()
-}
-
-/// `path` with every symbolic link of its last component followed (a chain of links included).
-/// A path that does not exist (or has a file as a directory component), or a dangling link's
-/// missing target, is returned as is: that is where a new file would be created. Links in the directory part are left to the kernel.
-pub fn final_target(path: &Path) -> io::Result<PathBuf> {
-    let mut p = path.to_path_buf();
-    for _ in 0..MAX_LINKS {
-        match std::fs::symlink_metadata(&p) {
-            Ok(m) if m.file_type().is_symlink() => {
-                let link = std::fs::read_link(&p)?;
-                p = if link.is_absolute() {
-                    link
-                } else {
-                    p.parent().unwrap_or(Path::new("")).join(link)
-                };
-            }
-            Ok(_) => return Ok(p),
-            Err(e) if matches!(e.kind(), ErrorKind::NotFound | ErrorKind::NotADirectory) => {
-                return Ok(p);
-            }
-            Err(e) => return Err(e),
-        }
-    }
-    Err(io::Error::other(format!(
-        "more than {MAX_LINKS} levels of symbolic links"
-    )))
-}
-
-/// The directory a file at `path` lives in (`.` for a bare file name).
-pub fn parent_dir(path: &Path) -> &Path {
-    match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    }
-}
-
-fn sibling(target: &Path, name: &str) -> PathBuf {
-    match target.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.join(name),
-        _ => PathBuf::from(name),
-    }
-}
-
-/// Creates `tmp` (exclusively) and registers it as live. A file of the same name that this
-/// process does not own was left by an earlier process with the same id: it is replaced.
-fn create_temp(tmp: &Path) -> io::Result<File> {
-    let mut reg = registry();
-    if reg.closed {
-        return Err(io::Error::new(
-            ErrorKind::Interrupted,
-            "the program is being interrupted; no new output is started",
-        ));
-    }
-    if reg.live.iter().any(|p| p == tmp) {
-        return Err(io::Error::new(
-            ErrorKind::AlreadyExists,
-            "this program is already writing that file",
-        ));
-    }
-    let open = || OpenOptions::new().write(true).create_new(true).open(tmp);
-    let file = match open() {
-        Err(e) if e.kind() == ErrorKind::AlreadyExists => {
-            std::fs::remove_file(tmp)?;
-            open()?
-        }
-        other => other?,
-    };
-    reg.live.push(tmp.to_path_buf());
-    Ok(file)
-}
-
-/// Removes a temporary file, or a temporary directory with its content.
-fn remove_temp(tmp: &Path) -> io::Result<()> {
-    match std::fs::symlink_metadata(tmp) {
-        Ok(m) if m.is_dir() => std::fs::remove_dir_all(tmp),
-        _ => std::fs::remove_file(tmp),
-    }
-}
-
-/// Removes a live temporary file (if the interrupt handler has not already done so).
-fn discard_temp(tmp: &Path) {
-    let mut reg = registry();
-    if let Some(i) = reg.live.iter().position(|p| p == tmp) {
-        reg.live.swap_remove(i);
-        let _ = remove_temp(tmp);
-    }
-}
-
-/// Renames a live temporary file onto `target`; on failure the temporary file is removed.
-fn rename_temp(tmp: &Path, target: &Path) -> io::Result<()> {
-    let mut reg = registry();
-    let Some(i) = reg.live.iter().position(|p| p == tmp) else {
-        return Err(io::Error::new(
-            ErrorKind::Interrupted,
-            "the temporary file was removed because the program is being interrupted",
-        ));
-    };
-    reg.live.swap_remove(i);
-    let result = std::fs::rename(tmp, target);
-    if result.is_err() {
-        let _ = remove_temp(tmp);
-    }
-    result
-}
-
-/// Puts the live temporary directory `tmp` in place of `target`. An existing `target` (a
-/// directory the caller has agreed may be replaced) is first renamed aside to a temporary
-/// name, then removed once the new one is in place; if the new one cannot be put in place the
-/// old one is renamed back.
-fn rename_temp_dir(tmp: &Path, target: &Path) -> io::Result<()> {
-    if std::fs::symlink_metadata(target).is_err() {
-        return rename_temp(tmp, target);
-    }
-    let name = target
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".to_string());
-    let aside = sibling(target, &temp_name(&format!("{name}.old")));
-    if std::fs::symlink_metadata(&aside).is_ok() {
-        remove_temp(&aside)?;
-    }
-    std::fs::rename(target, &aside)?;
-    match rename_temp(tmp, target) {
-        Ok(()) => {
-            let _ = std::fs::remove_dir_all(&aside);
-            Ok(())
-        }
-        Err(e) => {
-            let _ = std::fs::rename(&aside, target);
-            Err(e)
-        }
-    }
-}
-
-/// Creates the directory `tmp` (exclusively) and registers it as live; one of the same name
-/// that this process does not own was left by an earlier process with the same id and is
-/// replaced.
-fn create_temp_dir(tmp: &Path) -> io::Result<()> {
-    let mut reg = registry();
-    if reg.closed {
-        return Err(io::Error::new(
-            ErrorKind::Interrupted,
-            "the program is being interrupted; no new output is started",
-        ));
-    }
-    if reg.live.iter().any(|p| p == tmp) {
-        return Err(io::Error::new(
-            ErrorKind::AlreadyExists,
-            "this program is already writing that directory",
-        ));
-    }
-    match std::fs::create_dir(tmp) {
-        Err(e) if e.kind() == ErrorKind::AlreadyExists => {
-            remove_temp(tmp)?;
-            std::fs::create_dir(tmp)?;
-        }
-        other => other?,
-    }
-    reg.live.push(tmp.to_path_buf());
-    Ok(())
-}
-
-/// Removes every temporary file this process is writing and refuses new ones from now on;
-/// returns the removed paths. For a SIGINT/SIGTERM handler, which then exits: a write that
-/// is still running fails at its commit and leaves its target untouched.
-pub fn abandon_live_temps() -> Vec<PathBuf> {
-    let mut reg = registry();
-    reg.closed = true;
-    let live = std::mem::take(&mut reg.live);
-    for p in &live {
-        let _ = remove_temp(p);
-    }
-    live
-}
-
-/// The temporary files this process is writing now.
-pub fn live_temps() -> Vec<PathBuf> {
-    registry().live.clone()
-}
-
-/// Checks that files can be created in `dir` by creating and removing a temporary file there.
-pub fn probe_writable_dir(dir: &Path) -> io::Result<()> {
-    let probe = dir.join(temp_name("write-check"));
-    let file = create_temp(&probe)?;
-    drop(file);
-    discard_temp(&probe);
-    Ok(())
-}
-
-/// A temporary file of ours found by [`remove_stale_temps`].
-#[derive(Debug)]
-pub struct StaleTemp {
-    /// Its path.
-    pub path: PathBuf,
-    /// The process that wrote it (no longer running).
-    pub pid: u32,
-    /// Size, bytes.
-    pub bytes: u64,
-    /// Whether removing it worked.
-    pub removed: io::Result<()>,
-}
-
-/// Whether process `pid` is running; `None` where that cannot be told (no `/proc`).
-fn process_running(pid: u32) -> Option<bool> {
-    if !Path::new("/proc/self").exists() {
-        return None;
-    }
-    Some(Path::new("/proc").join(pid.to_string()).exists())
-}
-
-/// Removes the temporary files in `dir` that follow our naming pattern (`.NAME.PID.tmp`, a
-/// regular file, or a directory being written as a whole such as a rosbag2 bag) and whose process no longer runs: what an interrupted run of an earlier
-/// process (killed with SIGKILL, a crash, a power cut) left behind. Files of running processes
-/// and of this one are kept. Finds nothing where processes cannot be listed (no `/proc`).
-pub fn remove_stale_temps(dir: &Path) -> Vec<StaleTemp> {
-    let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return out;
-    };
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        let Some(pid) = name.to_str().and_then(temp_name_pid) else {
-            continue;
-        };
-        if pid == std::process::id() || process_running(pid) != Some(false) {
-            continue;
-        }
-        let Ok(meta) = std::fs::symlink_metadata(entry.path()) else {
-            continue;
-        };
-        if !meta.is_file() && !meta.is_dir() {
-            continue;
-        }
-        let path = entry.path();
-        let removed = remove_temp(&path);
-        out.push(StaleTemp {
-            path,
-            pid,
-            bytes: meta.len(),
-            removed,
-        });
-    }
-    out
-}
 
 /// An output file being written; see the [module docs](self) for the rules.
 ///
@@ -344,54 +67,26 @@ impl OutputFile {
             path: path.to_path_buf(),
             source,
         };
-        if path.as_os_str().is_empty() {
-            return Err(create_err(io::Error::new(
-                ErrorKind::InvalidInput,
-                "the path is empty; give a file name",
-            )));
-        }
-        let target = final_target(path).map_err(create_err)?;
-        let existing = match std::fs::metadata(&target) {
-            Ok(m) => Some(m),
-            Err(e) if e.kind() == ErrorKind::NotFound => None,
-            Err(e) => return Err(create_err(e)),
-        };
-        match existing {
-            Some(m) if m.is_dir() => Err(create_err(io::Error::other(
-                "the path is a directory; give a file name",
-            ))),
-            Some(m) if !m.is_file() => {
-                // A device or a FIFO: write through it, there is nothing to rename.
-                let file = OpenOptions::new()
-                    .write(true)
-                    .open(&target)
-                    .map_err(create_err)?;
-                Ok(Self {
-                    path: path.to_path_buf(),
-                    target,
-                    temp: None,
-                    keep_permissions: None,
-                    file,
-                    pos: 0,
-                })
-            }
-            Some(m) if m.permissions().readonly() => Err(create_err(io::Error::new(
-                ErrorKind::PermissionDenied,
-                "the file exists and is read-only; make it writable (chmod u+w) or choose \
-                 another path",
-            ))),
-            _ => {
-                let name = target
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "out".to_string());
-                let temp = sibling(&target, &temp_name(&name));
+        match destination(path, &OutputNaming::ANY_FILE).map_err(create_err)? {
+            Destination::Direct { target, file } => Ok(Self {
+                path: path.to_path_buf(),
+                target,
+                temp: None,
+                keep_permissions: None,
+                file,
+                pos: 0,
+            }),
+            Destination::ViaTemp {
+                target,
+                temp,
+                keep_permissions,
+            } => {
                 let file = create_temp(&temp).map_err(create_err)?;
                 Ok(Self {
                     path: path.to_path_buf(),
                     target,
                     temp: Some(temp),
-                    keep_permissions: existing.map(|m| m.permissions()),
+                    keep_permissions,
                     file,
                     pos: 0,
                 })
@@ -676,25 +371,6 @@ mod tests {
     }
 
     #[test]
-    fn temp_names_follow_the_pattern_and_parse_back() {
-        let n = temp_name("run.mcap");
-        assert_eq!(n, format!(".run.mcap.{}.tmp", std::process::id()));
-        assert_eq!(temp_name_pid(&n), Some(std::process::id()));
-        assert_eq!(temp_name_pid(".run.mcap.123.tmp"), Some(123));
-        for not_ours in [
-            "run.mcap",
-            ".run.mcap.tmp",
-            ".run.mcap.12a.tmp",
-            "..123.tmp",
-            "x.123.tmp",
-        ] {
-            assert_eq!(temp_name_pid(not_ours), None, "{not_ours}");
-        }
-        let long = "é".repeat(300);
-        assert!(temp_name(&long).len() < 255);
-    }
-
-    #[test]
     fn a_committed_file_replaces_the_old_one_and_no_temp_remains() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.txt");
@@ -851,45 +527,6 @@ mod tests {
             vec!["bag"],
             "no temporary or old copy is left"
         );
-    }
-
-    #[test]
-    fn stale_temporary_directories_of_dead_processes_are_removed() {
-        if process_running(1).is_none() {
-            return; // no /proc: nothing can be told
-        }
-        let dir = tempfile::tempdir().unwrap();
-        let stale = dir.path().join(".run.4194305.tmp");
-        std::fs::create_dir(&stale).unwrap();
-        std::fs::write(stale.join("run_0.mcap"), "data").unwrap();
-        let found = remove_stale_temps(dir.path());
-        assert_eq!(found.len(), 1, "{found:?}");
-        assert!(!stale.exists());
-    }
-
-    #[test]
-    fn stale_temps_of_dead_processes_are_removed_and_others_kept() {
-        if process_running(1).is_none() {
-            return; // no /proc: nothing can be told
-        }
-        let dir = tempfile::tempdir().unwrap();
-        // A process id that is not running: above the kernel's maximum.
-        let dead = 4_194_305u32;
-        let mine = dir.path().join(temp_name("x.mcap"));
-        let stale = dir.path().join(format!(".x.mcap.{dead}.tmp"));
-        let running = dir.path().join(".x.mcap.1.tmp");
-        let other = dir.path().join(format!("notes.{dead}.tmp"));
-        for p in [&mine, &stale, &running, &other] {
-            std::fs::write(p, "data").unwrap();
-        }
-        let found = remove_stale_temps(dir.path());
-        assert_eq!(found.len(), 1, "{found:?}");
-        assert_eq!(found[0].path, stale);
-        assert_eq!(found[0].pid, dead);
-        assert_eq!(found[0].bytes, 4);
-        assert!(found[0].removed.is_ok());
-        assert!(!stale.exists());
-        assert!(mine.exists() && running.exists() && other.exists());
     }
 
     #[test]
