@@ -11,7 +11,7 @@
 
 use crate::localizer::{Localizer, ScanData, Step};
 use crate::metrics::Frame;
-use crate::ros::{self, to_mcl};
+use crate::ros;
 use anyhow::Result;
 use logio::TumPose;
 use logio::msg::{BoolMsg, PoseArray, PoseWithCovarianceStamped, TFMessage};
@@ -212,7 +212,7 @@ pub fn arc(v: f64, w: f64, dt: f64) -> Pose2 {
 
 /// The odometry pose at `stamp_ns`: the sample extrapolated with its twist.
 pub fn odom_at(o: &OdomSample, stamp_ns: u64) -> Pose2 {
-    let p = to_mcl(o.pose);
+    let p = o.pose;
     if stamp_ns <= o.stamp_ns {
         return p;
     }

@@ -28,7 +28,6 @@
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 pub mod error;
-pub mod fsutil;
 pub mod gradient;
 pub mod io;
 pub mod lane;

@@ -1,8 +1,8 @@
 //! Resampling policies and KLD-sampling's sample-size bound.
 
 use crate::particles::{ParticleSet, log_sum_exp};
-use crate::pose::wrap_angle;
 use crate::rng::{McRng, gaussian, uniform};
+use crate::wrap_angle;
 
 /// Draws `n_out` particle indices with probability proportional to the
 /// weights.
@@ -242,7 +242,7 @@ pub fn floored_resample_sized(
     let lw: Vec<f64> = clean.iter().map(|&l| l - total).collect();
     let weights: Vec<f64> = lw.iter().map(|&l| libm::exp(l)).collect();
     let key = |i: usize| -> (i64, i64, i64) {
-        let yaw = crate::pose::wrap_angle(particles.yaw[i]) + PI;
+        let yaw = crate::wrap_angle(particles.yaw[i]) + PI;
         (
             libm::floor(particles.x[i] / floor.cell) as i64,
             libm::floor(particles.y[i] / floor.cell) as i64,

@@ -89,7 +89,7 @@
 //! rectangles; renders within [`crate::render::MAX_RENDER_PIXELS`].
 
 use crate::generators::{self, Corridor, OfficeRow, Placement, Sides};
-use crate::geometry::{Pose2, Shape, SolidKind, StaticGeometry};
+use crate::geometry::{Pose2, PosePosition, Shape, SolidKind, StaticGeometry};
 use crate::map_import;
 pub use crate::text::compact;
 use crate::toml_error::{column_of, line_of};

@@ -13,7 +13,7 @@ use super::spec::{Expectations, KidnapTarget, Scenario};
 use crate::events::{self, Event};
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ScanData, Step};
 use crate::metrics::{self, FALSE_CONVERGENCE_M, Frame, RunMetrics};
-use crate::ros::{Recorder, to_mcl};
+use crate::ros::Recorder;
 use crate::session::{Publish, Session, sim_scan_odometry};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
@@ -21,7 +21,7 @@ use logio::msg::{BoolMsg, PoseArray, PoseWithCovarianceStamped};
 use logio::{BagReader, BagWriter, TumPose};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
-use sim::{DVec2, OdomSample, Route, SimEvent, Simulation, World};
+use sim::{DVec2, OdomSample, PosePosition, Route, SimEvent, Simulation, World};
 use std::path::Path;
 use std::time::Instant;
 
@@ -195,7 +195,7 @@ impl<'a> ScenarioRun<'a> {
     ) -> Result<Self> {
         let sim = Simulation::new(&sc.world, sc.route.clone(), sc.sim_config(seed))
             .with_context(|| format!("setting up scenario {}", sc.name))?;
-        let mount = to_mcl(sim.base_to_laser());
+        let mount = sim.base_to_laser();
         let loc = Localizer::new(cfg, maps, mount, seed)?;
         let mut recorder = match record {
             Some(p) => Some(Recorder::create(
@@ -288,9 +288,7 @@ impl<'a> ScenarioRun<'a> {
         let Some(g) = self.last_gt.filter(|g| g.stamp_ns == s.stamp_ns) else {
             return Ok(());
         };
-        let frame = self
-            .session
-            .score(s.stamp_ns, &step.estimate, to_mcl(g.pose));
+        let frame = self.session.score(s.stamp_ns, &step.estimate, g.pose);
         self.timeline.push(timeline_point(frame, &step));
         Ok(())
     }
@@ -532,12 +530,12 @@ mod tests {
                 };
                 Frame {
                     t,
-                    est: metrics::Pose2Ser {
+                    est: mcl::Pose2 {
                         x: off,
                         y: 0.0,
                         yaw: 0.0,
                     },
-                    gt: metrics::Pose2Ser::default(),
+                    gt: mcl::Pose2::default(),
                     declared: t >= 3.0,
                 }
             })

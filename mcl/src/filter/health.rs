@@ -3,7 +3,7 @@
 
 use super::update::Weighing;
 use super::{Filter, Health};
-use crate::pose::Pose2;
+use crate::Pose2;
 use crate::scan::Scan;
 
 impl Filter {

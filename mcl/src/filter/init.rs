@@ -7,8 +7,8 @@ use super::{CountPolicy, Filter, Phase};
 use crate::error::MclError;
 use crate::free_space::sample_free_space;
 use crate::particles::ParticleSet;
-use crate::pose::{Pose2, wrap_angle};
 use crate::rng::gaussian;
+use crate::{Pose2, wrap_angle};
 
 impl Filter {
     /// Global initialization: `n_global` particles uniform over free space,

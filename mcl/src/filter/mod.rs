@@ -15,13 +15,13 @@ pub use config::{
 pub use init::cholesky_psd;
 pub use stats::{Phase, SkipReason, Timings, UpdateOutcome, UpdateStats};
 
+use crate::Pose2;
 use crate::error::MclError;
 use crate::estimate::{Estimate, estimate};
 use crate::free_space::FreeSpace;
 use crate::motion::MotionModel;
 use crate::observation::ObservationModel;
 use crate::particles::ParticleSet;
-use crate::pose::Pose2;
 use crate::resample::{Resampler, SystematicResampler};
 use crate::rng::{McRng, rng_from_seed};
 

@@ -4,10 +4,10 @@
 use std::time::{Duration, Instant};
 
 use super::{CountPolicy, Filter, Phase, SkipReason, Timings, UpdateOutcome, UpdateStats};
+use crate::Pose2;
 use crate::error::MclError;
 use crate::motion::apply_motion;
 use crate::particles::{MIN_LOG_WEIGHT, log_sum_exp};
-use crate::pose::Pose2;
 use crate::scan::Scan;
 
 /// What weighing one scan gave (the health step corrects `w_avg` and sets
