@@ -7,6 +7,9 @@
 //!
 //! `cargo bench -p mcl --bench update -- --sample-size 10 --measurement-time 5`
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
@@ -14,8 +17,8 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::sync::Arc;
 
 use mcl::{
-    EnmFreeSpace, EnmObservation, Filter, FilterConfig, GridFreeSpace, GridMap, LikelihoodField,
-    LikelihoodFieldConfig, ObservationModel, Pose2, Resampler, Scan,
+    CountPolicy, EnmFreeSpace, EnmObservation, Filter, FilterConfig, GridFreeSpace, GridMap,
+    LikelihoodField, LikelihoodFieldConfig, ObservationModel, Pose2, Resampler, Scan,
 };
 
 /// A 20 m x 12 m office-like grid: outer walls and a few inner walls.
@@ -43,27 +46,19 @@ fn grid() -> GridMap {
 
 /// Ray cast on the grid (step 1 cm) for a synthetic 1081-beam scan.
 fn scan_from(g: &GridMap, pose: Pose2) -> Scan {
-    let n = 1081;
-    let a0 = -135f64.to_radians();
-    let inc = 270f64.to_radians() / (n - 1) as f64;
-    let angles: Vec<f64> = (0..n).map(|i| a0 + i as f64 * inc).collect();
-    let ranges = angles
-        .iter()
-        .map(|&a| {
-            let (c, s) = ((pose.yaw + a).cos(), (pose.yaw + a).sin());
-            let mut r = 0.0;
-            while r < 30.0 {
-                r += 0.01;
-                match g.cell_of(pose.x + r * c, pose.y + r * s) {
-                    Some((i, j)) if GridMap::is_occupied_value(g.value(i, j)) => return r,
-                    None => return f64::INFINITY,
-                    _ => {}
-                }
+    common::scan_270(1081, |a| {
+        let (c, s) = ((pose.yaw + a).cos(), (pose.yaw + a).sin());
+        let mut r = 0.0;
+        while r < 30.0 {
+            r += 0.01;
+            match g.cell_of(pose.x + r * c, pose.y + r * s) {
+                Some((i, j)) if GridMap::is_occupied_value(g.value(i, j)) => return r,
+                None => return f64::INFINITY,
+                _ => {}
             }
-            f64::INFINITY
-        })
-        .collect();
-    Scan::new(ranges, angles, 0.05, 30.0).unwrap()
+        }
+        f64::INFINITY
+    })
 }
 
 fn train_enm(g: &GridMap) -> Arc<enm::Enm> {
@@ -71,18 +66,7 @@ fn train_enm(g: &GridMap) -> Arc<enm::Enm> {
     let poses = mcl::sample_free_space(&free, 200, &mut mcl::rng::rng_from_seed(2)).unwrap();
     let scans: Vec<enm::PosedScan> = poses
         .iter()
-        .map(|p| {
-            let s = scan_from(g, *p);
-            enm::PosedScan {
-                laser_pose: [p.x, p.y, p.yaw],
-                angle_min: s.angles[0] as f32,
-                angle_increment: (s.angles[1] - s.angles[0]) as f32,
-                range_min: s.range_min as f32,
-                range_max: s.range_max as f32,
-                ranges: s.ranges.iter().map(|&r| r as f32).collect(),
-                sweep_end_pose: None,
-            }
-        })
+        .map(|p| common::posed_scan(&scan_from(g, *p), p))
         .collect();
     let cfg = enm::TrainConfig {
         iterations: 1000,
@@ -93,30 +77,33 @@ fn train_enm(g: &GridMap) -> Arc<enm::Enm> {
     Arc::new(enm::train(&scans, &cfg, &mut |_| {}).unwrap().0)
 }
 
-/// Global search. Every timed update starts from a fresh `init_global`
+/// A filter of `n` particles (global search and tracking) with the
+/// particle-count policy `count`, seed 1.
+fn filter(
+    n: usize,
+    count: CountPolicy,
+    obs: Box<dyn ObservationModel>,
+    free: Box<dyn mcl::FreeSpace>,
+) -> Filter {
+    let cfg = FilterConfig {
+        n_global: n,
+        n_tracking: n,
+        count,
+        ..Default::default()
+    };
+    Filter::new(cfg, obs, free, 1).unwrap()
+}
+
+/// Global search with the filter `f`. Every timed update starts from a fresh `init_global`
 /// (setup not timed), so the particles are spread uniformly over free space
 /// as they are during a real global search (after a few updates on one
 /// fixed scan they would collapse onto the truth). With `second`, one more
 /// untimed update comes first and the timed one is the second of the
-/// search: the `n` particles are then resampled onto the hypotheses that
+/// search: the particles are then resampled onto the hypotheses that
 /// fit the scan, the step that a real global search repeats until it
 /// converges. Screening removes few of those particles, so it measures
 /// nearly the full observation.
-fn run_global(
-    c: &mut Criterion,
-    name: &str,
-    n: usize,
-    obs: Box<dyn ObservationModel>,
-    free: Box<dyn mcl::FreeSpace>,
-    scan: &Scan,
-    second: bool,
-) {
-    let cfg = FilterConfig {
-        n_global: n,
-        n_tracking: n,
-        ..Default::default()
-    };
-    let mut f = Filter::new(cfg, obs, free, 1).unwrap();
+fn run_global(c: &mut Criterion, name: &str, mut f: Filter, scan: &Scan, second: bool) {
     c.bench_function(name, |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
@@ -137,25 +124,10 @@ fn run_global(
     });
 }
 
-/// Tracking: `n` particles from a Gaussian around the truth (10 cm, 3 deg);
-/// the odometry alternates forward/back so every call moves > 1 cm and runs
-/// the observation step.
-fn run_tracking(
-    c: &mut Criterion,
-    name: &str,
-    n: usize,
-    obs: Box<dyn ObservationModel>,
-    free: Box<dyn mcl::FreeSpace>,
-    scan: &Scan,
-    truth: Pose2,
-) {
-    let cfg = FilterConfig {
-        n_global: n,
-        n_tracking: n,
-        count: mcl::CountPolicy::Fixed,
-        ..Default::default()
-    };
-    let mut f = Filter::new(cfg, obs, free, 1).unwrap();
+/// Tracking: the particles of `f` from a Gaussian around the truth (10 cm,
+/// 3 deg); the odometry alternates forward/back so every call moves > 1 cm
+/// and runs the observation step.
+fn run_tracking(c: &mut Criterion, name: &str, mut f: Filter, scan: &Scan, truth: Pose2) {
     let cov = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
         0.01,
         0.01,
@@ -185,17 +157,11 @@ fn bench(c: &mut Criterion) {
         ("lf_update_80000_global", false),
         ("lf_update_80000_global_second", true),
     ] {
-        run_global(c, name, 80_000, lf(), gfree(), &scan, second);
+        let f = filter(80_000, CountPolicy::default(), lf(), gfree());
+        run_global(c, name, f, &scan, second);
     }
-    run_tracking(
-        c,
-        "lf_update_1000_tracking",
-        1_000,
-        lf(),
-        gfree(),
-        &scan,
-        truth,
-    );
+    let f = filter(1_000, CountPolicy::Fixed, lf(), gfree());
+    run_tracking(c, "lf_update_1000_tracking", f, &scan, truth);
     let enm = train_enm(&g);
     let efree = || Box::new(EnmFreeSpace::new(enm.clone()));
     // Default model (per-beam cost truncated at 1 m, two-stage screening),
@@ -221,10 +187,12 @@ fn bench(c: &mut Criterion) {
         };
         for (suffix, second) in [("", false), ("_second", true)] {
             let name = format!("enm{tag}_update_80000_global{suffix}");
-            run_global(c, &name, 80_000, obs(), efree(), &scan, second);
+            let f = filter(80_000, CountPolicy::default(), obs(), efree());
+            run_global(c, &name, f, &scan, second);
         }
         let name = format!("enm{tag}_update_1000_tracking");
-        run_tracking(c, &name, 1_000, obs(), efree(), &scan, truth);
+        let f = filter(1_000, CountPolicy::Fixed, obs(), efree());
+        run_tracking(c, &name, f, &scan, truth);
         // The observation model alone on a fixed set of 1,000 particles near
         // the truth (no filter dynamics).
         let mut p = mcl::ParticleSet::default();

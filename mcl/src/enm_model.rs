@@ -342,64 +342,41 @@ impl EnmObservation {
     }
 }
 
+/// What every stage of one evaluation shares: the particles, the order in
+/// which they are evaluated (see [`query_order`]) and whether the
+/// open-space level applies.
+#[derive(Clone, Copy)]
+struct Evaluation<'a> {
+    particles: &'a ParticleSet,
+    order: &'a [u32],
+    open: bool,
+}
+
+/// The beams of a screened evaluation: stage 1 takes every `stride`-th beam
+/// (`first`), stage 2 the others (`rest`), both in beam order.
+struct Stages {
+    first: Beams,
+    rest: Beams,
+    stride: usize,
+}
+
 impl EnmObservation {
-    /// The log-likelihoods of the particles `order[k]` into `out[k]`, for
+    /// The log-likelihoods of the particles `ev.order[k]` into `out[k]`, for
     /// the `nb >= 1` beam end points `ends`.
-    fn sorted_log_likelihoods(
-        &self,
-        particles: &ParticleSet,
-        ends: &BeamEnds,
-        order: &[u32],
-        open: bool,
-        out: &mut [f64],
-    ) {
+    fn sorted_log_likelihoods(&self, ev: Evaluation, ends: &BeamEnds, out: &mut [f64]) {
         let nb = ends.len();
-        let scale = self.lambda / nb as f64;
-        let stride = self.screening.map_or(0, |s| s.stride);
-        let margin = self.screening.map_or(f64::NAN, |s| s.margin);
-        let min_particles = self.screening.map_or(0, |s| s.min_particles);
-        if stride < 2
-            || nb < 4 * stride
-            || margin.is_nan()
-            || margin < 0.0
-            || out.len() < min_particles
-        {
+        let Some((stride, margin)) = self.screening_for(nb, out.len()) else {
             // Every particle on every beam.
-            let all = Beams::select(ends, 0..nb);
-            out.par_chunks_mut(QUERY_PARTICLES)
-                .zip(order.par_chunks(QUERY_PARTICLES))
-                .for_each(|(o, ids)| {
-                    with_scratch(|b, costs| {
-                        costs.resize(o.len() * nb, 0.0);
-                        self.beam_costs(particles, ids, &all, open, b, costs);
-                        sums_in_beam_order(costs, o);
-                        for oj in o.iter_mut() {
-                            *oj *= -scale;
-                        }
-                    })
-                });
+            self.unscreened(ev, &Beams::select(ends, 0..nb), out);
             return;
-        }
+        };
         // Screening. Stage 1: every particle on every `stride`-th beam.
-        let first = Beams::select(ends, (0..nb).step_by(stride));
-        let rest = Beams::select(ends, (0..nb).filter(|k| k % stride != 0));
-        let (n1, n2) = (first.len(), rest.len());
-        let n = out.len();
-        let mut c1 = vec![0.0f32; n * n1];
-        c1.par_chunks_mut(QUERY_PARTICLES * n1)
-            .zip(out.par_chunks_mut(QUERY_PARTICLES))
-            .zip(order.par_chunks(QUERY_PARTICLES))
-            .for_each(|((c, o), ids)| {
-                with_scratch(|b, _| {
-                    self.beam_costs(particles, ids, &first, open, b, c);
-                    // The stage-1 estimate of the mean cost, kept by the
-                    // particles that are screened out.
-                    sums_in_beam_order(c, o);
-                    for oj in o.iter_mut() {
-                        *oj = -self.lambda * *oj / n1 as f64;
-                    }
-                })
-            });
+        let stages = Stages {
+            first: Beams::select(ends, (0..nb).step_by(stride)),
+            rest: Beams::select(ends, (0..nb).filter(|k| k % stride != 0)),
+            stride,
+        };
+        let c1 = self.stage_one(ev, &stages.first, out);
         // Best stage-1 log-likelihood (NaN never wins).
         let best = out
             .iter()
@@ -410,11 +387,80 @@ impl EnmObservation {
             return;
         }
         let cut = best - self.lambda * margin;
-        // Stage 2: the survivors on the remaining beams, then the full mean
-        // over all beams in beam order (the same bits as without screening).
+        self.stage_two(ev, &stages, &c1, cut, out);
+    }
+
+    /// The screening's stride and margin (metres) when it applies to `nb`
+    /// beams and `n` particles (see [`Screening`]), else `None`.
+    #[inline]
+    fn screening_for(&self, nb: usize, n: usize) -> Option<(usize, f64)> {
+        let stride = self.screening.map_or(0, |s| s.stride);
+        let margin = self.screening.map_or(f64::NAN, |s| s.margin);
+        let min_particles = self.screening.map_or(0, |s| s.min_particles);
+        if stride < 2 || nb < 4 * stride || margin.is_nan() || margin < 0.0 || n < min_particles {
+            None
+        } else {
+            Some((stride, margin))
+        }
+    }
+
+    /// Every particle on all the beams `all`: `out[k]` is `-lambda` times
+    /// the mean cost of particle `ev.order[k]`.
+    #[inline]
+    fn unscreened(&self, ev: Evaluation, all: &Beams, out: &mut [f64]) {
+        let nb = all.len();
+        let scale = self.lambda / nb as f64;
+        out.par_chunks_mut(QUERY_PARTICLES)
+            .zip(ev.order.par_chunks(QUERY_PARTICLES))
+            .for_each(|(o, ids)| {
+                with_scratch(|b, costs| {
+                    costs.resize(o.len() * nb, 0.0);
+                    self.beam_costs(ev.particles, ids, all, ev.open, b, costs);
+                    sums_in_beam_order(costs, o);
+                    for oj in o.iter_mut() {
+                        *oj *= -scale;
+                    }
+                })
+            });
+    }
+
+    /// Screening stage 1: every particle on the beams `first`. Writes the
+    /// stage-1 estimate of each log-likelihood into `out` (kept by the
+    /// particles that are screened out) and returns the per-beam costs,
+    /// beam-major within each chunk of [`QUERY_PARTICLES`] particles.
+    #[inline]
+    fn stage_one(&self, ev: Evaluation, first: &Beams, out: &mut [f64]) -> Vec<f32> {
+        let n1 = first.len();
+        let mut c1 = vec![0.0f32; out.len() * n1];
+        c1.par_chunks_mut(QUERY_PARTICLES * n1)
+            .zip(out.par_chunks_mut(QUERY_PARTICLES))
+            .zip(ev.order.par_chunks(QUERY_PARTICLES))
+            .for_each(|((c, o), ids)| {
+                with_scratch(|b, _| {
+                    self.beam_costs(ev.particles, ids, first, ev.open, b, c);
+                    // The stage-1 estimate of the mean cost, kept by the
+                    // particles that are screened out.
+                    sums_in_beam_order(c, o);
+                    for oj in o.iter_mut() {
+                        *oj = -self.lambda * *oj / n1 as f64;
+                    }
+                })
+            });
+        c1
+    }
+
+    /// Screening stage 2: the particles whose stage-1 estimate in `out` is
+    /// at least `cut` on the remaining beams, then the full mean over all
+    /// beams in beam order (the same bits as without screening), with the
+    /// stage-1 costs `c1`.
+    #[inline]
+    fn stage_two(&self, ev: Evaluation, stages: &Stages, c1: &[f32], cut: f64, out: &mut [f64]) {
+        let (n1, n2) = (stages.first.len(), stages.rest.len());
+        let (nb, stride) = (n1 + n2, stages.stride);
+        let scale = self.lambda / nb as f64;
         out.par_chunks_mut(QUERY_PARTICLES)
             .zip(c1.par_chunks(QUERY_PARTICLES * n1))
-            .zip(order.par_chunks(QUERY_PARTICLES))
+            .zip(ev.order.par_chunks(QUERY_PARTICLES))
             .for_each(|((o, c), chunk_ids)| {
                 with_scratch(|b, c2| {
                     let js: Vec<usize> = (0..o.len()).filter(|&j| o[j] >= cut).collect();
@@ -423,7 +469,7 @@ impl EnmObservation {
                     }
                     let ids: Vec<u32> = js.iter().map(|&j| chunk_ids[j]).collect();
                     c2.resize(ids.len() * n2, 0.0);
-                    self.beam_costs(particles, &ids, &rest, open, b, c2);
+                    self.beam_costs(ev.particles, &ids, &stages.rest, ev.open, b, c2);
                     // Both cost arrays are beam-major: stage-1 beam `ia` of
                     // chunk particle `j` is `c[ia * np + j]`, remaining beam
                     // `ir` of survivor `s` is `c2[ir * ns + s]`.
@@ -507,7 +553,7 @@ impl EnmObservation {
         open: bool,
         out: &mut [f64],
     ) -> usize {
-        let ends = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        let ends = BeamEnds::evenly_decimated(scan, self.max_beams, mount);
         let nb = ends.len();
         if nb == 0 {
             return 0;
@@ -516,7 +562,12 @@ impl EnmObservation {
         // is the log-likelihood of particle `order[k]`.
         let order = query_order(particles);
         let mut sorted = vec![0.0f64; out.len()];
-        self.sorted_log_likelihoods(particles, &ends, &order, open, &mut sorted);
+        let ev = Evaluation {
+            particles,
+            order: &order,
+            open,
+        };
+        self.sorted_log_likelihoods(ev, &ends, &mut sorted);
         for (&i, v) in order.iter().zip(&sorted) {
             out[i as usize] = *v;
         }
@@ -556,7 +607,7 @@ impl ObservationModel for EnmObservation {
         out: &mut Vec<BeamTerm>,
     ) -> bool {
         out.clear();
-        let ends = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        let ends = BeamEnds::evenly_decimated(scan, self.max_beams, mount);
         let nb = ends.len();
         if nb == 0 {
             return true;

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 
 use crate::Pose2;
-use crate::observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_beams};
+use crate::observation::{BeamTerm, ObservationModel, per_pose_log_likelihoods, see_through_beams};
 use crate::particles::ParticleSet;
 use crate::scan::{BeamEnds, Scan};
 
@@ -59,6 +59,13 @@ impl std::fmt::Debug for ExactObservation {
     }
 }
 
+impl ExactObservation {
+    /// The end points of the used beams of `scan` in `base_link`.
+    fn beams(&self, scan: &Scan, mount: &Pose2) -> BeamEnds {
+        BeamEnds::evenly_decimated(scan, self.max_beams, mount)
+    }
+}
+
 impl ObservationModel for ExactObservation {
     fn log_likelihoods(
         &self,
@@ -67,24 +74,14 @@ impl ObservationModel for ExactObservation {
         mount: &Pose2,
         out: &mut [f64],
     ) -> usize {
-        let beams = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
-        if beams.is_empty() {
-            return 0;
-        }
+        let beams = self.beams(scan, mount);
         let inv_n = 1.0 / beams.len() as f64;
-        for_each_chunk(particles, out, |_, xs, ys, yaws, o| {
-            for i in 0..o.len() {
-                let (s, c) = (libm::sin(yaws[i]), libm::cos(yaws[i]));
-                let mut cost = 0.0;
-                for k in 0..beams.len() {
-                    let ex = xs[i] + c * beams.x[k] - s * beams.y[k];
-                    let ey = ys[i] + s * beams.x[k] + c * beams.y[k];
-                    cost += (self.dist)(ex, ey).abs();
-                }
-                o[i] = -self.lambda * cost * inv_n;
-            }
-        });
-        beams.len()
+        per_pose_log_likelihoods(particles, &beams, out, |pose| {
+            let cost = beams
+                .in_map(pose)
+                .fold(0.0, |cost, (ex, ey)| cost + (self.dist)(ex, ey).abs());
+            -self.lambda * cost * inv_n
+        })
     }
 
     fn beam_terms(
@@ -95,22 +92,22 @@ impl ObservationModel for ExactObservation {
         margin: f64,
         out: &mut Vec<BeamTerm>,
     ) -> bool {
-        out.clear();
-        let beams = BeamEnds::from_scan(scan, &scan.evenly_decimated(self.max_beams), mount);
+        let beams = self.beams(scan, mount);
         let through = see_through_beams(pose, mount, &beams, margin, |xs, ys, d| {
             for ((x, y), o) in xs.iter().zip(ys).zip(d.iter_mut()) {
                 *o = (self.dist)(*x, *y);
             }
         });
-        let (s, c) = (libm::sin(pose.yaw), libm::cos(pose.yaw));
-        for ((bx, by), see_through) in beams.x.iter().zip(&beams.y).zip(through) {
-            let ex = pose.x + c * bx - s * by;
-            let ey = pose.y + s * bx + c * by;
-            out.push(BeamTerm {
-                term: -self.lambda * (self.dist)(ex, ey).abs(),
-                see_through,
-            });
-        }
+        out.clear();
+        out.extend(
+            beams
+                .in_map(pose)
+                .zip(through)
+                .map(|((ex, ey), see_through)| BeamTerm {
+                    term: -self.lambda * (self.dist)(ex, ey).abs(),
+                    see_through,
+                }),
+        );
         true
     }
 

@@ -16,7 +16,7 @@
 use crate::Pose2;
 use crate::error::MclError;
 use crate::grid::{DistanceField, GridMap};
-use crate::observation::{ObservationModel, for_each_chunk};
+use crate::observation::{ObservationModel, per_pose_log_likelihoods};
 use crate::particles::ParticleSet;
 use crate::scan::{BeamEnds, Scan};
 
@@ -137,11 +137,8 @@ impl LikelihoodField {
         let f = &self.field;
         let inv_res = 1.0 / f.resolution;
         let (width, height) = (f.width as f64, f.height as f64);
-        let (s, co) = (libm::sin(pose.yaw), libm::cos(pose.yaw));
         let mut p = 1.0;
-        for k in 0..beams.len() {
-            let ex = pose.x + co * beams.x[k] - s * beams.y[k];
-            let ey = pose.y + s * beams.x[k] + co * beams.y[k];
+        for (ex, ey) in beams.in_map(pose) {
             // For non-negative values truncation is the floor.
             let fx = (ex - f.origin_x) * inv_res;
             let fy = (ey - f.origin_y) * inv_res;
@@ -170,15 +167,9 @@ impl ObservationModel for LikelihoodField {
             .filter(|&i| scan.ranges[i] < max_r)
             .collect();
         let beams = BeamEnds::from_scan(scan, &idx, mount);
-        if beams.is_empty() {
-            return 0;
-        }
-        for_each_chunk(particles, out, |_, xs, ys, yaws, o| {
-            for i in 0..o.len() {
-                o[i] = self.log_lik_one(&Pose2::new(xs[i], ys[i], yaws[i]), &beams);
-            }
-        });
-        beams.len()
+        per_pose_log_likelihoods(particles, &beams, out, |pose| {
+            self.log_lik_one(pose, &beams)
+        })
     }
 
     /// `ln(mean_beams(pz^3) / pz_max^3)`: AMCL's `p - 1` is the sum of

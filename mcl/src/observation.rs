@@ -162,3 +162,25 @@ where
         );
     });
 }
+
+/// Writes `log_lik(pose)` of every particle's pose (map frame) into `out`,
+/// in parallel chunks ([`for_each_chunk`]), and returns the number of beams
+/// `beams` (0, with `out` untouched, when it is empty): the
+/// [`ObservationModel::log_likelihoods`] of a model that evaluates one pose
+/// at a time.
+pub(crate) fn per_pose_log_likelihoods(
+    particles: &ParticleSet,
+    beams: &BeamEnds,
+    out: &mut [f64],
+    log_lik: impl Fn(&Pose2) -> f64 + Sync,
+) -> usize {
+    if beams.is_empty() {
+        return 0;
+    }
+    for_each_chunk(particles, out, |_, xs, ys, yaws, o| {
+        for i in 0..o.len() {
+            o[i] = log_lik(&Pose2::new(xs[i], ys[i], yaws[i]));
+        }
+    });
+    beams.len()
+}

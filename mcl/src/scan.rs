@@ -132,6 +132,26 @@ impl BeamEnds {
         b
     }
 
+    /// End points of the valid beams among `max_beams` spread evenly over
+    /// `scan` ([`Scan::evenly_decimated`]), in `base_link` (see
+    /// [`BeamEnds::from_scan`]).
+    pub fn evenly_decimated(scan: &Scan, max_beams: usize, mount: &Pose2) -> Self {
+        Self::from_scan(scan, &scan.evenly_decimated(max_beams), mount)
+    }
+
+    /// The end points (metres, map frame) for the robot at `pose` (map
+    /// frame): `(x + c bx - s by, y + s bx + c by)` with `c`, `s` the cosine
+    /// and sine of its yaw, in beam order.
+    #[inline]
+    pub fn in_map(&self, pose: &Pose2) -> impl Iterator<Item = (f64, f64)> + '_ {
+        let (x, y) = (pose.x, pose.y);
+        let (s, c) = (libm::sin(pose.yaw), libm::cos(pose.yaw));
+        self.x
+            .iter()
+            .zip(&self.y)
+            .map(move |(bx, by)| (x + c * bx - s * by, y + s * bx + c * by))
+    }
+
     /// Number of beams.
     pub fn len(&self) -> usize {
         self.x.len()

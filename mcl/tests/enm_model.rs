@@ -6,7 +6,7 @@ mod common;
 use std::sync::{Arc, OnceLock};
 
 use common::{MOUNT, World};
-use enm::{Enm, PosedScan, TrainConfig};
+use enm::{Enm, TrainConfig};
 use mcl::{
     EnmFreeSpace, EnmObservation, Filter, FilterConfig, FreeSpace, ObservationModel, ParticleSet,
     Pose2, Scan, sample_free_space,
@@ -31,16 +31,7 @@ fn model() -> Arc<Enm> {
                     continue;
                 }
                 let s = common::scan(&world, &robot, 1081);
-                let laser = robot.compose(&MOUNT);
-                scans.push(PosedScan {
-                    laser_pose: [laser.x, laser.y, laser.yaw],
-                    angle_min: s.angles[0] as f32,
-                    angle_increment: (s.angles[1] - s.angles[0]) as f32,
-                    range_min: s.range_min as f32,
-                    range_max: s.range_max as f32,
-                    ranges: s.ranges.iter().map(|&r| r as f32).collect(),
-                    sweep_end_pose: None,
-                });
+                scans.push(common::posed_scan(&s, &robot.compose(&MOUNT)));
             }
         }
         let cfg = TrainConfig {

@@ -64,7 +64,7 @@ fn sphere_tracing_matches_a_dense_march() {
         (Pose2::new(4.0, 4.2, -1.5), Pose2::new(3.0, 1.2, 1.0)),
     ] {
         let scan = common::scan(&world, &truth, 271);
-        let ends = mcl::BeamEnds::from_scan(&scan, &scan.evenly_decimated(128), &mount);
+        let ends = mcl::BeamEnds::evenly_decimated(&scan, 128, &mount);
         let fast = mcl::see_through_beams(&guess, &mount, &ends, margin, |xs, ys, d| {
             for ((x, y), o) in xs.iter().zip(ys).zip(d.iter_mut()) {
                 *o = dist(*x, *y);

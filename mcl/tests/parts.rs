@@ -106,13 +106,11 @@ impl ObservationModel for Counting {
     }
 }
 
-#[test]
-fn observation_only_after_enough_motion_but_motion_always_applied() {
+/// A filter with `cfg` and the [`Counting`] model in the box room, its
+/// particles around (2 m, 2 m, 0 rad) (0.1 m, 0.1 rad), and a 31-beam scan
+/// from there.
+fn counting_filter(cfg: FilterConfig) -> (Filter, Scan) {
     let world = Arc::new(World::box_room());
-    let cfg = FilterConfig {
-        n_tracking: 200,
-        ..Default::default()
-    };
     let mut f = Filter::new(
         cfg,
         Box::new(Counting(0.into())),
@@ -122,7 +120,16 @@ fn observation_only_after_enough_motion_but_motion_always_applied() {
     .unwrap();
     f.init_gaussian(Pose2::new(2.0, 2.0, 0.0), Matrix3::identity() * 0.01)
         .unwrap();
-    let s = common::scan(&world, &Pose2::new(2.0, 2.0, 0.0), 31);
+    (f, common::scan(&world, &Pose2::new(2.0, 2.0, 0.0), 31))
+}
+
+#[test]
+fn observation_only_after_enough_motion_but_motion_always_applied() {
+    let cfg = FilterConfig {
+        n_tracking: 200,
+        ..Default::default()
+    };
+    let (mut f, s) = counting_filter(cfg);
     assert!(
         f.update(Pose2::identity(), &s, MOUNT).unwrap().updated,
         "first update after init"
@@ -154,22 +161,12 @@ fn observation_only_after_enough_motion_but_motion_always_applied() {
 
 #[test]
 fn selective_resampling_skips_when_weights_are_even() {
-    let world = Arc::new(World::box_room());
     let cfg = FilterConfig {
         n_tracking: 300,
         selective_resampling: true,
         ..Default::default()
     };
-    let mut f = Filter::new(
-        cfg,
-        Box::new(Counting(0.into())),
-        Box::new(world.free_space(0.3)),
-        2,
-    )
-    .unwrap();
-    f.init_gaussian(Pose2::new(2.0, 2.0, 0.0), Matrix3::identity() * 0.01)
-        .unwrap();
-    let s = common::scan(&world, &Pose2::new(2.0, 2.0, 0.0), 31);
+    let (mut f, s) = counting_filter(cfg);
     let o = f.update(Pose2::identity(), &s, MOUNT).unwrap();
     assert!(
         o.updated && !o.stats.resampled,

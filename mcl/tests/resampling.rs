@@ -215,24 +215,18 @@ fn mode_floor_keeps_live_bins_populated_with_their_weight() {
     // One cluster: nothing apart, and the draw is deterministic.
     let (one, w1) = clustered_set(&[1.0], 500);
     let l1: Vec<f64> = w1.iter().map(|v| v.ln()).collect();
-    let a = floored_resample(
-        &one,
-        &l1,
-        None,
-        500,
-        &floor,
-        &SystematicResampler,
-        &mut rng_from_seed(9),
-    );
-    let b = floored_resample(
-        &one,
-        &l1,
-        None,
-        500,
-        &floor,
-        &SystematicResampler,
-        &mut rng_from_seed(9),
-    );
+    let draw = || {
+        floored_resample(
+            &one,
+            &l1,
+            None,
+            500,
+            &floor,
+            &SystematicResampler,
+            &mut rng_from_seed(9),
+        )
+    };
+    let (a, b) = (draw(), draw());
     assert_eq!(a, b);
     assert_eq!(a.live_bins, 1);
     assert!(!a.modes_apart);

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use common::World;
-use mcl::{ExactObservation, Filter, FilterConfig, ObservationModel, Pose2};
+use mcl::{ExactObservation, Filter, FilterConfig, ObservationModel, ParticleSet, Pose2, Scan};
 
 /// Seeds (of `seeds`) in which both twin rooms still hold at least 10% of
 /// the weight after 10 updates of a global search.
@@ -84,13 +84,7 @@ struct Scripted {
 }
 
 impl ObservationModel for Scripted {
-    fn log_likelihoods(
-        &self,
-        p: &mcl::ParticleSet,
-        _: &mcl::Scan,
-        _: &Pose2,
-        out: &mut [f64],
-    ) -> usize {
+    fn log_likelihoods(&self, p: &ParticleSet, _: &Scan, _: &Pose2, out: &mut [f64]) -> usize {
         let t = *self.truth.lock().unwrap();
         let k = self.updates.fetch_add(1, Ordering::SeqCst);
         let (ha, hb) = if k < self.even {
@@ -181,24 +175,12 @@ fn recovers_from_an_unlucky_start(mode_floor: Option<mcl::ModeFloor>, seed: u64)
 struct Shared<M>(Arc<M>);
 
 impl<M: ObservationModel> ObservationModel for Shared<M> {
-    fn log_likelihoods(
-        &self,
-        p: &mcl::ParticleSet,
-        s: &mcl::Scan,
-        m: &Pose2,
-        out: &mut [f64],
-    ) -> usize {
-        self.0.log_likelihoods(p, s, m, out)
+    fn log_likelihoods(&self, p: &ParticleSet, s: &Scan, m: &Pose2, o: &mut [f64]) -> usize {
+        self.0.log_likelihoods(p, s, m, o)
     }
 
-    fn log_likelihoods_global(
-        &self,
-        p: &mcl::ParticleSet,
-        s: &mcl::Scan,
-        m: &Pose2,
-        out: &mut [f64],
-    ) -> usize {
-        self.0.log_likelihoods_global(p, s, m, out)
+    fn log_likelihoods_global(&self, p: &ParticleSet, s: &Scan, m: &Pose2, o: &mut [f64]) -> usize {
+        self.0.log_likelihoods_global(p, s, m, o)
     }
 
     fn name(&self) -> &str {
@@ -278,29 +260,22 @@ struct PhaseProbe {
     tracking: AtomicUsize,
 }
 
-impl ObservationModel for PhaseProbe {
-    fn log_likelihoods(
-        &self,
-        _: &mcl::ParticleSet,
-        _: &mcl::Scan,
-        _: &Pose2,
-        out: &mut [f64],
-    ) -> usize {
-        self.tracking.fetch_add(1, Ordering::SeqCst);
+impl PhaseProbe {
+    /// Counts one call on `counter`; zero log-likelihoods from 10 beams.
+    fn count(counter: &AtomicUsize, out: &mut [f64]) -> usize {
+        counter.fetch_add(1, Ordering::SeqCst);
         out.fill(0.0);
         10
     }
+}
 
-    fn log_likelihoods_global(
-        &self,
-        _: &mcl::ParticleSet,
-        _: &mcl::Scan,
-        _: &Pose2,
-        out: &mut [f64],
-    ) -> usize {
-        self.global.fetch_add(1, Ordering::SeqCst);
-        out.fill(0.0);
-        10
+impl ObservationModel for PhaseProbe {
+    fn log_likelihoods(&self, _: &ParticleSet, _: &Scan, _: &Pose2, o: &mut [f64]) -> usize {
+        Self::count(&self.tracking, o)
+    }
+
+    fn log_likelihoods_global(&self, _: &ParticleSet, _: &Scan, _: &Pose2, o: &mut [f64]) -> usize {
+        Self::count(&self.global, o)
     }
 
     fn name(&self) -> &str {

@@ -1,5 +1,6 @@
 //! A tiny synthetic 2D world for the filter tests: line segments, analytic
-//! ray casting and point-segment distances, and a driving robot.
+//! ray casting and point-segment distances, and a driving robot; scans and
+//! ENM training scans (also used by the `update` bench).
 #![allow(dead_code)]
 
 use std::sync::Arc;
@@ -121,17 +122,34 @@ pub const MOUNT: Pose2 = Pose2::new(0.1, 0.0, 0.0);
 /// A 270-degree scan with `n` beams from the true robot pose (map frame).
 pub fn scan(world: &World, robot: &Pose2, n: usize) -> Scan {
     let laser = robot.compose(&MOUNT);
+    scan_270(n, |a| {
+        let r = world.ray(laser.x, laser.y, laser.yaw + a);
+        if r < 30.0 { r } else { f64::INFINITY }
+    })
+}
+
+/// A 270-degree scan (range limits 0.05 and 30 m) with `n` beams evenly
+/// spaced from -135 deg, the range of the beam at angle `a` (radians, laser
+/// frame) `range(a)`.
+pub fn scan_270(n: usize, range: impl Fn(f64) -> f64) -> Scan {
     let a0 = -135f64.to_radians();
     let inc = 270f64.to_radians() / (n - 1) as f64;
     let angles: Vec<f64> = (0..n).map(|i| a0 + i as f64 * inc).collect();
-    let ranges = angles
-        .iter()
-        .map(|&a| {
-            let r = world.ray(laser.x, laser.y, laser.yaw + a);
-            if r < 30.0 { r } else { f64::INFINITY }
-        })
-        .collect();
+    let ranges = angles.iter().map(|&a| range(a)).collect();
     Scan::new(ranges, angles, 0.05, 30.0).unwrap()
+}
+
+/// `s` as an ENM training scan taken from `laser` (map frame).
+pub fn posed_scan(s: &Scan, laser: &Pose2) -> enm::PosedScan {
+    enm::PosedScan {
+        laser_pose: [laser.x, laser.y, laser.yaw],
+        angle_min: s.angles[0] as f32,
+        angle_increment: (s.angles[1] - s.angles[0]) as f32,
+        range_min: s.range_min as f32,
+        range_max: s.range_max as f32,
+        ranges: s.ranges.iter().map(|&r| r as f32).collect(),
+        sweep_end_pose: None,
+    }
 }
 
 /// Robot pose on a circle of radius `r` around (cx, cy) after arc length `s`,

@@ -1,66 +1,13 @@
-//! Resampling policies and KLD-sampling's sample-size bound.
+//! Mode-preserving resampling during global search: bins of particles whose
+//! weight or fit keeps them live get a floor of particles on top of the
+//! proportional draw.
 
+use std::f64::consts::{PI, TAU};
+
+use super::Resampler;
 use crate::particles::{ParticleSet, log_sum_exp};
-use crate::rng::{McRng, gaussian, uniform};
+use crate::rng::{McRng, gaussian};
 use crate::wrap_angle;
-
-/// Draws `n_out` particle indices with probability proportional to the
-/// weights.
-pub trait Resampler: Send + Sync {
-    /// `weights` are normalized linear weights (sum 1); returns `n_out`
-    /// indices into them, in increasing order of the cumulative weight.
-    fn resample(&self, weights: &[f64], n_out: usize, rng: &mut McRng) -> Vec<usize>;
-}
-
-/// Systematic (low-variance) resampling, Probabilistic Robotics table 4.4:
-/// one uniform offset `r` in [0, 1/n), pointers `r + k/n`. Particle i gets
-/// `floor(n w_i)` or `ceil(n w_i)` copies, `n w_i` on average.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct SystematicResampler;
-
-impl Resampler for SystematicResampler {
-    fn resample(&self, weights: &[f64], n_out: usize, rng: &mut McRng) -> Vec<usize> {
-        let mut idx = Vec::with_capacity(n_out);
-        if weights.is_empty() || n_out == 0 {
-            return idx;
-        }
-        let total: f64 = weights.iter().sum();
-        if !(total.is_finite() && total > 0.0) {
-            // Degenerate weights: fall back to an even spread.
-            let m = weights.len();
-            return (0..n_out).map(|k| k * m / n_out).collect();
-        }
-        let step = total / n_out as f64;
-        let mut pointer = uniform(rng) * step;
-        let mut i = 0usize;
-        let mut cum = weights[0];
-        let last = weights.len() - 1;
-        for _ in 0..n_out {
-            while pointer >= cum && i < last {
-                i += 1;
-                cum += weights[i];
-            }
-            idx.push(i);
-            pointer += step;
-        }
-        idx
-    }
-}
-
-/// KLD-sampling bound (Fox 2003): the number of samples needed so that, with
-/// probability 1 - delta, the K-L divergence between the sample-based and the
-/// true posterior is below `epsilon`, when the samples fall in `k` bins.
-/// `z` is the upper 1 - delta quantile of the standard normal (2.326 for
-/// delta = 0.01).
-pub fn kld_sample_count(k: usize, epsilon: f64, z: f64) -> f64 {
-    if k <= 1 {
-        return 1.0;
-    }
-    let km1 = (k - 1) as f64;
-    let a = 2.0 / (9.0 * km1);
-    let b = 1.0 - a + libm::sqrt(a) * z;
-    km1 / (2.0 * epsilon) * b * b * b
-}
 
 /// Mode-preserving resampling during global search.
 ///
@@ -214,136 +161,205 @@ pub fn floored_resample_sized(
     resampler: &dyn Resampler,
     rng: &mut McRng,
 ) -> FlooredDraw {
-    use std::f64::consts::{PI, TAU};
     let m = particles.len().min(logw.len());
-    let empty = FlooredDraw {
-        indices: Vec::new(),
-        logw: Vec::new(),
-        live_bins: 0,
-        modes_apart: false,
-    };
     // Normalized log-weights (NaN counts as -inf).
     let clean: Vec<f64> = logw[..m]
         .iter()
         .map(|&l| if l.is_nan() { f64::NEG_INFINITY } else { l })
         .collect();
     let Some(total) = log_sum_exp(&clean) else {
-        // No particle has a finite weight: an even spread, no floors.
-        let n = size(0);
-        let even = vec![1.0; m];
-        let indices = resampler.resample(&even, n, rng);
-        let lw = -libm::log(n.max(1) as f64);
-        return FlooredDraw {
-            logw: vec![lw; indices.len()],
-            indices,
-            ..empty
-        };
+        return even_draw(m, size(0), resampler, rng);
     };
     let lw: Vec<f64> = clean.iter().map(|&l| l - total).collect();
-    let weights: Vec<f64> = lw.iter().map(|&l| libm::exp(l)).collect();
-    let key = |i: usize| -> (i64, i64, i64) {
-        let yaw = crate::wrap_angle(particles.yaw[i]) + PI;
-        (
-            libm::floor(particles.x[i] / floor.cell) as i64,
-            libm::floor(particles.y[i] / floor.cell) as i64,
-            libm::floor(yaw / floor.yaw_bin) as i64,
-        )
-    };
-    let keys: Vec<(i64, i64, i64)> = (0..m).map(key).collect();
-    let mut order: Vec<usize> = (0..m).collect();
-    order.sort_by_key(|&i| (keys[i], i));
-    // Bins as ranges of `order`, with their log-weights.
-    let mut bins: Vec<(usize, usize, f64)> = Vec::new();
-    let mut start = 0;
-    let mut scratch = Vec::new();
-    for k in 1..=m {
-        if k == m || keys[order[k]] != keys[order[start]] {
-            scratch.clear();
-            scratch.extend(order[start..k].iter().map(|&i| lw[i]));
-            let mass = log_sum_exp(&scratch).unwrap_or(f64::NEG_INFINITY);
-            bins.push((start, k, mass));
-            start = k;
-        }
-    }
-    let (best, heaviest) = bins
-        .iter()
-        .enumerate()
-        .fold((0, f64::NEG_INFINITY), |acc, (b, bin)| {
-            if bin.2 > acc.1 { (b, bin.2) } else { acc }
-        });
-    let cut = heaviest - floor.log_ratio;
-    let fit_weight_cut = heaviest - floor.fit_log_ratio.max(floor.log_ratio);
-    // Best fit per bin (NaN-free maximum; -inf when none) and its cut.
-    let fit_cut = match (fit, floor.fit_margin) {
-        (Some(f), Some(margin)) if f.len() >= m => {
-            let per_bin: Vec<f64> = bins
-                .iter()
-                .map(|&(s0, s1, _)| {
-                    order[s0..s1]
-                        .iter()
-                        .map(|&i| f[i])
-                        .filter(|q| !q.is_nan())
-                        .fold(f64::NEG_INFINITY, f64::max)
-                })
-                .collect();
-            let top = per_bin.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            Some((per_bin, top - margin))
-        }
-        _ => None,
-    };
-    let live: Vec<usize> = (0..bins.len())
-        .filter(|&b| {
-            let mass = bins[b].2;
-            let by_fit = fit_cut
-                .as_ref()
-                .is_some_and(|(per_bin, c)| per_bin[b] > f64::NEG_INFINITY && per_bin[b] >= *c);
-            mass > f64::NEG_INFINITY && (mass >= cut || (by_fit && mass >= fit_weight_cut))
-        })
-        .collect();
+    let bins = Bins::new(particles, &lw, floor);
+    let live = bins.live(fit, floor);
     let n = size(live.len());
     let per_bin = if live.is_empty() {
         0
     } else {
         floor.min_particles.min(n / 2 / live.len())
     };
-    let modes_apart = per_bin > 0 && {
-        let bk = keys[order[bins[best].0]];
-        let yaw_bins = libm::ceil(TAU / floor.yaw_bin) as i64;
-        live.iter().any(|&b| {
-            let k = keys[order[bins[b].0]];
-            let dyaw = (k.2 - bk.2).rem_euclid(yaw_bins);
-            (k.0 - bk.0).abs() > 1 || (k.1 - bk.1).abs() > 1 || dyaw.min(yaw_bins - dyaw) > 1
-        })
-    };
+    let modes_apart = per_bin > 0 && bins.any_apart_from_heaviest(&live, floor);
     let rest = n - per_bin * live.len();
-    // Log of the expected copies per unit weight: ln(rest), or
-    // ln(rest + k / W_b) for the members of a live bin.
-    let ln_rest = if rest > 0 {
-        libm::log(rest as f64)
-    } else {
-        f64::NEG_INFINITY
-    };
-    let mut ln_per_weight = vec![ln_rest; m];
-    let mut indices = resampler.resample(&weights, rest, rng);
-    if per_bin > 0 {
-        let ln_k = libm::log(per_bin as f64);
-        for &b in &live {
-            let (s0, s1, mass) = bins[b];
-            let members = &order[s0..s1];
-            let w: Vec<f64> = members.iter().map(|&i| libm::exp(lw[i] - mass)).collect();
-            let ln_sum = log_sum_exp(&[ln_rest, ln_k - mass]).unwrap_or(f64::NEG_INFINITY);
-            for &i in members {
-                ln_per_weight[i] = ln_sum;
-            }
-            let drawn = resampler.resample(&w, per_bin, rng);
-            indices.extend(drawn.into_iter().map(|j| members[j]));
-        }
-    }
-    let logw = indices.iter().map(|&i| -ln_per_weight[i]).collect();
+    let (indices, logw) = bins.draw(&lw, &live, rest, per_bin, resampler, rng);
     FlooredDraw {
         indices,
         logw,
         live_bins: live.len(),
         modes_apart,
+    }
+}
+
+/// No particle has a finite weight: `n` particles in an even spread over
+/// the `m` particles, no floors, each copy with the log-weight `-ln n`.
+fn even_draw(m: usize, n: usize, resampler: &dyn Resampler, rng: &mut McRng) -> FlooredDraw {
+    let even = vec![1.0; m];
+    let indices = resampler.resample(&even, n, rng);
+    let lw = -libm::log(n.max(1) as f64);
+    FlooredDraw {
+        logw: vec![lw; indices.len()],
+        indices,
+        live_bins: 0,
+        modes_apart: false,
+    }
+}
+
+/// The particles binned by [`ModeFloor::cell`] (metres) in x and y and by
+/// [`ModeFloor::yaw_bin`] (radians) in yaw, with each bin's log-weight.
+struct Bins {
+    /// Each particle's bin key: x cell, y cell, yaw bin (of the yaw wrapped
+    /// to (-pi, pi] and shifted by pi).
+    keys: Vec<(i64, i64, i64)>,
+    /// Particle indices sorted by key, then by index.
+    order: Vec<usize>,
+    /// Each bin as the range `start..end` of `order`, with its log-weight
+    /// (the log-sum-exp of its members'; -inf when none is finite), in key
+    /// order.
+    ranges: Vec<(usize, usize, f64)>,
+    /// The heaviest bin (the first of equal ones) and its log-weight.
+    heaviest: (usize, f64),
+}
+
+impl Bins {
+    /// Bins the particles `0..lw.len()`, whose normalized log-weights are
+    /// `lw`.
+    fn new(particles: &ParticleSet, lw: &[f64], floor: &ModeFloor) -> Bins {
+        let m = lw.len();
+        let key = |i: usize| -> (i64, i64, i64) {
+            let yaw = wrap_angle(particles.yaw[i]) + PI;
+            (
+                libm::floor(particles.x[i] / floor.cell) as i64,
+                libm::floor(particles.y[i] / floor.cell) as i64,
+                libm::floor(yaw / floor.yaw_bin) as i64,
+            )
+        };
+        let keys: Vec<(i64, i64, i64)> = (0..m).map(key).collect();
+        let mut order: Vec<usize> = (0..m).collect();
+        order.sort_by_key(|&i| (keys[i], i));
+        let mut ranges: Vec<(usize, usize, f64)> = Vec::new();
+        let mut start = 0;
+        let mut scratch = Vec::new();
+        for k in 1..=m {
+            if k == m || keys[order[k]] != keys[order[start]] {
+                scratch.clear();
+                scratch.extend(order[start..k].iter().map(|&i| lw[i]));
+                let mass = log_sum_exp(&scratch).unwrap_or(f64::NEG_INFINITY);
+                ranges.push((start, k, mass));
+                start = k;
+            }
+        }
+        let heaviest = ranges
+            .iter()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |acc, (b, bin)| {
+                if bin.2 > acc.1 { (b, bin.2) } else { acc }
+            });
+        Bins {
+            keys,
+            order,
+            ranges,
+            heaviest,
+        }
+    }
+
+    /// The key of bin `b`.
+    fn key(&self, b: usize) -> (i64, i64, i64) {
+        self.keys[self.order[self.ranges[b].0]]
+    }
+
+    /// The live bins, in key order: a finite log-weight within
+    /// [`ModeFloor::log_ratio`] of the heaviest bin's, or within
+    /// [`ModeFloor::fit_log_ratio`] with a best fit within
+    /// [`ModeFloor::fit_margin`] of the best one.
+    fn live(&self, fit: Option<&[f64]>, floor: &ModeFloor) -> Vec<usize> {
+        let heaviest = self.heaviest.1;
+        let cut = heaviest - floor.log_ratio;
+        let fit_weight_cut = heaviest - floor.fit_log_ratio.max(floor.log_ratio);
+        let fit_cut = self.best_fits(fit, floor);
+        (0..self.ranges.len())
+            .filter(|&b| {
+                let mass = self.ranges[b].2;
+                let by_fit = fit_cut
+                    .as_ref()
+                    .is_some_and(|(per_bin, c)| per_bin[b] > f64::NEG_INFINITY && per_bin[b] >= *c);
+                mass > f64::NEG_INFINITY && (mass >= cut || (by_fit && mass >= fit_weight_cut))
+            })
+            .collect()
+    }
+
+    /// With a fit per particle and a [`ModeFloor::fit_margin`]: the best
+    /// fit of each bin (NaN-free maximum; -inf when none) and the cut, the
+    /// best fit of all minus the margin.
+    fn best_fits(&self, fit: Option<&[f64]>, floor: &ModeFloor) -> Option<(Vec<f64>, f64)> {
+        match (fit, floor.fit_margin) {
+            (Some(f), Some(margin)) if f.len() >= self.keys.len() => {
+                let per_bin: Vec<f64> = self
+                    .ranges
+                    .iter()
+                    .map(|&(s0, s1, _)| {
+                        self.order[s0..s1]
+                            .iter()
+                            .map(|&i| f[i])
+                            .filter(|q| !q.is_nan())
+                            .fold(f64::NEG_INFINITY, f64::max)
+                    })
+                    .collect();
+                let top = per_bin.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                Some((per_bin, top - margin))
+            }
+            _ => None,
+        }
+    }
+
+    /// Whether a bin of `live` is neither the heaviest bin nor its
+    /// neighbour in x, y or yaw (yaw bins wrap around).
+    fn any_apart_from_heaviest(&self, live: &[usize], floor: &ModeFloor) -> bool {
+        let bk = self.key(self.heaviest.0);
+        let yaw_bins = libm::ceil(TAU / floor.yaw_bin) as i64;
+        live.iter().any(|&b| {
+            let k = self.key(b);
+            let dyaw = (k.2 - bk.2).rem_euclid(yaw_bins);
+            (k.0 - bk.0).abs() > 1 || (k.1 - bk.1).abs() > 1 || dyaw.min(yaw_bins - dyaw) > 1
+        })
+    }
+
+    /// Draws `rest` particles in proportion to the weights `exp(lw)`, then
+    /// `per_bin` from each bin of `live` by its own weights (in that
+    /// order), and returns the drawn indices and each copy's log-weight:
+    /// minus the log of its source's expected copies per unit weight,
+    /// `ln(rest)`, or `ln(rest + per_bin / W_b)` in a live bin `b`.
+    fn draw(
+        &self,
+        lw: &[f64],
+        live: &[usize],
+        rest: usize,
+        per_bin: usize,
+        resampler: &dyn Resampler,
+        rng: &mut McRng,
+    ) -> (Vec<usize>, Vec<f64>) {
+        let weights: Vec<f64> = lw.iter().map(|&l| libm::exp(l)).collect();
+        let ln_rest = if rest > 0 {
+            libm::log(rest as f64)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let mut ln_per_weight = vec![ln_rest; lw.len()];
+        let mut indices = resampler.resample(&weights, rest, rng);
+        if per_bin > 0 {
+            let ln_k = libm::log(per_bin as f64);
+            for &b in live {
+                let (s0, s1, mass) = self.ranges[b];
+                let members = &self.order[s0..s1];
+                let w: Vec<f64> = members.iter().map(|&i| libm::exp(lw[i] - mass)).collect();
+                let ln_sum = log_sum_exp(&[ln_rest, ln_k - mass]).unwrap_or(f64::NEG_INFINITY);
+                for &i in members {
+                    ln_per_weight[i] = ln_sum;
+                }
+                let drawn = resampler.resample(&w, per_bin, rng);
+                indices.extend(drawn.into_iter().map(|j| members[j]));
+            }
+        }
+        let logw = indices.iter().map(|&i| -ln_per_weight[i]).collect();
+        (indices, logw)
     }
 }
