@@ -225,40 +225,6 @@ impl EnmObservation {
     }
 }
 
-/// A selection of the beams of one scan, contiguous: end points in
-/// `base_link` (metres, f32) and directions (radians, f64), built once per
-/// scan so the per-particle loop has no gathers.
-struct Beams {
-    x: Vec<f32>,
-    y: Vec<f32>,
-    angle: Vec<f64>,
-    /// Largest `|angle|`.
-    max_abs_angle: f64,
-}
-
-impl Beams {
-    /// The beams `ks` of `ends`.
-    fn select(ends: &BeamEnds, ks: impl Iterator<Item = usize>) -> Beams {
-        let (mut x, mut y, mut angle) = (Vec::new(), Vec::new(), Vec::new());
-        for k in ks {
-            x.push(ends.x[k] as f32);
-            y.push(ends.y[k] as f32);
-            angle.push(ends.angle[k]);
-        }
-        let max_abs_angle = angle.iter().fold(0.0f64, |m, a| m.max(a.abs()));
-        Beams {
-            x,
-            y,
-            angle,
-            max_abs_angle,
-        }
-    }
-
-    fn len(&self) -> usize {
-        self.x.len()
-    }
-}
-
 impl EnmObservation {
     /// Per-beam costs (metres, exact in f32) of `beams` for the particles
     /// `ids` (indices into `particles`), written beam-major into
@@ -275,7 +241,7 @@ impl EnmObservation {
         &self,
         particles: &ParticleSet,
         ids: &[u32],
-        beams: &Beams,
+        beams: &BeamEnds,
         open: bool,
         buf: &mut Buffers,
         costs: &mut [f32],
@@ -287,6 +253,7 @@ impl EnmObservation {
         buf.ensure(np * nk);
         let m = np * nk;
         let (bx, by, ba) = (&beams.x, &beams.y, &beams.angle);
+        let max_abs_angle = ba.iter().fold(0.0f64, |m, a| m.max(a.abs()));
         buf.pose.clear();
         buf.pose.extend(ids.iter().map(|&id| {
             let i = id as usize;
@@ -297,7 +264,7 @@ impl EnmObservation {
         let shift_ok = buf
             .pose
             .iter()
-            .all(|p| p.4.abs() + beams.max_abs_angle < WRAP_BY_SHIFT);
+            .all(|p| p.4.abs() + max_abs_angle < WRAP_BY_SHIFT);
         for b in 0..nk {
             let q = b * np;
             let (qx, qy, qa) = (
@@ -305,7 +272,7 @@ impl EnmObservation {
                 &mut buf.qy[q..q + np],
                 &mut buf.qa[q..q + np],
             );
-            let (ex, ey, ea) = (bx[b], by[b], ba[b]);
+            let (ex, ey, ea) = (bx[b] as f32, by[b] as f32, ba[b]);
             for (j, &(x, y, c, s, _)) in buf.pose.iter().enumerate() {
                 qx[j] = x + (c * ex - s * ey);
                 qy[j] = y + (s * ex + c * ey);
@@ -355,8 +322,8 @@ struct Evaluation<'a> {
 /// The beams of a screened evaluation: stage 1 takes every `stride`-th beam
 /// (`first`), stage 2 the others (`rest`), both in beam order.
 struct Stages {
-    first: Beams,
-    rest: Beams,
+    first: BeamEnds,
+    rest: BeamEnds,
     stride: usize,
 }
 
@@ -367,13 +334,13 @@ impl EnmObservation {
         let nb = ends.len();
         let Some((stride, margin)) = self.screening_for(nb, out.len()) else {
             // Every particle on every beam.
-            self.unscreened(ev, &Beams::select(ends, 0..nb), out);
+            self.unscreened(ev, ends, out);
             return;
         };
         // Screening. Stage 1: every particle on every `stride`-th beam.
         let stages = Stages {
-            first: Beams::select(ends, (0..nb).step_by(stride)),
-            rest: Beams::select(ends, (0..nb).filter(|k| k % stride != 0)),
+            first: ends.select((0..nb).step_by(stride)),
+            rest: ends.select((0..nb).filter(|k| k % stride != 0)),
             stride,
         };
         let c1 = self.stage_one(ev, &stages.first, out);
@@ -407,7 +374,7 @@ impl EnmObservation {
     /// Every particle on all the beams `all`: `out[k]` is `-lambda` times
     /// the mean cost of particle `ev.order[k]`.
     #[inline]
-    fn unscreened(&self, ev: Evaluation, all: &Beams, out: &mut [f64]) {
+    fn unscreened(&self, ev: Evaluation, all: &BeamEnds, out: &mut [f64]) {
         let nb = all.len();
         let scale = self.lambda / nb as f64;
         out.par_chunks_mut(QUERY_PARTICLES)
@@ -429,7 +396,7 @@ impl EnmObservation {
     /// particles that are screened out) and returns the per-beam costs,
     /// beam-major within each chunk of [`QUERY_PARTICLES`] particles.
     #[inline]
-    fn stage_one(&self, ev: Evaluation, first: &Beams, out: &mut [f64]) -> Vec<f32> {
+    fn stage_one(&self, ev: Evaluation, first: &BeamEnds, out: &mut [f64]) -> Vec<f32> {
         let n1 = first.len();
         let mut c1 = vec![0.0f32; out.len() * n1];
         c1.par_chunks_mut(QUERY_PARTICLES * n1)
@@ -614,12 +581,11 @@ impl ObservationModel for EnmObservation {
         }
         let mut one = ParticleSet::with_capacity(1);
         one.push(*pose, 0.0);
-        let beams = Beams::select(&ends, 0..nb);
         let mut costs = vec![0.0f32; nb];
         self.beam_costs(
             &one,
             &[0],
-            &beams,
+            &ends,
             false,
             &mut Buffers::default(),
             &mut costs,

@@ -152,6 +152,17 @@ impl BeamEnds {
             .map(move |(bx, by)| (x + c * bx - s * by, y + s * bx + c * by))
     }
 
+    /// The beams `ks` (indices into these beams), in that order.
+    pub fn select(&self, ks: impl Iterator<Item = usize>) -> BeamEnds {
+        let mut b = BeamEnds::default();
+        for k in ks {
+            b.x.push(self.x[k]);
+            b.y.push(self.y[k]);
+            b.angle.push(self.angle[k]);
+        }
+        b
+    }
+
     /// Number of beams.
     pub fn len(&self) -> usize {
         self.x.len()
