@@ -156,8 +156,8 @@ impl Session {
             .push(TumPose::planar(stamp_ns, gt.x, gt.y, gt.yaw));
         self.frames.push(Frame {
             t: self.run_time(stamp_ns),
-            est: e.pose.into(),
-            gt: gt.into(),
+            est: e.pose,
+            gt,
             declared: e.converged,
         });
         self.frames.last().expect("a frame was just pushed")
