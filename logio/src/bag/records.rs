@@ -375,6 +375,16 @@ impl ChunkFault {
             io: false,
         }
     }
+
+    /// A read error: the reader turns it into an I/O error, not a skipped chunk.
+    fn io(e: std::io::Error) -> Self {
+        Self {
+            reason: format!("read error: {e}"),
+            header: None,
+            record_len: None,
+            io: true,
+        }
+    }
 }
 
 /// A chunk read from disk, checked and decompressed.
@@ -399,12 +409,36 @@ pub(super) fn load_chunk(
     limit: u64,
     limit_note: &dyn Fn() -> String,
 ) -> Result<LoadedChunk, ChunkFault> {
-    let io_fault = |e: std::io::Error| ChunkFault {
-        reason: format!("read error: {e}"),
-        header: None,
-        record_len: None,
-        io: true,
-    };
+    let head = read_chunk_head(file, file_len, offset)?;
+    let (header, body_len, repaired) = settle_chunk_length(&head, offset)?;
+    let record_len = RECORD_PREFIX_LEN + body_len;
+    let fault = |reason: String| ChunkFault::new(reason, Some(header.clone()), Some(record_len));
+    check_chunk_sizes(&header, limit, limit_note).map_err(fault)?;
+    // both sizes are now at most `limit` and the compressed size fits in the file
+    let records = read_chunk_records(file, offset, &header)?;
+    let records = decompress(&header, records).map_err(fault)?;
+    check_chunk_crc(&header, &records, repaired.is_some()).map_err(fault)?;
+    Ok(LoadedChunk {
+        header,
+        record_len,
+        records,
+        repaired,
+    })
+}
+
+/// The start of a chunk record as found in the file, before its length is trusted.
+struct ChunkHead {
+    /// The record length field: bytes of the body after the 9-byte prefix.
+    body_len: u64,
+    /// Bytes of the file after the prefix.
+    body_room: u64,
+    /// The first bytes of the body (at most a chunk header's worth, less if the file ends).
+    head: Vec<u8>,
+}
+
+/// Reads the record prefix at `offset` and the first bytes of the body, which hold the chunk
+/// header. Refuses a record that is not a chunk or that starts too close to the end.
+fn read_chunk_head(file: &mut File, file_len: u64, offset: u64) -> Result<ChunkHead, ChunkFault> {
     let available = file_len.saturating_sub(offset);
     if available < RECORD_PREFIX_LEN {
         return Err(ChunkFault::new(
@@ -413,9 +447,9 @@ pub(super) fn load_chunk(
             None,
         ));
     }
-    file.seek(SeekFrom::Start(offset)).map_err(io_fault)?;
+    file.seek(SeekFrom::Start(offset)).map_err(ChunkFault::io)?;
     let mut prefix = [0u8; RECORD_PREFIX_LEN as usize];
-    file.read_exact(&mut prefix).map_err(io_fault)?;
+    file.read_exact(&mut prefix).map_err(ChunkFault::io)?;
     if prefix[0] != op::CHUNK {
         return Err(ChunkFault::new(
             format!(
@@ -431,81 +465,111 @@ pub(super) fn load_chunk(
     // the header is small; read what is there of it even if the length is bad, for its times
     let head_len = (CHUNK_FIXED_LEN + MAX_COMPRESSION_NAME + 8).min(body_room as usize);
     let mut head = vec![0u8; head_len];
-    file.read_exact(&mut head).map_err(io_fault)?;
+    file.read_exact(&mut head).map_err(ChunkFault::io)?;
+    Ok(ChunkHead {
+        body_len,
+        body_room,
+        head,
+    })
+}
+
+/// Parses the chunk header and decides the body length: the record length field if the
+/// header agrees with it, else the length the header's own sizes imply (then the CRC must
+/// match later, and the returned note says what was repaired).
+fn settle_chunk_length(
+    chunk: &ChunkHead,
+    offset: u64,
+) -> Result<(ChunkHeader, u64, Option<String>), ChunkFault> {
+    let ChunkHead {
+        body_len,
+        body_room,
+        ref head,
+    } = *chunk;
     // times as the header says, for the warning, even if the record length is wrong
-    let lenient = parse_chunk_header(&head, None).ok().flatten();
+    let lenient = parse_chunk_header(head, None).ok().flatten();
     let fits = body_len <= body_room;
     let strict = if fits {
-        parse_chunk_header(&head, Some(body_len))
+        parse_chunk_header(head, Some(body_len))
     } else {
         Err(format!(
             "its record length of {body_len} byte(s) runs past the end of the file, where {body_room} byte(s) remain"
         ))
     };
-    let (header, body_len, repaired) = match strict {
-        Ok(Some(h)) => (h, body_len, None),
-        other => {
-            let reason = match other {
-                Err(r) => r,
-                _ => format!("the record of {body_len} byte(s) is too short for a chunk header"),
-            };
-            // The record length disagrees with the header. The header's own sizes give the
-            // length again; it is used only if the records' CRC then matches (checked below).
-            let implied = lenient
-                .as_ref()
-                .filter(|h| h.uncompressed_crc != 0)
-                .and_then(|h| h.header_len.checked_add(h.compressed_size))
-                .filter(|&n| n <= body_room && n != body_len);
-            match (implied, lenient) {
-                (Some(n), Some(h)) => {
-                    let note = format!(
-                        "the chunk at byte {offset} has a damaged record length: {reason}; its header's sizes give {n} byte(s) and its CRC matches, so it was read"
-                    );
-                    (h, n, Some(note))
-                }
-                (_, lenient) => {
-                    let len = fits.then_some(RECORD_PREFIX_LEN + body_len);
-                    return Err(ChunkFault::new(reason, lenient, len));
-                }
-            }
-        }
+    let reason = match strict {
+        Ok(Some(h)) => return Ok((h, body_len, None)),
+        Err(r) => r,
+        Ok(None) => format!("the record of {body_len} byte(s) is too short for a chunk header"),
     };
-    let record_len = RECORD_PREFIX_LEN + body_len;
-    let fault = |reason: String| ChunkFault::new(reason, Some(header.clone()), Some(record_len));
+    // The record length disagrees with the header. The header's own sizes give the
+    // length again; it is used only if the records' CRC then matches (checked later).
+    let implied = lenient
+        .as_ref()
+        .filter(|h| h.uncompressed_crc != 0)
+        .and_then(|h| h.header_len.checked_add(h.compressed_size))
+        .filter(|&n| n <= body_room && n != body_len);
+    match (implied, lenient) {
+        (Some(n), Some(h)) => {
+            let note = format!(
+                "the chunk at byte {offset} has a damaged record length: {reason}; its header's sizes give {n} byte(s) and its CRC matches, so it was read"
+            );
+            Ok((h, n, Some(note)))
+        }
+        (_, lenient) => {
+            let len = fits.then_some(RECORD_PREFIX_LEN + body_len);
+            Err(ChunkFault::new(reason, lenient, len))
+        }
+    }
+}
+
+/// Refuses a chunk whose compressed or uncompressed size is above `limit` bytes, before
+/// anything of that size is allocated.
+fn check_chunk_sizes(
+    header: &ChunkHeader,
+    limit: u64,
+    limit_note: &dyn Fn() -> String,
+) -> Result<(), String> {
     for (what, size) in [
         ("compressed", header.compressed_size),
         ("uncompressed", header.uncompressed_size),
     ] {
         if size > limit {
-            return Err(fault(format!(
+            return Err(format!(
                 "its {what} size of {size} byte(s) is above the limit of {limit} byte(s); {}",
                 limit_note()
-            )));
+            ));
         }
     }
-    // both sizes are now at most `limit` and the compressed size fits in the file
+    Ok(())
+}
+
+/// Reads the compressed records of the chunk at `offset` (sizes already checked).
+fn read_chunk_records(
+    file: &mut File,
+    offset: u64,
+    header: &ChunkHeader,
+) -> Result<Vec<u8>, ChunkFault> {
     file.seek(SeekFrom::Start(
         offset + RECORD_PREFIX_LEN + header.header_len,
     ))
-    .map_err(io_fault)?;
+    .map_err(ChunkFault::io)?;
     let mut compressed = vec![0u8; header.compressed_size as usize];
-    file.read_exact(&mut compressed).map_err(io_fault)?;
-    let records = decompress(&header, compressed).map_err(fault)?;
-    if header.uncompressed_crc != 0 || repaired.is_some() {
-        let crc = crc32fast::hash(&records);
+    file.read_exact(&mut compressed).map_err(ChunkFault::io)?;
+    Ok(compressed)
+}
+
+/// Checks the records against the header's CRC: always when the length was `repaired`,
+/// otherwise only if a CRC was computed (non-zero).
+fn check_chunk_crc(header: &ChunkHeader, records: &[u8], repaired: bool) -> Result<(), String> {
+    if header.uncompressed_crc != 0 || repaired {
+        let crc = crc32fast::hash(records);
         if crc != header.uncompressed_crc {
-            return Err(fault(format!(
+            return Err(format!(
                 "CRC mismatch: the records hash to {crc:#010x}, the chunk header says {:#010x}",
                 header.uncompressed_crc
-            )));
+            ));
         }
     }
-    Ok(LoadedChunk {
-        header,
-        record_len,
-        records,
-        repaired,
-    })
+    Ok(())
 }
 
 /// Decompresses the records of a chunk, requiring exactly `uncompressed_size` bytes out.

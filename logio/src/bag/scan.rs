@@ -452,105 +452,99 @@ impl Scanner<'_> {
 
     /// Reads the data section from the start.
     fn read_linear(&mut self) -> Result<(), LogError> {
-        let mut pos = super::MCAP_MAGIC.len() as u64;
+        let mut pos = Some(super::MCAP_MAGIC.len() as u64);
         let mut first = true;
-        loop {
-            if pos >= self.file_len {
-                self.problem(format!(
-                    "the file ends at byte {} without its data-end and footer records (it is probably truncated)",
-                    self.file_len
-                ));
-                return Ok(());
-            }
-            let room = self.file_len - pos;
-            if room < RECORD_PREFIX_LEN {
-                self.problem(format!(
-                    "the file ends with {room} stray byte(s) at byte {pos} (it is probably truncated)"
-                ));
-                return Ok(());
-            }
-            let (opcode, len) = self.prefix_at(pos)?;
-            let fits = len <= room - RECORD_PREFIX_LEN;
-            let next = pos.saturating_add(RECORD_PREFIX_LEN).saturating_add(len);
-            let was_first = std::mem::replace(&mut first, false);
-            if !known_opcode(opcode) || (was_first && opcode != op::HEADER) {
-                let reason = format!("no valid record starts there (opcode {opcode:#04x})");
-                match self.resync(pos, &reason, None)? {
-                    Some(q) => pos = q,
-                    None => return Ok(()),
+        while let Some(at) = pos {
+            pos = self.linear_record(at, std::mem::replace(&mut first, false))?;
+        }
+        Ok(())
+    }
+
+    /// The record at `pos` during a linear scan (`first`: the first record of the file, which
+    /// must be the header). Returns where to go on, `None` at the end.
+    fn linear_record(&mut self, pos: u64, first: bool) -> Result<Option<u64>, LogError> {
+        let Some((opcode, len)) = self.linear_prefix_at(pos)? else {
+            return Ok(None);
+        };
+        let room = self.file_len - pos - RECORD_PREFIX_LEN;
+        let next = pos.saturating_add(RECORD_PREFIX_LEN).saturating_add(len);
+        if !known_opcode(opcode) || (first && opcode != op::HEADER) {
+            let reason = format!("no valid record starts there (opcode {opcode:#04x})");
+            return self.resync(pos, &reason, None);
+        }
+        if opcode == op::CHUNK {
+            return self.linear_chunk(pos);
+        }
+        if len > room {
+            let reason = format!(
+                "a record (opcode {opcode:#04x}) claims {len} byte(s) but only {room} remain in the file"
+            );
+            return self.resync(pos, &reason, None);
+        }
+        match opcode {
+            op::FOOTER | op::DATA_END => Ok(None),
+            op::HEADER if first && len <= 1 << 20 => {
+                let body = self.linear_body(pos, len)?;
+                match records::check_header(&body) {
+                    Ok(()) => Ok(Some(next)),
+                    Err(reason) => self.resync(pos, &reason, None),
                 }
-                continue;
             }
-            if opcode == op::CHUNK {
-                pos = match self.linear_chunk(pos)? {
-                    Some(q) => q,
-                    None => return Ok(()),
-                };
-                continue;
+            op::SCHEMA | op::CHANNEL | op::MESSAGE => {
+                if len > self.limit {
+                    let note = (self.limit_note)();
+                    self.problem(format!(
+                        "skipped a record of {len} byte(s) at byte {pos}: it is above the limit of {} byte(s); {note}",
+                        self.limit
+                    ));
+                    return Ok(Some(next));
+                }
+                let body = self.linear_body(pos, len)?;
+                match self.top_level(pos, opcode, &body) {
+                    Ok(()) => Ok(Some(next)),
+                    Err(reason) => self.resync(pos, &reason, None),
+                }
             }
-            if !fits {
+            _ => {
+                // header, indexes, attachments, metadata, unknown: not needed, skipped if
+                // a record can start after it (the next round checks that one's length)
+                if self.opcode_at(next)?.is_none_or(known_opcode) {
+                    return Ok(Some(next));
+                }
                 let reason = format!(
-                    "a record (opcode {opcode:#04x}) claims {len} byte(s) but only {} remain in the file",
-                    room - RECORD_PREFIX_LEN
+                    "the record (opcode {opcode:#04x}) of {len} byte(s) is not followed by a valid record"
                 );
-                match self.resync(pos, &reason, None)? {
-                    Some(q) => pos = q,
-                    None => return Ok(()),
-                }
-                continue;
-            }
-            match opcode {
-                op::FOOTER | op::DATA_END => return Ok(()),
-                op::HEADER if was_first && len <= 1 << 20 => {
-                    let mut body = vec![0u8; len as usize];
-                    self.read_at(pos + RECORD_PREFIX_LEN, &mut body)?;
-                    if let Err(reason) = records::check_header(&body) {
-                        match self.resync(pos, &reason, None)? {
-                            Some(q) => pos = q,
-                            None => return Ok(()),
-                        }
-                        continue;
-                    }
-                    pos = next;
-                }
-                op::SCHEMA | op::CHANNEL | op::MESSAGE => {
-                    if len > self.limit {
-                        let note = (self.limit_note)();
-                        self.problem(format!(
-                            "skipped a record of {len} byte(s) at byte {pos}: it is above the limit of {} byte(s); {note}",
-                            self.limit
-                        ));
-                        pos = next;
-                        continue;
-                    }
-                    let mut body = vec![0u8; len as usize];
-                    self.read_at(pos + RECORD_PREFIX_LEN, &mut body)?;
-                    if let Err(reason) = self.top_level(pos, opcode, &body) {
-                        match self.resync(pos, &reason, None)? {
-                            Some(q) => pos = q,
-                            None => return Ok(()),
-                        }
-                        continue;
-                    }
-                    pos = next;
-                }
-                _ => {
-                    // header, indexes, attachments, metadata, unknown: not needed, skipped if
-                    // a record can start after it (the next round checks that one's length)
-                    if self.opcode_at(next)?.is_none_or(known_opcode) {
-                        pos = next;
-                    } else {
-                        let reason = format!(
-                            "the record (opcode {opcode:#04x}) of {len} byte(s) is not followed by a valid record"
-                        );
-                        match self.resync(pos, &reason, None)? {
-                            Some(q) => pos = q,
-                            None => return Ok(()),
-                        }
-                    }
-                }
+                self.resync(pos, &reason, None)
             }
         }
+    }
+
+    /// Opcode and length of the record at `pos` during a linear scan; `None` (with the
+    /// problem noted) if the file ends there or too soon for a record prefix.
+    fn linear_prefix_at(&mut self, pos: u64) -> Result<Option<(u8, u64)>, LogError> {
+        if pos >= self.file_len {
+            self.problem(format!(
+                "the file ends at byte {} without its data-end and footer records (it is probably truncated)",
+                self.file_len
+            ));
+            return Ok(None);
+        }
+        let room = self.file_len - pos;
+        if room < RECORD_PREFIX_LEN {
+            self.problem(format!(
+                "the file ends with {room} stray byte(s) at byte {pos} (it is probably truncated)"
+            ));
+            return Ok(None);
+        }
+        self.prefix_at(pos).map(Some)
+    }
+
+    /// The body of the record at `pos`, `len` bytes that the caller has bounded (by the file
+    /// length and by the limit or a fixed size).
+    fn linear_body(&mut self, pos: u64, len: u64) -> Result<Vec<u8>, LogError> {
+        let mut body = vec![0u8; len as usize];
+        self.read_at(pos + RECORD_PREFIX_LEN, &mut body)?;
+        Ok(body)
     }
 
     /// A schema, channel or message record outside chunks.
