@@ -3,19 +3,10 @@
 //! abort, nonsense values are named with their file and line, and every
 //! message says its reason once.
 
-use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn enmbench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_enmbench"))
-        .args(args)
-        .output()
-        .expect("run enmbench")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{enmbench, s, stderr};
 
 /// No part of a `a: b: c` message repeats the part before it ("X: X").
 fn assert_said_once(e: &str) {
@@ -38,10 +29,6 @@ fn assert_error(o: &Output, needles: &[&str]) {
     }
     assert_said_once(&e);
     assert!(e.len() < 1000, "{e}");
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 const ROOM: &str = "start = [1.0, 1.0, 0.0]\n\n[[wall]]\npoints = [[0, 0], [6, 0], [6, 4], [0, 4]]\nclosed = true\n";

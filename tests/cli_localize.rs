@@ -2,7 +2,7 @@
 //! simulated run with `enmbench localize` (ENM, exact and likelihood field).
 
 mod common;
-use common::rosbags_ready;
+use common::{enmbench, read_json, rosbags_ready};
 
 use logio::msg::{
     Header, LaserScan, Odometry, PoseArray, PoseWithCovarianceStamped, TFMessage, Transform,
@@ -12,13 +12,6 @@ use logio::{BagReader, BagWriter};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
-
-fn enmbench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_enmbench"))
-        .args(args)
-        .output()
-        .expect("run enmbench")
-}
 
 fn ok(o: &Output) -> String {
     assert!(
@@ -83,8 +76,15 @@ fn fixture() -> &'static Fixture {
     })
 }
 
+/// `localize` over the fixture's log, with `extra` arguments.
+fn localize_log(extra: &[&str]) -> Output {
+    let mut args = vec!["localize", "--input", fixture().log.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    enmbench(&args)
+}
+
 fn summary(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    read_json(path)
 }
 
 fn ate_cm(s: &serde_json::Value) -> f64 {
@@ -97,10 +97,7 @@ fn enm_tracking_is_under_5_cm_and_writes_mcl_topics() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("result.mcap");
     let tum = dir.path().join("est.tum");
-    let text = ok(&enmbench(&[
-        "localize",
-        "--input",
-        f.log.to_str().unwrap(),
+    let text = ok(&localize_log(&[
         "--model",
         f.model.to_str().unwrap(),
         "--initial-pose",
@@ -289,60 +286,47 @@ fn a_bag_with_another_robots_frames_and_topics_is_localized_as_well() {
     assert!(traj[0].stamp_ns >= 1_700_000_000_000_000_000);
 }
 
-#[test]
-fn exact_tracking_is_under_5_cm() {
-    let f = fixture();
+/// Tracks the fixture's log from its true start with `extra` arguments and returns the ATE
+/// of the trajectory's summary (cm).
+fn tracking_ate_cm(extra: &[&str]) -> f64 {
     let dir = tempfile::tempdir().unwrap();
     let tum = dir.path().join("est.tum");
-    ok(&enmbench(&[
-        "localize",
-        "--input",
-        f.log.to_str().unwrap(),
+    let mut args = extra.to_vec();
+    args.extend([
+        "--initial-pose",
+        "1,8.5,0",
+        "--trajectory",
+        tum.to_str().unwrap(),
+    ]);
+    ok(&localize_log(&args));
+    ate_cm(&summary(&dir.path().join("est.summary.json")))
+}
+
+#[test]
+fn exact_tracking_is_under_5_cm() {
+    let ate = tracking_ate_cm(&[
         "--observation",
         "exact",
         "--world",
         "inhouse",
-        "--initial-pose",
-        "1,8.5,0",
         "--particles",
         "300",
         "--tracking-particles",
         "300",
-        "--trajectory",
-        tum.to_str().unwrap(),
-    ]));
-    let ate = ate_cm(&summary(&dir.path().join("est.summary.json")));
+    ]);
     assert!(ate < 5.0, "exact tracking ATE {ate} cm");
 }
 
 #[test]
 fn likelihood_field_tracks_on_the_recorded_map() {
-    let f = fixture();
-    let dir = tempfile::tempdir().unwrap();
-    let tum = dir.path().join("est.tum");
-    ok(&enmbench(&[
-        "localize",
-        "--input",
-        f.log.to_str().unwrap(),
-        "--observation",
-        "likelihood-field",
-        "--initial-pose",
-        "1,8.5,0",
-        "--no-recovery",
-        "--trajectory",
-        tum.to_str().unwrap(),
-    ]));
-    let ate = ate_cm(&summary(&dir.path().join("est.summary.json")));
+    let ate = tracking_ate_cm(&["--observation", "likelihood-field", "--no-recovery"]);
     assert!(ate < 10.0, "likelihood-field tracking ATE {ate} cm");
 }
 
 #[test]
 fn wrong_topics_are_explained() {
     let f = fixture();
-    let o = enmbench(&[
-        "localize",
-        "--input",
-        f.log.to_str().unwrap(),
+    let o = localize_log(&[
         "--model",
         f.model.to_str().unwrap(),
         "--scan-topic",
@@ -354,10 +338,7 @@ fn wrong_topics_are_explained() {
         e.contains("/laser") && e.contains("/scan") && e.contains("/odom"),
         "{e}"
     );
-    let o = enmbench(&[
-        "localize",
-        "--input",
-        f.log.to_str().unwrap(),
+    let o = localize_log(&[
         "--model",
         f.model.to_str().unwrap(),
         "--odom-topic",
@@ -367,13 +348,7 @@ fn wrong_topics_are_explained() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("odometry") && e.contains("/ground_truth"), "{e}");
     // A file that is not a model.
-    let o = enmbench(&[
-        "localize",
-        "--input",
-        f.log.to_str().unwrap(),
-        "--model",
-        f.log.to_str().unwrap(),
-    ]);
+    let o = localize_log(&["--model", f.log.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
 }

@@ -9,29 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn enmbench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_enmbench"))
-        .args(args)
-        .output()
-        .expect("run enmbench")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-/// Fails unless the command exited with the error code (1), not a panic,
-/// and said `needle`.
-fn assert_refused(o: &Output, needle: &str) {
-    let e = stderr(o);
-    assert_eq!(o.status.code(), Some(1), "stderr: {e}");
-    assert!(e.contains("error:") && !e.contains("panicked"), "{e}");
-    assert!(e.contains(needle), "expected '{needle}' in: {e}");
-}
+mod common;
+use common::{
+    assert_refused, enmbench, exact_localize_args, export_tum, s, simulate_box_room,
+    simulate_box_room_args, stderr,
+};
 
 /// Fails unless the command line itself was refused (exit 2, as for any bad argument) with
 /// `needle` in the message.
@@ -41,40 +23,11 @@ fn assert_usage_error(o: &Output, needle: &str) {
     assert!(e.contains(needle), "expected '{needle}' in: {e}");
 }
 
+/// Simulates `duration` seconds of `box_room` into `dir/name` (see [`simulate_box_room`]).
 fn simulate(dir: &Path, name: &str, duration: &str, extra: &[&str]) -> PathBuf {
     let out = dir.join(name);
-    let mut args = vec![
-        "simulate",
-        "--world",
-        "box_room",
-        "--duration",
-        duration,
-        "--out",
-        s(&out),
-    ];
-    args.extend_from_slice(extra);
-    let o = enmbench(&args);
-    assert!(o.status.success(), "{}", stderr(&o));
+    simulate_box_room(&out, duration, extra);
     out
-}
-
-/// A fast localization over `input` with the exact map (no model needed).
-fn localize_args<'a>(input: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
-    let mut v = vec![
-        "localize",
-        "--input",
-        s(input),
-        "--observation",
-        "exact",
-        "--world",
-        "box_room",
-        "--particles",
-        "500",
-        "--tracking-particles",
-        "100",
-    ];
-    v.extend_from_slice(extra);
-    v
 }
 
 /// Files whose name ends in `.tmp` under `dir`.
@@ -112,19 +65,11 @@ fn an_output_that_is_an_input_by_any_name_is_refused_and_the_input_is_kept() {
             "50",
         ]);
         assert_refused(&o, "same file as the input");
-        let o = enmbench(&[
-            "export",
-            "--input",
-            s(&bag),
-            "--format",
-            "tum",
-            "--out",
-            s(out),
-        ]);
+        let o = export_tum(&bag, out);
         assert_refused(&o, "same file as the input");
-        let o = enmbench(&localize_args(&bag, &["--trajectory", s(out)]));
+        let o = enmbench(&exact_localize_args(&bag, &["--trajectory", s(out)]));
         assert_refused(&o, "same file as the input");
-        let o = enmbench(&localize_args(&bag, &["--out", s(out)]));
+        let o = enmbench(&exact_localize_args(&bag, &["--out", s(out)]));
         assert_refused(&o, "same file as the input");
     }
     assert_eq!(std::fs::read(&bag).unwrap(), before, "the input is intact");
@@ -141,25 +86,9 @@ fn a_fifo_output_is_written_through_and_stays_a_fifo() {
         let f = fifo.clone();
         let reader = std::thread::spawn(move || std::fs::read(f).unwrap());
         let o = if kind == "tum" {
-            enmbench(&[
-                "export",
-                "--input",
-                s(&bag),
-                "--format",
-                "tum",
-                "--out",
-                s(&fifo),
-            ])
+            export_tum(&bag, &fifo)
         } else {
-            enmbench(&[
-                "simulate",
-                "--world",
-                "box_room",
-                "--duration",
-                "2",
-                "--out",
-                s(&fifo),
-            ])
+            enmbench(&simulate_box_room_args(&fifo, "2"))
         };
         assert!(o.status.success(), "{kind}: {}", stderr(&o));
         let ft = std::fs::symlink_metadata(&fifo).unwrap().file_type();
@@ -193,15 +122,7 @@ fn a_full_device_gives_a_clear_error_and_stays_a_device() {
     // link in the temporary directory, never the machine's /dev/full.
     let full = dir.path().join("full");
     std::os::unix::fs::symlink("/dev/full", &full).unwrap();
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "box_room",
-        "--duration",
-        "2",
-        "--out",
-        s(&full),
-    ]);
+    let o = enmbench(&simulate_box_room_args(&full, "2"));
     assert_refused(&o, "No space left on device");
     assert!(stderr(&o).contains(s(&full)), "{}", stderr(&o));
     let ft = std::fs::symlink_metadata(&full).unwrap().file_type();
@@ -278,22 +199,14 @@ fn output_paths_are_checked_before_any_work() {
     assert!(stderr(&o).contains("nodir"), "{}", stderr(&o));
     // A bad --trajectory fails first and leaves no --out bag behind.
     let out = dir.path().join("loc.mcap");
-    let o = enmbench(&localize_args(
+    let o = enmbench(&exact_localize_args(
         &bag,
         &["--out", s(&out), "--trajectory", s(&nodir.join("t.tum"))],
     ));
     assert_refused(&o, "nodir");
     assert!(!out.exists());
     // A parent that is a file.
-    let o = enmbench(&[
-        "export",
-        "--input",
-        s(&bag),
-        "--format",
-        "tum",
-        "--out",
-        s(&bag.join("t.tum")),
-    ]);
+    let o = export_tum(&bag, &bag.join("t.tum"));
     assert_refused(&o, "not a directory");
     assert!(temp_files(dir.path()).is_empty());
 }
@@ -308,7 +221,7 @@ fn when_one_output_fails_at_the_end_none_of_the_others_is_left() {
     let full = dir.path().join("full.tum");
     std::os::unix::fs::symlink("/dev/full", &full).unwrap();
     let out = dir.path().join("loc.mcap");
-    let o = enmbench(&localize_args(
+    let o = enmbench(&exact_localize_args(
         &bag,
         &["--out", s(&out), "--trajectory", s(&full)],
     ));
@@ -375,15 +288,7 @@ fn stale_temporary_files_of_dead_runs_are_removed_by_the_next_run() {
     let keep = dir.path().join("notes.tmp");
     std::fs::write(&keep, "mine").unwrap();
     let out = dir.path().join("other.mcap");
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "box_room",
-        "--duration",
-        "1",
-        "--out",
-        s(&out),
-    ]);
+    let o = enmbench(&simulate_box_room_args(&out, "1"));
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stale.exists(), "the stale temporary file is still there");
     assert!(
@@ -398,9 +303,9 @@ fn stale_temporary_files_of_dead_runs_are_removed_by_the_next_run() {
 fn localize_rejects_a_beam_count_of_zero_or_above_the_scan() {
     let dir = tempfile::tempdir().unwrap();
     let bag = simulate(dir.path(), "ok.mcap", "2", &[]);
-    let o = enmbench(&localize_args(&bag, &["--beams", "0"]));
+    let o = enmbench(&exact_localize_args(&bag, &["--beams", "0"]));
     assert_refused(&o, "--beams must be at least 1");
-    let o = enmbench(&localize_args(&bag, &["--beams", "5000"]));
+    let o = enmbench(&exact_localize_args(&bag, &["--beams", "5000"]));
     assert_refused(&o, "1081");
 }
 
@@ -409,7 +314,7 @@ fn localize_fails_when_no_scan_has_a_valid_beam() {
     let dir = tempfile::tempdir().unwrap();
     let bag = simulate(dir.path(), "blind.mcap", "2", &["--dropout", "1.0"]);
     let traj = dir.path().join("t.tum");
-    let o = enmbench(&localize_args(&bag, &["--trajectory", s(&traj)]));
+    let o = enmbench(&exact_localize_args(&bag, &["--trajectory", s(&traj)]));
     assert_refused(&o, "no observation update ran");
     assert!(stderr(&o).contains("have no valid beam"), "{}", stderr(&o));
     assert!(!traj.exists());

@@ -4,68 +4,26 @@
 //! MCAP they came from; an output that is (or is inside) an input bag directory is refused.
 
 mod common;
-use common::rosbags_ready;
+use common::{
+    assert_refused, enmbench, exact_localize_args, rosbags_ready, s, simulate_box_room,
+    simulate_box_room_args, stderr,
+};
 
 use logio::BagReader;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn enmbench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_enmbench"))
-        .args(args)
-        .output()
-        .expect("run enmbench")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 fn assert_ok(o: &Output) {
     assert!(o.status.success(), "stderr: {}", stderr(o));
 }
 
-/// Fails unless the command exited with the error code (1), not a panic, and said `needle`.
-fn assert_refused(o: &Output, needle: &str) {
-    let e = stderr(o);
-    assert_eq!(o.status.code(), Some(1), "stderr: {e}");
-    assert!(!e.contains("panicked"), "{e}");
-    assert!(e.contains(needle), "expected '{needle}' in: {e}");
-}
-
 fn simulate(out: &Path, duration: &str) {
-    assert_ok(&enmbench(&[
-        "simulate",
-        "--world",
-        "box_room",
-        "--duration",
-        duration,
-        "--out",
-        s(out),
-    ]));
+    simulate_box_room(out, duration, &[]);
 }
 
 /// `localize` with the exact observation model (no training needed).
 fn localize(input: &Path, extra: &[&str]) -> Output {
-    let mut v = vec![
-        "localize",
-        "--input",
-        s(input),
-        "--observation",
-        "exact",
-        "--world",
-        "box_room",
-        "--particles",
-        "500",
-        "--tracking-particles",
-        "100",
-    ];
-    v.extend_from_slice(extra);
-    enmbench(&v)
+    enmbench(&exact_localize_args(input, extra))
 }
 
 fn names(dir: &Path) -> Vec<String> {
@@ -158,15 +116,7 @@ fn bag_directory_outputs_never_destroy_an_input_or_another_directory() {
     let photos = dir.path().join("photos");
     std::fs::create_dir(&photos).unwrap();
     std::fs::write(photos.join("a.jpg"), "x").unwrap();
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "box_room",
-        "--duration",
-        "1",
-        "--out",
-        s(&photos),
-    ]);
+    let o = enmbench(&simulate_box_room_args(&photos, "1"));
     assert_refused(&o, "not a rosbag2 bag");
     assert_eq!(names(&photos), ["a.jpg"]);
 }

@@ -6,16 +6,8 @@ use logio::{BagReader, EnmDataset};
 use std::path::Path;
 use std::process::{Command, Output};
 
-fn enmbench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_enmbench"))
-        .args(args)
-        .output()
-        .expect("run enmbench")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{enmbench, stderr};
 
 /// Fails unless the command exited with the error code (1), not a panic (101).
 fn assert_clean_error(o: &Output, needle: &str) {
@@ -29,19 +21,23 @@ fn assert_clean_error(o: &Output, needle: &str) {
     );
 }
 
+/// `simulate` of `world` for `duration` seconds into `out`, with `extra` arguments.
+fn simulate_cmd(world: &str, duration: &str, out: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["simulate", "--world", world];
+    args.extend_from_slice(extra);
+    args.extend(["--duration", duration, "--out", out]);
+    enmbench(&args)
+}
+
 fn simulate(dir: &Path, name: &str, seed: u64, duration: &str) -> std::path::PathBuf {
     let out = dir.join(name);
-    let o = enmbench(&[
-        "simulate",
-        "--world",
+    let seed = seed.to_string();
+    let o = simulate_cmd(
         "box_room",
-        "--duration",
         duration,
-        "--seed",
-        &seed.to_string(),
-        "--out",
         out.to_str().unwrap(),
-    ]);
+        &["--seed", &seed],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     out
 }
@@ -230,69 +226,36 @@ fn bad_input_gives_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.mcap");
     let out = out.to_str().unwrap();
-    // Unknown world name.
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "no_such_world",
-        "--duration",
-        "1",
-        "--out",
-        out,
-    ]);
-    assert_clean_error(&o, "no_such_world");
-    // Malformed TOML.
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "name = \"x\"\n[[walls]\npoints = 3\n").unwrap();
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        bad.to_str().unwrap(),
-        "--duration",
-        "1",
-        "--out",
-        out,
-    ]);
-    assert_clean_error(&o, "bad.toml");
-    // Zero and negative durations.
-    for d in ["0", "-3", "nan"] {
-        let o = enmbench(&[
-            "simulate",
-            "--world",
-            "box_room",
-            "--duration",
-            d,
-            "--out",
-            out,
-        ]);
-        assert_clean_error(&o, "duration");
-    }
     // A route through a wall: box_room is 6 x 4 m, go far outside it.
     let route = dir.path().join("route.toml");
     std::fs::write(&route, "waypoints = [[1.0, 1.0], [20.0, 1.0]]\n").unwrap();
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "box_room",
-        "--route",
-        route.to_str().unwrap(),
-        "--duration",
-        "1",
-        "--out",
-        out,
-    ]);
-    assert_clean_error(&o, "wall");
-    // Unwritable output path.
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "box_room",
-        "--duration",
-        "1",
-        "--out",
-        "/nonexistent-dir/sub/x.mcap",
-    ]);
-    assert_clean_error(&o, "nonexistent-dir");
+    let route_args = ["--route", route.to_str().unwrap()];
+    // (world, duration, output, extra arguments, what the error names)
+    let cases: &[(&str, &str, &str, &[&str], &str)] = &[
+        // Unknown world name.
+        ("no_such_world", "1", out, &[], "no_such_world"),
+        // Malformed TOML.
+        (bad.to_str().unwrap(), "1", out, &[], "bad.toml"),
+        // Zero and negative durations.
+        ("box_room", "0", out, &[], "duration"),
+        ("box_room", "-3", out, &[], "duration"),
+        ("box_room", "nan", out, &[], "duration"),
+        ("box_room", "1", out, &route_args, "wall"),
+        // Unwritable output path.
+        (
+            "box_room",
+            "1",
+            "/nonexistent-dir/sub/x.mcap",
+            &[],
+            "nonexistent-dir",
+        ),
+    ];
+    for &(world, duration, to, extra, needle) in cases {
+        let o = simulate_cmd(world, duration, to, extra);
+        assert_clean_error(&o, needle);
+    }
     assert!(!Path::new(out).exists(), "no output after failures");
 }
 
@@ -301,15 +264,7 @@ fn failed_run_keeps_an_existing_output() {
     let dir = tempfile::tempdir().unwrap();
     let good = simulate(dir.path(), "keep.mcap", 3, "2");
     let before = std::fs::read(&good).unwrap();
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "no_such_world",
-        "--duration",
-        "1",
-        "--out",
-        good.to_str().unwrap(),
-    ]);
+    let o = simulate_cmd("no_such_world", "1", good.to_str().unwrap(), &[]);
     assert_clean_error(&o, "no_such_world");
     assert_eq!(std::fs::read(&good).unwrap(), before);
 }

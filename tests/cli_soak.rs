@@ -6,41 +6,16 @@
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn enmbench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_enmbench"))
-        .args(args)
-        .output()
-        .expect("run enmbench")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+mod common;
+use common::{enmbench, read_json, s, simulate_box_room_args, text};
 
 /// A tiny box-room ENM: 30 s of the mapping tour, 100 training iterations.
 fn tiny_model(dir: &Path) -> PathBuf {
     let mcap = dir.join("map.mcap");
     let model = dir.join("box.enm.safetensors");
-    let o = enmbench(&[
-        "simulate",
-        "--world",
-        "box_room",
-        "--duration",
-        "30",
-        "--out",
-        s(&mcap),
-    ]);
+    let o = enmbench(&simulate_box_room_args(&mcap, "30"));
     assert!(o.status.success(), "{}", text(&o));
     let o = enmbench(&[
         "train",
@@ -57,9 +32,12 @@ fn tiny_model(dir: &Path) -> PathBuf {
     model
 }
 
-fn read_json(p: &Path) -> Value {
-    let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&t).unwrap()
+/// A soak of 0.01 h (36 s) in `box_room` with `extra` arguments, its summary into `out`.
+fn short_box_room_soak(out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["soak", "--world", "box_room", "--hours", "0.01"];
+    args.extend_from_slice(extra);
+    args.extend(["--out", s(out)]);
+    enmbench(&args)
 }
 
 #[test]
@@ -67,21 +45,10 @@ fn a_short_box_room_soak_tracks_with_flat_memory_and_writes_its_summary() {
     let dir = tempfile::tempdir().unwrap();
     let model = tiny_model(dir.path());
     let out = dir.path().join("soak.json");
-    let o = enmbench(&[
-        "soak",
-        "--world",
-        "box_room",
-        "--hours",
-        "0.01",
-        "--model",
-        s(&model),
-        "--sample-s",
-        "6",
-        "--warmup-s",
-        "12",
-        "--out",
-        s(&out),
-    ]);
+    let o = short_box_room_soak(
+        &out,
+        &["--model", s(&model), "--sample-s", "6", "--warmup-s", "12"],
+    );
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -160,19 +127,7 @@ fn a_filter_started_off_the_truth_without_recovery_fails_the_soak_for_lost_track
     )
     .unwrap();
     let out = dir.path().join("soak.json");
-    let o = enmbench(&[
-        "soak",
-        "--world",
-        "box_room",
-        "--hours",
-        "0.01",
-        "--scenario",
-        s(&sc),
-        "--initial-offset",
-        "2,0,0",
-        "--out",
-        s(&out),
-    ]);
+    let o = short_box_room_soak(&out, &["--scenario", s(&sc), "--initial-offset", "2,0,0"]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(

@@ -3,19 +3,11 @@
 
 use logio::msg::{Header, Odometry};
 use logio::{BagWriter, LaserScan};
-use std::path::Path;
-use std::process::{Command, Output};
 
-fn enmbench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_enmbench"))
-        .args(args)
-        .output()
-        .expect("run enmbench")
-}
+use std::process::Output;
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+mod common;
+use common::{enmbench, s};
 
 fn assert_error(o: &Output, needles: &[&str]) {
     let e = String::from_utf8_lossy(&o.stderr);

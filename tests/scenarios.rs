@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::Mutex;
 
+mod common;
+use common::{read_json, text};
+
 fn cache_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("scenario-tests-cache")
 }
@@ -22,13 +25,17 @@ fn enmbench(args: &[&str], extra_env: &[(&str, &str)]) -> Output {
     c.output().expect("running enmbench")
 }
 
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
+/// The arguments of `run` of `scenario` (a name or a file) with `extra`, into `out`.
+fn run_args<'a>(scenario: &'a str, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec!["run", scenario];
+    v.extend_from_slice(extra);
+    v.extend(["--out", out.to_str().unwrap()]);
+    v
+}
+
+/// `run` of `scenario` with `extra` into `out`, with the shared cache.
+fn run(scenario: &str, out: &Path, extra: &[&str]) -> Output {
+    enmbench(&run_args(scenario, out, extra), &[])
 }
 
 static WARM: Mutex<bool> = Mutex::new(false);
@@ -41,40 +48,17 @@ fn warm_cache() {
         return;
     }
     let out = tempfile::tempdir().unwrap();
-    let o = enmbench(
-        &[
-            "run",
-            "box_room_must_fail",
-            "--out",
-            out.path().to_str().unwrap(),
-        ],
-        &[],
-    );
+    let o = run("box_room_must_fail", out.path(), &[]);
     // It must fail (its expectation is impossible), but after training.
     assert!(!o.status.success(), "{}", text(&o));
     *done = true;
-}
-
-fn read_json(p: &Path) -> Value {
-    let s = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&s).unwrap()
 }
 
 #[test]
 fn global_localization_passes() {
     warm_cache();
     let out = tempfile::tempdir().unwrap();
-    let o = enmbench(
-        &[
-            "run",
-            "box_room_global",
-            "--seeds",
-            "2",
-            "--out",
-            out.path().to_str().unwrap(),
-        ],
-        &[],
-    );
+    let o = run("box_room_global", out.path(), &["--seeds", "2"]);
     assert!(o.status.success(), "{}", text(&o));
     let dir = out.path().join("box_room_global/enm");
     let summary = read_json(&dir.join("summary.json"));
@@ -100,17 +84,7 @@ fn global_localization_passes() {
 fn kidnap_recovery_passes_and_fails_without_recovery() {
     warm_cache();
     let out = tempfile::tempdir().unwrap();
-    let o = enmbench(
-        &[
-            "run",
-            "box_room_kidnap",
-            "--seeds",
-            "1",
-            "--out",
-            out.path().to_str().unwrap(),
-        ],
-        &[],
-    );
+    let o = run("box_room_kidnap", out.path(), &["--seeds", "1"]);
     assert!(o.status.success(), "{}", text(&o));
     let m = read_json(&out.path().join("box_room_kidnap/enm/seed-0/metrics.json"));
     let kidnaps = m["metrics"]["kidnaps"].as_array().unwrap();
@@ -128,17 +102,7 @@ fn kidnap_recovery_passes_and_fails_without_recovery() {
         text_in.replace("recovery = true", "recovery = false"),
     )
     .unwrap();
-    let o = enmbench(
-        &[
-            "run",
-            path.to_str().unwrap(),
-            "--seeds",
-            "1",
-            "--out",
-            out.path().to_str().unwrap(),
-        ],
-        &[],
-    );
+    let o = run(path.to_str().unwrap(), out.path(), &["--seeds", "1"]);
     assert!(!o.status.success(), "{}", text(&o));
     let m = read_json(&out.path().join("no_recovery/enm/seed-0/metrics.json"));
     let checks = m["checks"].as_array().unwrap();
@@ -153,15 +117,7 @@ fn kidnap_recovery_passes_and_fails_without_recovery() {
 fn an_impossible_expectation_fails_the_run() {
     warm_cache();
     let out = tempfile::tempdir().unwrap();
-    let o = enmbench(
-        &[
-            "run",
-            "box_room_must_fail",
-            "--out",
-            out.path().to_str().unwrap(),
-        ],
-        &[],
-    );
+    let o = run("box_room_must_fail", out.path(), &[]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("failed its expectations"));
     let m = read_json(
@@ -363,15 +319,7 @@ fn rejected(name: &str, from: &str, to: &str) -> (String, PathBuf, tempfile::Tem
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join(format!("{name}.toml"));
     std::fs::write(&path, GOOD.replace(from, to)).unwrap();
-    let o = enmbench(
-        &[
-            "run",
-            path.to_str().unwrap(),
-            "--out",
-            dir.path().join("res").to_str().unwrap(),
-        ],
-        &[],
-    );
+    let o = run(path.to_str().unwrap(), &dir.path().join("res"), &[]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     (String::from_utf8_lossy(&o.stderr).to_string(), path, dir)
 }
@@ -584,12 +532,7 @@ fn the_same_seed_gives_the_same_record_whatever_the_thread_count() {
         .map(|(threads, tag)| {
             let out = tempfile::tempdir().unwrap();
             let o = enmbench(
-                &[
-                    "run",
-                    "box_room_must_fail",
-                    "--out",
-                    out.path().to_str().unwrap(),
-                ],
+                &run_args("box_room_must_fail", out.path(), &[]),
                 &[("RAYON_NUM_THREADS", threads)],
             );
             assert_eq!(o.status.code(), Some(1), "{tag}: {}", text(&o));
@@ -610,16 +553,7 @@ fn the_same_seed_gives_the_same_record_whatever_the_thread_count() {
 fn a_recording_holds_the_simulation_and_the_estimates() {
     warm_cache();
     let out = tempfile::tempdir().unwrap();
-    let o = enmbench(
-        &[
-            "run",
-            "box_room_must_fail",
-            "--record",
-            "--out",
-            out.path().to_str().unwrap(),
-        ],
-        &[],
-    );
+    let o = run("box_room_must_fail", out.path(), &["--record"]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let dir = out.path().join("box_room_must_fail/enm/seed-0");
     let bag = logio::BagReader::open(dir.join("run.mcap")).unwrap();
