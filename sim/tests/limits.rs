@@ -372,6 +372,19 @@ fn route_waypoints_beyond_the_coordinate_limit_are_rejected() {
     );
 }
 
+/// Loads the map `yaml` (with a 1 x 1 image) and returns its error message, failing unless
+/// the refusal takes under a second.
+fn map_error_within_a_second(dir: &Path, yaml: &str) -> String {
+    let started = std::time::Instant::now();
+    let e = load_map(dir, yaml, &pgm(1, 1, &[0])).unwrap_err();
+    assert!(
+        started.elapsed().as_secs_f64() < 1.0,
+        "{:?}",
+        started.elapsed()
+    );
+    e.to_string()
+}
+
 const MAP_HEAD: &str = "image: m.pgm\nresolution: 0.05\norigin: [-5.0, -3.0, ";
 
 #[test]
@@ -379,14 +392,7 @@ fn a_map_yaml_larger_than_64_kib_is_rejected_before_parsing() {
     let dir = tempfile::tempdir().unwrap();
     // The fuzzer's shape: 50,000 levels of flow collections (about 300 KB).
     let yaml = format!("{MAP_HEAD}{}\n", "[{\"a\":".repeat(50_000));
-    let started = std::time::Instant::now();
-    let e = load_map(dir.path(), &yaml, &pgm(1, 1, &[0])).unwrap_err();
-    assert!(
-        started.elapsed().as_secs_f64() < 1.0,
-        "{:?}",
-        started.elapsed()
-    );
-    let msg = e.to_string();
+    let msg = map_error_within_a_second(dir.path(), &yaml);
     assert!(
         msg.contains("m.yaml") && msg.contains("MAX_MAP_YAML_BYTES"),
         "{msg}"
@@ -398,14 +404,7 @@ fn map_yaml_brackets_nested_deeper_than_the_limit_are_rejected_with_their_line()
     let dir = tempfile::tempdir().unwrap();
     // 20,000 levels fit in the size limit.
     let yaml = format!("{MAP_HEAD}{}\n", "[".repeat(20_000));
-    let started = std::time::Instant::now();
-    let e = load_map(dir.path(), &yaml, &pgm(1, 1, &[0])).unwrap_err();
-    assert!(
-        started.elapsed().as_secs_f64() < 1.0,
-        "{:?}",
-        started.elapsed()
-    );
-    let msg = e.to_string();
+    let msg = map_error_within_a_second(dir.path(), &yaml);
     assert!(
         msg.contains("m.yaml") && msg.contains("MAX_MAP_YAML_DEPTH"),
         "{msg}"

@@ -26,6 +26,13 @@ fn world(shapes: Vec<Shape>, start: Pose2) -> World {
     }
 }
 
+/// The 6 m x 4 m room (0.1 m walls) with the robot starting at (`x`, `y`) m facing +x, and
+/// that start pose.
+fn room_6x4(x: f64, y: f64) -> (World, Pose2) {
+    let start = Pose2 { x, y, yaw: 0.0 };
+    (world(room_shapes(6.0, 4.0, 0.1), start), start)
+}
+
 /// Deepest penetration (metres, >= 0) of the body outline into any solid.
 fn penetration(geometry: &StaticGeometry, robot: &RobotConfig, pose: &Pose2) -> f64 {
     let (s, c) = (pose.yaw.sin(), pose.yaw.cos());
@@ -91,12 +98,7 @@ fn full_speed_into_walls_never_passes_through() {
 
 #[test]
 fn simulation_records_collisions_when_route_ends_at_a_wall() {
-    let start = Pose2 {
-        x: 1.0,
-        y: 2.0,
-        yaw: 0.0,
-    };
-    let w = world(room_shapes(6.0, 4.0, 0.1), start);
+    let (w, _) = room_6x4(1.0, 2.0);
     // The goal is 0.15 m from the east wall; the body's front (0.25 m ahead of
     // the centre) hits the wall first.
     let robot = RobotConfig {
@@ -135,12 +137,7 @@ fn simulation_records_collisions_when_route_ends_at_a_wall() {
 
 #[test]
 fn square_route_followed_and_finished_without_collisions() {
-    let start = Pose2 {
-        x: 1.5,
-        y: 1.0,
-        yaw: 0.0,
-    };
-    let w = world(room_shapes(6.0, 4.0, 0.1), start);
+    let (w, start) = room_6x4(1.5, 1.0);
     let pts = vec![
         DVec2::new(4.5, 1.0),
         DVec2::new(4.5, 3.0),
@@ -191,12 +188,7 @@ fn square_route_followed_and_finished_without_collisions() {
 
 #[test]
 fn teleport_moves_robot_and_rejects_walls() {
-    let start = Pose2 {
-        x: 1.0,
-        y: 1.0,
-        yaw: 0.0,
-    };
-    let w = world(room_shapes(6.0, 4.0, 0.1), start);
+    let (w, _) = room_6x4(1.0, 1.0);
     let route = Route::new("stay", vec![DVec2::new(1.0, 1.0)], false).unwrap();
     let cfg = SimConfig {
         duration_s: 2.0,
@@ -231,12 +223,7 @@ fn teleport_moves_robot_and_rejects_walls() {
 
 #[test]
 fn set_route_after_teleport_drives_the_new_route() {
-    let start = Pose2 {
-        x: 1.0,
-        y: 1.0,
-        yaw: 0.0,
-    };
-    let w = world(room_shapes(6.0, 4.0, 0.1), start);
+    let (w, _) = room_6x4(1.0, 1.0);
     let route = Route::new("east", vec![DVec2::new(5.0, 1.0)], false).unwrap();
     let cfg = SimConfig {
         duration_s: 20.0,
