@@ -126,7 +126,12 @@ fn eikonal_gradient_matches_finite_differences() {
 }
 
 fn to_f32(b: &Batch<f64>) -> Batch<f32> {
-    let c = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<f32>>();
+    cast_batch(b, |x| x as f32)
+}
+
+/// `b` with every coordinate converted by `f` (the counts kept).
+fn cast_batch<A: Copy, B>(b: &Batch<A>, f: impl Fn(A) -> B) -> Batch<B> {
+    let c = |v: &[A]| v.iter().map(|x| f(*x)).collect::<Vec<B>>();
     Batch {
         n_rays: b.n_rays,
         surf_per_ray: b.surf_per_ray,
@@ -155,20 +160,8 @@ fn paper_training_kernel_matches_generic_f64_gradient() {
         let net32 = common::random_network(seed, 12, 10, 0.0);
         let net64: Network<f64> = net32.cast();
         let b32 = to_f32(&batch_of(&net64, seed + 100, n_rays));
-        let b64 = {
-            let c = |v: &[f32]| v.iter().map(|x| *x as f64).collect::<Vec<f64>>();
-            Batch {
-                n_rays,
-                surf_per_ray: b32.surf_per_ray,
-                free_per_ray: b32.free_per_ray,
-                surf_x: c(&b32.surf_x),
-                surf_y: c(&b32.surf_y),
-                surf_t: c(&b32.surf_t),
-                ray_pe: c(&b32.ray_pe),
-                free_x: c(&b32.free_x),
-                free_y: c(&b32.free_y),
-            }
-        };
+        let b64 = cast_batch(&b32, |x| x as f64);
+        assert_eq!(b64.n_rays, n_rays);
         let paper = loss_and_gradient_paper(&net32, &b32, &lp).expect("paper shape");
         // The portable build of the kernel gives the same bits.
         enm::lane::force_portable(true);

@@ -45,29 +45,7 @@ fn batch_matches_scalar_reference() {
     for seed in 0..3 {
         let enm = model(seed);
         let (xs, ys, a) = queries(&enm, 20_000, seed + 10);
-        let (s, p) = run(&enm, &xs, &ys, &a);
-        let (mut known, mut unknown, mut max_err) = (0, 0, 0.0f32);
-        for i in 0..xs.len() {
-            let (rs, rp) = enm.query_reference(xs[i], ys[i], a[i]);
-            if rs == UNKNOWN_DISTANCE && rp == UNKNOWN_DISTANCE {
-                unknown += 1;
-                assert_eq!((s[i], p[i]), (rs, rp), "query {i} should be unknown");
-                continue;
-            }
-            known += 1;
-            let tol = 1e-5 * rs.abs().max(rp.abs()).max(1.0);
-            let e = (s[i] - rs).abs().max((p[i] - rp).abs());
-            max_err = max_err.max(e);
-            assert!(
-                e <= tol,
-                "query {i} ({}, {}, {}): batch ({}, {}) vs reference ({rs}, {rp})",
-                xs[i],
-                ys[i],
-                a[i],
-                s[i],
-                p[i]
-            );
-        }
+        let (known, unknown, max_err) = max_error_vs_reference(&enm, &xs, &ys, &a);
         eprintln!("seed {seed}: {known} known, {unknown} unknown, max error {max_err:e}");
         assert!(known > 5000 && unknown > 1000);
     }
@@ -143,12 +121,13 @@ fn unknown_space_is_five_metres() {
     assert!((f - (361.0 - 16.0) / 361.0).abs() < 1e-9, "{f}");
 }
 
-fn max_error_vs_reference(enm: &Enm, xs: &[f32], ys: &[f32], a: &[f32]) -> (usize, f32) {
+fn max_error_vs_reference(enm: &Enm, xs: &[f32], ys: &[f32], a: &[f32]) -> (usize, usize, f32) {
     let (s, p) = run(enm, xs, ys, a);
-    let (mut known, mut max_err) = (0, 0.0f32);
+    let (mut known, mut unknown, mut max_err) = (0, 0, 0.0f32);
     for i in 0..xs.len() {
         let (rs, rp) = enm.query_reference(xs[i], ys[i], a[i]);
         if rs == UNKNOWN_DISTANCE && rp == UNKNOWN_DISTANCE {
+            unknown += 1;
             assert_eq!((s[i], p[i]), (rs, rp), "query {i} should be unknown");
             continue;
         }
@@ -166,7 +145,7 @@ fn max_error_vs_reference(enm: &Enm, xs: &[f32], ys: &[f32], a: &[f32]) -> (usiz
             p[i]
         );
     }
-    (known, max_err)
+    (known, unknown, max_err)
 }
 
 #[test]
@@ -207,7 +186,7 @@ fn generic_kernel_for_other_sizes_matches_reference() {
     let enm = Enm::from_network(cfg, net, String::new(), String::new());
     assert!(enm.paper_kernel_stats().is_none());
     let (xs, ys, a) = queries(&enm, 10_000, 21);
-    let (known, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
+    let (known, _, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
     eprintln!("generic kernel: {known} known, max error {err:e}");
     assert!(known > 3000);
     // Its portable build gives the same bits.
@@ -241,7 +220,7 @@ fn direction_table_is_accurate_for_large_angles() {
             _ => *v,
         };
     }
-    let (known, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
+    let (known, _, err) = max_error_vs_reference(&enm, &xs, &ys, &a);
     eprintln!("large angles: {known} known, max error {err:e}");
     assert!(known > 5000);
 }
