@@ -10,23 +10,28 @@ use std::process::Command;
 
 use common::*;
 
+/// True if `python3` can import `mcap` and `mcap_ros2`. Without them a test is skipped with
+/// a printed SKIPPED line, except under CI, where their absence is a failure.
 fn python_ready() -> bool {
-    Command::new("python3")
+    let ok = Command::new("python3")
         .args(["-c", "import mcap, mcap_ros2"])
         .output()
         .map(|o| o.status.success())
-        .unwrap_or(false)
-}
-
-#[test]
-fn python_mcap_ros2_decodes_every_message() {
-    if !python_ready() {
+        .unwrap_or(false);
+    if !ok {
         if std::env::var_os("CI").is_some() {
             panic!(
                 "CI is set but `python3 -c 'import mcap_ros2'` fails: pip install mcap mcap-ros2-support"
             );
         }
         eprintln!("SKIPPED: python3 with mcap + mcap-ros2-support not available");
+    }
+    ok
+}
+
+#[test]
+fn python_mcap_ros2_decodes_every_message() {
+    if !python_ready() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -97,12 +102,6 @@ fn python_mcap_ros2_decodes_every_message() {
 #[test]
 fn python_check_fails_on_a_damaged_file() {
     if !python_ready() {
-        if std::env::var_os("CI").is_some() {
-            panic!(
-                "CI is set but `python3 -c 'import mcap_ros2'` fails: pip install mcap mcap-ros2-support"
-            );
-        }
-        eprintln!("SKIPPED: python3 with mcap + mcap-ros2-support not available");
         return;
     }
     // shows the script can fail: a file that is not MCAP
