@@ -1,51 +1,8 @@
-//! Command-line interface definition.
+//! Command-line arguments of the commands that have no module of their own
+//! (simulate, export, world, train) and the value parsers every command uses.
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, ValueEnum};
 use std::path::PathBuf;
-
-/// Simulation-in-the-loop test bench for 2D-LiDAR global localization.
-#[derive(Debug, Parser)]
-#[command(name = "enmbench", version, about, long_about = None)]
-pub struct Cli {
-    #[command(subcommand)]
-    pub command: Command,
-}
-
-#[derive(Debug, Subcommand)]
-pub enum Command {
-    /// Simulate a robot driving a route and record a ROS 2 MCAP log.
-    Simulate(SimulateArgs),
-    /// Export a recorded log to another format (TUM trajectory, ENM-MCL JSON).
-    Export(ExportArgs),
-    /// Describe a world and optionally render it to PNG.
-    World(WorldArgs),
-    /// Train an ENM (efficient neural map) from posed scans.
-    Train(TrainArgs),
-    /// Compare a trained ENM with the exact geometry of its world.
-    EvalMap(crate::cmd::eval_map::EvalMapArgs),
-    /// Run Monte Carlo localization offline over a ROS 2 log.
-    Localize(crate::cmd::localize::LocalizeArgs),
-    /// Write a self-contained HTML report of a results directory (or merge shards).
-    Report(crate::cmd::report::ReportArgs),
-    /// Run the whole pipeline on the built-in default: map, train, localize, compare, report.
-    Demo(crate::cmd::demo::DemoArgs),
-    /// Run one scenario over its seeds (simulation in the loop) and check its expectations.
-    Run(crate::cmd::run::RunArgs),
-    /// Score another localizer's poses (TUM or a bag topic) against a recording, like `run`.
-    Score(crate::cmd::score::ScoreArgs),
-    /// Run the scenario regression suite (or one shard of it); JUnit XML for CI.
-    Test(crate::cmd::test::TestArgs),
-    /// Compare observation models on scenarios (the paper's Table I layout).
-    Compare(crate::cmd::compare::CompareArgs),
-    /// Sweep particle budgets and random-kidnap rates on a scenario.
-    Stress(crate::cmd::stress::StressArgs),
-    /// Track for hours in the loop (default: one hour of inhouse): flat peak RSS, never lost.
-    Soak(crate::cmd::soak::SoakArgs),
-    /// Measure the speed figures (FMA peak, ENM queries, filter rates, simulator, training) as JSON.
-    Bench(crate::cmd::bench::BenchArgs),
-    /// Fuzz a file reader (world, map, scenario, MCAP, ENM-JSON, model, TUM) with mutated seeds.
-    Fuzz(crate::cmd::fuzz::FuzzArgs),
-}
 
 /// Arguments of `enmbench simulate`.
 #[derive(Debug, Args)]

@@ -20,11 +20,12 @@ mod scenario;
 mod session;
 mod summary;
 mod tf;
+mod track;
 
 use clap::Parser;
 
 fn main() {
-    let cli = cli::Cli::parse();
+    let cli = cmd::Cli::parse();
     outputs::install_interrupt_cleanup();
     let result = cmd::run(cli);
     if outputs::interrupted() {

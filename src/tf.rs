@@ -7,7 +7,7 @@
 //! the shorter arc), as tf2 does between two samples. A chain may mix both,
 //! e.g. `map -> odom -> base_footprint -> base_link -> laser`.
 
-use crate::logs::PoseTrack;
+use crate::track::PoseTrack;
 use anyhow::{Context, Result, bail};
 use logio::BagReader;
 use logio::msg::TFMessage;

@@ -7,6 +7,7 @@
 mod bvh;
 pub mod generators;
 pub mod geometry;
+pub mod limits;
 pub mod map_import;
 pub mod render;
 pub mod text;

@@ -16,8 +16,8 @@
 //! identical runs in consecutive rows, which keeps the shape count small.
 
 use crate::geometry::Shape;
+use crate::limits::MAX_COORDINATE;
 use crate::text::compact;
-use crate::world::MAX_COORDINATE;
 use rapier2d::glamx::DVec2;
 use serde::Deserialize;
 use std::collections::BTreeMap;

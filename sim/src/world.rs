@@ -117,13 +117,7 @@ pub const AUTO_TOUR_CLEARANCE: f64 = 0.35;
 /// point comes within this distance of the tour's walk.
 pub const AUTO_TOUR_RADIUS: f64 = 1.5;
 
-/// Largest absolute map-frame coordinate accepted in a world, metres: every
-/// point, centre, origin and waypoint must lie within 1,000 km of the origin
-/// on both axes, and every solid (a wall with its thickness, a box with its
-/// size, a disc with its radius, ...) within twice that. Real buildings are
-/// far smaller; the `/map` limit ([`MAP_RESOLUTION`]) is the tighter one
-/// for their area.
-pub const MAX_COORDINATE: f64 = 1e6;
+pub use crate::limits::MAX_COORDINATE;
 /// Cell size of the `/map` occupancy grid that every recording carries,
 /// metres. A world must rasterize at this resolution within
 /// [`crate::geometry::MAX_RASTER_CELLS`] cells (including
