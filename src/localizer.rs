@@ -134,6 +134,14 @@ pub struct LocalizerConfig {
     /// `particles`, later ones only as many as the belief's spread needs.
     /// False keeps `particles` until the shrink to tracking (the paper).
     pub kld_search: bool,
+    /// During global search, spread the tempering over travel: the whole
+    /// set is weighed once per `1 / global_tempering` update gates (at 0.25:
+    /// after 4 cm or 4 deg instead of 1 cm or 1 deg), each time with the
+    /// likelihood untempered; the first update keeps the tempering (see
+    /// `mcl::UpdateGate`). The evidence weighed per metre travelled stays
+    /// that of a tempered update at every gate, for a quarter of the
+    /// updates. False weighs every gate, tempered (as before).
+    pub sparse_search: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -168,6 +176,7 @@ impl LocalizerConfig {
             screening: false,
             open_space: false,
             kld_search: false,
+            sparse_search: false,
             ..Self::bench()
         }
     }
@@ -185,8 +194,9 @@ impl LocalizerConfig {
     }
 
     /// This configuration with the filter of [`LocalizerConfig::nav2_amcl`]:
-    /// its preset (the filter it builds on), recovery (off), tempering (none)
-    /// and mode floor (none); the observation model, particle counts, beams,
+    /// its preset (the filter it builds on), recovery (off), tempering (none),
+    /// mode floor (none) and a global update at every gate (no sparse
+    /// search); the observation model, particle counts, beams,
     /// start, KLD bound and lost ratio stay. The scenario runner gives it to
     /// the likelihood-field baseline.
     pub fn with_nav2_amcl_filter(mut self) -> Self {
@@ -194,6 +204,7 @@ impl LocalizerConfig {
         self.recovery = false;
         self.global_tempering = 1.0;
         self.mode_floor = false;
+        self.sparse_search = false;
         self
     }
 
@@ -217,6 +228,7 @@ impl LocalizerConfig {
             screening: true,
             open_space: true,
             kld_search: true,
+            sparse_search: true,
         }
     }
 }
@@ -244,6 +256,10 @@ impl LocalizerConfig {
                     min_particles: tracking,
                     max_particles: self.particles,
                     ..mcl::KldConfig::default()
+                }),
+                update_gate: self.sparse_search.then(|| mcl::UpdateGate {
+                    distance: base.update_min_distance / self.global_tempering,
+                    angle: base.update_min_angle / self.global_tempering,
                 }),
             },
             ..base
@@ -545,6 +561,7 @@ mod tests {
                     max_particles: 80_000,
                     ..mcl::KldConfig::default()
                 }),
+                update_gate: None,
             },
             ..FilterConfig::default()
         }
@@ -557,6 +574,7 @@ mod tests {
             recovery: false,
             global_tempering: 1.0,
             mode_floor: false,
+            sparse_search: false,
             ..LocalizerConfig::default()
         };
         let nav2 = LocalizerConfig::nav2_amcl();
@@ -602,6 +620,10 @@ mod tests {
                         max_particles: 80_000,
                         ..mcl::KldConfig::default()
                     }),
+                    update_gate: Some(mcl::UpdateGate {
+                        distance: 0.04,
+                        angle: 4f64.to_radians(),
+                    }),
                 },
                 ..FilterConfig::default()
             }
@@ -616,13 +638,32 @@ mod tests {
     }
 
     #[test]
+    fn the_sparse_search_gate_is_the_tracking_gate_over_the_tempering() {
+        let gate = |c: &LocalizerConfig| c.filter_config().global_search.update_gate;
+        let half = LocalizerConfig {
+            global_tempering: 0.5,
+            ..LocalizerConfig::bench()
+        };
+        let g = gate(&half).unwrap();
+        assert!((g.distance - 0.02).abs() < 1e-12);
+        assert!((g.angle - 2f64.to_radians()).abs() < 1e-12);
+        let dense = LocalizerConfig {
+            sparse_search: false,
+            ..LocalizerConfig::bench()
+        };
+        assert_eq!(gate(&dense), None);
+        assert_eq!(gate(&LocalizerConfig::paper()), None);
+        assert_eq!(gate(&LocalizerConfig::nav2_amcl()), None);
+    }
+
+    #[test]
     fn the_paper_preset_is_the_publication() {
         let p = LocalizerConfig::paper();
         assert_eq!(p, LocalizerConfig::preset(Preset::Paper));
         assert_eq!(p.observation, ObservationKind::Enm);
         assert_eq!((p.particles, p.tracking_particles), (80_000, 1_000));
         assert_eq!((p.beams, p.lambda), (None, 20.0));
-        assert!(!p.recovery && !p.mode_floor && !p.kld_search);
+        assert!(!p.recovery && !p.mode_floor && !p.kld_search && !p.sparse_search);
         assert!(!p.screening && !p.open_space);
         assert_eq!(p.global_tempering, 1.0);
         let f = p.filter_config();

@@ -46,7 +46,7 @@ fn one_and_two_threads_give_identical_results() {
             ..Default::default()
         },
         // The localizer's global search: tempering, mode floor with
-        // roughening, KLD-bounded count.
+        // roughening, KLD-bounded count, sparse updates.
         FilterConfig {
             n_global: 9000,
             n_tracking: 300,
@@ -57,6 +57,10 @@ fn one_and_two_threads_give_identical_results() {
                     min_particles: 300,
                     max_particles: 9000,
                     ..Default::default()
+                }),
+                update_gate: Some(mcl::UpdateGate {
+                    distance: 0.04,
+                    angle: 4f64.to_radians(),
                 }),
             },
             ..Default::default()

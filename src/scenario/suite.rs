@@ -571,7 +571,8 @@ mod tests {
         assert_eq!(cfg.global_tempering, 1.0);
         assert!(!cfg.mode_floor);
         // Exactly what the former override (recovery, tempering and mode
-        // floor reset) gave, on the nav2_amcl preset's filter.
+        // floor reset) gave, on the nav2_amcl preset's filter, whose
+        // global search updates at every gate as before.
         assert_eq!(
             cfg,
             LocalizerConfig {
@@ -582,6 +583,7 @@ mod tests {
                 recovery: false,
                 global_tempering: 1.0,
                 mode_floor: false,
+                sparse_search: false,
                 ..sc.localizer.clone()
             }
         );

@@ -147,6 +147,27 @@ pub struct GlobalSearch {
     /// live bins`. `None` (the default, the paper) keeps `n_global` until
     /// the shrink to tracking.
     pub kld: Option<KldConfig>,
+    /// The observation-update gate while the search is open, in place of
+    /// the filter's `update_min_distance` / `update_min_angle` (see
+    /// [`UpdateGate`]); `None` (the default, the paper) keeps the filter's.
+    /// The motion is applied at every scan either way.
+    pub update_gate: Option<UpdateGate>,
+}
+
+/// An observation-update gate: the observation step runs once the robot
+/// has moved more than `distance` metres or turned more than `angle`
+/// radians since the last one.
+///
+/// During a global search, scans taken a centimetre apart see the same
+/// walls from almost the same place: weighing every one of them costs a
+/// full update of the whole set each time, and with a tempered likelihood
+/// they add little that the next scan a few centimetres on would not.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UpdateGate {
+    /// Metres of travel.
+    pub distance: f64,
+    /// Radians of turn.
+    pub angle: f64,
 }
 
 impl Default for GlobalSearch {
@@ -156,6 +177,7 @@ impl Default for GlobalSearch {
             tempering: 1.0,
             mode_floor: None,
             kld: None,
+            update_gate: None,
         }
     }
 }
@@ -357,6 +379,17 @@ impl FilterConfig {
             return bad(format!(
                 "occlusion-tolerant health: margin {margin} must be >= 0 metres and \
                  short_term {short_term} <= 0"
+            ));
+        }
+        if let Some(g) = &self.global_search.update_gate
+            && !(g.distance >= 0.0
+                && g.distance.is_finite()
+                && g.angle >= 0.0
+                && g.angle.is_finite())
+        {
+            return bad(format!(
+                "global update gate: {} m and {} rad must be finite and >= 0",
+                g.distance, g.angle
             ));
         }
         if !(self.global_search.tempering > 0.0 && self.global_search.tempering <= 1.0) {

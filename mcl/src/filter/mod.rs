@@ -10,7 +10,7 @@ mod stats;
 mod update;
 
 pub use config::{
-    CountPolicy, FilterConfig, GlobalSearch, Health, KldConfig, MotionKind, Recovery,
+    CountPolicy, FilterConfig, GlobalSearch, Health, KldConfig, MotionKind, Recovery, UpdateGate,
 };
 pub use init::cholesky_psd;
 pub use stats::{Phase, SkipReason, Timings, UpdateOutcome, UpdateStats};
@@ -33,7 +33,9 @@ use crate::rng::{McRng, rng_from_seed};
 ///
 /// 1. (if lost) re-expand to `n_global` particles;
 /// 2. weight: `logw += beta * ln p(scan | pose)`, with `beta = global_search.tempering`
-///    in the global phase and 1 while tracking;
+///    in the global phase (with the search's own
+///    [`UpdateGate`]: the tempering per tracking gate travelled, at most 1)
+///    and 1 while tracking;
 /// 3. average likelihood: `w_avg = sum_i w_i exp(q_i)` (see [`Health`] for
 ///    the occlusion-tolerant correction) where `q_i` is the
 ///    model's normalized log-likelihood (log of a per-beam average
@@ -215,7 +217,7 @@ impl Filter {
     /// The global-search settings while the filter searches globally
     /// ([`Phase::Global`]), `None` while tracking: the one place where the
     /// phase switches on the tempering, the mode floor, the KLD bound of the
-    /// search and the observation model's global-search likelihood
+    /// search, its update gate and the observation model's global-search likelihood
     /// ([`ObservationModel::log_likelihoods_global`]).
     fn search(&self) -> Option<&GlobalSearch> {
         (self.phase == Phase::Global).then_some(&self.config.global_search)

@@ -140,10 +140,18 @@ impl Filter {
 
     /// The update gate: the robot moved more than `update_min_distance`
     /// metres or turned more than `update_min_angle` radians since the last
-    /// observation step.
+    /// observation step (during global search, the search's
+    /// [`UpdateGate`](super::UpdateGate) when it has one).
     fn moved_enough(&self) -> bool {
-        libm::hypot(self.since_update.x, self.since_update.y) > self.config.update_min_distance
-            || self.since_update.yaw.abs() > self.config.update_min_angle
+        let (distance, angle) = match self.search().and_then(|s| s.update_gate) {
+            Some(g) => (g.distance, g.angle),
+            None => (
+                self.config.update_min_distance,
+                self.config.update_min_angle,
+            ),
+        };
+        libm::hypot(self.since_update.x, self.since_update.y) > distance
+            || self.since_update.yaw.abs() > angle
     }
 
     /// The model's log-likelihoods of the scan into `loglik` (the global
@@ -219,10 +227,35 @@ impl Filter {
         (w_avg, mean_q)
     }
 
-    /// The exponent on the likelihood: [`GlobalSearch::tempering`](super::GlobalSearch::tempering) during
-    /// global search, 1 while tracking.
+    /// The exponent on the likelihood: 1 while tracking; during global
+    /// search [`GlobalSearch::tempering`](super::GlobalSearch::tempering)
+    /// per tracking gate of motion since the last update when the search
+    /// has its own [`UpdateGate`](super::UpdateGate) (between the tempering
+    /// and 1), so that a sparser search weighs as much evidence per metre
+    /// travelled.
     fn tempering(&self) -> f64 {
-        self.search().map_or(1.0, |s| s.tempering)
+        let Some(s) = self.search() else {
+            return 1.0;
+        };
+        if s.update_gate.is_none() {
+            return s.tempering;
+        }
+        let ratio = |moved: f64, gate: f64| {
+            if gate > 0.0 {
+                moved / gate
+            } else {
+                f64::INFINITY
+            }
+        };
+        let gates = ratio(
+            libm::hypot(self.since_update.x, self.since_update.y),
+            self.config.update_min_distance,
+        )
+        .max(ratio(
+            self.since_update.yaw.abs(),
+            self.config.update_min_angle,
+        ));
+        (s.tempering * gates).clamp(s.tempering, 1.0)
     }
 
     /// The paper's count rule: once the global set's unweighted position
