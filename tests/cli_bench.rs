@@ -47,6 +47,7 @@ fn the_quick_benchmark_writes_every_figure() {
             "global_steady_hz",
             "tracking_hz",
             "search_hz",
+            "search_scans_hz",
         ] {
             positive(&format!("/filter/{model}/{f}"));
         }
@@ -54,4 +55,13 @@ fn the_quick_benchmark_writes_every_figure() {
         positive(&format!("/filter/{model}/search_particles_median"));
     }
     positive("/filter/enm/global_steady_paper_equivalent_share_of_peak");
+    // The ENM search is sparse (an update per 4 cm or 4 deg): it keeps up
+    // with more scans than it weighs.
+    let count = |p: &str| v.pointer(p).and_then(|x| x.as_u64()).unwrap_or(0);
+    assert!(
+        count("/filter/enm/search_scans") > count("/filter/enm/search_updates"),
+        "{} scans for {} updates",
+        count("/filter/enm/search_scans"),
+        count("/filter/enm/search_updates")
+    );
 }

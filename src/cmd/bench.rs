@@ -8,7 +8,9 @@
 //! - filter updates per second on a simulated `inhouse` drive: the first
 //!   global update from a uniform set of 80,000 particles, the steady state
 //!   of a global search (80,000 particles held in the global phase), tracking
-//!   with 1,000 particles, and the likelihood field at 80,000;
+//!   with 1,000 particles, and the likelihood field at 80,000; the search as
+//!   the localizer runs it, per update and per scan (with its update gate,
+//!   the scans it keeps up with per second);
 //! - the simulator's speed on the `inhouse` mapping route (1,081 beams);
 //! - paper-recipe training seconds.
 
@@ -353,37 +355,54 @@ fn record_drive(sc: &crate::scenario::spec::Scenario, seconds: f64) -> Result<Ve
     Ok(out)
 }
 
-/// Seconds and particle counts of the observation updates of `loc` over
-/// `drive` (repeated up to four times), from update `skip` on, at most
-/// `take` of them, counting only updates that start in the global phase
-/// when `global_only`.
+/// The observation updates of a run of a localizer over a drive.
+#[derive(Default)]
+struct Updates {
+    /// Seconds of each counted update.
+    seconds: Vec<f64>,
+    /// Particles of each counted update.
+    particles: Vec<f64>,
+    /// Scans from the first counted update to the last (the update gate
+    /// skips the observation step for some of them).
+    scans: usize,
+    /// Filter seconds of those scans, skipped ones included.
+    scan_seconds: f64,
+}
+
+/// The observation updates of `loc` over `drive` (repeated up to four
+/// times), from update `skip` on, at most `take` of them, counting only
+/// updates that start in the global phase when `global_only`.
 fn update_seconds(
     loc: &mut Localizer,
     drive: &[DriveScan],
     skip: usize,
     take: usize,
     global_only: bool,
-) -> Result<(Vec<f64>, Vec<f64>)> {
-    let (mut secs, mut counts) = (Vec::new(), Vec::new());
+) -> Result<Updates> {
+    let mut u = Updates::default();
     let mut updates = 0;
     for d in drive.iter().cycle().take(drive.len() * 4) {
         let step = loc.step(&ScanData::from(&d.scan), d.odom, Some(d.sweep))?;
-        if !step.updated {
-            continue;
-        }
         if global_only && step.phase != mcl::Phase::Global {
             break;
         }
+        if updates >= skip {
+            u.scans += 1;
+            u.scan_seconds += step.seconds;
+        }
+        if !step.updated {
+            continue;
+        }
         updates += 1;
         if updates > skip {
-            secs.push(step.seconds);
-            counts.push(step.particles as f64);
+            u.seconds.push(step.seconds);
+            u.particles.push(step.particles as f64);
         }
-        if secs.len() >= take {
+        if u.seconds.len() >= take {
             break;
         }
     }
-    Ok((secs, counts))
+    Ok(u)
 }
 
 /// Filter update rates of one configuration: first global update, steady
@@ -400,7 +419,7 @@ fn bench_filter(
     let mut first = Vec::new();
     for r in 0..plan.repeats {
         let mut loc = Localizer::new(cfg, maps, mount, r as u64)?;
-        first.extend(update_seconds(&mut loc, drive, 0, 1, true)?.0);
+        first.extend(update_seconds(&mut loc, drive, 0, 1, true)?.seconds);
     }
     // Steady state at the full count: held at the global one (no KLD bound,
     // no shrink), so the search stays in its global phase.
@@ -409,11 +428,16 @@ fn bench_filter(
         f.n_tracking = f.n_global;
         f.global_search.kld = None;
     })?;
-    let steady = update_seconds(&mut loc, drive, 5, plan.steady_updates, true)?.0;
+    let steady = update_seconds(&mut loc, drive, 5, plan.steady_updates, true)?.seconds;
     // The search as the localizer runs it: the global updates after the
-    // first, with the count that the configuration gives them.
+    // first, with the count and the update gate that the configuration
+    // gives them, and the scans it keeps up with.
     let mut loc = Localizer::new(cfg, maps, mount, 0)?;
-    let (search, search_n) = update_seconds(&mut loc, drive, 1, plan.steady_updates, true)?;
+    let search = update_seconds(&mut loc, drive, 1, plan.steady_updates, true)?;
+    let search_scans_hz =
+        (search.scan_seconds > 0.0).then(|| search.scans as f64 / search.scan_seconds);
+    let (search_n, search_scans) = (search.particles, search.scans);
+    let search = search.seconds;
     let truth = drive
         .iter()
         .find_map(|d| d.truth)
@@ -423,7 +447,7 @@ fn bench_filter(
         ..cfg.clone()
     };
     let mut loc = Localizer::new(&tcfg, maps, mount, 0)?;
-    let tracking = update_seconds(&mut loc, drive, 10, plan.tracking_updates, false)?.0;
+    let tracking = update_seconds(&mut loc, drive, 10, plan.tracking_updates, false)?.seconds;
     let n_tracking = loc.filter().len();
     let hz = |v: Vec<f64>| median(v).map(|s| 1.0 / s);
     let search_updates = search.len();
@@ -443,6 +467,8 @@ fn bench_filter(
         "search_hz": g,
         "search_particles_median": median(search_n),
         "search_updates": search_updates,
+        "search_scans": search_scans,
+        "search_scans_hz": search_scans_hz,
         "global_steady_paper_equivalent_share_of_peak": share(s, n_global),
         "tracking_paper_equivalent_share_of_peak": share(t, n_tracking),
     }))
@@ -482,18 +508,19 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
         q["network_truncated_1m_per_s"].as_f64().unwrap_or(0.0) / 1e6,
     );
     println!(
-        "{:<18} {:>10} {:>13} {:>14} {:>10} {:>22}",
+        "{:<18} {:>10} {:>13} {:>14} {:>10} {:>22} {:>13}",
         "filter (Hz)",
         "particles",
         "global first",
         "global steady",
         "tracking",
-        "search (particles)"
+        "search (particles)",
+        "search scans"
     );
     if let Some(f) = v["filter"].as_object() {
         for (name, r) in f {
             println!(
-                "{:<18} {:>10} {:>13} {:>14} {:>10} {:>12} ({:>7})",
+                "{:<18} {:>10} {:>13} {:>14} {:>10} {:>12} ({:>7}) {:>13}",
                 name,
                 r["global_particles"],
                 g(&r["global_first_hz"]),
@@ -501,6 +528,7 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
                 g(&r["tracking_hz"]),
                 g(&r["search_hz"]),
                 g(&r["search_particles_median"]),
+                g(&r["search_scans_hz"]),
             );
         }
     }
