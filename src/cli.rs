@@ -1,7 +1,7 @@
 //! Command-line arguments of the commands that have no module of their own
 //! (simulate, export, world, train) and the value parsers every command uses.
 
-use clap::{Args, ValueEnum};
+use clap::{Args, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
 /// Arguments of `enmbench simulate`.
@@ -69,7 +69,10 @@ pub struct ExportArgs {
 
 /// Arguments of `enmbench world`.
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct WorldArgs {
+    #[command(subcommand)]
+    pub command: Option<WorldCommand>,
     /// World name or path. Omit with --list.
     pub world: Option<String>,
     /// List the built-in worlds.
@@ -81,6 +84,58 @@ pub struct WorldArgs {
     /// Rendering scale, pixels per metre.
     #[arg(long, default_value_t = 40.0)]
     pub pixels_per_metre: f64,
+}
+
+/// What `enmbench world` can do besides describing a world.
+#[derive(Debug, Subcommand)]
+pub enum WorldCommand {
+    /// Generate a world of a family of floor plans (identical units, and as
+    /// much furniture variation, landmarks and clutter as asked) as a world
+    /// file; the same seed gives the same bytes.
+    Generate(GenerateArgs),
+}
+
+/// Arguments of `enmbench world generate`.
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Family: offices (a corridor lined with identical offices), hotel
+    /// (identical rooms on both sides of a corridor), warehouse (identical
+    /// shelf aisles), hall (a grid of pillars), corridor (few features).
+    #[arg(long, value_parser = parse_family)]
+    pub family: worldgen::Family,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Identical units: rooms (offices), pairs of facing rooms (hotel),
+    /// aisles (warehouse), pillar columns (hall) or 6 m sections (corridor);
+    /// 1 to 200 (default: 8, 6, 5, 5, 6).
+    #[arg(long)]
+    pub rooms: Option<usize>,
+    /// Furniture pieces per unit, the same in every unit (0 to 4; the hall
+    /// has none).
+    #[arg(long, default_value_t = 2)]
+    pub furniture: usize,
+    /// How far each unit's furniture departs from the common layout, 0 to
+    /// 1 (up to 0.4 m and 0.3 rad at 1; 0: identical units).
+    #[arg(long, default_value_t = 0.0)]
+    pub variation: f64,
+    /// Distinct landmarks, each in a different unit (0: none).
+    #[arg(long, default_value_t = 1)]
+    pub landmarks: usize,
+    /// Small boxes per 100 square metres of floor, off the mapping route
+    /// (0 to 20).
+    #[arg(long, default_value_t = 0.0)]
+    pub clutter: f64,
+    /// Output world file (TOML).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also render the world to this PNG file (40 pixels per metre).
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+}
+
+fn parse_family(s: &str) -> Result<worldgen::Family, String> {
+    s.parse()
 }
 
 /// Arguments of `enmbench train`.

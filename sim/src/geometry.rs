@@ -162,7 +162,7 @@ pub(crate) fn polygon_area(v: &[DVec2]) -> f64 {
 
 /// Distance from `p` to the segment `a -> b` (metres).
 #[inline]
-pub(crate) fn point_segment_distance(p: DVec2, a: DVec2, b: DVec2) -> f64 {
+pub fn point_segment_distance(p: DVec2, a: DVec2, b: DVec2) -> f64 {
     let e = b - a;
     let ee = e.length_squared();
     let t = if ee > 0.0 {

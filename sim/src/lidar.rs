@@ -19,7 +19,7 @@
 //! the returns found so far. Every candidate beam is intersected exactly, from
 //! its own origin and direction, so the result equals a per-ray cast.
 
-use crate::geometry::{Pose2, Shape, StaticGeometry};
+use crate::geometry::{Pose2, Shape, StaticGeometry, point_segment_distance};
 use crate::noise::{NoiseRng, Stream};
 use crate::world::Person;
 use rapier2d::glamx::DVec2;
@@ -334,19 +334,6 @@ fn cross(a: DVec2, b: DVec2) -> f64 {
 fn wrap_2pi(a: f64) -> f64 {
     let r = a - 2.0 * PI * libm::floor(a / (2.0 * PI));
     if r >= 2.0 * PI { 0.0 } else { r }
-}
-
-/// Distance from point `p` to segment `ab`.
-#[inline]
-fn point_segment_distance(p: DVec2, a: DVec2, b: DVec2) -> f64 {
-    let ab = b - a;
-    let l2 = ab.length_squared();
-    let t = if l2 > 0.0 {
-        ((p - a).dot(ab) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    p.distance(a + ab * t)
 }
 
 #[derive(Clone, Copy, Debug)]

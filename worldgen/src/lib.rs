@@ -1,0 +1,295 @@
+//! Seeded families of floor plans with controlled ambiguity.
+//!
+//! Each [`Family`] lays out a kind of building from identical units (rooms,
+//! shelf aisles, pillar bays, corridor sections) and then breaks the
+//! symmetry as far as [`Params`] asks: furniture per unit and how much it
+//! varies from unit to unit, distinct landmarks, and clutter. The result is
+//! an ordinary world file (the TOML that `sim::World` reads) with a mapping
+//! route and a start pose (the route's first waypoint) that are valid by
+//! construction and checked by the simulator's own parser and route test
+//! before the text is returned, and the measured [`ambiguity()`] of a probe
+//! pose inside a unit drawn at random.
+//!
+//! Frames and units: the `map` frame, metres and radians. The same family,
+//! parameters and seed give the same bytes on every machine (one seeded
+//! `Pcg64Mcg` stream, fixed-decimal output).
+
+mod ambiguity;
+mod families;
+mod layout;
+mod text;
+
+use std::fmt;
+use std::str::FromStr;
+
+pub use ambiguity::{Ambiguity, ambiguity};
+pub use text::Solid;
+
+/// The kinds of building a generator lays out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Family {
+    /// A corridor lined on one side with identical offices.
+    Offices,
+    /// A long corridor with identical rooms on both sides.
+    Hotel,
+    /// A hall of identical shelf aisles.
+    Warehouse,
+    /// An open hall with a regular grid of pillars.
+    Hall,
+    /// A long corridor with few features.
+    Corridor,
+}
+
+impl Family {
+    /// Every family, in a fixed order.
+    pub const ALL: [Family; 5] = [
+        Family::Offices,
+        Family::Hotel,
+        Family::Warehouse,
+        Family::Hall,
+        Family::Corridor,
+    ];
+
+    /// The family's name on the command line and in world files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Offices => "offices",
+            Family::Hotel => "hotel",
+            Family::Warehouse => "warehouse",
+            Family::Hall => "hall",
+            Family::Corridor => "corridor",
+        }
+    }
+
+    /// What the family's identical units are, plural (for messages).
+    pub fn units_name(self) -> &'static str {
+        match self {
+            Family::Offices => "rooms",
+            Family::Hotel => "pairs of facing rooms",
+            Family::Warehouse => "aisles",
+            Family::Hall => "pillar columns",
+            Family::Corridor => "6 m sections",
+        }
+    }
+
+    /// The default number of identical units.
+    pub fn default_units(self) -> usize {
+        match self {
+            Family::Offices => 8,
+            Family::Hotel => 6,
+            Family::Warehouse => 5,
+            Family::Hall => 5,
+            Family::Corridor => 6,
+        }
+    }
+}
+
+impl fmt::Display for Family {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Family {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Family::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Family::ALL.iter().map(|f| f.name()).collect();
+                format!("unknown family '{s}' (one of: {})", names.join(", "))
+            })
+    }
+}
+
+/// Most identical units of one world.
+pub const MAX_UNITS: usize = 200;
+/// Most furniture pieces per unit.
+pub const MAX_FURNITURE: usize = 4;
+/// Most clutter items per 100 square metres of floor.
+pub const MAX_CLUTTER: f64 = 20.0;
+
+/// What a family builds and how much breaks its symmetry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Identical units ([`Family::units_name`]): 1 to [`MAX_UNITS`].
+    pub units: usize,
+    /// Furniture pieces per unit, the same in every unit (0 to
+    /// [`MAX_FURNITURE`]; the hall has none).
+    pub furniture: usize,
+    /// How far each unit's furniture departs from the common layout, 0 to 1:
+    /// each piece moves by up to `0.4 * variation` metres along each axis
+    /// and turns by up to `0.3 * variation` radians (0: identical units).
+    pub variation: f64,
+    /// Distinct landmarks, each in a different room, aisle, bay or section
+    /// (at most `units`).
+    pub landmarks: usize,
+    /// Small boxes per 100 square metres of floor, placed at random off
+    /// the mapping route (0 to [`MAX_CLUTTER`]).
+    pub clutter: f64,
+}
+
+impl Params {
+    /// The family's defaults: its default units, 2 pieces of identical
+    /// furniture per unit, one landmark, no clutter.
+    pub fn defaults(family: Family, seed: u64) -> Params {
+        Params {
+            seed,
+            units: family.default_units(),
+            furniture: 2,
+            variation: 0.0,
+            landmarks: 1,
+            clutter: 0.0,
+        }
+    }
+
+    /// Checks the ranges; the error names the parameter.
+    pub fn validate(&self) -> Result<(), GenError> {
+        let bad = |m: String| Err(GenError::Params(m));
+        if self.units == 0 || self.units > MAX_UNITS {
+            return bad(format!(
+                "units must be 1 to {MAX_UNITS}, got {}",
+                self.units
+            ));
+        }
+        if self.furniture > MAX_FURNITURE {
+            return bad(format!(
+                "furniture must be 0 to {MAX_FURNITURE} pieces per unit, got {}",
+                self.furniture
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.variation) {
+            return bad(format!("variation must be 0 to 1, got {}", self.variation));
+        }
+        if self.landmarks > self.units {
+            return bad(format!(
+                "landmarks ({}) must be at most the units ({}): one per unit",
+                self.landmarks, self.units
+            ));
+        }
+        if !(0.0..=MAX_CLUTTER).contains(&self.clutter) {
+            return bad(format!(
+                "clutter must be 0 to {MAX_CLUTTER} per 100 m2, got {}",
+                self.clutter
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a world could not be generated.
+#[derive(Debug)]
+pub enum GenError {
+    /// A parameter is out of range.
+    Params(String),
+    /// The generated text failed the simulator's checks (a generator bug).
+    Invalid(String),
+}
+
+impl fmt::Display for GenError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            GenError::Params(m) => write!(f, "{m}"),
+            GenError::Invalid(m) => write!(f, "the generated world is invalid: {m}"),
+        }
+    }
+}
+
+impl std::error::Error for GenError {}
+
+/// A generated world: its file text and the world the simulator parsed
+/// from it.
+pub struct Generated {
+    /// The world file (TOML).
+    pub text: String,
+    /// The parsed world (start pose, mapping route, geometry).
+    pub world: sim::World,
+    /// The interiors of the identical units (map frame, metres), in order.
+    pub units: Vec<Rect>,
+    /// Landmarks placed (at most [`Params::landmarks`]: a unit too small
+    /// for one keeps none).
+    pub landmarks: usize,
+    /// The pose whose ambiguity was measured, inside a unit drawn at
+    /// random (position metres, yaw radians): a start for global
+    /// localization.
+    pub probe: (sim::DVec2, f64),
+    /// The measured ambiguity of the probe pose (see [`ambiguity()`]).
+    pub ambiguity: Ambiguity,
+}
+
+/// An axis-aligned rectangle, metres (map frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rect {
+    pub min: sim::DVec2,
+    pub max: sim::DVec2,
+}
+
+impl Rect {
+    /// Whether `p` lies inside.
+    pub fn contains(&self, p: sim::DVec2) -> bool {
+        p.x >= self.min.x && p.x <= self.max.x && p.y >= self.min.y && p.y <= self.max.y
+    }
+
+    /// Width times height, square metres.
+    pub fn area(&self) -> f64 {
+        (self.max.x - self.min.x).max(0.0) * (self.max.y - self.min.y).max(0.0)
+    }
+}
+
+/// Clearance the mapping route keeps from every solid, metres (the
+/// simulator's automatic tours keep the same).
+pub const ROUTE_CLEARANCE: f64 = sim::world::AUTO_TOUR_CLEARANCE;
+
+/// Generates a world of `family` with `params`.
+pub fn generate(family: Family, params: &Params) -> Result<Generated, GenError> {
+    params.validate()?;
+    let plan = families::plan(family, params);
+    let name = format!("{}_s{}", family.name(), params.seed);
+    let comment = vec![
+        format!(
+            "Generated by `enmbench world generate --family {} --seed {}`:",
+            family.name(),
+            params.seed
+        ),
+        format!(
+            "{} {}, {} furniture per unit (variation {}), {} landmark(s) placed, clutter {} per 100 m2.",
+            params.units,
+            family.units_name(),
+            params.furniture,
+            params.variation,
+            plan.landmarks,
+            params.clutter
+        ),
+    ];
+    let text = plan.text(&name, &comment);
+    let world =
+        sim::World::from_toml_str(&text, &name).map_err(|e| GenError::Invalid(e.to_string()))?;
+    let route = sim::Route::new("mapping", world.mapping_route.clone(), false)
+        .map_err(|e| GenError::Invalid(e.to_string()))?;
+    route
+        .validate(&world, ROUTE_CLEARANCE)
+        .map_err(|e| GenError::Invalid(e.to_string()))?;
+    let ambiguity = ambiguity(&world, plan.probe);
+    let text = format!(
+        "# Ambiguity at the probe pose [{:.3}, {:.3}, {:.4}]: {} look-alike places (scan \
+         distance within {} m of {:.3} m; worldgen::ambiguity).\n{text}",
+        plan.probe.0.x,
+        plan.probe.0.y,
+        plan.probe.1,
+        ambiguity.places,
+        ambiguity::MATCH_SLACK,
+        ambiguity.self_distance
+    );
+    Ok(Generated {
+        text,
+        world,
+        units: plan.units.clone(),
+        landmarks: plan.landmarks,
+        probe: plan.probe,
+        ambiguity,
+    })
+}
