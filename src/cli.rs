@@ -134,7 +134,7 @@ pub struct GenerateArgs {
     pub png: Option<PathBuf>,
 }
 
-fn parse_family(s: &str) -> Result<worldgen::Family, String> {
+pub(crate) fn parse_family(s: &str) -> Result<worldgen::Family, String> {
     s.parse()
 }
 

@@ -1,6 +1,7 @@
 //! The command line (`enmbench <COMMAND>`) and the subcommand implementations.
 
 pub mod bench;
+pub mod campaign;
 pub mod compare;
 pub mod demo;
 pub mod eval_map;
@@ -56,6 +57,8 @@ pub enum Command {
     Compare(compare::CompareArgs),
     /// Sweep particle budgets and random-kidnap rates on a scenario.
     Stress(stress::StressArgs),
+    /// Global localization over many generated worlds of one family, scored against their ambiguity.
+    Campaign(campaign::CampaignArgs),
     /// Track for hours in the loop (default: one hour of inhouse): flat peak RSS, never lost.
     Soak(soak::SoakArgs),
     /// Measure the speed figures (FMA peak, ENM queries, filter rates, simulator, training) as JSON.
@@ -78,6 +81,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Run(a) => run::run(a),
         Command::Score(a) => score::run(a),
         Command::Test(a) => test::run(a),
+        Command::Campaign(a) => campaign::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Stress(a) => stress::run(a),
         Command::Soak(a) => soak::run(a),

@@ -26,10 +26,10 @@ pub const TRAJECTORY_BREAK_M: f64 = 1.0;
 pub const HZ_SMOOTHING_WINDOW: usize = 9;
 
 /// Width of every plot, pixels.
-const WIDTH: u32 = 720;
-const MARGIN: u32 = 12;
-const X_LABEL_AREA: u32 = 42;
-const Y_LABEL_AREA: u32 = 62;
+pub(crate) const WIDTH: u32 = 720;
+pub(crate) const MARGIN: u32 = 12;
+pub(crate) const X_LABEL_AREA: u32 = 42;
+pub(crate) const Y_LABEL_AREA: u32 = 62;
 
 /// A plot could not be drawn (plotters reported an error, e.g. no usable
 /// system font for the labels).
@@ -40,10 +40,10 @@ pub struct PlotError {
     pub reason: String,
 }
 
-type DrawResult = Result<(), Box<dyn std::error::Error>>;
+pub(crate) type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
 /// Runs `draw` on an SVG canvas of `size` pixels and returns the SVG text.
-fn render(
+pub(crate) fn render(
     what: &'static str,
     size: (u32, u32),
     draw: impl FnOnce(&DrawingArea<SVGBackend, Shift>) -> DrawResult,
@@ -206,7 +206,7 @@ fn split_at_jumps(points: &[(f64, f64)], gap: f64) -> Vec<Vec<(f64, f64)>> {
 }
 
 /// Colour of the i-th series.
-fn series_color(i: usize) -> RGBColor {
+pub(crate) fn series_color(i: usize) -> RGBColor {
     const C: [RGBColor; 10] = [
         RGBColor(31, 119, 180),
         RGBColor(214, 39, 40),

@@ -147,6 +147,27 @@ impl Params {
         }
     }
 
+    /// The parameters of world `seed` of a campaign over `family`, drawn
+    /// from the seed so that a campaign spans a range of ambiguity: units
+    /// uniform in 2 to twice the family's default, variation one of 0,
+    /// 0.25, 0.5 and 1, no landmark or one (even odds), 2 pieces of
+    /// furniture, clutter 0 or 1 per 100 m2 (even odds).
+    pub fn sampled(family: Family, seed: u64) -> Params {
+        let mut d = layout::Draws::new(seed ^ 0x5EED_CA4E_u64);
+        let units = 2 + d.below(2 * family.default_units() - 1);
+        let variation = [0.0, 0.25, 0.5, 1.0][d.below(4)];
+        let landmarks = d.below(2);
+        let clutter = d.below(2) as f64;
+        Params {
+            seed,
+            units,
+            furniture: 2,
+            variation,
+            landmarks,
+            clutter,
+        }
+    }
+
     /// Checks the ranges; the error names the parameter.
     pub fn validate(&self) -> Result<(), GenError> {
         let bad = |m: String| Err(GenError::Params(m));

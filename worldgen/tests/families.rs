@@ -304,3 +304,25 @@ fn a_unique_view_has_no_look_alike() {
     // One office: nothing else to mistake it for.
     assert_eq!(office_places(1, 0.0, 0), 0);
 }
+
+#[test]
+fn sampled_campaign_worlds_span_the_controls_and_are_valid() {
+    for f in Family::ALL {
+        let ps: Vec<Params> = (0..24).map(|s| Params::sampled(f, s)).collect();
+        assert!(ps.iter().all(|p| p.validate().is_ok()), "{f}");
+        assert!(ps.iter().any(|p| p.landmarks == 0) && ps.iter().any(|p| p.landmarks == 1));
+        assert!(ps.iter().any(|p| p.variation == 0.0) && ps.iter().any(|p| p.variation == 1.0));
+        let (lo, hi) = (
+            ps.iter().map(|p| p.units).min().unwrap(),
+            ps.iter().map(|p| p.units).max().unwrap(),
+        );
+        assert!(
+            lo >= 2 && hi <= 2 * f.default_units() && hi > lo + 2,
+            "{f}: {lo}..{hi}"
+        );
+        assert_eq!(Params::sampled(f, 5), Params::sampled(f, 5));
+        for p in ps.iter().take(4) {
+            generate(f, p).unwrap();
+        }
+    }
+}
