@@ -294,6 +294,26 @@ fn route_from(route: &[DVec2], p: DVec2) -> Vec<DVec2> {
         .collect()
 }
 
+/// Worlds where model `a` had a higher success rate than model `b`, a
+/// lower one, and the same (worlds run under both).
+pub fn head_to_head(rows: &[Row], a: &str, b: &str) -> (usize, usize, usize) {
+    let mut counts = (0, 0, 0);
+    for ra in rows.iter().filter(|r| r.observation == a) {
+        let Some(rb) = rows
+            .iter()
+            .find(|r| r.observation == b && r.world == ra.world)
+        else {
+            continue;
+        };
+        match ra.success_rate.total_cmp(&rb.success_rate) {
+            std::cmp::Ordering::Greater => counts.0 += 1,
+            std::cmp::Ordering::Less => counts.1 += 1,
+            std::cmp::Ordering::Equal => counts.2 += 1,
+        }
+    }
+    counts
+}
+
 /// The rows' worst worlds: lowest success rate first (then most false
 /// convergence), at most `n`.
 pub fn worst(rows: &[Row], n: usize) -> Vec<&Row> {
@@ -314,6 +334,36 @@ pub fn worst(rows: &[Row], n: usize) -> Vec<&Row> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn row(world: &str, observation: &str, success_rate: f64) -> Row {
+        Row {
+            world: world.into(),
+            observation: observation.into(),
+            ambiguity: 1,
+            seeds: 2,
+            success_rate,
+            false_convergence_rate: 0.0,
+            convergence_s: None,
+            rerun: String::new(),
+        }
+    }
+
+    #[test]
+    fn head_to_head_compares_the_same_worlds_only() {
+        let rows = [
+            row("w0", "enm", 1.0),
+            row("w0", "lf", 0.5),
+            row("w1", "enm", 0.0),
+            row("w1", "lf", 0.5),
+            row("w2", "enm", 1.0),
+            row("w2", "lf", 1.0),
+            row("w3", "enm", 1.0),
+        ];
+        assert_eq!(head_to_head(&rows, "enm", "lf"), (1, 1, 1));
+        assert_eq!(head_to_head(&rows, "lf", "enm"), (1, 1, 1));
+        let w: Vec<&str> = worst(&rows, 2).iter().map(|r| r.world.as_str()).collect();
+        assert_eq!(w, ["w1", "w0"]);
+    }
 
     #[test]
     fn the_route_continues_from_the_segment_under_the_start() {

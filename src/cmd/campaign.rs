@@ -103,6 +103,17 @@ pub fn run(args: CampaignArgs) -> Result<()> {
             mine.len()
         );
     }
+    for (i, a) in c.observations.iter().enumerate() {
+        for b in &c.observations[i + 1..] {
+            let (better, worse, same) = campaign::head_to_head(&rows, a.name(), b.name());
+            println!(
+                "{} against {} on the same worlds and seeds: better success in {better}, worse in {worse}, \
+                 the same in {same}",
+                a.name(),
+                b.name()
+            );
+        }
+    }
     println!("worst worlds:");
     for r in campaign::worst(&rows, 5) {
         println!(
