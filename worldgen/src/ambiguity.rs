@@ -4,7 +4,7 @@
 //! Definition. From the pose, a 270-degree scan of 90 beams (every 3 deg,
 //! ranges clipped at [`RANGE_CLIP`] metres) is cast on the world's exact
 //! geometry. The same scan is cast from every free point of a
-//! [`GRID`]-metre grid over the world (at least [`CLEARANCE`] from solids)
+//! [`GRID`]-metre grid over the world (coarser past [`MAX_GRID_POINTS`]) (at least [`CLEARANCE`] from solids)
 //! at every [`YAW_STEP_DEG`]-degree heading. The *scan distance* of two
 //! scans is the mean absolute difference of their ranges, metres. The
 //! grid cannot hit the pose exactly, so the reference is `self`, the
@@ -21,8 +21,12 @@ use std::f64::consts::TAU;
 
 use sim::{DVec2, World};
 
-/// Grid spacing of the candidate positions, metres.
+/// Grid spacing of the candidate positions, metres (coarser in worlds so
+/// large that the grid would pass [`MAX_GRID_POINTS`]).
 pub const GRID: f64 = 0.25;
+/// Most grid points of one measurement: a larger world gets a coarser grid,
+/// so that the measurement stays within seconds.
+pub const MAX_GRID_POINTS: f64 = 250_000.0;
 /// Heading step of the candidates, degrees.
 pub const YAW_STEP_DEG: usize = 6;
 /// Ranges are clipped here, metres (so that far walls do not dominate).
@@ -81,15 +85,17 @@ pub fn ambiguity(world: &World, pose: (DVec2, f64)) -> Ambiguity {
     let yaw_deg = libm::round(yaw.rem_euclid(TAU).to_degrees()) as i64;
     let reference = ring(world, p);
     let (lo, hi) = world.geometry.bounds();
+    let area = (hi.x - lo.x) * (hi.y - lo.y);
+    let grid = GRID.max(libm::sqrt(area / MAX_GRID_POINTS));
     let (nx, ny) = (
-        ((hi.x - lo.x) / GRID) as usize + 1,
-        ((hi.y - lo.y) / GRID) as usize + 1,
+        ((hi.x - lo.x) / grid) as usize + 1,
+        ((hi.y - lo.y) / grid) as usize + 1,
     );
     let mut self_distance = f64::INFINITY;
     let mut candidates = Vec::new();
     for i in 0..nx {
         for j in 0..ny {
-            let q = lo + DVec2::new(i as f64, j as f64) * GRID;
+            let q = lo + DVec2::new(i as f64, j as f64) * grid;
             if !world.geometry.is_free(q, CLEARANCE) {
                 continue;
             }

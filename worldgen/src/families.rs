@@ -236,14 +236,17 @@ fn warehouse(params: &Params, draws: &mut Draws) -> (Plan, Template) {
     (plan, template)
 }
 
+/// Most pillar rows of a hall (its columns are the units).
+const MAX_HALL_ROWS: usize = 8;
+
 /// Hall: an open hall with pillars (radius 0.25 m) on a 4 m grid, `units`
-/// columns and about half as many rows (at least 2); the route drives the
+/// columns and about half as many rows (2 to [`MAX_HALL_ROWS`]); the route drives the
 /// lanes between the pillar rows. Units are the 4 m bays around each
 /// column; the hall has no furniture. The probe is between two pillars.
 fn hall(params: &Params, draws: &mut Draws) -> (Plan, Template) {
     const SPACING: f64 = 4.0;
     let n = params.units;
-    let m = n.div_ceil(2).max(2);
+    let m = n.div_ceil(2).clamp(2, MAX_HALL_ROWS);
     let (l, hh) = (SPACING * n as f64 + 2.0, SPACING * m as f64 + 2.0);
     let h = WALL / 2.0;
     let lane = |j: usize| 1.0 + SPACING * j as f64;

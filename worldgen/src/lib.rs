@@ -22,7 +22,10 @@ mod text;
 use std::fmt;
 use std::str::FromStr;
 
-pub use ambiguity::{Ambiguity, ambiguity};
+pub use ambiguity::{
+    Ambiguity, MAX_GRID_POINTS as AMBIGUITY_MAX_GRID_POINTS,
+    YAW_STEP_DEG as AMBIGUITY_YAW_STEP_DEG, ambiguity,
+};
 pub use text::Solid;
 
 /// The kinds of building a generator lays out.

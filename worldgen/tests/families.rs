@@ -326,3 +326,21 @@ fn sampled_campaign_worlds_span_the_controls_and_are_valid() {
         }
     }
 }
+
+#[test]
+fn the_largest_worlds_keep_the_ambiguity_grid_bounded() {
+    // 200 corridor sections (1.2 km): the 0.25 m grid would hold about
+    // 46,000 free points; the bound holds whatever the size.
+    let p = Params {
+        units: worldgen::MAX_UNITS,
+        ..Params::defaults(Family::Corridor, 1)
+    };
+    let g = generate(Family::Corridor, &p).unwrap();
+    let headings = 360 / worldgen::AMBIGUITY_YAW_STEP_DEG;
+    assert!(g.ambiguity.poses > 0);
+    assert!(
+        g.ambiguity.poses as f64 <= headings as f64 * worldgen::AMBIGUITY_MAX_GRID_POINTS,
+        "{} poses",
+        g.ambiguity.poses
+    );
+}
