@@ -51,14 +51,17 @@ fn a_small_campaign_runs_resumes_and_shards() {
         serde_json::from_str(&std::fs::read_to_string(out.join("campaign.json")).unwrap()).unwrap();
     let worlds = json["worlds"].as_array().unwrap();
     assert_eq!(worlds.len(), 2);
-    // Each world's ambiguity is the one written in its world file.
+    // Each world's ambiguity is the one its world file's [meta] records.
     for w in worlds {
         let file = std::fs::read_to_string(w["world_file"].as_str().unwrap()).unwrap();
+        let meta = &file.parse::<toml::Table>().unwrap()["meta"];
         let places = w["ambiguity"].as_u64().unwrap();
-        assert!(
-            file.contains(&format!(": {places} look-alike places")),
+        assert_eq!(
+            meta["ambiguity_places"].as_integer(),
+            Some(places as i64),
             "{file}"
         );
+        assert_eq!(meta["family"].as_str(), Some("offices"));
     }
     assert!(
         std::fs::read_to_string(out.join("campaign.svg"))

@@ -16,6 +16,10 @@
 //! mapping_route = [[1, 2], [5, 2], [5, 6]]   # optional authored coverage
 //!                              # tour; replaces the generators' tours
 //!
+//! [meta]                       # optional free-form information (any keys),
+//! family = "offices"           # kept in `World::meta`, not used by the
+//!                              # simulator
+//!
 //! [[wall]]                     # a polyline of walls
 //! points = [[0, 0], [6, 0], [6, 4], [0, 4]]
 //! closed = true                # default false: join the last point to the first
@@ -230,6 +234,10 @@ pub struct World {
     pub start: Pose2,
     /// Coverage tour visiting every room (authored, generated or automatic).
     pub mapping_route: Vec<DVec2>,
+    /// The file's `[meta]` table: free-form information about the world
+    /// (e.g. a generator's family, parameters and measured ambiguity). The
+    /// simulator does not use it.
+    pub meta: toml::Table,
 }
 
 // ---------------------------------------------------------------------------
@@ -320,6 +328,8 @@ struct WorldSpec {
     person: Vec<Spanned<PersonSpec>>,
     #[serde(default)]
     routes: BTreeMap<String, Spanned<Vec<P2>>>,
+    #[serde(default)]
+    meta: toml::Table,
 }
 
 fn default_thickness() -> f64 {
@@ -724,7 +734,9 @@ impl World {
             tours,
         } = solids;
         let tour = authored_tour.or((!tours.is_empty()).then_some((None, tours)));
-        finish(&ctx, name, shapes, kinds, people, tour, start, routes)
+        let mut world = finish(&ctx, name, shapes, kinds, people, tour, start, routes)?;
+        world.meta = spec.meta;
+        Ok(world)
     }
 
     /// True if the straight path `a -> b` keeps more than `clearance` metres
@@ -1180,6 +1192,7 @@ fn finish(
         routes: routes.into_iter().map(|(k, (_, v))| (k, v)).collect(),
         start,
         mapping_route,
+        meta: toml::Table::new(),
     })
 }
 

@@ -26,6 +26,7 @@ fn room(w: f64, h: f64, extra: Vec<Shape>, start: Pose2, people: Vec<Person>) ->
         routes: BTreeMap::new(),
         start,
         mapping_route: vec![DVec2::new(start.x, start.y)],
+        meta: Default::default(),
     }
 }
 

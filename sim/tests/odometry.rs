@@ -26,6 +26,7 @@ fn big_room() -> World {
             yaw: 0.0,
         },
         mapping_route: vec![],
+        meta: Default::default(),
     }
 }
 

@@ -23,6 +23,7 @@ fn world(shapes: Vec<Shape>, start: Pose2) -> World {
         routes: BTreeMap::new(),
         start,
         mapping_route: vec![DVec2::new(start.x, start.y)],
+        meta: Default::default(),
     }
 }
 

@@ -441,6 +441,7 @@ fn people_are_seen_by_the_lidar_but_not_by_the_physics() {
             yaw: 0.0,
         },
         mapping_route: vec![],
+        meta: Default::default(),
     };
     let route = Route::new("stay", vec![DVec2::new(1.0, 2.0)], false).unwrap();
     let cfg = SimConfig {

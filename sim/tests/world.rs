@@ -599,3 +599,21 @@ fn render_all_builtins() {
     w.render_png(&Path::new(&dir).join("ros_map_auto.png"), 25.0)
         .unwrap();
 }
+
+#[test]
+fn a_meta_table_is_kept_and_does_not_change_the_world() {
+    let body = "[[wall]]\npoints = [[0, 0], [6, 0], [6, 4], [0, 4]]\nclosed = true\n";
+    let plain = World::from_toml_str(body, "plain.toml").unwrap();
+    let with = World::from_toml_str(
+        &format!("{body}\n[meta]\nfamily = \"offices\"\nambiguity_places = 3\n"),
+        "meta.toml",
+    )
+    .unwrap();
+    assert!(plain.meta.is_empty());
+    assert_eq!(with.meta["family"].as_str(), Some("offices"));
+    assert_eq!(with.meta["ambiguity_places"].as_integer(), Some(3));
+    assert_eq!(with.geometry.shapes().len(), plain.geometry.shapes().len());
+    assert_eq!(with.mapping_route, plain.mapping_route);
+    // Unknown keys outside [meta] are still refused.
+    assert!(World::from_toml_str(&format!("colour = 1\n{body}"), "bad.toml").is_err());
+}

@@ -268,6 +268,33 @@ impl Rect {
 /// simulator's automatic tours keep the same).
 pub const ROUTE_CLEARANCE: f64 = sim::world::AUTO_TOUR_CLEARANCE;
 
+/// The `[meta]` table of a generated world: family, parameters, probe pose
+/// and its ambiguity.
+fn meta_table(
+    family: Family,
+    params: &Params,
+    plan: &layout::Plan,
+    amb: &Ambiguity,
+) -> Vec<(&'static str, String)> {
+    let (p, yaw) = plan.probe;
+    vec![
+        ("family", format!("\"{}\"", family.name())),
+        // A string: TOML integers stop at 2^63 - 1.
+        ("seed", format!("\"{}\"", params.seed)),
+        ("units", params.units.to_string()),
+        ("furniture", params.furniture.to_string()),
+        ("variation", format!("{:.3}", params.variation)),
+        ("landmarks", plan.landmarks.to_string()),
+        ("clutter", format!("{:.3}", params.clutter)),
+        ("probe", format!("[{:.3}, {:.3}, {:.4}]", p.x, p.y, yaw)),
+        ("ambiguity_places", amb.places.to_string()),
+        (
+            "ambiguity_self_distance",
+            format!("{:.4}", amb.self_distance),
+        ),
+    ]
+}
+
 /// Generates a world of `family` with `params`.
 pub fn generate(family: Family, params: &Params) -> Result<Generated, GenError> {
     params.validate()?;
@@ -298,16 +325,10 @@ pub fn generate(family: Family, params: &Params) -> Result<Generated, GenError> 
         .validate(&world, ROUTE_CLEARANCE)
         .map_err(|e| GenError::Invalid(e.to_string()))?;
     let ambiguity = ambiguity(&world, plan.probe);
-    let text = format!(
-        "# Ambiguity at the probe pose [{:.3}, {:.3}, {:.4}]: {} look-alike places (scan \
-         distance within {} m of {:.3} m; worldgen::ambiguity).\n{text}",
-        plan.probe.0.x,
-        plan.probe.0.y,
-        plan.probe.1,
-        ambiguity.places,
-        ambiguity::MATCH_SLACK,
-        ambiguity.self_distance
-    );
+    let text = text::with_meta(text, &meta_table(family, params, &plan, &ambiguity));
+    // The file as written, [meta] included, is the world returned.
+    let world =
+        sim::World::from_toml_str(&text, &name).map_err(|e| GenError::Invalid(e.to_string()))?;
     Ok(Generated {
         text,
         world,

@@ -126,6 +126,16 @@ impl WorldText {
     }
 }
 
+/// `text` with a `[meta]` table of `keys` (values already written as TOML)
+/// at its end.
+pub fn with_meta(mut text: String, keys: &[(&str, String)]) -> String {
+    text.push_str("\n[meta]\n");
+    for (k, v) in keys {
+        let _ = writeln!(text, "{k} = {v}");
+    }
+    text
+}
+
 /// A free-standing solid a family places (furniture, landmark, clutter,
 /// pillar, shelf), in the `map` frame.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -58,6 +58,12 @@ proptest! {
             prop_assert!(route_enters(&w.mapping_route, unit), "unit {} not on the route", k);
         }
         prop_assert!(g.landmarks <= p.landmarks);
+        // The file's [meta] records what was generated and measured.
+        let meta = &w.meta;
+        prop_assert_eq!(meta["family"].as_str(), Some(f.name()));
+        prop_assert_eq!(meta["units"].as_integer(), Some(p.units as i64));
+        prop_assert_eq!(meta["landmarks"].as_integer(), Some(g.landmarks as i64));
+        prop_assert_eq!(meta["ambiguity_places"].as_integer(), Some(g.ambiguity.places as i64));
         // The same seed, the same bytes.
         let again = generate(f, &p).unwrap();
         prop_assert_eq!(&g.text, &again.text);
