@@ -85,6 +85,14 @@ fn a_small_campaign_runs_resumes_and_shards() {
         csv
     );
 
+    // A damaged record is not kept: that scenario runs again.
+    std::fs::write(&metrics, "{\"scenario\": ").unwrap();
+    let o = campaign(&out, &cache, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(stdout.matches("done before, kept").count(), 1, "{stdout}");
+    assert!(common::read_json(&metrics)["seed"].is_u64());
+
     // Shard 2 of 2 holds the second world only.
     let shard = dir.path().join("shard");
     let o = campaign(&shard, &cache, &["--shard", "2/2"]);

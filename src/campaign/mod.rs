@@ -140,7 +140,8 @@ impl Campaign {
             t,
             "description = \"campaign: global localization in {name}\""
         );
-        let _ = writeln!(t, "world = {:?}", world_file.display().to_string());
+        let world = toml::Value::String(world_file.display().to_string());
+        let _ = writeln!(t, "world = {world}");
         let duration = if self.quick { 20.0 } else { DURATION_S };
         let _ = writeln!(t, "duration_s = {duration:.1}\nseeds = {}", self.seeds);
         let _ = writeln!(
@@ -172,7 +173,7 @@ impl Campaign {
             let sc = suite::load(&w.scenario_file.display().to_string())?;
             for &obs in &self.observations {
                 let dir = runs.join(&sc.name).join(obs.name());
-                let records = match self.finished(&dir)? {
+                let records = match self.finished(&dir) {
                     Some(r) => {
                         println!("{} ({}): done before, kept", sc.name, obs.name());
                         r
@@ -197,22 +198,16 @@ impl Campaign {
         Ok(rows)
     }
 
-    /// The records of a finished scenario (every seed's `metrics.json`),
-    /// or `None` when any is missing.
-    fn finished(&self, dir: &Path) -> Result<Option<Vec<RunRecord>>> {
-        let mut out = Vec::new();
-        for s in 0..self.seeds {
-            let f = dir.join(format!("seed-{s}")).join("metrics.json");
-            if !f.is_file() {
-                return Ok(None);
-            }
-            let text = std::fs::read_to_string(&f)?;
-            match serde_json::from_str::<RunRecord>(&text) {
-                Ok(r) => out.push(r),
-                Err(_) => return Ok(None),
-            }
-        }
-        Ok(Some(out))
+    /// The records of a finished scenario (every seed's `metrics.json`, as
+    /// `enmbench report` reads and checks them), or `None` when any is
+    /// missing or unusable (the scenario then runs again).
+    fn finished(&self, dir: &Path) -> Option<Vec<RunRecord>> {
+        (0..self.seeds)
+            .map(|s| {
+                let f = dir.join(format!("seed-{s}")).join("metrics.json");
+                crate::report::read_run(&f).ok()
+            })
+            .collect()
     }
 
     fn row(&self, w: &CampaignWorld, obs: ObservationKind, records: &[RunRecord]) -> Row {

@@ -71,7 +71,7 @@ fn skipped(e: &ReportError) -> String {
 
 /// Reads a run record and checks that its values make sense (a file that
 /// parses can still be truncated by hand or corrupted).
-fn read_run(path: &Path) -> Result<RunRecord, ReportError> {
+pub(crate) fn read_run(path: &Path) -> Result<RunRecord, ReportError> {
     let r: RunRecord = read_json(path).map_err(|e| match e {
         ReportError::BadFile { path, reason } => ReportError::BadFile {
             path,

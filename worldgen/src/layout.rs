@@ -162,10 +162,10 @@ impl Plan {
     /// in proportion to their size).
     pub fn clutter(&mut self, draws: &mut Draws, per_100m2: f64) {
         let total: f64 = self.floor.iter().map(Rect::area).sum();
-        let n = libm::round(per_100m2 * total / 100.0) as usize;
         if total <= 0.0 {
             return;
         }
+        let n = libm::round(per_100m2 * total / 100.0) as usize;
         for _ in 0..n {
             let mut pick = draws.uniform() * total;
             let mut area = self.floor[0];
