@@ -13,6 +13,10 @@
 //!
 //! The brute-force methods (`*_brute_force`) use independent, obvious
 //! algorithms over every shape; tests compare the fast paths against them.
+//!
+//! Solids of kind [`SolidKind::Glass`] are walls for every query except ray
+//! casts, which see a glass surface only near normal incidence (see
+//! [`GLASS_MAX_INCIDENCE`]).
 
 use crate::bvh::{Aabb, Bvh};
 use rapier2d::glamx::DVec2;
@@ -196,6 +200,63 @@ fn convex_signed_distance(v: &[DVec2], p: DVec2) -> f64 {
     if inside { max_plane } else { min_seg }
 }
 
+/// True if the angle (from `acos`) between the reversed ray direction
+/// `dir` and the surface normal `normal` (any lengths) is at most
+/// [`GLASS_MAX_INCIDENCE`], for the brute-force cast.
+fn within_glass_incidence(dir: DVec2, normal: DVec2) -> bool {
+    let cos = -dir.normalize().dot(normal.normalize());
+    libm::acos(cos.clamp(-1.0, 1.0)) <= GLASS_MAX_INCIDENCE
+}
+
+/// The ray `origin + t dir` clipped by a shape, for the brute-force cast:
+/// `(t_in, t_out, normal)` with the parameters where the ray's line enters
+/// and leaves the shape and the outward normal (any length) where it
+/// enters, or `None` if the line misses the shape.
+fn clip_ray(s: &Shape, origin: DVec2, dir: DVec2) -> Option<(f64, f64, DVec2)> {
+    match s {
+        Shape::Circle { center, radius } => {
+            let a = dir.length_squared();
+            let oc = origin - *center;
+            let b = 2.0 * oc.dot(dir);
+            let c = oc.length_squared() - radius * radius;
+            let disc = b * b - 4.0 * a * c;
+            if disc < 0.0 {
+                return None;
+            }
+            let sq = disc.sqrt();
+            let t_in = (-b - sq) / (2.0 * a);
+            Some((t_in, (-b + sq) / (2.0 * a), origin + dir * t_in - *center))
+        }
+        Shape::Polygon(v) => {
+            let mut t_in = f64::NEG_INFINITY;
+            let mut t_out = f64::INFINITY;
+            let mut entry = DVec2::ZERO;
+            let n = v.len();
+            for i in 0..n {
+                let a = v[i];
+                let b = v[(i + 1) % n];
+                // Outward normal of a counter-clockwise edge.
+                let normal = DVec2::new((b - a).y, -(b - a).x);
+                let num = normal.dot(a - origin);
+                let den = normal.dot(dir);
+                if den == 0.0 {
+                    if num < 0.0 {
+                        return None;
+                    }
+                } else if den < 0.0 {
+                    if num / den > t_in {
+                        t_in = num / den;
+                        entry = normal;
+                    }
+                } else {
+                    t_out = t_out.min(num / den);
+                }
+            }
+            (t_in <= t_out).then_some((t_in, t_out, entry))
+        }
+    }
+}
+
 /// Distance between segments `a0 -> a1` and `b0 -> b1` (0 if they cross).
 fn segment_segment_distance(a0: DVec2, a1: DVec2, b0: DVec2, b1: DVec2) -> f64 {
     let da = a1 - a0;
@@ -214,18 +275,61 @@ fn segment_segment_distance(a0: DVec2, a1: DVec2, b0: DVec2, b1: DVec2) -> f64 {
         .min(point_segment_distance(b1, a0, a1))
 }
 
+/// Largest angle of incidence (radians) at which a glass surface returns a
+/// LiDAR beam: 20 degrees. The angle of incidence is the angle between the
+/// reversed beam direction and the surface's outward normal at the hit
+/// point (0 for a beam hitting the surface head-on). A beam at a larger
+/// angle passes through the glass as if it were not there and goes on to
+/// whatever lies behind: real glass sends a laser back to the sensor only
+/// near normal incidence. The same rule holds for glass discs, with the
+/// disc's normal at the hit point.
+///
+/// Only ray casts see glass this way ([`StaticGeometry::ray_cast`] and its
+/// variants, [`crate::lidar::ScanCaster`]); physics, distances, free-space
+/// tests and rasterization treat glass exactly as a wall.
+pub const GLASS_MAX_INCIDENCE: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
+/// `cos(GLASS_MAX_INCIDENCE)`: a glass surface returns a beam when the
+/// cosine of the angle of incidence is at least this (a unit test checks it
+/// against `libm::cos`).
+pub(crate) const GLASS_MIN_COS: f64 = 0.939_692_620_785_908_4;
+
+/// `GLASS_MIN_COS` squared, for tests without square roots.
+const GLASS_MIN_COS2: f64 = GLASS_MIN_COS * GLASS_MIN_COS;
+
+/// True if a beam along `d` returns from a glass surface with outward
+/// normal `n` (neither needs unit length; `d_dot_n` is `d . n`,
+/// `d_len2` and `n_len2` their squared lengths): the surface faces the beam
+/// and the angle of incidence is at most [`GLASS_MAX_INCIDENCE`]. Squares
+/// are compared, so no square root is taken.
+#[inline]
+fn glass_returns(d_dot_n: f64, d_len2: f64, n_len2: f64) -> bool {
+    d_dot_n < 0.0 && d_dot_n * d_dot_n >= GLASS_MIN_COS2 * d_len2 * n_len2
+}
+
 /// Ray primitive: a polygon edge or a circle, stored in BVH leaf order.
+/// Glass is marked in fields that the other kind of primitive does not
+/// use, so that the primitive stays 40 bytes.
 #[derive(Clone, Copy, Debug)]
 struct Prim {
     /// Edge start, or circle centre.
     p: DVec2,
-    /// Edge vector (end - start); unused for circles.
+    /// Edge vector (end - start); for circles [`GLASS_DISC`] marks glass,
+    /// zero otherwise.
     e: DVec2,
-    /// Circle radius; negative for edges.
+    /// Circle radius (> 0); for edges [`EDGE`] or [`GLASS_EDGE`] (< 0).
     r: f64,
 }
 
-/// What a solid represents, for rendering and export.
+/// [`Prim::r`] of an edge of an opaque solid.
+const EDGE: f64 = -1.0;
+/// [`Prim::r`] of an edge of a glass solid.
+const GLASS_EDGE: f64 = -2.0;
+/// [`Prim::e`] of a glass circle (opaque circles have `e = 0`).
+const GLASS_DISC: DVec2 = DVec2::X;
+
+/// What a solid represents, for rendering and export, and whether ray casts
+/// see through it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum SolidKind {
     /// Walls from polylines and generators.
@@ -234,6 +338,10 @@ pub enum SolidKind {
     Furniture,
     /// Occupied cells imported from a `map_server` map.
     MapCell,
+    /// Glass (any shape marked `glass = true` in a world file): a wall for
+    /// physics, distances, rendering and maps, but ray casts see its
+    /// surfaces only near normal incidence ([`GLASS_MAX_INCIDENCE`]).
+    Glass,
 }
 
 /// All static geometry of a world with acceleration structures for exact
@@ -282,7 +390,7 @@ const EDGE_PARAM_EPS: f64 = 1e-12;
 
 impl StaticGeometry {
     /// Build the geometry (and its BVH) from solid shapes. All shapes are
-    /// tagged [`SolidKind::Wall`]. Polygons must be convex and
+    /// tagged [`SolidKind::Wall`] (opaque). Polygons must be convex and
     /// counter-clockwise (see [`Shape::validate`]); the world loader checks
     /// this and reports errors.
     pub fn new(shapes: Vec<Shape>) -> Self {
@@ -302,41 +410,7 @@ impl StaticGeometry {
         };
         let pad = 1e-9 * scale;
 
-        let split = edge_split_length(&shapes);
-        let mut raw = Vec::new();
-        for s in &shapes {
-            match s {
-                Shape::Polygon(v) => {
-                    for i in 0..v.len() {
-                        let a = v[i];
-                        let b = v[(i + 1) % v.len()];
-                        // Long edges are split into pieces that share exact
-                        // end points, so that BVH boxes stay local.
-                        let pieces = edge_pieces((b - a).length(), split);
-                        let at = |k: usize| {
-                            if k == pieces {
-                                b
-                            } else {
-                                a + (b - a) * (k as f64 / pieces as f64)
-                            }
-                        };
-                        for k in 0..pieces {
-                            let (p, q) = (at(k), at(k + 1));
-                            raw.push(Prim {
-                                p,
-                                e: q - p,
-                                r: -1.0,
-                            });
-                        }
-                    }
-                }
-                Shape::Circle { center, radius } => raw.push(Prim {
-                    p: *center,
-                    e: DVec2::ZERO,
-                    r: *radius,
-                }),
-            }
-        }
+        let raw = ray_prims(&shapes, &kinds);
         let prim_boxes: Vec<Aabb> = raw
             .iter()
             .map(|q| {
@@ -389,7 +463,9 @@ impl StaticGeometry {
     /// first surface along the ray; a ray starting inside a solid does not
     /// see that solid's exit and reports the next solid it enters. Rays
     /// parallel to an edge do not hit that edge (they hit the adjacent edges
-    /// at its ends instead).
+    /// at its ends instead). A glass surface ([`SolidKind::Glass`]) counts
+    /// only when the angle of incidence is at most [`GLASS_MAX_INCIDENCE`];
+    /// otherwise the ray passes through it, as a LiDAR beam does.
     ///
     /// Runs through a uniform grid of primitive lists (2D DDA, exact hit
     /// tests) when one was built, otherwise through the BVH
@@ -518,57 +594,23 @@ impl StaticGeometry {
     }
 
     /// Reference ray cast: every shape is clipped against the ray
-    /// independently (Cyrus-Beck for polygons, the quadratic for circles).
-    /// Same contract as [`Self::ray_cast`]; slow, for tests.
+    /// independently (Cyrus-Beck for polygons, the quadratic for circles); a
+    /// glass shape counts when the angle (from `acos`) between the reversed
+    /// ray and the outward normal where the ray enters it is at most
+    /// [`GLASS_MAX_INCIDENCE`]. Same contract as [`Self::ray_cast`]; slow,
+    /// for tests.
     pub fn ray_cast_brute_force(&self, origin: DVec2, dir: DVec2, max_range: f64) -> Option<f64> {
         let mut best: Option<f64> = None;
-        for s in &self.shapes {
-            let (t_in, t_out) = match s {
-                Shape::Circle { center, radius } => {
-                    let a = dir.length_squared();
-                    let oc = origin - *center;
-                    let b = 2.0 * oc.dot(dir);
-                    let c = oc.length_squared() - radius * radius;
-                    let disc = b * b - 4.0 * a * c;
-                    if disc < 0.0 {
-                        continue;
-                    }
-                    let sq = disc.sqrt();
-                    ((-b - sq) / (2.0 * a), (-b + sq) / (2.0 * a))
-                }
-                Shape::Polygon(v) => {
-                    let mut t_in = f64::NEG_INFINITY;
-                    let mut t_out = f64::INFINITY;
-                    let n = v.len();
-                    let mut empty = false;
-                    for i in 0..n {
-                        let a = v[i];
-                        let b = v[(i + 1) % n];
-                        // Outward normal of a counter-clockwise edge.
-                        let normal = DVec2::new((b - a).y, -(b - a).x);
-                        let num = normal.dot(a - origin);
-                        let den = normal.dot(dir);
-                        if den == 0.0 {
-                            if num < 0.0 {
-                                empty = true;
-                                break;
-                            }
-                        } else if den < 0.0 {
-                            t_in = t_in.max(num / den);
-                        } else {
-                            t_out = t_out.min(num / den);
-                        }
-                    }
-                    if empty || t_in > t_out {
-                        continue;
-                    }
-                    (t_in, t_out)
-                }
+        for (s, kind) in self.shapes.iter().zip(&self.kinds) {
+            let Some((t_in, t_out, normal)) = clip_ray(s, origin, dir) else {
+                continue;
             };
             // Entering the shape ahead of the origin (a shape that contains
             // the origin is not entered).
             let t = t_in;
-            if t_in <= t_out && t >= 0.0 && t <= max_range && best.is_none_or(|b| t < b) {
+            let entered = t_in <= t_out && t >= 0.0 && t <= max_range && best.is_none_or(|b| t < b);
+            let returns = *kind != SolidKind::Glass || within_glass_incidence(dir, normal);
+            if entered && returns {
                 best = Some(t);
             }
         }
@@ -898,6 +940,46 @@ impl StaticGeometry {
         }
         None
     }
+}
+
+/// The ray primitives of `shapes` (one [`SolidKind`] each, same order), in
+/// shape order: polygon edges split into pieces of at most
+/// [`edge_split_length`], and circles.
+fn ray_prims(shapes: &[Shape], kinds: &[SolidKind]) -> Vec<Prim> {
+    let split = edge_split_length(shapes);
+    let mut raw = Vec::new();
+    for (s, kind) in shapes.iter().zip(kinds) {
+        let glass = *kind == SolidKind::Glass;
+        match s {
+            Shape::Polygon(v) => {
+                let r = if glass { GLASS_EDGE } else { EDGE };
+                for i in 0..v.len() {
+                    let a = v[i];
+                    let b = v[(i + 1) % v.len()];
+                    // Long edges are split into pieces that share exact
+                    // end points, so that BVH boxes stay local.
+                    let pieces = edge_pieces((b - a).length(), split);
+                    let at = |k: usize| {
+                        if k == pieces {
+                            b
+                        } else {
+                            a + (b - a) * (k as f64 / pieces as f64)
+                        }
+                    };
+                    for k in 0..pieces {
+                        let (p, q) = (at(k), at(k + 1));
+                        raw.push(Prim { p, e: q - p, r });
+                    }
+                }
+            }
+            Shape::Circle { center, radius } => raw.push(Prim {
+                p: *center,
+                e: if glass { GLASS_DISC } else { DVec2::ZERO },
+                r: *radius,
+            }),
+        }
+    }
+    raw
 }
 
 /// Pieces an edge of `len` metres is split into at `split` metres per
@@ -1294,7 +1376,9 @@ fn safe_inv(x: f64) -> f64 {
     if x == 0.0 { 1e300 } else { 1.0 / x }
 }
 
-/// Hit distance of the ray against one primitive, if it is in [0, best).
+/// Hit distance of the ray against one primitive, if it is in [0, best)
+/// (a glass primitive only at an angle of incidence of at most
+/// [`GLASS_MAX_INCIDENCE`]).
 #[inline(always)]
 fn prim_hit(q: &Prim, o: DVec2, d: DVec2, best: f64) -> Option<f64> {
     if q.r < 0.0 {
@@ -1319,6 +1403,10 @@ fn prim_hit(q: &Prim, o: DVec2, d: DVec2, best: f64) -> Option<f64> {
             & (sn <= (1.0 + EDGE_PARAM_EPS) * den);
         if ok {
             let t = tn / den;
+            if q.r == GLASS_EDGE && !glass_returns(denom, d.length_squared(), q.e.length_squared())
+            {
+                return None;
+            }
             (t < best).then_some(t)
         } else {
             None
@@ -1334,7 +1422,16 @@ fn prim_hit(q: &Prim, o: DVec2, d: DVec2, best: f64) -> Option<f64> {
         }
         // The entering intersection only.
         let t = (-b - disc.sqrt()) / a;
-        (t >= 0.0 && t < best).then_some(t)
+        if !(t >= 0.0 && t < best) {
+            return None;
+        }
+        // At the hit, the outward normal n = oc + t d has length r and
+        // d . n = -sqrt(disc): a glass disc returns the ray when
+        // disc >= cos^2 |d|^2 r^2.
+        if q.e == GLASS_DISC && disc < GLASS_MIN_COS2 * a * (q.r * q.r) {
+            return None;
+        }
+        Some(t)
     }
 }
 
@@ -1554,6 +1651,12 @@ mod tests {
             }
         }
         assert_eq!(marked, g.data.iter().filter(|&&v| v == -1).count());
+    }
+
+    #[test]
+    fn glass_cosine_is_the_cosine_of_the_largest_incidence() {
+        assert_eq!(GLASS_MIN_COS, libm::cos(GLASS_MAX_INCIDENCE));
+        assert_eq!(GLASS_MAX_INCIDENCE, 20f64.to_radians());
     }
 
     #[test]

@@ -18,8 +18,18 @@
 //! to the range of beams that can hit it, and skips clusters that lie behind
 //! the returns found so far. Every candidate beam is intersected exactly, from
 //! its own origin and direction, so the result equals a per-ray cast.
+//!
+//! # Glass
+//! Surfaces of [`SolidKind::Glass`] solids return a beam only when its angle
+//! of incidence is at most
+//! [`GLASS_MAX_INCIDENCE`](crate::geometry::GLASS_MAX_INCIDENCE)
+//! (20 degrees); other beams pass through them. Whether a beam returns depends only on its direction
+//! and the surface, never on what it passed before, so a scan is still the
+//! nearest returning surface per beam, as in [`StaticGeometry::ray_cast`].
 
-use crate::geometry::{Pose2, Shape, StaticGeometry, point_segment_distance};
+use crate::geometry::{
+    GLASS_MIN_COS, Pose2, Shape, SolidKind, StaticGeometry, point_segment_distance,
+};
 use crate::noise::{NoiseRng, Stream};
 use crate::world::Person;
 use rapier2d::glamx::DVec2;
@@ -336,18 +346,50 @@ fn wrap_2pi(a: f64) -> f64 {
     if r >= 2.0 * PI { 0.0 } else { r }
 }
 
+/// A polygon edge (`map` frame, metres).
 #[derive(Clone, Copy, Debug)]
 struct Edge {
     a: DVec2,
     b: DVec2,
     /// Outward unit normal (polygons are counter-clockwise).
     n: DVec2,
+    /// Edge of a glass solid: returns only beams at an angle of incidence
+    /// of at most
+    /// [`GLASS_MAX_INCIDENCE`](crate::geometry::GLASS_MAX_INCIDENCE).
+    glass: bool,
 }
 
+impl Edge {
+    /// True if the beam along the unit vector `d`, having hit this edge,
+    /// returns: always for opaque edges; for glass, when the angle of
+    /// incidence is at most
+    /// [`GLASS_MAX_INCIDENCE`](crate::geometry::GLASS_MAX_INCIDENCE).
+    #[inline]
+    fn returns(&self, d: DVec2) -> bool {
+        !self.glass || -d.dot(self.n) >= GLASS_MIN_COS
+    }
+}
+
+/// A disc (centre and radius, `map` frame, metres).
 #[derive(Clone, Copy, Debug)]
 struct Disc {
     c: DVec2,
     r: f64,
+    /// Glass disc: returns only beams at an angle of incidence (to the
+    /// normal at the hit point) of at most
+    /// [`GLASS_MAX_INCIDENCE`](crate::geometry::GLASS_MAX_INCIDENCE).
+    glass: bool,
+}
+
+impl Disc {
+    /// True if the beam from `o` along the unit vector `d`, having hit this
+    /// disc at distance `t` (metres), returns: always for opaque discs; for
+    /// glass, when the angle of incidence is at most
+    /// [`GLASS_MAX_INCIDENCE`](crate::geometry::GLASS_MAX_INCIDENCE).
+    #[inline]
+    fn returns(&self, o: DVec2, d: DVec2, t: f64) -> bool {
+        !self.glass || -d.dot(o + d * t - self.c) >= GLASS_MIN_COS * self.r
+    }
 }
 
 /// An edge or disc tagged with the grid cell it is bucketed in.
@@ -444,7 +486,8 @@ impl SweepBounds {
 
 impl ScanCaster {
     /// Build from static geometry (convex counter-clockwise polygons and
-    /// circles, `map` frame).
+    /// circles, `map` frame); solids of kind [`SolidKind::Glass`] become
+    /// glass edges and discs.
     pub fn new(geometry: &StaticGeometry) -> Self {
         const CELL: f64 = 2.0;
         // Bucket edges and discs by the grid cell of their midpoint.
@@ -455,7 +498,8 @@ impl ScanCaster {
                 libm::floor(p.y / CELL) as i64,
             )
         };
-        for shape in geometry.shapes() {
+        for (shape, kind) in geometry.shapes().iter().zip(geometry.kinds()) {
+            let glass = *kind == SolidKind::Glass;
             match shape {
                 Shape::Polygon(pts) => {
                     let n = pts.len();
@@ -474,7 +518,8 @@ impl ScanCaster {
                             continue;
                         }
                         let n = DVec2::new(e.y, -e.x) * (sign / len);
-                        items.push((cell_of((a + b) * 0.5), Some(Edge { a, b, n }), None));
+                        let edge = Edge { a, b, n, glass };
+                        items.push((cell_of((a + b) * 0.5), Some(edge), None));
                     }
                 }
                 Shape::Circle { center, radius } => {
@@ -485,6 +530,7 @@ impl ScanCaster {
                             Some(Disc {
                                 c: *center,
                                 r: *radius,
+                                glass,
                             }),
                         ));
                     }
@@ -531,16 +577,21 @@ impl ScanCaster {
 
     /// Cast one ray exactly: distance (metres) from `origin` along the unit
     /// vector `dir` to the first surface, if any within `max_range`. Surfaces
-    /// are hit from outside only.
+    /// are hit from outside only; glass only near normal incidence (see
+    /// [`GLASS_MAX_INCIDENCE`](crate::geometry::GLASS_MAX_INCIDENCE)).
     pub fn cast_ray(&self, origin: DVec2, dir: DVec2, max_range: f64) -> Option<f64> {
         let mut best = max_range;
         for e in &self.edges {
-            if let Some(t) = ray_edge(origin, dir, e) {
+            if let Some(t) = ray_edge(origin, dir, e)
+                && e.returns(dir)
+            {
                 best = best.min(t);
             }
         }
         for d in &self.discs {
-            if let Some(t) = ray_disc(origin, dir, d.c, d.r) {
+            if let Some(t) = ray_disc(origin, dir, d.c, d.r)
+                && d.returns(origin, dir, t)
+            {
                 best = best.min(t);
             }
         }
@@ -615,6 +666,7 @@ impl ScanCaster {
                         if best[i] > lower
                             && let Some(t) = ray_edge(origins[i], dirs[i], e)
                             && t < best[i]
+                            && e.returns(dirs[i])
                         {
                             best[i] = t;
                         }
@@ -622,7 +674,7 @@ impl ScanCaster {
                 });
             }
             for dc in &self.discs[cl.discs.clone()] {
-                cast_disc_into(sb, origins, dirs, best, dc.c, dc.r, None);
+                cast_disc_into(sb, origins, dirs, best, dc, None);
             }
         }
     }
@@ -666,17 +718,17 @@ fn ray_disc(o: DVec2, d: DVec2, c: DVec2, r: f64) -> Option<f64> {
 }
 
 /// Cast the candidate beams of a sweep against a disc. With `moving`, the
-/// disc centre depends on the beam time (`moving(t)`), and `(c, r)` must be
-/// a disc containing the moving disc for the whole sweep.
+/// disc centre depends on the beam time (`moving(t)`), and `disc` must
+/// contain the moving disc for the whole sweep (moving discs are opaque).
 fn cast_disc_into(
     sb: &SweepBounds,
     origins: &[DVec2],
     dirs: &[DVec2],
     best: &mut [f64],
-    c: DVec2,
-    r: f64,
+    disc: &Disc,
     mut moving: Option<MovingDisc<'_>>,
 ) {
+    let (c, r) = (disc.c, disc.r);
     let d = c.distance(sb.c);
     let lower = d - r - sb.r;
     let (m, h) = if d <= r + sb.r + 1e-9 {
@@ -700,6 +752,7 @@ fn cast_disc_into(
             };
             if let Some(t) = hit
                 && t < best[i]
+                && disc.returns(origins[i], dirs[i], t)
             {
                 best[i] = t;
             }
@@ -957,13 +1010,17 @@ fn cast_people(sb: &SweepBounds, s: &mut ScanScratch, people: &[Person], t0: f64
         }
         let bound = person.radius + reach + 1e-6;
         let mut pos = |t: f64| person.position_at(t);
+        let bounding = Disc {
+            c: centre,
+            r: bound.min(1e6),
+            glass: false,
+        };
         cast_disc_into(
             sb,
             &s.origins,
             &s.dirs,
             &mut s.best,
-            centre,
-            bound.min(1e6),
+            &bounding,
             Some(MovingDisc {
                 times: &s.times,
                 radius: person.radius,

@@ -146,7 +146,7 @@ fn render_world(world: &World, path: &Path, ppm: f64) -> Result<(), WorldError> 
     let geometry = &world.geometry;
     for (shape, kind) in geometry.shapes().iter().zip(geometry.kinds()) {
         let colour = match kind {
-            SolidKind::Wall => WALL,
+            SolidKind::Wall | SolidKind::Glass => WALL,
             SolidKind::Furniture => FURNITURE,
             SolidKind::MapCell => MAP_CELL,
         };

@@ -26,18 +26,22 @@
 //! thickness = 0.1              # default 0.1 m; each segment becomes a
 //!                              # rectangle extended by thickness/2 at both
 //!                              # ends, so corners of 90 deg or more close
+//! glass = false                # default false; see "Glass" below
 //!
 //! [[box]]                      # furniture: a rectangle
 //! center = [3, 2]
 //! size = [0.8, 0.4]            # full width and height
 //! rotation = 0.3               # default 0 rad
+//! glass = false                # default false
 //!
 //! [[circle]]                   # furniture: a disc
 //! center = [1, 1]
 //! radius = 0.2
+//! glass = false                # default false
 //!
 //! [[polygon]]                  # furniture: a convex polygon (any orientation)
 //! points = [[2, 2], [3, 2], [2.5, 3]]
+//! glass = false                # default false
 //!
 //! [[office_row]]               # generator: N identical rooms on a corridor
 //! origin = [0, 0]              # map position of the corridor start (default [0, 0])
@@ -70,6 +74,14 @@
 //! [routes]                     # named waypoint routes
 //! patrol = [[1, 1], [5, 1], [5, 3]]
 //! ```
+//!
+//! # Glass
+//! `glass = true` on a `[[wall]]`, `[[box]]`, `[[circle]]` or `[[polygon]]`
+//! makes its solids [`SolidKind::Glass`]: walls for the robot, the routes,
+//! the distance queries, renders and the `/map`, but the LiDAR sees a glass
+//! surface only when the beam meets it within
+//! [`crate::geometry::GLASS_MAX_INCIDENCE`] (20 degrees) of its normal;
+//! other beams pass through to whatever lies behind.
 //!
 //! Generators add their mapping tours (corridor -> each door -> room centre
 //! -> back) in file order. Worlds with neither an authored nor a generated
@@ -353,6 +365,8 @@ struct WallSpec {
     closed: bool,
     #[serde(default = "default_thickness")]
     thickness: f64,
+    #[serde(default)]
+    glass: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -362,6 +376,8 @@ struct BoxSpec {
     size: P2,
     #[serde(default)]
     rotation: f64,
+    #[serde(default)]
+    glass: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -369,12 +385,22 @@ struct BoxSpec {
 struct CircleSpec {
     center: P2,
     radius: f64,
+    #[serde(default)]
+    glass: bool,
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PolygonSpec {
     points: Vec<P2>,
+    #[serde(default)]
+    glass: bool,
+}
+
+/// The kind of a solid of the world file: [`SolidKind::Glass`] when it is
+/// marked `glass = true`, else `opaque`.
+fn kind_of(glass: bool, opaque: SolidKind) -> SolidKind {
+    if glass { SolidKind::Glass } else { opaque }
 }
 
 #[derive(Debug, Deserialize)]
@@ -797,7 +823,7 @@ impl Solids {
             match Shape::thick_segment(a, b, w.thickness) {
                 Some(s) => {
                     self.shapes.push(s);
-                    self.kinds.push(SolidKind::Wall);
+                    self.kinds.push(kind_of(w.glass, SolidKind::Wall));
                 }
                 None => {
                     return ctx.err(
@@ -849,7 +875,7 @@ impl Solids {
             "check its size",
         )?;
         self.shapes.push(shape);
-        self.kinds.push(SolidKind::Furniture);
+        self.kinds.push(kind_of(b.glass, SolidKind::Furniture));
         Ok(())
     }
 
@@ -883,7 +909,7 @@ impl Solids {
             "check its radius",
         )?;
         self.shapes.push(s);
-        self.kinds.push(SolidKind::Furniture);
+        self.kinds.push(kind_of(c.glass, SolidKind::Furniture));
         Ok(())
     }
 
@@ -909,7 +935,8 @@ impl Solids {
             return ctx.err(span, format!("polygon #{}: {e}", k + 1));
         }
         self.shapes.push(s);
-        self.kinds.push(SolidKind::Furniture);
+        self.kinds
+            .push(kind_of(p.get_ref().glass, SolidKind::Furniture));
         Ok(())
     }
 

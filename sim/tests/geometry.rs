@@ -3,55 +3,17 @@
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use sim::{DVec2, OccupancyGrid, PosePosition, Shape, StaticGeometry, World};
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::PI;
 
-fn unit(rng: &mut Pcg64Mcg) -> f64 {
-    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-}
-
-fn range(rng: &mut Pcg64Mcg, a: f64, b: f64) -> f64 {
-    a + (b - a) * unit(rng)
-}
-
-fn dir(a: f64) -> DVec2 {
-    DVec2::new(libm::cos(a), libm::sin(a))
-}
+mod common;
+use common::{dir, random_shape, range};
 
 /// A random world of `n` shapes in [0, 20] x [0, 12]: rotated boxes, discs,
 /// thick wall segments and convex polygons.
 fn random_world(rng: &mut Pcg64Mcg, n: usize) -> StaticGeometry {
-    let mut shapes = Vec::new();
-    for _ in 0..n {
-        let c = DVec2::new(range(rng, 0.0, 20.0), range(rng, 0.0, 12.0));
-        let s = match rng.next_u64() % 4 {
-            0 => Shape::oriented_box(
-                c,
-                DVec2::new(range(rng, 0.05, 2.0), range(rng, 0.05, 2.0)),
-                range(rng, -PI, PI),
-            ),
-            1 => Shape::Circle {
-                center: c,
-                radius: range(rng, 0.05, 1.0),
-            },
-            2 => {
-                let b = c + dir(range(rng, -PI, PI)) * range(rng, 0.2, 6.0);
-                Shape::thick_segment(c, b, range(rng, 0.02, 0.3)).unwrap()
-            }
-            _ => {
-                let k = 3 + (rng.next_u64() % 6) as usize;
-                let mut angles: Vec<f64> = (0..k).map(|_| range(rng, 0.0, TAU)).collect();
-                angles.sort_by(f64::total_cmp);
-                angles.dedup_by(|a, b| (*a - *b).abs() < 0.05);
-                if angles.len() < 3 {
-                    angles = vec![0.0, 2.0, 4.0];
-                }
-                let r = range(rng, 0.1, 1.5);
-                Shape::Polygon(angles.iter().map(|&a| c + dir(a) * r).collect())
-            }
-        };
-        s.validate().unwrap();
-        shapes.push(s);
-    }
+    let shapes = (0..n)
+        .map(|_| random_shape(rng, |r| range(r, -PI, PI)))
+        .collect();
     StaticGeometry::new(shapes)
 }
 
