@@ -48,6 +48,24 @@ pub struct Ambiguity {
     pub self_distance: f64,
     /// Candidate poses compared.
     pub poses: usize,
+    /// The candidates most like the pose, best first (at most
+    /// [`MOST_SIMILAR`]; look-alikes or not): where a kidnap to the most
+    /// similar place puts the robot.
+    pub most_similar: Vec<LookAlike>,
+}
+
+/// How many of the most similar candidates [`Ambiguity`] keeps.
+pub const MOST_SIMILAR: usize = 8;
+
+/// A candidate pose and how like the measured pose it looks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LookAlike {
+    /// Position (map frame, metres).
+    pub position: DVec2,
+    /// Heading (map frame, radians in [0, 2 pi)).
+    pub yaw: f64,
+    /// Its scan distance from the pose's scan, metres.
+    pub scan_distance: f64,
 }
 
 /// One-degree ring of clipped ranges around `p` (index = degrees from +x).
@@ -78,12 +96,9 @@ fn scan_distance(a: &[f64], yaw_a: i64, b: &[f64], yaw_b: i64) -> f64 {
         / 90.0
 }
 
-/// The ambiguity of `pose` (map frame: position metres, yaw radians) in
-/// `world`.
-pub fn ambiguity(world: &World, pose: (DVec2, f64)) -> Ambiguity {
-    let (p, yaw) = pose;
-    let yaw_deg = libm::round(yaw.rem_euclid(TAU).to_degrees()) as i64;
-    let reference = ring(world, p);
+/// The free candidate positions of a world: a grid of [`GRID`] metres
+/// (coarser past [`MAX_GRID_POINTS`]) at least [`CLEARANCE`] from solids.
+fn candidate_positions(world: &World) -> Vec<DVec2> {
     let (lo, hi) = world.geometry.bounds();
     let area = (hi.x - lo.x) * (hi.y - lo.y);
     let grid = GRID.max(libm::sqrt(area / MAX_GRID_POINTS));
@@ -91,43 +106,79 @@ pub fn ambiguity(world: &World, pose: (DVec2, f64)) -> Ambiguity {
         ((hi.x - lo.x) / grid) as usize + 1,
         ((hi.y - lo.y) / grid) as usize + 1,
     );
+    (0..nx)
+        .flat_map(|i| (0..ny).map(move |j| lo + DVec2::new(i as f64, j as f64) * grid))
+        .filter(|&q| world.geometry.is_free(q, CLEARANCE))
+        .collect()
+}
+
+/// Heading difference of two whole-degree yaws, degrees (0 to 180).
+fn yaw_gap(a: i64, b: i64) -> i64 {
+    (a - b).rem_euclid(360).min((b - a).rem_euclid(360))
+}
+
+/// The headings of the candidates, whole degrees.
+fn candidate_yaws() -> impl Iterator<Item = i64> {
+    (0..360 / YAW_STEP_DEG).map(|s| (s * YAW_STEP_DEG) as i64)
+}
+
+/// The ambiguity of `pose` (map frame: position metres, yaw radians) in
+/// `world`.
+pub fn ambiguity(world: &World, pose: (DVec2, f64)) -> Ambiguity {
+    let (p, yaw) = pose;
+    let yaw_deg = libm::round(yaw.rem_euclid(TAU).to_degrees()) as i64 % 360;
+    let reference = ring(world, p);
+    let positions = candidate_positions(world);
+    // The reference: the best match among the grid poses at the pose.
     let mut self_distance = f64::INFINITY;
-    let mut candidates = Vec::new();
-    for i in 0..nx {
-        for j in 0..ny {
-            let q = lo + DVec2::new(i as f64, j as f64) * grid;
-            if !world.geometry.is_free(q, CLEARANCE) {
-                continue;
-            }
-            let r = ring(world, q);
-            for step in 0..360 / YAW_STEP_DEG {
-                let y = (step * YAW_STEP_DEG) as i64;
-                let d = scan_distance(&reference, yaw_deg, &r, y);
-                let dyaw = (y - yaw_deg)
-                    .rem_euclid(360)
-                    .min((yaw_deg - y).rem_euclid(360));
-                let dist = q.distance(p);
-                if dist <= 0.5 && dyaw <= 12 {
-                    self_distance = self_distance.min(d);
-                }
-                if dist > APART || dyaw > 30 {
-                    candidates.push((q, y, d));
-                }
-            }
+    for &q in positions.iter().filter(|q| q.distance(p) <= 0.5) {
+        let r = ring(world, q);
+        for y in candidate_yaws().filter(|&y| yaw_gap(y, yaw_deg) <= 12) {
+            self_distance = self_distance.min(scan_distance(&reference, yaw_deg, &r, y));
         }
     }
-    let poses = candidates.len();
     let cut = self_distance + MATCH_SLACK;
-    let bins: BTreeSet<(i64, i64, i64)> = candidates
-        .iter()
-        .filter(|c| c.2 <= cut)
-        .map(|&(q, y, _)| (libm::floor(q.x) as i64, libm::floor(q.y) as i64, y / 30))
-        .collect();
+    let mut poses = 0;
+    let mut bins = BTreeSet::new();
+    let mut best: Vec<LookAlike> = Vec::with_capacity(MOST_SIMILAR + 1);
+    for &q in &positions {
+        let r = ring(world, q);
+        for y in candidate_yaws() {
+            if q.distance(p) <= APART && yaw_gap(y, yaw_deg) <= 30 {
+                continue;
+            }
+            poses += 1;
+            let d = scan_distance(&reference, yaw_deg, &r, y);
+            if d <= cut {
+                bins.insert((libm::floor(q.x) as i64, libm::floor(q.y) as i64, y / 30));
+            }
+            keep_best(
+                &mut best,
+                LookAlike {
+                    position: q,
+                    yaw: (y as f64).to_radians(),
+                    scan_distance: d,
+                },
+            );
+        }
+    }
     Ambiguity {
         places: connected_groups(&bins),
         self_distance,
         poses,
+        most_similar: best,
     }
+}
+
+/// Inserts `c` into `best` (sorted by scan distance, ties in visiting
+/// order) and keeps the first [`MOST_SIMILAR`].
+fn keep_best(best: &mut Vec<LookAlike>, c: LookAlike) {
+    if best.len() == MOST_SIMILAR && c.scan_distance >= best[MOST_SIMILAR - 1].scan_distance {
+        return;
+    }
+    let at = best.partition_point(|b| b.scan_distance <= c.scan_distance);
+    best.insert(at, c);
+    best.truncate(MOST_SIMILAR);
 }
 
 /// Groups of bins that touch in x, y (8 neighbours) or heading (cyclic, 12
@@ -175,6 +226,31 @@ mod tests {
             connected_groups(&set(&[(0, 0, 0), (2, 0, 0), (5, 5, 6)])),
             3
         );
+    }
+
+    #[test]
+    fn the_most_similar_are_kept_best_first() {
+        let mut best = Vec::new();
+        for (i, d) in [0.5, 0.1, 0.9, 0.1, 0.3, 0.7, 0.2, 0.8, 0.6, 0.05, 1.0]
+            .into_iter()
+            .enumerate()
+        {
+            keep_best(
+                &mut best,
+                LookAlike {
+                    position: DVec2::new(i as f64, 0.0),
+                    yaw: 0.0,
+                    scan_distance: d,
+                },
+            );
+        }
+        let d: Vec<f64> = best.iter().map(|b| b.scan_distance).collect();
+        assert_eq!(d, [0.05, 0.1, 0.1, 0.2, 0.3, 0.5, 0.6, 0.7]);
+        // Ties keep the order they were seen in.
+        assert_eq!(best[1].position.x, 1.0);
+        assert_eq!(best[2].position.x, 3.0);
+        assert_eq!(yaw_gap(350, 10), 20);
+        assert_eq!(yaw_gap(10, 190), 180);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! The floor plan of each family: structure, mapping route, probe, units,
-//! then furniture, landmarks and clutter (in that order, from one seeded
-//! stream).
+//! then furniture, landmarks, glass panes and clutter (in that order, from
+//! one seeded stream).
 
 use std::f64::consts::PI;
 
@@ -19,16 +19,18 @@ pub fn plan(family: Family, params: &Params) -> Plan {
         Family::Warehouse => warehouse(params, &mut draws),
         Family::Hall => hall(params, &mut draws),
         Family::Corridor => corridor(params, &mut draws),
+        Family::Rooms => crate::rooms::plan(params, &mut draws),
     };
     furnish(&mut plan, &template, params, &mut draws);
     landmarks(&mut plan, family, params, &mut draws);
+    glass_panes(&mut plan, family, params, &mut draws);
     plan.clutter(&mut draws, params.clutter);
     plan
 }
 
 /// One piece of the furniture every unit gets: its solid in unit `k`
 /// before any variation.
-type Template = Vec<Box<dyn Fn(usize) -> Solid>>;
+pub type Template = Vec<Box<dyn Fn(usize) -> Solid>>;
 
 /// Furniture: the template's first `params.furniture` pieces in every unit,
 /// each moved and turned by the variation (a piece that no longer fits is
@@ -98,6 +100,24 @@ fn landmarks(plan: &mut Plan, family: Family, params: &Params, draws: &mut Draws
             }
         });
         plan.landmarks += placed as usize;
+    }
+}
+
+/// Glass panes: a 1.2 m x 0.05 m partition of glass in each of
+/// `params.glass` units drawn at random, at a random free position of the
+/// unit, along x or y as walls are (50 tries).
+fn glass_panes(plan: &mut Plan, family: Family, params: &Params, draws: &mut Draws) {
+    let scale = if family == Family::Corridor { 0.6 } else { 1.0 };
+    for k in draws.distinct(plan.units.len(), params.glass) {
+        let area = plan.units[k];
+        let placed = plan.place_random(draws, &area, 50, |p, d| Solid::Box {
+            center: p,
+            size: DVec2::new(1.2 * scale, 0.05),
+            rotation: if d.below(2) == 0 { 0.0 } else { PI / 2.0 },
+        });
+        if placed {
+            plan.glass.push(plan.solids.len() - 1);
+        }
     }
 }
 

@@ -87,6 +87,8 @@ pub struct Plan {
     pub floor: Vec<Rect>,
     /// Landmarks placed.
     pub landmarks: usize,
+    /// Indices into `solids` of the glass panes.
+    pub glass: Vec<usize>,
 }
 
 impl Plan {
@@ -103,6 +105,7 @@ impl Plan {
             units: Vec::new(),
             floor: Vec::new(),
             landmarks: 0,
+            glass: Vec::new(),
         }
     }
 
@@ -197,8 +200,8 @@ impl Plan {
                 }
             }
         }
-        for s in &self.solids {
-            w.solid_box(s);
+        for (i, s) in self.solids.iter().enumerate() {
+            w.solid_box(s, self.glass.contains(&i));
         }
         w.finish()
     }

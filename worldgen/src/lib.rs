@@ -1,7 +1,8 @@
 //! Seeded families of floor plans with controlled ambiguity.
 //!
 //! Each [`Family`] lays out a kind of building from identical units (rooms,
-//! shelf aisles, pillar bays, corridor sections) and then breaks the
+//! shelf aisles, pillar bays, corridor sections; or, in the rooms family,
+//! rooms of random sizes from recursive splitting) and then breaks the
 //! symmetry as far as [`Params`] asks: furniture per unit and how much it
 //! varies from unit to unit, distinct landmarks, and clutter. The result is
 //! an ordinary world file (the TOML that `sim::World` reads) with a mapping
@@ -17,13 +18,15 @@
 mod ambiguity;
 mod families;
 mod layout;
+mod rooms;
 mod text;
 
 use std::fmt;
 use std::str::FromStr;
 
 pub use ambiguity::{
-    Ambiguity, MAX_GRID_POINTS as AMBIGUITY_MAX_GRID_POINTS,
+    Ambiguity, LookAlike, MATCH_SLACK as AMBIGUITY_MATCH_SLACK,
+    MAX_GRID_POINTS as AMBIGUITY_MAX_GRID_POINTS, MOST_SIMILAR,
     YAW_STEP_DEG as AMBIGUITY_YAW_STEP_DEG, ambiguity,
 };
 pub use text::Solid;
@@ -41,16 +44,20 @@ pub enum Family {
     Hall,
     /// A long corridor with few features.
     Corridor,
+    /// A floor of random rooms, from recursive splitting with doors: rooms
+    /// of equal size are furnished alike, but the rooms differ in size.
+    Rooms,
 }
 
 impl Family {
     /// Every family, in a fixed order.
-    pub const ALL: [Family; 5] = [
+    pub const ALL: [Family; 6] = [
         Family::Offices,
         Family::Hotel,
         Family::Warehouse,
         Family::Hall,
         Family::Corridor,
+        Family::Rooms,
     ];
 
     /// The family's name on the command line and in world files.
@@ -61,6 +68,7 @@ impl Family {
             Family::Warehouse => "warehouse",
             Family::Hall => "hall",
             Family::Corridor => "corridor",
+            Family::Rooms => "rooms",
         }
     }
 
@@ -72,6 +80,7 @@ impl Family {
             Family::Warehouse => "aisles",
             Family::Hall => "pillar columns",
             Family::Corridor => "6 m sections",
+            Family::Rooms => "rooms",
         }
     }
 
@@ -83,6 +92,7 @@ impl Family {
             Family::Warehouse => 5,
             Family::Hall => 5,
             Family::Corridor => 6,
+            Family::Rooms => 8,
         }
     }
 }
@@ -119,7 +129,9 @@ pub const MAX_CLUTTER: f64 = 20.0;
 pub struct Params {
     /// Seed of every random choice.
     pub seed: u64,
-    /// Identical units ([`Family::units_name`]): 1 to [`MAX_UNITS`].
+    /// Identical units ([`Family::units_name`]): 1 to [`MAX_UNITS`] (the
+    /// rooms family: the rooms asked, of random sizes; a floor that cannot
+    /// be split that far has fewer).
     pub units: usize,
     /// Furniture pieces per unit, the same in every unit (0 to
     /// [`MAX_FURNITURE`]; the hall has none).
@@ -134,6 +146,10 @@ pub struct Params {
     /// Small boxes per 100 square metres of floor, placed at random off
     /// the mapping route (0 to [`MAX_CLUTTER`]).
     pub clutter: f64,
+    /// Glass panes, each in a different unit (at most `units`): a 1.2 m x
+    /// 0.05 m partition of glass, which the LiDAR sees only within
+    /// `sim::geometry::GLASS_MAX_INCIDENCE` (20 deg) of its normal.
+    pub glass: usize,
 }
 
 impl Params {
@@ -147,6 +163,7 @@ impl Params {
             variation: 0.0,
             landmarks: 1,
             clutter: 0.0,
+            glass: 0,
         }
     }
 
@@ -154,13 +171,15 @@ impl Params {
     /// from the seed so that a campaign spans a range of ambiguity: units
     /// uniform in 2 to twice the family's default, variation one of 0,
     /// 0.25, 0.5 and 1, no landmark or one (even odds), 2 pieces of
-    /// furniture, clutter 0 or 1 per 100 m2 (even odds).
+    /// furniture, clutter 0 or 1 per 100 m2 (even odds), no glass pane or
+    /// one (even odds).
     pub fn sampled(family: Family, seed: u64) -> Params {
         let mut d = layout::Draws::new(seed ^ 0x5EED_CA4E_u64);
         let units = 2 + d.below(2 * family.default_units() - 1);
         let variation = [0.0, 0.25, 0.5, 1.0][d.below(4)];
         let landmarks = d.below(2);
         let clutter = d.below(2) as f64;
+        let glass = d.below(2);
         Params {
             seed,
             units,
@@ -168,6 +187,7 @@ impl Params {
             variation,
             landmarks,
             clutter,
+            glass,
         }
     }
 
@@ -193,6 +213,12 @@ impl Params {
             return bad(format!(
                 "landmarks ({}) must be at most the units ({}): one per unit",
                 self.landmarks, self.units
+            ));
+        }
+        if self.glass > self.units {
+            return bad(format!(
+                "glass panes ({}) must be at most the units ({}): one per unit",
+                self.glass, self.units
             ));
         }
         if !(0.0..=MAX_CLUTTER).contains(&self.clutter) {
@@ -237,6 +263,8 @@ pub struct Generated {
     /// Landmarks placed (at most [`Params::landmarks`]: a unit too small
     /// for one keeps none).
     pub landmarks: usize,
+    /// Glass panes placed (at most [`Params::glass`], as landmarks).
+    pub glass: usize,
     /// The pose whose ambiguity was measured, inside a unit drawn at
     /// random (position metres, yaw radians): a start for global
     /// localization.
@@ -268,8 +296,17 @@ impl Rect {
 /// simulator's automatic tours keep the same).
 pub const ROUTE_CLEARANCE: f64 = sim::world::AUTO_TOUR_CLEARANCE;
 
-/// The `[meta]` table of a generated world: family, parameters, probe pose
-/// and its ambiguity.
+/// The units made, counted as [`Family::units_name`] counts them: the
+/// units asked, except in a rooms floor that could not be split that far.
+fn units_made(family: Family, plan: &layout::Plan) -> usize {
+    match family {
+        Family::Hotel => plan.units.len() / 2,
+        _ => plan.units.len(),
+    }
+}
+
+/// The `[meta]` table of a generated world: family, parameters (the units
+/// made), probe pose and its ambiguity.
 fn meta_table(
     family: Family,
     params: &Params,
@@ -281,10 +318,11 @@ fn meta_table(
         ("family", format!("\"{}\"", family.name())),
         // A string: TOML integers stop at 2^63 - 1.
         ("seed", format!("\"{}\"", params.seed)),
-        ("units", params.units.to_string()),
+        ("units", units_made(family, plan).to_string()),
         ("furniture", params.furniture.to_string()),
         ("variation", format!("{:.3}", params.variation)),
         ("landmarks", plan.landmarks.to_string()),
+        ("glass", plan.glass.len().to_string()),
         ("clutter", format!("{:.3}", params.clutter)),
         ("probe", format!("[{:.3}, {:.3}, {:.4}]", p.x, p.y, yaw)),
         ("ambiguity_places", amb.places.to_string()),
@@ -307,12 +345,13 @@ pub fn generate(family: Family, params: &Params) -> Result<Generated, GenError> 
             params.seed
         ),
         format!(
-            "{} {}, {} furniture per unit (variation {}), {} landmark(s) placed, clutter {} per 100 m2.",
-            params.units,
+            "{} {}, {} furniture per unit (variation {}), {} landmark(s) and {} glass pane(s) placed, clutter {} per 100 m2.",
+            units_made(family, &plan),
             family.units_name(),
             params.furniture,
             params.variation,
             plan.landmarks,
+            plan.glass.len(),
             params.clutter
         ),
     ];
@@ -334,6 +373,7 @@ pub fn generate(family: Family, params: &Params) -> Result<Generated, GenError> 
         world,
         units: plan.units.clone(),
         landmarks: plan.landmarks,
+        glass: plan.glass.len(),
         probe: plan.probe,
         ambiguity,
     })

@@ -96,8 +96,9 @@ impl WorldText {
         let _ = writeln!(t, "thickness = {}", m(thickness));
     }
 
-    /// A `[[box]]` solid: centre, size [x, y] metres, rotation radians.
-    pub fn solid_box(&mut self, b: &Solid) {
+    /// A `[[box]]` or `[[circle]]` solid: centre, size [x, y] metres,
+    /// rotation radians, radius metres; of glass or not.
+    pub fn solid_box(&mut self, b: &Solid, glass: bool) {
         let t = &mut self.tables;
         match *b {
             Solid::Box {
@@ -117,6 +118,9 @@ impl WorldText {
                 let _ = writeln!(t, "center = {}", point(center));
                 let _ = writeln!(t, "radius = {}", m(radius));
             }
+        }
+        if glass {
+            let _ = writeln!(t, "glass = true");
         }
     }
 
@@ -200,12 +204,20 @@ mod tests {
         assert_eq!(rad(-0.00001), "0.0000");
         let mut w = WorldText::new("w", &["a comment".into()]);
         w.start(DVec2::new(1.0, 2.0), 0.5);
-        w.solid_box(&Solid::aligned(DVec2::new(1.0, 1.0), DVec2::new(0.4, 0.3)));
+        w.solid_box(
+            &Solid::aligned(DVec2::new(1.0, 1.0), DVec2::new(0.4, 0.3)),
+            false,
+        );
+        w.solid_box(
+            &Solid::aligned(DVec2::new(2.0, 1.0), DVec2::new(1.2, 0.05)),
+            true,
+        );
         let text = w.finish();
         assert_eq!(
             text,
             "# a comment\nname = \"w\"\nstart = [1.000, 2.000, 0.5000]\n\n[[box]]\n\
-             center = [1.000, 1.000]\nsize = [0.400, 0.300]\n"
+             center = [1.000, 1.000]\nsize = [0.400, 0.300]\n\n[[box]]\n\
+             center = [2.000, 1.000]\nsize = [1.200, 0.050]\nglass = true\n"
         );
     }
 }
