@@ -84,6 +84,10 @@ pub struct WorldArgs {
     /// Rendering scale, pixels per metre.
     #[arg(long, default_value_t = 40.0)]
     pub pixels_per_metre: f64,
+    /// Also write the world as a map_server map: this YAML file and a PGM
+    /// image beside it with the same stem (5 cm cells; trinary).
+    #[arg(long)]
+    pub map_yaml: Option<PathBuf>,
 }
 
 /// What `enmbench world` can do besides describing a world.
@@ -100,15 +104,16 @@ pub enum WorldCommand {
 pub struct GenerateArgs {
     /// Family: offices (a corridor lined with identical offices), hotel
     /// (identical rooms on both sides of a corridor), warehouse (identical
-    /// shelf aisles), hall (a grid of pillars), corridor (few features).
+    /// shelf aisles), hall (a grid of pillars), corridor (few features),
+    /// rooms (a floor of random rooms, from recursive splitting with doors).
     #[arg(long, value_parser = parse_family)]
     pub family: worldgen::Family,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Identical units: rooms (offices), pairs of facing rooms (hotel),
-    /// aisles (warehouse), pillar columns (hall) or 6 m sections (corridor);
-    /// 1 to 200 (default: 8, 6, 5, 5, 6).
+    /// aisles (warehouse), pillar columns (hall), 6 m sections (corridor) or
+    /// rooms of random sizes (rooms); 1 to 200 (default: 8, 6, 5, 5, 6, 8).
     #[arg(long)]
     pub rooms: Option<usize>,
     /// Furniture pieces per unit, the same in every unit (0 to 4; the hall
@@ -126,12 +131,20 @@ pub struct GenerateArgs {
     /// (0 to 20).
     #[arg(long, default_value_t = 0.0)]
     pub clutter: f64,
+    /// Glass panes, each in a different unit (0: none): a 1.2 m partition
+    /// of glass, which the LiDAR sees only within 20 deg of its normal.
+    #[arg(long, default_value_t = 0)]
+    pub glass: usize,
     /// Output world file (TOML).
     #[arg(long)]
     pub out: PathBuf,
     /// Also render the world to this PNG file (40 pixels per metre).
     #[arg(long)]
     pub png: Option<PathBuf>,
+    /// Also write the world as a map_server map: this YAML file and a PGM
+    /// image beside it with the same stem (5 cm cells; trinary).
+    #[arg(long)]
+    pub map_yaml: Option<PathBuf>,
 }
 
 pub(crate) fn parse_family(s: &str) -> Result<worldgen::Family, String> {

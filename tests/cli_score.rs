@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 mod common;
-use common::{read_json, s, text};
+use common::{python, python_with, read_json, s, text};
 
 /// A short scenario with everything the events topic records: a kidnap, a
 /// blackout, a slip and a person. The exact observation model needs no
@@ -238,32 +238,6 @@ fn a_tum_estimate_scores_the_same_without_declared_convergence() {
     let details = read_json(&seed.join("score.json"));
     assert_eq!(details["declared_available"], false);
     assert!(String::from_utf8_lossy(&o.stdout).contains("n/a"));
-}
-
-fn python_with(modules: &str) -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", &format!("import {modules}")])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        if std::env::var_os("CI").is_some() {
-            panic!("CI is set but `python3 -c 'import {modules}'` fails");
-        }
-        eprintln!("SKIPPED: python3 with {modules} not available");
-    }
-    ok
-}
-
-fn python(script: &str, args: &[&str]) -> String {
-    let o = Command::new("python3")
-        .arg("-c")
-        .arg(script)
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "python failed:\n{}", text(&o));
-    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 /// Reads /ground_truth with mcap_ros2 and writes every third pose, moved by

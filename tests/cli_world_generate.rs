@@ -4,12 +4,12 @@
 
 mod common;
 
-use common::{assert_refused, enmbench, read_json, s, text};
+use common::{assert_refused, enmbench, python, python_with, read_json, s, text};
 
 #[test]
 fn a_generated_world_is_described_rendered_and_driven() {
     let dir = tempfile::tempdir().unwrap();
-    for family in ["offices", "hotel", "warehouse", "hall", "corridor"] {
+    for family in ["offices", "hotel", "warehouse", "hall", "corridor", "rooms"] {
         let generate = |seed: &str, out: &std::path::Path, extra: &[&str]| {
             let mut a = vec![
                 "world",
@@ -63,6 +63,80 @@ fn a_generated_world_is_described_rendered_and_driven() {
         let summary = read_json(&dir.path().join(format!("{family}.summary.json")));
         assert_eq!(summary["collisions"], 0, "{family}: {summary}");
     }
+}
+
+/// Reads a map_server map with PyYAML and Pillow (not our reader) and
+/// prints: width height resolution origin_x origin_y, the set of pixel
+/// values, and the pixel values at the map points given as x,y arguments.
+const READ_MAP: &str = r#"
+import os, sys, yaml
+from PIL import Image
+meta = yaml.safe_load(open(sys.argv[1]))
+img = Image.open(os.path.join(os.path.dirname(sys.argv[1]), meta["image"]))
+w, h = img.size
+res = meta["resolution"]
+ox, oy = meta["origin"][0], meta["origin"][1]
+print(w, h, res, ox, oy, meta["mode"], meta["negate"])
+print(sorted(set(img.getdata())))
+for a in sys.argv[2:]:
+    x, y = map(float, a.split(","))
+    i, j = int((x - ox) / res), h - 1 - int((y - oy) / res)
+    print(img.getpixel((i, j)))
+"#;
+
+#[test]
+fn a_generated_world_is_also_written_as_a_map_server_map() {
+    if !python_with("yaml, PIL") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (toml, yaml) = (dir.path().join("w.toml"), dir.path().join("w.yaml"));
+    let o = enmbench(&[
+        "world",
+        "generate",
+        "--family",
+        "hall",
+        "--rooms",
+        "3",
+        "--seed",
+        "4",
+        "--out",
+        s(&toml),
+        "--map-yaml",
+        s(&yaml),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    // The rim of a pillar of the 3-column hall (radius 0.25 m at (3 m,
+    // 3 m)) is occupied, the lane at y = 1 m between the wall and the
+    // pillars is free, outside the outer wall is unknown.
+    let out = python(READ_MAP, &[s(&yaml), "3.0,2.77", "6.0,1.0", "-0.2,-0.2"]);
+    let lines: Vec<&str> = out.lines().collect();
+    let head: Vec<&str> = lines[0].split(' ').collect();
+    assert_eq!(head[2], "0.05", "{out}");
+    assert_eq!(&head[5..], ["trinary", "0"], "{out}");
+    assert_eq!(lines[1], "[0, 205, 254]", "{out}");
+    assert_eq!(&lines[2..], ["0", "254", "205"], "{out}");
+    // Our own reader loads it as a world too.
+    let o = enmbench(&["world", s(&yaml)]);
+    assert!(o.status.success(), "{}", text(&o));
+    // An existing world exports the same way; the output must be a .yaml.
+    let o = enmbench(&[
+        "world",
+        "box_room",
+        "--map-yaml",
+        s(&dir.path().join("b.yaml")),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(dir.path().join("b.pgm").is_file());
+    assert_refused(
+        &enmbench(&[
+            "world",
+            "box_room",
+            "--map-yaml",
+            s(&dir.path().join("b.png")),
+        ]),
+        ".yaml",
+    );
 }
 
 #[test]

@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! <out>/worlds/<family>_<seed>.toml       generated worlds (worldgen)
-//! <out>/scenarios/<family>_<seed>.toml    one global-localization scenario each
+//! <out>/scenarios/<family>_<seed>.toml    one scenario each (global or kidnap)
 //! <out>/runs/<scenario>/<observation>/seed-<n>/metrics.json   run records
 //! <out>/campaign.csv, campaign.json, campaign.svg             the aggregate
 //! ```
@@ -16,13 +16,15 @@
 //! machines into copies of one directory: a last run over the merged
 //! directory only aggregates.
 
+mod html;
+pub mod merge;
 mod plot;
 
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim::DVec2;
 
 use crate::localizer::ObservationKind;
@@ -31,8 +33,41 @@ use crate::scenario::suite::{self, RunSettings};
 
 /// Simulated seconds of a campaign scenario (the quick smoke run: 20).
 pub const DURATION_S: f64 = 40.0;
-/// A run succeeds when it truly converges within this, seconds.
+/// A global run succeeds when it truly converges within this, a kidnap run
+/// when it recovers within this of the kidnap, seconds (the quick run:
+/// [`QUICK_WITHIN_S`]).
 pub const CONVERGE_WITHIN_S: f64 = 30.0;
+/// Simulated seconds of the quick smoke run.
+pub const QUICK_DURATION_S: f64 = 20.0;
+/// The quick run's [`CONVERGE_WITHIN_S`], seconds.
+pub const QUICK_WITHIN_S: f64 = 15.0;
+/// The quick run's training iterations (the fewest that still learn a
+/// usable ENM of a small office world).
+pub const QUICK_ITERATIONS: usize = 1000;
+/// When a kidnap campaign carries the robot off, seconds after the start
+/// (tracking from the known start until then).
+pub const KIDNAP_AT_S: f64 = 5.0;
+
+/// What each campaign scenario tests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CampaignKind {
+    /// A global start at the world's probe pose, then its mapping route.
+    Global,
+    /// A known start at the probe pose, then, at [`KIDNAP_AT_S`], a kidnap
+    /// to the pose elsewhere that looks most like the robot's (the
+    /// scenario's `to = "look-alike"`).
+    Kidnap,
+}
+
+impl CampaignKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            CampaignKind::Global => "global",
+            CampaignKind::Kidnap => "kidnap",
+        }
+    }
+}
 
 /// What a campaign runs.
 #[derive(Clone, Debug)]
@@ -44,6 +79,7 @@ pub struct Campaign {
     /// Seeds per scenario.
     pub seeds: usize,
     pub observations: Vec<ObservationKind>,
+    pub kind: CampaignKind,
     /// Override of the global particle count.
     pub particles: Option<usize>,
     /// Shard `k` of `n` (1-based), worlds dealt round-robin.
@@ -53,38 +89,95 @@ pub struct Campaign {
     pub out: PathBuf,
 }
 
+/// What a campaign runs, as `campaign.json` records it (the shards a
+/// merge joins must agree on it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    pub family: String,
+    pub scenario: CampaignKind,
+    pub first_seed: u64,
+    pub worlds: usize,
+    pub seeds: usize,
+    pub observations: Vec<ObservationKind>,
+    pub particles: Option<usize>,
+    pub quick: bool,
+}
+
 /// One generated world of a campaign and its scenario.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CampaignWorld {
     pub name: String,
     pub seed: u64,
     pub units: usize,
     pub variation: f64,
     pub landmarks: usize,
+    /// Glass panes placed.
+    #[serde(default)]
+    pub glass: usize,
     /// Look-alike places of the scenario's start (worldgen::ambiguity).
     pub ambiguity: usize,
     pub world_file: PathBuf,
     pub scenario_file: PathBuf,
 }
 
+/// One run's result as a campaign scores it.
+struct Outcome {
+    /// Seconds to true convergence (kidnap: from the kidnap to recovery).
+    time_s: Option<f64>,
+    false_convergence: bool,
+}
+
 /// One row of the aggregate: a world under one observation model.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Row {
     pub world: String,
     pub observation: String,
     pub ambiguity: usize,
     pub seeds: usize,
-    /// Share of seeds that truly converged within [`CONVERGE_WITHIN_S`].
+    /// Share of seeds that truly converged (kidnap: recovered) within
+    /// [`CONVERGE_WITHIN_S`].
     pub success_rate: f64,
-    /// Share of seeds that declared convergence more than 1 m off.
+    /// Share of seeds that declared convergence more than 1 m off (kidnap:
+    /// still so at the end of the run).
     pub false_convergence_rate: f64,
-    /// Mean true convergence time over the seeds that converged, seconds.
+    /// Mean time to converge (kidnap: to recover) over the seeds that did,
+    /// seconds.
     pub convergence_s: Option<f64>,
     /// The command that reruns this world and model.
     pub rerun: String,
 }
 
 impl Campaign {
+    /// What `campaign.json` records of this campaign.
+    pub fn settings(&self) -> Settings {
+        Settings {
+            family: self.family.name().to_string(),
+            scenario: self.kind,
+            first_seed: self.first_seed,
+            worlds: self.worlds,
+            seeds: self.seeds,
+            observations: self.observations.clone(),
+            particles: self.particles,
+            quick: self.quick,
+        }
+    }
+
+    /// The campaign `settings` describe, unsharded, in `out`.
+    pub fn from_settings(settings: &Settings, out: &Path) -> Result<Campaign> {
+        Ok(Campaign {
+            family: settings.family.parse().map_err(anyhow::Error::msg)?,
+            first_seed: settings.first_seed,
+            worlds: settings.worlds,
+            seeds: settings.seeds,
+            observations: settings.observations.clone(),
+            kind: settings.scenario,
+            particles: settings.particles,
+            shard: None,
+            quick: settings.quick,
+            out: out.to_path_buf(),
+        })
+    }
+
     /// Generates (or regenerates: the same bytes) every world of this
     /// shard and writes its world file and scenario.
     pub fn prepare(&self) -> Result<Vec<CampaignWorld>> {
@@ -103,14 +196,15 @@ impl Campaign {
             let world_file = wdir.join(format!("{name}.toml"));
             logio::fsutil::write_file(&world_file, g.text.as_bytes())?;
             let scenario_file = sdir.join(format!("{name}.toml"));
-            let text = self.scenario_text(&name, &world_file, &g);
+            let text = self.scenario_text(&name, &g);
             logio::fsutil::write_file(&scenario_file, text.as_bytes())?;
             worlds.push(CampaignWorld {
                 name,
                 seed,
-                units: params.units,
+                units: g.units.len(),
                 variation: params.variation,
                 landmarks: g.landmarks,
+                glass: g.glass,
                 ambiguity: g.ambiguity.places,
                 world_file,
                 scenario_file,
@@ -119,48 +213,84 @@ impl Campaign {
         Ok(worlds)
     }
 
-    /// The scenario of world `name`: a global start at the world's probe
-    /// pose (whose ambiguity was measured), then its mapping route from the
-    /// segment the probe lies on.
-    fn scenario_text(&self, name: &str, world_file: &Path, g: &worldgen::Generated) -> String {
+    /// The scenario of world `name` (its file in `worlds/`): a global start
+    /// at the world's probe pose (whose ambiguity was measured), or a known
+    /// start there and a kidnap to the most similar pose; then the world's
+    /// mapping route from the segment the probe lies on.
+    fn scenario_text(&self, name: &str, g: &worldgen::Generated) -> String {
         let (p, yaw) = g.probe;
         let route = route_from(&g.world.mapping_route, p);
         let pts: Vec<String> = route
             .iter()
             .map(|q| format!("[{:.3}, {:.3}]", q.x, q.y))
             .collect();
+        let (duration, within) = self.timing();
         let mut t = String::new();
+        let what = match self.kind {
+            CampaignKind::Global => "global localization",
+            CampaignKind::Kidnap => "a kidnap to the most similar pose",
+        };
         let _ = writeln!(
             t,
-            "# Campaign scenario: global localization from the probe pose of {name} \
+            "# Campaign scenario: {what} from the probe pose of {name} \
              ({} look-alike places).",
             g.ambiguity.places
         );
-        let _ = writeln!(
-            t,
-            "description = \"campaign: global localization in {name}\""
-        );
-        let world = toml::Value::String(world_file.display().to_string());
+        let _ = writeln!(t, "description = \"campaign: {what} in {name}\"");
+        let world = toml::Value::String(format!("../worlds/{name}.toml"));
         let _ = writeln!(t, "world = {world}");
-        let duration = if self.quick { 20.0 } else { DURATION_S };
         let _ = writeln!(t, "duration_s = {duration:.1}\nseeds = {}", self.seeds);
         let _ = writeln!(
             t,
             "\n[mapping]\nroute = \"mapping\"\nduration_s = 900.0\nseed = 0"
         );
         if self.quick {
-            let _ = writeln!(t, "[mapping.train]\niterations = 1500\nframe_step = 10");
+            let _ = writeln!(
+                t,
+                "[mapping.train]\niterations = {QUICK_ITERATIONS}\nframe_step = 10"
+            );
         }
+        let start = format!("[{:.3}, {:.3}, {:.4}]", p.x, p.y, yaw);
         let _ = writeln!(
             t,
-            "\n[robot]\nstart = [{:.3}, {:.3}, {:.4}]\nwaypoints = [{}]",
-            p.x,
-            p.y,
-            yaw,
+            "\n[robot]\nstart = {start}\nwaypoints = [{}]",
             pts.join(", ")
         );
-        let _ = writeln!(t, "\n[expect]\nconverge_within_s = {CONVERGE_WITHIN_S:.1}");
+        // The scenario holds every setting of the run, so that the printed
+        // rerun command repeats it exactly.
+        let mut localizer = String::new();
+        if let Some(n) = self.particles {
+            let _ = writeln!(localizer, "particles = {n}");
+        }
+        if self.kind == CampaignKind::Kidnap {
+            let _ = writeln!(localizer, "initial_pose = {start}");
+        }
+        if !localizer.is_empty() {
+            let _ = write!(t, "\n[localizer]\n{localizer}");
+        }
+        match self.kind {
+            CampaignKind::Global => {
+                let _ = writeln!(t, "\n[expect]\nconverge_within_s = {within:.1}");
+            }
+            CampaignKind::Kidnap => {
+                let _ = writeln!(
+                    t,
+                    "\n[[kidnap]]\nat_s = {KIDNAP_AT_S:.1}\nto = \"look-alike\""
+                );
+                let _ = writeln!(t, "\n[expect]\nrecover_within_s = {within:.1}");
+            }
+        }
         t
+    }
+
+    /// Simulated seconds of a scenario, and the seconds a run has to
+    /// converge (or recover).
+    fn timing(&self) -> (f64, f64) {
+        if self.quick {
+            (QUICK_DURATION_S, QUICK_WITHIN_S)
+        } else {
+            (DURATION_S, CONVERGE_WITHIN_S)
+        }
     }
 
     /// Runs every scenario of `worlds` under every observation model,
@@ -182,7 +312,8 @@ impl Campaign {
                         let settings = RunSettings {
                             observation: Some(obs),
                             seeds: Some(self.seeds),
-                            particles: self.particles,
+                            // In the scenario file.
+                            particles: None,
                             kidnap_rate_per_m: None,
                             record: false,
                         };
@@ -212,23 +343,22 @@ impl Campaign {
 
     fn row(&self, w: &CampaignWorld, obs: ObservationKind, records: &[RunRecord]) -> Row {
         let n = records.len().max(1) as f64;
-        let conv: Vec<f64> = records
+        let within = self.timing().1;
+        let outcomes: Vec<Outcome> = records.iter().map(|r| self.outcome(r)).collect();
+        let times: Vec<f64> = outcomes
             .iter()
-            .filter_map(|r| r.metrics.true_convergence_s)
-            .filter(|t| *t <= CONVERGE_WITHIN_S)
+            .filter_map(|o| o.time_s.filter(|t| *t <= within))
             .collect();
-        let falsely = records
-            .iter()
-            .filter(|r| r.metrics.false_convergence_frames > 0)
-            .count();
+        let falsely = outcomes.iter().filter(|o| o.false_convergence).count();
         Row {
             world: w.name.clone(),
             observation: obs.name().to_string(),
             ambiguity: w.ambiguity,
             seeds: records.len(),
-            success_rate: conv.len() as f64 / n,
+            success_rate: times.len() as f64 / n,
             false_convergence_rate: falsely as f64 / n,
-            convergence_s: (!conv.is_empty()).then(|| conv.iter().sum::<f64>() / conv.len() as f64),
+            convergence_s: (!times.is_empty())
+                .then(|| times.iter().sum::<f64>() / times.len() as f64),
             rerun: format!(
                 "enmbench run {} --seeds {} --observation {}",
                 w.scenario_file.display(),
@@ -238,7 +368,29 @@ impl Campaign {
         }
     }
 
-    /// Writes `campaign.csv`, `campaign.json` and `campaign.svg`.
+    /// What one run achieved: the time to (re)converge, and whether it
+    /// converged falsely.
+    fn outcome(&self, r: &RunRecord) -> Outcome {
+        match self.kind {
+            CampaignKind::Global => Outcome {
+                time_s: r.metrics.true_convergence_s,
+                false_convergence: r.metrics.false_convergence_frames > 0,
+            },
+            // Right after a kidnap the filter is necessarily sure of the
+            // old place: false convergence is still being sure of a wrong
+            // place when the run ends.
+            CampaignKind::Kidnap => Outcome {
+                time_s: r.metrics.kidnaps.first().and_then(|k| k.recovery_s),
+                false_convergence: r
+                    .timeline
+                    .last()
+                    .is_some_and(|p| p.declared && p.err_m > crate::metrics::FALSE_CONVERGENCE_M),
+            },
+        }
+    }
+
+    /// Writes `campaign.csv`, `campaign.json`, `campaign.svg` and
+    /// `campaign.html` (with the [`WORST_SHOWN`] worst worlds' pictures).
     pub fn write(&self, worlds: &[CampaignWorld], rows: &[Row]) -> Result<()> {
         let mut csv = String::from(
             "world,observation,ambiguity,seeds,success_rate,false_convergence_rate,convergence_s\n",
@@ -256,19 +408,84 @@ impl Campaign {
                 r.convergence_s.map_or(String::new(), |t| format!("{t:.2}"))
             );
         }
+        let curves = plot::campaign_svg(rows)?;
+        let worst: Vec<html::WorstWorld> = worst(rows, WORST_SHOWN)
+            .into_iter()
+            .map(|row| html::WorstWorld {
+                row,
+                picture: self.picture(worlds, row),
+            })
+            .collect();
+        let page = html::page(self, &self.summary(rows), &curves, &worst);
         let mut outs = crate::outputs::Batch::default();
         outs.bytes(&self.out.join("campaign.csv"), csv.as_bytes())?;
         outs.json(
             &self.out.join("campaign.json"),
-            &serde_json::json!({ "family": self.family.name(), "worlds": worlds, "rows": rows }),
+            &serde_json::json!({
+                "campaign": self.settings(),
+                "shard": self.shard,
+                "worlds": worlds,
+                "rows": rows,
+            }),
         )?;
-        outs.bytes(
-            &self.out.join("campaign.svg"),
-            plot::campaign_svg(rows)?.as_bytes(),
-        )?;
+        outs.bytes(&self.out.join("campaign.svg"), curves.as_bytes())?;
+        outs.bytes(&self.out.join("campaign.html"), page.as_bytes())?;
         outs.commit()
     }
+
+    /// The trajectories of `row`'s runs over its world, as SVG.
+    fn picture(&self, worlds: &[CampaignWorld], row: &Row) -> Result<String, String> {
+        let w = worlds
+            .iter()
+            .find(|w| w.name == row.world)
+            .ok_or("world not in this shard")?;
+        let world =
+            sim::World::load(&w.world_file.display().to_string()).map_err(|e| e.to_string())?;
+        let dir = self.out.join("runs").join(&w.name).join(&row.observation);
+        let records = self
+            .finished(&dir)
+            .ok_or_else(|| format!("the run records in {} are incomplete", dir.display()))?;
+        let runs: Vec<&RunRecord> = records.iter().collect();
+        crate::report::plot::trajectory_svg(&runs, Some(&world)).map_err(|e| e.to_string())
+    }
+
+    /// The campaign in a few lines: each model's success and false
+    /// convergence, then each pair of models compared on the same worlds.
+    pub fn summary(&self, rows: &[Row]) -> Vec<String> {
+        let mut lines = Vec::new();
+        for obs in &self.observations {
+            let mine: Vec<&Row> = rows
+                .iter()
+                .filter(|r| r.observation == obs.name())
+                .collect();
+            let mean = |f: fn(&Row) -> f64| {
+                mine.iter().map(|r| f(r)).sum::<f64>() / mine.len().max(1) as f64
+            };
+            lines.push(format!(
+                "{}: success {:.0}%, false convergence {:.0}% over {} worlds",
+                obs.name(),
+                100.0 * mean(|r| r.success_rate),
+                100.0 * mean(|r| r.false_convergence_rate),
+                mine.len()
+            ));
+        }
+        for (i, a) in self.observations.iter().enumerate() {
+            for b in &self.observations[i + 1..] {
+                let (better, worse, same) = head_to_head(rows, a.name(), b.name());
+                lines.push(format!(
+                    "{} against {} on the same worlds and seeds: better success in {better}, \
+                     worse in {worse}, the same in {same}",
+                    a.name(),
+                    b.name()
+                ));
+            }
+        }
+        lines
+    }
 }
+
+/// Worst worlds the summary and the page show.
+pub const WORST_SHOWN: usize = 5;
 
 /// The waypoints of `route` from the segment nearest to `p` on: the rest of
 /// the route, then back along it to its start (leading waypoints within

@@ -5,18 +5,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
 
-use crate::campaign::{self, Campaign};
+use crate::campaign::{self, Campaign, CampaignKind};
 use crate::localizer::ObservationKind;
 use crate::scenario::suite;
-
-/// What each campaign scenario tests.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum CampaignKind {
-    /// A global start at the world's probe pose, then its mapping route.
-    Global,
-}
 
 /// Arguments of `enmbench campaign`.
 #[derive(Debug, Args)]
@@ -45,7 +38,7 @@ pub struct CampaignArgs {
     /// Run shard K of N (1 <= K <= N): the worlds dealt round-robin.
     #[arg(long, value_parser = suite::parse_shard)]
     pub shard: Option<(usize, usize)>,
-    /// A smoke run: a 1,500-iteration training recipe and 20 s scenarios.
+    /// A smoke run: a 1,000-iteration training recipe and 20 s scenarios.
     #[arg(long)]
     pub quick: bool,
     /// Campaign directory (worlds, scenarios, runs, aggregate).
@@ -68,6 +61,7 @@ pub fn run(args: CampaignArgs) -> Result<()> {
         worlds: args.worlds,
         seeds: args.seeds,
         observations,
+        kind: args.scenario,
         particles: args.particles,
         shard: args.shard,
         quick: args.quick,
@@ -87,35 +81,11 @@ pub fn run(args: CampaignArgs) -> Result<()> {
     );
     let rows = c.run(&worlds)?;
     c.write(&worlds, &rows)?;
-    for obs in &c.observations {
-        let mine: Vec<&campaign::Row> = rows
-            .iter()
-            .filter(|r| r.observation == obs.name())
-            .collect();
-        let mean = |f: &dyn Fn(&campaign::Row) -> f64| {
-            mine.iter().map(|r| f(r)).sum::<f64>() / mine.len().max(1) as f64
-        };
-        println!(
-            "{}: success {:.0}%, false convergence {:.0}% over {} worlds",
-            obs.name(),
-            100.0 * mean(&|r| r.success_rate),
-            100.0 * mean(&|r| r.false_convergence_rate),
-            mine.len()
-        );
-    }
-    for (i, a) in c.observations.iter().enumerate() {
-        for b in &c.observations[i + 1..] {
-            let (better, worse, same) = campaign::head_to_head(&rows, a.name(), b.name());
-            println!(
-                "{} against {} on the same worlds and seeds: better success in {better}, worse in {worse}, \
-                 the same in {same}",
-                a.name(),
-                b.name()
-            );
-        }
+    for line in c.summary(&rows) {
+        println!("{line}");
     }
     println!("worst worlds:");
-    for r in campaign::worst(&rows, 5) {
+    for r in campaign::worst(&rows, campaign::WORST_SHOWN) {
         println!(
             "  {} ({}, {} look-alikes): success {:.0}%, false convergence {:.0}%; rerun: {}",
             r.world,
@@ -127,7 +97,7 @@ pub fn run(args: CampaignArgs) -> Result<()> {
         );
     }
     println!(
-        "wrote {}, campaign.json and campaign.svg",
+        "wrote {}, campaign.json, campaign.svg and campaign.html",
         c.out.join("campaign.csv").display()
     );
     Ok(())

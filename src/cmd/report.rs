@@ -1,6 +1,7 @@
 //! `enmbench report`: self-contained HTML report of a results directory, and
 //! `enmbench report merge` to join sharded results.
 
+use crate::campaign::merge as campaign_merge;
 use crate::report;
 use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
@@ -26,10 +27,31 @@ pub enum ReportAction {
     Merge(MergeArgs),
 }
 
+/// Joins the shards of a campaign and writes its aggregate over all worlds.
+fn merge_campaigns(m: &MergeArgs) -> Result<()> {
+    let done = campaign_merge::merge(&m.inputs, &m.out)?;
+    for w in &done.missing {
+        eprintln!("warning: the runs of {w} are incomplete: left out of the aggregate");
+    }
+    for line in &done.summary {
+        println!("{line}");
+    }
+    println!(
+        "merged {} campaign shard(s) into {}: {} world(s), {} row(s); wrote campaign.csv, \
+         campaign.json, campaign.svg and campaign.html",
+        m.inputs.len(),
+        m.out.display(),
+        done.worlds,
+        done.rows
+    );
+    Ok(())
+}
+
 /// Arguments of `enmbench report merge`.
 #[derive(Debug, Args)]
 pub struct MergeArgs {
-    /// Results directories of the shards.
+    /// Results directories of the shards (of `enmbench test`, or of one
+    /// `enmbench campaign`).
     #[arg(required = true)]
     pub inputs: Vec<PathBuf>,
     /// Merged results directory.
@@ -40,6 +62,20 @@ pub struct MergeArgs {
 pub fn run(args: ReportArgs) -> Result<()> {
     match args.action {
         Some(ReportAction::Merge(m)) => {
+            let campaigns = m
+                .inputs
+                .iter()
+                .filter(|i| campaign_merge::is_campaign(i))
+                .count();
+            if campaigns == m.inputs.len() {
+                return merge_campaigns(&m);
+            }
+            if campaigns > 0 {
+                bail!(
+                    "some inputs are campaign directories (with campaign.json) and some are not: \
+                     merge the shards of one campaign, or of one `enmbench test`"
+                );
+            }
             let done = report::merge::merge(&m.inputs, &m.out)?;
             for w in &done.warnings {
                 eprintln!("warning: {w}");

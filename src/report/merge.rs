@@ -79,7 +79,7 @@ fn sorted_dirs(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
 
 /// Copies the tree `from` into `to` (created), hard-linking files where
 /// possible. Returns the number of files.
-fn copy_tree(from: &Path, to: &Path) -> Result<usize, ReportError> {
+pub(crate) fn copy_tree(from: &Path, to: &Path) -> Result<usize, ReportError> {
     std::fs::create_dir_all(to).map_err(|e| io_err(to, e))?;
     let mut n = 0;
     let mut entries: Vec<_> = std::fs::read_dir(from)
@@ -149,7 +149,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, ReportError
 
 /// Every input must be a directory that does not hold `out`; `out` must not
 /// exist or be an empty directory.
-fn check_inputs_and_output(inputs: &[PathBuf], out: &Path) -> Result<(), ReportError> {
+pub(crate) fn check_inputs_and_output(inputs: &[PathBuf], out: &Path) -> Result<(), ReportError> {
     if inputs.is_empty() {
         return Err(ReportError::Merge(
             "no inputs: give the shards' results directories".into(),

@@ -164,8 +164,37 @@ pub(crate) fn check_run(r: &RunRecord) -> Result<(), String> {
     Ok(())
 }
 
+/// Largest JSON file a report reads, bytes (a one-hour run's timeline is
+/// about 50 MB).
+pub const MAX_JSON_BYTES: u64 = 256 << 20;
+
+/// Reads the JSON file `path` (at most [`MAX_JSON_BYTES`]).
 pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ReportError> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    read_json_within(path, MAX_JSON_BYTES)
+}
+
+/// Reads the JSON file `path`, refusing one over `limit` bytes before
+/// holding more than that.
+fn read_json_within<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    limit: u64,
+) -> Result<T, ReportError> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| io_err(path, e))?;
+    let mut text = Vec::new();
+    file.take(limit + 1)
+        .read_to_end(&mut text)
+        .map_err(|e| io_err(path, e))?;
+    if text.len() as u64 > limit {
+        return Err(ReportError::BadFile {
+            path: path.to_path_buf(),
+            reason: format!("larger than {limit} bytes"),
+        });
+    }
+    let text = String::from_utf8(text).map_err(|e| ReportError::BadFile {
+        path: path.to_path_buf(),
+        reason: format!("not valid UTF-8 text: {e}"),
+    })?;
     serde_json::from_str(&text).map_err(|e| ReportError::BadFile {
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -515,7 +544,7 @@ fn fmt_num(v: f64) -> String {
     }
 }
 
-const CSS: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;\
+pub const CSS: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;\
 max-width:1200px;padding:0 1em;color:#222}h1{font-size:1.6em}h2{margin-top:2em;border-bottom:1px solid #ccc}\
 table{border-collapse:collapse;margin:0.5em 0;font-size:0.9em}th,td{border:1px solid #ccc;padding:3px 8px;\
 text-align:left;vertical-align:top}th{background:#f2f2f2}td.num{text-align:right;white-space:nowrap}\
@@ -931,6 +960,17 @@ mod tests {
             escape("<a href=\"x\">&'"),
             "&lt;a href=&quot;x&quot;&gt;&amp;&#39;"
         );
+    }
+
+    #[test]
+    fn a_json_file_over_the_limit_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("big.json");
+        std::fs::write(&p, format!("[{}0]", "0, ".repeat(40))).unwrap();
+        let v: Vec<u32> = read_json_within(&p, 1000).unwrap();
+        assert_eq!(v.len(), 41);
+        let e = read_json_within::<Vec<u32>>(&p, 100).unwrap_err();
+        assert!(e.to_string().contains("larger than 100 bytes"), "{e}");
     }
 
     #[test]

@@ -13,6 +13,7 @@
 //! name = "my_scenario"          # default: the file name without .toml
 //! description = "what it tests"
 //! world = "inhouse"             # built-in world name or a world file path
+//!                               # (relative: from this file's directory, if there)
 //! duration_s = 35.0             # simulated seconds (> 0)
 //! seeds = 5                     # runs with seeds first_seed .. first_seed + seeds (default 5)
 //! first_seed = 0
@@ -55,6 +56,8 @@
 //! [[kidnap]]                    # teleport at at_s (odometry does not see it)
 //! at_s = 18.0
 //! to = [24.0, 1.1, 3.14]        # or "random": a free pose from the run's seeded RNG
+//!                               # or "look-alike": the pose elsewhere whose view is most
+//!                               # like the robot's (the hardest kidnap to notice)
 //! route_after = [[6.0, 1.1]]    # default: the robot's route from the nearest reachable
 //!                               # waypoint (then back along it)
 //! [[blackout]]                  # no scans in [from_s, to_s)

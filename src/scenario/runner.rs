@@ -350,6 +350,7 @@ impl<'a> ScenarioRun<'a> {
         let pose = match target {
             KidnapTarget::Pose(p) => p,
             KidnapTarget::Random => random_kidnap_target(sc, here, self.clearance, &mut self.rng)?,
+            KidnapTarget::LookAlike => look_alike_target(sc, here, self.clearance)?,
         };
         self.sim
             .teleport(pose)
@@ -451,6 +452,27 @@ fn random_kidnap_target(
         return Ok(p);
     }
     anyhow::bail!("found no free, reachable pose for a random kidnap")
+}
+
+/// The most similar pose to `here` elsewhere in the static world (the best
+/// of `worldgen::ambiguity`'s candidates that keeps
+/// [`RANDOM_TARGET_CLEARANCE`] and has a route onward).
+fn look_alike_target(sc: &Scenario, here: sim::Pose2, clearance: f64) -> Result<sim::Pose2> {
+    let a = worldgen::ambiguity(&sc.static_world, (here.position(), here.yaw));
+    a.most_similar
+        .iter()
+        .filter(|c| {
+            sc.static_world
+                .geometry
+                .is_free(c.position, RANDOM_TARGET_CLEARANCE)
+        })
+        .find(|c| route_after_kidnap(&sc.world, &sc.route, c.position, clearance).is_some())
+        .map(|c| sim::Pose2 {
+            x: c.position.x,
+            y: c.position.y,
+            yaw: planar::wrap_angle(c.yaw),
+        })
+        .ok_or_else(|| anyhow::anyhow!("found no free, reachable look-alike pose for a kidnap"))
 }
 
 /// The timeline point of a scored frame and its filter step.

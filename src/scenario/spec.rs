@@ -202,6 +202,10 @@ pub enum KidnapTarget {
     Pose(Pose2),
     /// A free pose drawn with the run's seeded scenario RNG.
     Random,
+    /// The pose elsewhere whose view looks most like the robot's at the
+    /// kidnap (`"look-alike"`: the best match by exact ray casting,
+    /// `worldgen::ambiguity`), the hardest kidnap to notice.
+    LookAlike,
 }
 
 /// One scripted kidnap.
@@ -231,7 +235,9 @@ pub struct Scenario {
     pub description: String,
     /// Where it was read from (file path or `<built-in scenario NAME>`).
     pub source: String,
-    /// World name or path as written.
+    /// Built-in world name, or world file path: a relative path is taken
+    /// from the scenario file's directory when the file is there (as route
+    /// and model files are), else as written (from the working directory).
     pub world_spec: String,
     /// The world with the scenario's people and doors added (dynamic, not in the map).
     pub world: World,
@@ -303,6 +309,18 @@ impl Ctx<'_> {
     }
 }
 
+/// The world `spec` of a scenario in `dir`: a built-in name as it is, a
+/// relative path from `dir` when that file exists, else as written.
+fn resolve_world(spec: &str, dir: &Path) -> String {
+    let beside = dir.join(spec);
+    let builtin = World::builtin_names().contains(&spec);
+    if !builtin && Path::new(spec).is_relative() && beside.is_file() {
+        beside.display().to_string()
+    } else {
+        spec.to_string()
+    }
+}
+
 fn finite_point(p: [f64; 2]) -> bool {
     p.iter().all(|v| v.is_finite())
 }
@@ -352,7 +370,7 @@ pub fn parse(
             return cx.err(e.span(), msg);
         }
     };
-    let world_spec = spec.world.get_ref().clone();
+    let world_spec = resolve_world(spec.world.get_ref(), dir);
     let static_world = match World::load(&world_spec) {
         Ok(w) => w,
         Err(e) => return cx.err(Some(spec.world.span()), e.to_string()),
@@ -850,7 +868,7 @@ impl Sections<'_> {
         Ok(kidnaps)
     }
 
-    /// A kidnap's `to`: `"random"` or a pose in the world and in free space.
+    /// A kidnap's `to`: `"random"`, `"look-alike"` or a pose in the world and in free space.
     fn kidnap_target(
         &self,
         to: &Spanned<TargetSpec>,
@@ -858,9 +876,10 @@ impl Sections<'_> {
     ) -> Result<KidnapTarget, ScenarioError> {
         match to.get_ref() {
             TargetSpec::Word(w) if w == "random" => Ok(KidnapTarget::Random),
+            TargetSpec::Word(w) if w == "look-alike" => Ok(KidnapTarget::LookAlike),
             TargetSpec::Word(w) => self.cx.err(
                 Some(to.span()),
-                format!("kidnap to must be [x, y, yaw] or \"random\", got \"{w}\""),
+                format!("kidnap to must be [x, y, yaw], \"random\" or \"look-alike\", got \"{w}\""),
             ),
             TargetSpec::Pose([x, y, yaw]) => {
                 if let Err(m) =
@@ -1275,9 +1294,30 @@ recover_within_s = 10.0
         assert_eq!(s.kidnaps.len(), 2);
         assert_eq!(s.kidnaps[1].to, KidnapTarget::Random);
         assert_eq!(s.localizer.particles, 500);
+        let s = parse_str(&GOOD.replace("\"random\"", "\"look-alike\"")).unwrap();
+        assert_eq!(s.kidnaps[1].to, KidnapTarget::LookAlike);
         assert!(
             matches!(s.mapping, MappingSource::Run { duration_s, ref train, .. } if duration_s == 30.0 && train.iterations == 10)
         );
+    }
+
+    #[test]
+    fn a_relative_world_path_is_taken_from_the_scenario_directory() {
+        let dir = tempfile::tempdir().unwrap();
+        let world = include_str!("../../worlds/box_room.toml");
+        std::fs::create_dir(dir.path().join("w")).unwrap();
+        std::fs::write(dir.path().join("w/room.toml"), world).unwrap();
+        let text = GOOD.replace("world = \"box_room\"", "world = \"w/room.toml\"");
+        let s = parse(&text, "t.toml", dir.path(), "t").unwrap();
+        assert_eq!(
+            s.world_spec,
+            dir.path().join("w/room.toml").display().to_string()
+        );
+        // Not beside the scenario: the working directory's (here: none).
+        let e = parse(&text, "t.toml", Path::new("."), "t").unwrap_err();
+        assert_eq!(e.line, Some(2), "{e}");
+        // A built-in name stays a name.
+        assert_eq!(parse_str(GOOD).unwrap().world_spec, "box_room");
     }
 
     /// Replaces `from` in GOOD and returns the error.

@@ -122,3 +122,34 @@ pub fn rosbags_ready() -> bool {
     }
     ok
 }
+
+/// Whether `python3` can import `modules` (comma-separated). Without them a
+/// test is skipped, except under CI (`CI` set), where `.ci/run` installs
+/// them: there a missing module fails the test.
+pub fn python_with(modules: &str) -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        if std::env::var_os("CI").is_some() {
+            panic!("CI is set but `python3 -c 'import {modules}'` fails");
+        }
+        eprintln!("SKIPPED: python3 with {modules} not available");
+    }
+    ok
+}
+
+/// Runs the Python `script` with `args` and returns its stdout; a failure
+/// fails the test.
+pub fn python(script: &str, args: &[&str]) -> String {
+    let o = Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "python failed:\n{}", text(&o));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
