@@ -3,7 +3,7 @@
 //! truncated query (no skip, and half skipped), the SDF-only batch, and this machine's f32 FMA peak measured in the same run
 //! (`fma_peak`: throughput in FLOP/s, all rayon threads, AVX2 + FMA).
 
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/all/common/mod.rs"]
 mod common;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};

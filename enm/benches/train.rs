@@ -3,7 +3,7 @@
 //! the analytic box room, and the same call with 0 iterations (data checks,
 //! training pool, model wrap-up): ms/iteration = (t20 - t0) / 20.
 
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/all/common/mod.rs"]
 mod common;
 
 use criterion::{Criterion, criterion_group, criterion_main};

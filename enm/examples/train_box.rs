@@ -1,7 +1,7 @@
 //! Trains on the analytic box room of the tests and prints timing:
 //! `cargo run --release -p enm --example train_box -- [iterations] [batch]`.
 
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/all/common/mod.rs"]
 mod common;
 
 fn main() {

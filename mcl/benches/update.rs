@@ -7,7 +7,7 @@
 //!
 //! `cargo bench -p mcl --bench update -- --sample-size 10 --measurement-time 5`
 
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/all/common/mod.rs"]
 mod common;
 
 use std::hint::black_box;

@@ -18,7 +18,7 @@
 //! Systematic: wheels 0.12 % / 0.09 % larger than nominal (left / right),
 //! effective wheel base 0.2 % wider; random: slip variance 2e-7 m^2 per metre
 //! rolled, per wheel; 4096 ticks per revolution of a 0.08 m wheel. On the
-//! 100 m straight-and-turning tour of `tests/odometry.rs` the position error
+//! 100 m straight-and-turning tour of `tests/all/odometry.rs` the position error
 //! peaks between 0.1 m and 3 m (measured 0.36-0.68 m over four seeds), the
 //! final yaw error stays below 0.2 rad (measured 0.06-0.12 rad), and the
 //! error over a stretch grows with its length (mean relative error about
