@@ -38,9 +38,9 @@ pub const DURATION_S: f64 = 40.0;
 /// [`QUICK_WITHIN_S`]).
 pub const CONVERGE_WITHIN_S: f64 = 30.0;
 /// Simulated seconds of the quick smoke run.
-pub const QUICK_DURATION_S: f64 = 20.0;
+pub const QUICK_DURATION_S: f64 = 12.0;
 /// The quick run's [`CONVERGE_WITHIN_S`], seconds.
-pub const QUICK_WITHIN_S: f64 = 15.0;
+pub const QUICK_WITHIN_S: f64 = 7.0;
 /// The quick run's training iterations (the fewest that still learn a
 /// usable ENM of a small office world).
 pub const QUICK_ITERATIONS: usize = 1000;

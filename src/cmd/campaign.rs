@@ -38,7 +38,7 @@ pub struct CampaignArgs {
     /// Run shard K of N (1 <= K <= N): the worlds dealt round-robin.
     #[arg(long, value_parser = suite::parse_shard)]
     pub shard: Option<(usize, usize)>,
-    /// A smoke run: a 1,000-iteration training recipe and 20 s scenarios.
+    /// A smoke run: a 1,000-iteration training recipe and 12 s scenarios.
     #[arg(long)]
     pub quick: bool,
     /// Campaign directory (worlds, scenarios, runs, aggregate).

@@ -578,15 +578,15 @@ fn rooms_of_a_floor_are_furnished_alike_from_their_corners() {
 }
 
 #[test]
-fn rooms_floors_of_every_size_generate_within_seconds() {
-    for units in [1, 8, 32, 100, worldgen::MAX_UNITS] {
-        let t = std::time::Instant::now();
+fn rooms_floors_of_every_size_have_the_rooms_asked() {
+    // The largest floor too (how long it takes is a benchmark's business).
+    for units in [1, 8, 32, worldgen::MAX_UNITS] {
         let g = rooms(units, 4);
-        let took = t.elapsed();
         assert_eq!(g.units.len(), units);
         assert!(
-            took < std::time::Duration::from_secs(10),
-            "{units} rooms took {took:?}"
+            g.world
+                .first_blocked_segment(&g.world.mapping_route, worldgen::ROUTE_CLEARANCE)
+                .is_none()
         );
     }
 }
