@@ -56,7 +56,11 @@ pub fn page(c: &Campaign, summary: &[String], curves: &str, worst: &[WorstWorld]
 }
 
 fn worst_section(h: &mut String, worst: &[WorstWorld]) {
-    h.push_str("<h2>Worst worlds</h2>\n");
+    h.push_str(
+        "<h2>Worst worlds</h2>\n<p class=\"note\">Each model's worst worlds: lowest success \
+         first, then most false convergence. The picture shows every seed's estimate against \
+         the ground truth over the world.</p>\n",
+    );
     if worst.is_empty() {
         h.push_str("<p>No runs.</p>\n");
     }

@@ -390,7 +390,8 @@ impl Campaign {
     }
 
     /// Writes `campaign.csv`, `campaign.json`, `campaign.svg` and
-    /// `campaign.html` (with the [`WORST_SHOWN`] worst worlds' pictures).
+    /// `campaign.html` (with the pictures of each model's [`WORST_SHOWN`]
+    /// worst worlds).
     pub fn write(&self, worlds: &[CampaignWorld], rows: &[Row]) -> Result<()> {
         let mut csv = String::from(
             "world,observation,ambiguity,seeds,success_rate,false_convergence_rate,convergence_s\n",
@@ -484,8 +485,8 @@ impl Campaign {
     }
 }
 
-/// Worst worlds the summary and the page show.
-pub const WORST_SHOWN: usize = 5;
+/// Worst worlds of each model the summary and the page show.
+pub const WORST_SHOWN: usize = 3;
 
 /// The waypoints of `route` from the segment nearest to `p` on: the rest of
 /// the route, then back along it to its start (leading waypoints within
@@ -526,21 +527,31 @@ pub fn head_to_head(rows: &[Row], a: &str, b: &str) -> (usize, usize, usize) {
     counts
 }
 
-/// The rows' worst worlds: lowest success rate first (then most false
-/// convergence), at most `n`.
+/// The worst worlds of each observation model, models in the order they
+/// first appear: lowest success rate first (then most false convergence,
+/// then by name), at most `n` per model.
 pub fn worst(rows: &[Row], n: usize) -> Vec<&Row> {
-    let mut v: Vec<&Row> = rows.iter().collect();
-    v.sort_by(|a, b| {
-        a.success_rate
-            .total_cmp(&b.success_rate)
-            .then(
-                b.false_convergence_rate
-                    .total_cmp(&a.false_convergence_rate),
-            )
-            .then(a.world.cmp(&b.world))
-    });
-    v.truncate(n);
-    v
+    let mut models: Vec<&str> = Vec::new();
+    for r in rows {
+        if !models.contains(&r.observation.as_str()) {
+            models.push(&r.observation);
+        }
+    }
+    let mut out = Vec::new();
+    for m in models {
+        let mut v: Vec<&Row> = rows.iter().filter(|r| r.observation == m).collect();
+        v.sort_by(|a, b| {
+            a.success_rate
+                .total_cmp(&b.success_rate)
+                .then(
+                    b.false_convergence_rate
+                        .total_cmp(&a.false_convergence_rate),
+                )
+                .then(a.world.cmp(&b.world))
+        });
+        out.extend(v.into_iter().take(n));
+    }
+    out
 }
 
 #[cfg(test)]
@@ -573,8 +584,17 @@ mod tests {
         ];
         assert_eq!(head_to_head(&rows, "enm", "lf"), (1, 1, 1));
         assert_eq!(head_to_head(&rows, "lf", "enm"), (1, 1, 1));
-        let w: Vec<&str> = worst(&rows, 2).iter().map(|r| r.world.as_str()).collect();
-        assert_eq!(w, ["w1", "w0"]);
+        let w = |n| -> Vec<(&str, &str)> {
+            worst(&rows, n)
+                .iter()
+                .map(|r| (r.world.as_str(), r.observation.as_str()))
+                .collect()
+        };
+        assert_eq!(w(1), [("w1", "enm"), ("w0", "lf")]);
+        assert_eq!(
+            w(2),
+            [("w1", "enm"), ("w0", "enm"), ("w0", "lf"), ("w1", "lf")]
+        );
     }
 
     #[test]

@@ -84,7 +84,7 @@ pub fn run(args: CampaignArgs) -> Result<()> {
     for line in c.summary(&rows) {
         println!("{line}");
     }
-    println!("worst worlds:");
+    println!("worst worlds of each model:");
     for r in campaign::worst(&rows, campaign::WORST_SHOWN) {
         println!(
             "  {} ({}, {} look-alikes): success {:.0}%, false convergence {:.0}%; rerun: {}",
