@@ -48,7 +48,7 @@ fn read_record(dir: &Path) -> Result<(Settings, Vec<CampaignWorld>)> {
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged> {
     suite_merge::check_inputs_and_output(inputs, out)?;
     let mut settings: Option<Settings> = None;
-    let mut by_name: BTreeMap<String, (u64, PathBuf)> = BTreeMap::new();
+    let mut by_name: BTreeMap<String, (CampaignWorld, PathBuf)> = BTreeMap::new();
     for input in inputs {
         let (s, worlds) = read_record(input)?;
         match &settings {
@@ -61,10 +61,10 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged> {
             Some(_) => {}
         }
         for w in worlds {
-            if let Some((_, other)) = by_name.insert(w.name.clone(), (w.seed, input.clone())) {
+            let name = w.name.clone();
+            if let Some((_, other)) = by_name.insert(name.clone(), (w, input.clone())) {
                 bail!(
-                    "world {} is in both `{}` and `{}`: merge each shard once",
-                    w.name,
+                    "world {name} is in both `{}` and `{}`: merge each shard once",
                     other.display(),
                     input.display()
                 );
@@ -80,12 +80,16 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged> {
         }
     }
     let c = Campaign::from_settings(&settings, out)?;
-    let mut names: Vec<(u64, String)> = by_name.into_iter().map(|(n, (s, _))| (s, n)).collect();
-    names.sort();
-    let worlds: Vec<CampaignWorld> = names
-        .iter()
-        .map(|(_, n)| c.world_entry(n))
-        .collect::<Result<_>>()?;
+    // The shards' own entries, their files now in `out`, in seed order.
+    let mut worlds: Vec<CampaignWorld> = by_name
+        .into_values()
+        .map(|(w, _)| CampaignWorld {
+            world_file: out.join("worlds").join(format!("{}.toml", w.name)),
+            scenario_file: out.join("scenarios").join(format!("{}.toml", w.name)),
+            ..w
+        })
+        .collect();
+    worlds.sort_by_key(|w| w.seed);
     let (rows, missing) = c.rows_on_disk(&worlds);
     c.write(&worlds, &rows)?;
     Ok(Merged {
@@ -97,29 +101,6 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged> {
 }
 
 impl Campaign {
-    /// The entry of world `name` from its files in this campaign's
-    /// directory (the world file's `[meta]` holds its parameters).
-    fn world_entry(&self, name: &str) -> Result<CampaignWorld> {
-        let world_file = self.out.join("worlds").join(format!("{name}.toml"));
-        let world = sim::World::load(&world_file.display().to_string())?;
-        let meta = |k: &str| world.meta.get(k).cloned();
-        let int = |k: &str| meta(k).and_then(|v| v.as_integer()).unwrap_or(0) as usize;
-        let seed = meta("seed")
-            .and_then(|v| v.as_str().and_then(|s| s.parse().ok()))
-            .with_context(|| format!("{}: no seed in [meta]", world_file.display()))?;
-        Ok(CampaignWorld {
-            name: name.to_string(),
-            seed,
-            units: int("units"),
-            variation: meta("variation").and_then(|v| v.as_float()).unwrap_or(0.0),
-            landmarks: int("landmarks"),
-            glass: int("glass"),
-            ambiguity: int("ambiguity_places"),
-            scenario_file: self.out.join("scenarios").join(format!("{name}.toml")),
-            world_file,
-        })
-    }
-
     /// The rows of every world and model whose runs are all on disk, and
     /// the names of those that are not.
     fn rows_on_disk(&self, worlds: &[CampaignWorld]) -> (Vec<Row>, Vec<String>) {
