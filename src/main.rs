@@ -19,6 +19,7 @@ mod report;
 mod ros;
 mod scenario;
 mod session;
+mod soak;
 mod summary;
 mod tf;
 mod track;
