@@ -18,6 +18,7 @@ mod progress;
 mod report;
 mod ros;
 mod scenario;
+mod scoring;
 mod session;
 mod soak;
 mod summary;

@@ -2,7 +2,9 @@
 //! ([`crate::soak`]).
 
 use crate::scenario::suite;
-use crate::soak::{LOST_TRACK_M, LOST_TRACK_S, Sample, Soak, SoakPlan, SoakReport, fmt_mem, fmt_opt};
+use crate::soak::{
+    LOST_TRACK_M, LOST_TRACK_S, Sample, Soak, SoakPlan, SoakReport, fmt_mem, fmt_opt,
+};
 use anyhow::{Result, bail};
 use clap::Args;
 use std::path::Path;

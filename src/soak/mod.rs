@@ -451,8 +451,8 @@ fn build_report(
 #[cfg(test)]
 mod tests {
     use super::setup::restart;
-    use sim::{SimConfig, Simulation};
     use super::*;
+    use sim::{SimConfig, Simulation};
 
     #[test]
     fn memory_is_read_from_the_vmrss_and_vmhwm_lines_in_kib() {

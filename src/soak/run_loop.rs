@@ -83,7 +83,12 @@ pub(super) struct Ended {
 
 impl SoakLoop {
     /// Resets the peak RSS, reads the memory and starts the wall clock.
-    pub(super) fn start(sim: Simulation, loc: Localizer, route: Route, settings: &Settings) -> Self {
+    pub(super) fn start(
+        sim: Simulation,
+        loc: Localizer,
+        route: Route,
+        settings: &Settings,
+    ) -> Self {
         let slice_ns = libm::round(1e9 / sim.config().lidar.rate_hz) as u64;
         let end_ns = sim.end_ns();
         let peak_reset = reset_peak();
@@ -123,7 +128,11 @@ impl SoakLoop {
     }
 
     /// Runs to the end of the simulation, or until track is lost.
-    pub(super) fn drive(&mut self, bar: &ProgressBar, on_row: &mut impl FnMut(&Sample)) -> Result<()> {
+    pub(super) fn drive(
+        &mut self,
+        bar: &ProgressBar,
+        on_row: &mut impl FnMut(&Sample),
+    ) -> Result<()> {
         while !self.sim.is_finished() {
             self.sample_if_due(bar, on_row);
             if self.peak_after_warmup.is_none()
