@@ -12,6 +12,7 @@ use mcl::{
     ObservationModel, Phase, Pose2, Scan, UpdateStats,
 };
 use nalgebra::Matrix3;
+use planar::LaserScan;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
@@ -408,7 +409,7 @@ impl Localizer {
     /// de-skew).
     pub fn step(
         &mut self,
-        scan: &ScanData<'_>,
+        scan: &LaserScan,
         odom: Pose2,
         sweep_motion: Option<Pose2>,
     ) -> Result<Step> {
@@ -430,49 +431,15 @@ impl Localizer {
     }
 }
 
-/// The fields of a LaserScan the localizer needs (ROS conventions).
-#[derive(Clone, Copy, Debug)]
-pub struct ScanData<'a> {
-    pub angle_min: f32,
-    pub angle_increment: f32,
-    pub range_min: f32,
-    pub range_max: f32,
-    pub ranges: &'a [f32],
-}
-
-impl<'a> From<&'a logio::LaserScan> for ScanData<'a> {
-    fn from(s: &'a logio::LaserScan) -> Self {
-        Self {
-            angle_min: s.angle_min,
-            angle_increment: s.angle_increment,
-            range_min: s.range_min,
-            range_max: s.range_max,
-            ranges: &s.ranges,
-        }
-    }
-}
-
-impl<'a> From<&'a sim::LaserScan> for ScanData<'a> {
-    fn from(s: &'a sim::LaserScan) -> Self {
-        Self {
-            angle_min: s.angle_min,
-            angle_increment: s.angle_increment,
-            range_min: s.range_min,
-            range_max: s.range_max,
-            ranges: &s.ranges,
-        }
-    }
-}
-
 /// Builds the filter's scan. With `sweep_motion`, each beam end point is
 /// moved into the laser frame at the first beam: beam i was taken after the
 /// base moved by the fraction i / (n - 1) of `sweep_motion` (constant
 /// velocity during the sweep).
-pub fn deskewed_scan(s: &ScanData<'_>, mount: &Pose2, sweep_motion: Option<Pose2>) -> Result<Scan> {
+pub fn deskewed_scan(s: &LaserScan, mount: &Pose2, sweep_motion: Option<Pose2>) -> Result<Scan> {
     let n = s.ranges.len();
     let Some(motion) = sweep_motion.filter(|_| n > 1) else {
         return Ok(Scan::from_laser_scan(
-            s.ranges,
+            &s.ranges,
             s.angle_min as f64,
             s.angle_increment as f64,
             s.range_min as f64,
@@ -515,13 +482,13 @@ mod tests {
         // Base turns by 0.2 rad during the sweep; the laser sits 0.3 m ahead.
         let mount = Pose2::new(0.3, 0.0, 0.0);
         let motion = Pose2::new(0.0, 0.0, 0.2);
-        let ranges = [2.0f32, 2.0, 2.0];
-        let s = ScanData {
+        let s = LaserScan {
             angle_min: -0.5,
             angle_increment: 0.5,
             range_min: 0.1,
             range_max: 30.0,
-            ranges: &ranges,
+            ranges: vec![2.0; 3],
+            ..LaserScan::default()
         };
         let scan = deskewed_scan(&s, &mount, Some(motion)).unwrap();
         // By hand for the last beam: base rotated 0.2; laser at (0.3cos0.2, 0.3sin0.2),

@@ -146,6 +146,5 @@ pub fn base_frame(explicit: Option<&str>, odometry: &TopicFrames) -> String {
 /// Stamp of beam `i` of a scan, nanoseconds (ROS: the header stamp is the
 /// time of the first beam; `time_increment` is the time between beams).
 pub fn beam_stamp(scan: &LaserScan, i: usize) -> u64 {
-    let dt = scan.time_increment.max(0.0) as f64 * i as f64;
-    scan.header.stamp.to_nanos() + (dt * 1e9).round() as u64
+    planar::beam_stamp_ns(scan.header.stamp.to_nanos(), scan.time_increment, i)
 }

@@ -9,13 +9,14 @@
 //! the localizer publishes for the scan. The caller only decides where the
 //! scans come from and where the messages go.
 
-use crate::localizer::{Localizer, ScanData, Step};
+use crate::localizer::{Localizer, Step};
 use crate::metrics::Frame;
 use crate::ros;
 use anyhow::Result;
 use logio::TumPose;
 use logio::msg::{BoolMsg, PoseArray, PoseWithCovarianceStamped, TFMessage};
 use mcl::{Estimate, Phase, Pose2};
+use planar::LaserScan;
 use sim::OdomSample;
 
 /// Filter rates: updates per second of filter time, per phase.
@@ -128,7 +129,7 @@ impl Session {
     /// `sweep` over the sweep (for de-skewing), and keeps its estimate.
     pub fn step(
         &mut self,
-        scan: &ScanData<'_>,
+        scan: &LaserScan,
         stamp_ns: u64,
         odom: Pose2,
         sweep: Option<Pose2>,

@@ -85,6 +85,11 @@ impl LaserScan {
     /// [`crate::Time::to_nanos`]) and the beams; the frame name and the
     /// intensities are dropped.
     pub fn to_planar(&self) -> ::planar::LaserScan {
+        self.clone().into_planar()
+    }
+
+    /// [`Self::to_planar`], moving the ranges instead of copying them.
+    pub fn into_planar(self) -> ::planar::LaserScan {
         ::planar::LaserScan {
             stamp_ns: self.header.stamp.to_nanos(),
             angle_min: self.angle_min,
@@ -94,7 +99,7 @@ impl LaserScan {
             scan_time: self.scan_time,
             range_min: self.range_min,
             range_max: self.range_max,
-            ranges: self.ranges.clone(),
+            ranges: self.ranges,
         }
     }
 }

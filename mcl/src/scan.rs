@@ -1,5 +1,14 @@
 //! Laser scans in the `laser` frame and the beam selection the observation
 //! models share.
+//!
+//! A scan takes three shapes on its way to a weight:
+//! - the sensor's sweep, `planar::LaserScan` (a ROS message converts to it
+//!   in `logio`): evenly spaced beams, f32 ranges, as measured;
+//! - the filter's [`Scan`]: f64 ranges with one angle per beam, so that a
+//!   de-skewed sweep (each end point moved into the laser frame at the first
+//!   beam) keeps its exact directions;
+//! - each model's [`BeamEnds`]: its chosen valid beams as end points and
+//!   directions in `base_link`.
 
 use crate::Pose2;
 use crate::error::MclError;

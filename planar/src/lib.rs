@@ -12,4 +12,4 @@ mod scan;
 
 pub use angle::{wrap_angle, wrap_angle_shifted};
 pub use pose::Pose2;
-pub use scan::LaserScan;
+pub use scan::{LaserScan, beam_stamp_ns};

@@ -22,7 +22,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use serde_json::json;
 
-use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData};
+use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind};
 use crate::peak::{self, FmaPeak};
 use crate::scenario::suite;
 use crate::session::sim_scan_odometry;
@@ -382,7 +382,7 @@ fn update_seconds(
     let mut u = Updates::default();
     let mut updates = 0;
     for d in drive.iter().cycle().take(drive.len() * 4) {
-        let step = loc.step(&ScanData::from(&d.scan), d.odom, Some(d.sweep))?;
+        let step = loc.step(&d.scan, d.odom, Some(d.sweep))?;
         if global_only && step.phase != mcl::Phase::Global {
             break;
         }

@@ -1,9 +1,7 @@
 //! `enmbench localize`: run the particle filter offline over a ROS 2 log.
 
-use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind, ScanData};
-use crate::logs::{
-    PoseTrack, base_frame, beam_stamp, laser_mount, read_pose_track, read_scans, topic_frames,
-};
+use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind};
+use crate::logs::{PoseTrack, base_frame, laser_mount, read_pose_track, read_scans, topic_frames};
 use crate::maps::{exact_map, grid_from_msg, grid_from_world};
 use crate::metrics;
 use crate::outputs::{self, Batch};
@@ -159,12 +157,6 @@ fn localize_summary_path(args: &LocalizeArgs) -> Option<PathBuf> {
 }
 
 /// True if a scan has at least one usable return (finite, within [range_min, range_max)).
-fn has_valid_beam(s: &logio::LaserScan) -> bool {
-    s.ranges
-        .iter()
-        .any(|&r| r.is_finite() && r >= s.range_min && r < s.range_max)
-}
-
 pub fn run(args: LocalizeArgs) -> Result<()> {
     check_counts(&args)?;
     // Outputs are checked before any work: none is an input, each directory is writable.
@@ -259,7 +251,8 @@ fn check_outputs_first(args: &LocalizeArgs, summary_out: Option<&Path>) -> Resul
 /// What the filter reads of the input log.
 struct InputLog {
     bag: BagReader,
-    scans: Vec<logio::LaserScan>,
+    /// The scans, in log order.
+    scans: Vec<planar::LaserScan>,
     /// Odometry: the base pose in `odom_frame`.
     odom: PoseTrack,
     /// Ground truth (map frame), if the log has it.
@@ -308,7 +301,10 @@ impl InputLog {
         let mount = laser_mount(&TfTree::read(&bag)?, &base, &scans[0].header.frame_id);
         Ok(Self {
             bag,
-            scans,
+            scans: scans
+                .into_iter()
+                .map(logio::LaserScan::into_planar)
+                .collect(),
             odom,
             gt,
             odom_frame,
@@ -416,22 +412,22 @@ fn track(
         particles_period_ns: 0,
     };
     let bar = progress::bar(log.scans.len() as u64, "localize");
-    let mut session = Session::new(loc, log.scans[0].header.stamp.to_nanos());
+    let mut session = Session::new(loc, log.scans[0].stamp_ns);
     let mut unusable = 0;
     for (k, s) in log.scans.iter().enumerate() {
         bar.set_position(k as u64);
-        let t = s.header.stamp.to_nanos();
+        let t = s.stamp_ns;
         let Some(o) = log.odom.at(t, TOL) else {
             continue;
         };
-        if !has_valid_beam(s) {
+        if !s.has_valid_beam() {
             unusable += 1;
         }
         let sweep = log
             .odom
-            .at(beam_stamp(s, s.ranges.len().saturating_sub(1)), TOL)
+            .at(s.beam_stamp_ns(s.ranges.len().saturating_sub(1)), TOL)
             .map(|end| o.between(&end));
-        let step = session.step(&ScanData::from(s), t, o, sweep)?;
+        let step = session.step(s, t, o, sweep)?;
         if let Some(g) = log.gt.as_ref().and_then(|g| g.at(t, TOL)) {
             session.score(t, &step.estimate, g);
         }

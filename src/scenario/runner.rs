@@ -11,7 +11,7 @@
 use super::record::{Check, RunRecord, TimelinePoint};
 use super::spec::{Expectations, KidnapTarget, Scenario};
 use crate::events::{self, Event};
-use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ScanData, Step};
+use crate::localizer::{Localizer, LocalizerConfig, MapInputs, Step};
 use crate::metrics::{self, FALSE_CONVERGENCE_M, Frame, RunMetrics};
 use crate::ros::Recorder;
 use crate::session::{Publish, Session, sim_scan_odometry};
@@ -273,9 +273,7 @@ impl<'a> ScenarioRun<'a> {
             return Ok(());
         };
         let (odom, sweep) = sim_scan_odometry(&o, s);
-        let step = self
-            .session
-            .step(&ScanData::from(s), s.stamp_ns, odom, Some(sweep))?;
+        let step = self.session.step(s, s.stamp_ns, odom, Some(sweep))?;
         if self.recorder.is_some() {
             let m = self
                 .session

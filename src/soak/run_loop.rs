@@ -5,7 +5,7 @@ use super::errors::{Excursions, Window};
 use super::memory::{Memory, reset_peak};
 use super::setup::restart;
 use super::{LOST_TRACK_M, LOST_TRACK_S, Sample, Settings, fmt_mem, fmt_opt};
-use crate::localizer::{Localizer, ScanData, Step};
+use crate::localizer::{Localizer, Step};
 use crate::session::{Rates, sim_scan_odometry};
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
@@ -226,7 +226,7 @@ impl SoakLoop {
         let (odom, sweep) = sim_scan_odometry(&o, s);
         let step = self
             .loc
-            .step(&ScanData::from(s), odom, Some(sweep))
+            .step(s, odom, Some(sweep))
             .with_context(|| format!("filter update at t = {:.3} s", s.stamp_ns as f64 * 1e-9))?;
         if step.updated {
             self.on_update(&step, s.stamp_ns);
