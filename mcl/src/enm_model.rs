@@ -97,7 +97,9 @@ pub struct EnmObservation {
     pub open_space: Option<f64>,
 }
 
-/// Two-stage screening of the particles, for global search.
+/// Two-stage screening of the particles, for global search: it applies only
+/// to the filter's global-phase updates
+/// ([`ObservationModel::log_likelihoods_global`]), never while tracking.
 ///
 /// Stage 1 evaluates every particle on every `stride`-th of the beams and
 /// takes the mean cost over them as an estimate of its mean cost over all
@@ -120,9 +122,10 @@ pub struct Screening {
     /// a particle stops after stage 1 (default 0.3). NaN or negative turns
     /// screening off.
     pub margin: f64,
-    /// Particle sets smaller than this are not screened (default 4,096): a
-    /// tracking set of 1,000 particles has almost no hopeless particles, and
-    /// the second pass would only add overhead.
+    /// Global-search sets smaller than this are not screened (default
+    /// 4,096): a small set, as the KLD bound leaves once the search has
+    /// narrowed, has few hopeless particles, and the second pass would only
+    /// add overhead.
     pub min_particles: usize,
 }
 
@@ -310,13 +313,13 @@ impl EnmObservation {
 }
 
 /// What every stage of one evaluation shares: the particles, the order in
-/// which they are evaluated (see [`query_order`]) and whether the
-/// open-space level applies.
+/// which they are evaluated (see [`query_order`]) and whether the filter is
+/// searching globally (the open-space level and the screening apply).
 #[derive(Clone, Copy)]
 struct Evaluation<'a> {
     particles: &'a ParticleSet,
     order: &'a [u32],
-    open: bool,
+    global: bool,
 }
 
 /// The beams of a screened evaluation: stage 1 takes every `stride`-th beam
@@ -332,7 +335,7 @@ impl EnmObservation {
     /// the `nb >= 1` beam end points `ends`.
     fn sorted_log_likelihoods(&self, ev: Evaluation, ends: &BeamEnds, out: &mut [f64]) {
         let nb = ends.len();
-        let Some((stride, margin)) = self.screening_for(nb, out.len()) else {
+        let Some((stride, margin)) = self.screening_for(ev.global, nb, out.len()) else {
             // Every particle on every beam.
             self.unscreened(ev, ends, out);
             return;
@@ -357,14 +360,21 @@ impl EnmObservation {
         self.stage_two(ev, &stages, &c1, cut, out);
     }
 
-    /// The screening's stride and margin (metres) when it applies to `nb`
-    /// beams and `n` particles (see [`Screening`]), else `None`.
+    /// The screening's stride and margin (metres) when it applies: during a
+    /// global search (`global`), to `nb` beams and `n` particles (see
+    /// [`Screening`]); else `None`.
     #[inline]
-    fn screening_for(&self, nb: usize, n: usize) -> Option<(usize, f64)> {
+    fn screening_for(&self, global: bool, nb: usize, n: usize) -> Option<(usize, f64)> {
         let stride = self.screening.map_or(0, |s| s.stride);
         let margin = self.screening.map_or(f64::NAN, |s| s.margin);
         let min_particles = self.screening.map_or(0, |s| s.min_particles);
-        if stride < 2 || nb < 4 * stride || margin.is_nan() || margin < 0.0 || n < min_particles {
+        if !global
+            || stride < 2
+            || nb < 4 * stride
+            || margin.is_nan()
+            || margin < 0.0
+            || n < min_particles
+        {
             None
         } else {
             Some((stride, margin))
@@ -382,7 +392,7 @@ impl EnmObservation {
             .for_each(|(o, ids)| {
                 with_scratch(|b, costs| {
                     costs.resize(o.len() * nb, 0.0);
-                    self.beam_costs(ev.particles, ids, all, ev.open, b, costs);
+                    self.beam_costs(ev.particles, ids, all, ev.global, b, costs);
                     sums_in_beam_order(costs, o);
                     for oj in o.iter_mut() {
                         *oj *= -scale;
@@ -404,7 +414,7 @@ impl EnmObservation {
             .zip(ev.order.par_chunks(QUERY_PARTICLES))
             .for_each(|((c, o), ids)| {
                 with_scratch(|b, _| {
-                    self.beam_costs(ev.particles, ids, first, ev.open, b, c);
+                    self.beam_costs(ev.particles, ids, first, ev.global, b, c);
                     // The stage-1 estimate of the mean cost, kept by the
                     // particles that are screened out.
                     sums_in_beam_order(c, o);
@@ -436,7 +446,7 @@ impl EnmObservation {
                     }
                     let ids: Vec<u32> = js.iter().map(|&j| chunk_ids[j]).collect();
                     c2.resize(ids.len() * n2, 0.0);
-                    self.beam_costs(ev.particles, &ids, &stages.rest, ev.open, b, c2);
+                    self.beam_costs(ev.particles, &ids, &stages.rest, ev.global, b, c2);
                     // Both cost arrays are beam-major: stage-1 beam `ia` of
                     // chunk particle `j` is `c[ia * np + j]`, remaining beam
                     // `ir` of survivor `s` is `c2[ir * ns + s]`.
@@ -510,14 +520,15 @@ fn query_order(particles: &ParticleSet) -> Vec<u32> {
 }
 
 impl EnmObservation {
-    /// The log-likelihoods of all particles, with the open-space level
-    /// (`open`) or without it.
+    /// The log-likelihoods of all particles, during a global search
+    /// (`global`: with the open-space level and the screening) or while
+    /// tracking.
     fn evaluate(
         &self,
         particles: &ParticleSet,
         scan: &Scan,
         mount: &Pose2,
-        open: bool,
+        global: bool,
         out: &mut [f64],
     ) -> usize {
         let ends = BeamEnds::evenly_decimated(scan, self.max_beams, mount);
@@ -532,7 +543,7 @@ impl EnmObservation {
         let ev = Evaluation {
             particles,
             order: &order,
-            open,
+            global,
         };
         self.sorted_log_likelihoods(ev, &ends, &mut sorted);
         for (&i, v) in order.iter().zip(&sorted) {

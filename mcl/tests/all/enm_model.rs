@@ -286,8 +286,8 @@ fn enm_screening_is_exact_for_survivors() {
     let full = EnmObservation::new(enm.clone()).with_screening(None);
     let mut a = vec![0.0; p.len()];
     let mut b = vec![0.0; p.len()];
-    let nb = screened.log_likelihoods(&p, &scan, &MOUNT, &mut a);
-    assert_eq!(full.log_likelihoods(&p, &scan, &MOUNT, &mut b), nb);
+    let nb = screened.log_likelihoods_global(&p, &scan, &MOUNT, &mut a);
+    assert_eq!(full.log_likelihoods_global(&p, &scan, &MOUNT, &mut b), nb);
     let best = a.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(
         best.to_bits(),
@@ -329,8 +329,14 @@ fn enm_screening_is_exact_for_survivors() {
         .build()
         .unwrap();
     let mut c = vec![0.0; p.len()];
-    pool.install(|| screened.log_likelihoods(&p, &scan, &MOUNT, &mut c));
+    pool.install(|| screened.log_likelihoods_global(&p, &scan, &MOUNT, &mut c));
     assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
+    // While tracking, nothing is screened: every particle gets the full
+    // likelihood, even in a set this large.
+    let (mut ta, mut tb) = (vec![0.0; p.len()], vec![0.0; p.len()]);
+    screened.log_likelihoods(&p, &scan, &MOUNT, &mut ta);
+    full.log_likelihoods(&p, &scan, &MOUNT, &mut tb);
+    assert!(ta.iter().zip(&tb).all(|(x, y)| x.to_bits() == y.to_bits()));
 }
 
 /// A particle's log-likelihood does not depend on the other particles of the
@@ -361,8 +367,8 @@ fn enm_likelihood_of_a_particle_does_not_depend_on_the_set() {
     ] {
         let mut a = vec![0.0; poses.len()];
         let mut b = vec![0.0; poses.len()];
-        obs.log_likelihoods(&forward, &scan, &MOUNT, &mut a);
-        obs.log_likelihoods(&backward, &scan, &MOUNT, &mut b);
+        obs.log_likelihoods_global(&forward, &scan, &MOUNT, &mut a);
+        obs.log_likelihoods_global(&backward, &scan, &MOUNT, &mut b);
         let n = poses.len();
         for k in 0..n {
             assert_eq!(a[k].to_bits(), b[n - 1 - k].to_bits(), "particle {k}");
@@ -373,7 +379,7 @@ fn enm_likelihood_of_a_particle_does_not_depend_on_the_set() {
         let unscreened = obs.screening.is_none();
         for k in (0..n).filter(|&k| unscreened && k % 97 == 0 || k >= n - 40) {
             let mut one = [0.0];
-            obs.log_likelihoods(&set(&poses[k..k + 1]), &scan, &MOUNT, &mut one);
+            obs.log_likelihoods_global(&set(&poses[k..k + 1]), &scan, &MOUNT, &mut one);
             assert_eq!(one[0].to_bits(), a[k].to_bits(), "particle {k} alone");
         }
     }
