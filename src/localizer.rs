@@ -242,8 +242,10 @@ impl LocalizerConfig {
         let base = self.preset.filter();
         let tracking = self.tracking_particles.min(self.particles);
         FilterConfig {
-            n_global: self.particles,
-            n_tracking: tracking,
+            tracking: mcl::Tracking {
+                particles: tracking,
+                ..base.tracking.clone()
+            },
             recovery: mcl::Recovery {
                 inject_random: self.recovery && self.injection,
                 reexpand: self.recovery,
@@ -251,6 +253,7 @@ impl LocalizerConfig {
                 ..base.recovery.clone()
             },
             global_search: mcl::GlobalSearch {
+                particles: self.particles,
                 tempering: self.global_tempering,
                 mode_floor: self.mode_floor.then(mcl::ModeFloor::default),
                 kld: self.kld_search.then(|| mcl::KldConfig {
@@ -259,8 +262,8 @@ impl LocalizerConfig {
                     ..mcl::KldConfig::default()
                 }),
                 update_gate: self.sparse_search.then(|| mcl::UpdateGate {
-                    distance: base.update_min_distance / self.global_tempering,
-                    angle: base.update_min_angle / self.global_tempering,
+                    distance: base.tracking.update_gate.distance / self.global_tempering,
+                    angle: base.tracking.update_gate.angle / self.global_tempering,
                 }),
             },
             ..base
@@ -512,8 +515,6 @@ mod tests {
     /// and mode floor reset) of the default settings, on the default filter.
     fn former_likelihood_field_filter() -> FilterConfig {
         FilterConfig {
-            n_global: 80_000,
-            n_tracking: 1_000,
             recovery: mcl::Recovery {
                 inject_random: false,
                 reexpand: false,
@@ -521,6 +522,7 @@ mod tests {
                 ..mcl::Recovery::default()
             },
             global_search: mcl::GlobalSearch {
+                particles: 80_000,
                 tempering: 1.0,
                 mode_floor: None,
                 kld: Some(mcl::KldConfig {
@@ -571,8 +573,6 @@ mod tests {
         assert_eq!(
             c.filter_config(),
             FilterConfig {
-                n_global: 80_000,
-                n_tracking: 1_000,
                 recovery: mcl::Recovery {
                     inject_random: false,
                     reexpand: true,
@@ -580,6 +580,7 @@ mod tests {
                     ..mcl::Recovery::default()
                 },
                 global_search: mcl::GlobalSearch {
+                    particles: 80_000,
                     tempering: 0.25,
                     mode_floor: Some(mcl::ModeFloor::default()),
                     kld: Some(mcl::KldConfig {

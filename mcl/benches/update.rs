@@ -86,10 +86,8 @@ fn filter(
     free: Box<dyn mcl::FreeSpace>,
 ) -> Filter {
     let cfg = FilterConfig {
-        n_global: n,
-        n_tracking: n,
         count,
-        ..Default::default()
+        ..FilterConfig::default().with_particles(n, n)
     };
     Filter::new(cfg, obs, free, 1).unwrap()
 }

@@ -35,7 +35,7 @@ pub use estimate::{Estimate, EstimateConfig, EstimatorKind};
 pub use exact::{DistanceFn, ExactObservation};
 pub use filter::{
     CountPolicy, Filter, FilterConfig, GlobalSearch, Health, KldConfig, MotionKind, Phase,
-    Recovery, SkipReason, Timings, UpdateGate, UpdateOutcome, UpdateStats, cholesky_psd,
+    Recovery, SkipReason, Timings, Tracking, UpdateGate, UpdateOutcome, UpdateStats, cholesky_psd,
 };
 pub use free_space::{
     EnmFreeSpace, FnFreeSpace, FreePredicate, FreeSpace, GridFreeSpace, sample_free_space,

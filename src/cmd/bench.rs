@@ -425,7 +425,7 @@ fn bench_filter(
     // no shrink), so the search stays in its global phase.
     let mut loc = Localizer::new_with(cfg, maps, mount, 0, |f| {
         f.count = mcl::CountPolicy::Fixed;
-        f.n_tracking = f.n_global;
+        f.tracking.particles = f.global_search.particles;
         f.global_search.kld = None;
     })?;
     let steady = update_seconds(&mut loc, drive, 5, plan.steady_updates, true)?.seconds;

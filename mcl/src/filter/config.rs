@@ -67,16 +67,16 @@ impl KldConfig {
 /// Particle-count control.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CountPolicy {
-    /// The paper's rule (default): global initialization with `n_global`;
+    /// The paper's rule (default): global initialization with `global_search.particles`;
     /// once the unweighted position std of the set (sqrt(var_x + var_y)) is
-    /// below `converge_std` metres, keep the `n_tracking` heaviest particles.
+    /// below `converge_std` metres, keep the `tracking.particles` heaviest particles.
     Paper {
         /// Convergence threshold, metres (paper: 0.3).
         converge_std: f64,
     },
     /// KLD-sampling: the count after each resampling adapts to the spread.
     Kld(KldConfig),
-    /// The count never changes (`n_global` after `init_global`, `n_tracking`
+    /// The count never changes (`global_search.particles` after `init_global`, `tracking.particles`
     /// after `init_gaussian`), except by re-expansion.
     Fixed,
 }
@@ -89,27 +89,20 @@ impl Default for CountPolicy {
 
 /// Filter parameters. [`FilterConfig::default`] is the bench's filter
 /// ([`FilterConfig::bench`]): the paper (DESIGN §4) plus augmented MCL,
-/// re-expansion and the clustered estimate. Settings that apply only
-/// during global search are in [`GlobalSearch`], kidnap recovery in
-/// [`Recovery`].
+/// re-expansion and the clustered estimate. The settings of each phase are
+/// in [`Tracking`] and [`GlobalSearch`] (the filter picks them by its phase
+/// in one place), kidnap recovery in [`Recovery`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct FilterConfig {
-    /// Particles for global localization (paper: 80,000).
-    pub n_global: usize,
-    /// Particles while tracking (paper: 1,000).
-    pub n_tracking: usize,
     /// Motion model.
     pub motion: MotionKind,
     /// Particle-count control.
     pub count: CountPolicy,
-    /// Observation update only after the robot moved more than this since
-    /// the last update, metres (paper: 0.01).
-    pub update_min_distance: f64,
-    /// ... or turned more than this, radians (paper: 1 deg).
-    pub update_min_angle: f64,
     /// Resample only when N_eff < N/2 (off by default: the paper resamples at
     /// every update).
     pub selective_resampling: bool,
+    /// What holds while the filter tracks ([`Phase::Tracking`](super::Phase::Tracking)).
+    pub tracking: Tracking,
     /// What changes while the filter searches globally ([`Phase::Global`](super::Phase::Global)).
     pub global_search: GlobalSearch,
     /// Kidnap recovery: the likelihood averages, random injection,
@@ -119,10 +112,37 @@ pub struct FilterConfig {
     pub estimate: EstimateConfig,
 }
 
+/// Settings of the tracking phase. Its update gate is also the global
+/// search's unless the search has its own ([`GlobalSearch::update_gate`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tracking {
+    /// Particles while tracking (paper: 1,000).
+    pub particles: usize,
+    /// Observation update only after the robot moved more than this since
+    /// the last update (paper: 0.01 m or 1 deg).
+    pub update_gate: UpdateGate,
+}
+
+impl Default for Tracking {
+    /// The paper's: 1,000 particles, 0.01 m or 1 deg.
+    fn default() -> Self {
+        Self {
+            particles: 1_000,
+            update_gate: UpdateGate {
+                distance: 0.01,
+                angle: 1f64.to_radians(),
+            },
+        }
+    }
+}
+
 /// Settings that apply only during global search (the filter applies them
 /// by its phase in one place). The default is the paper's plain search.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GlobalSearch {
+    /// Particles of a global initialization and of a re-expansion (paper:
+    /// 80,000).
+    pub particles: usize,
     /// Exponent on the likelihood while the filter is in the global phase
     /// (1 is the paper; 0 < beta <= 1). A sharp likelihood (the ENM's
     /// lambda = 20) gives all the weight of the first update to whichever
@@ -144,12 +164,12 @@ pub struct GlobalSearch {
     /// and grows back when the belief spreads. With a [`ModeFloor`], every
     /// live bin keeps its full floor on top of that: the draw is
     /// `max(kld, floors) + floors` particles, `floors = min_particles *
-    /// live bins`. `None` (the default, the paper) keeps `n_global` until
+    /// live bins`. `None` (the default, the paper) keeps `global_search.particles` until
     /// the shrink to tracking.
     pub kld: Option<KldConfig>,
     /// The observation-update gate while the search is open, in place of
-    /// the filter's `update_min_distance` / `update_min_angle` (see
-    /// [`UpdateGate`]); `None` (the default, the paper) keeps the filter's.
+    /// the tracking gate ([`Tracking::update_gate`], see [`UpdateGate`]);
+    /// `None` (the default, the paper) keeps the tracking gate.
     /// The motion is applied at every scan either way.
     pub update_gate: Option<UpdateGate>,
 }
@@ -171,9 +191,11 @@ pub struct UpdateGate {
 }
 
 impl Default for GlobalSearch {
-    /// The paper's: no tempering, plain resampling, `n_global` particles.
+    /// The paper's: 80,000 particles, no tempering, plain resampling, no
+    /// count bound, the tracking gate.
     fn default() -> Self {
         Self {
+            particles: 80_000,
             tempering: 1.0,
             mode_floor: None,
             kld: None,
@@ -196,7 +218,7 @@ pub struct Recovery {
     /// Augmented MCL: at resampling, replace a fraction
     /// max(0, 1 - w_fast / w_slow) of the particles by random free-space ones.
     pub inject_random: bool,
-    /// Re-expand to `n_global` particles (uniform over free space) when the
+    /// Re-expand to `global_search.particles` particles (uniform over free space) when the
     /// filter is lost.
     pub reexpand: bool,
     /// Lost means `w_fast < lost_ratio * w_slow` ...
@@ -292,13 +314,10 @@ impl FilterConfig {
     /// ([`Recovery::default`]) and the clustered estimate.
     pub fn bench() -> Self {
         Self {
-            n_global: 80_000,
-            n_tracking: 1_000,
             motion: MotionKind::default(),
             count: CountPolicy::default(),
-            update_min_distance: 0.01,
-            update_min_angle: 1f64.to_radians(),
             selective_resampling: false,
+            tracking: Tracking::default(),
             global_search: GlobalSearch::default(),
             recovery: Recovery::default(),
             estimate: EstimateConfig::default(),
@@ -337,11 +356,11 @@ impl FilterConfig {
         Self {
             global_search: GlobalSearch {
                 kld: Some(KldConfig {
-                    min_particles: bench.n_tracking,
-                    max_particles: bench.n_global,
+                    min_particles: bench.tracking.particles,
+                    max_particles: bench.global_search.particles,
                     ..KldConfig::default()
                 }),
-                ..GlobalSearch::default()
+                ..bench.global_search.clone()
             },
             recovery: Recovery {
                 lost_ratio: 0.3,
@@ -351,14 +370,26 @@ impl FilterConfig {
         }
     }
 
+    /// These settings with `global` particles for a global search and
+    /// `tracking` while tracking.
+    pub fn with_particles(mut self, global: usize, tracking: usize) -> Self {
+        self.global_search.particles = global;
+        self.tracking.particles = tracking;
+        self
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<(), MclError> {
         let bad = |m: String| Err(MclError::InvalidConfig(m));
-        if self.n_global == 0 || self.n_tracking == 0 {
-            return bad("n_global and n_tracking must be at least 1".into());
+        if self.global_search.particles == 0 || self.tracking.particles == 0 {
+            return bad("the global and the tracking particle counts must be at least 1".into());
         }
-        if !(self.update_min_distance >= 0.0 && self.update_min_angle >= 0.0) {
-            return bad("update_min_distance / update_min_angle must be >= 0".into());
+        let g = &self.tracking.update_gate;
+        if !(g.distance >= 0.0 && g.angle >= 0.0) {
+            return bad(format!(
+                "tracking update gate: {} m and {} rad must be >= 0",
+                g.distance, g.angle
+            ));
         }
         let rate = |a: f64| a > 0.0 && a <= 1.0;
         if !(rate(self.recovery.alpha_slow) && rate(self.recovery.alpha_fast)) {
@@ -467,11 +498,14 @@ mod tests {
     fn the_paper_filter_is_what_design_section_4_says() {
         let p = FilterConfig::paper();
         assert!(p.validate().is_ok());
-        assert_eq!((p.n_global, p.n_tracking), (80_000, 1_000));
+        assert_eq!(
+            (p.global_search.particles, p.tracking.particles),
+            (80_000, 1_000)
+        );
         assert_eq!(p.count, CountPolicy::Paper { converge_std: 0.3 });
         assert_eq!(p.motion, MotionKind::Paper(PaperMotionModel::default()));
-        assert_eq!(p.update_min_distance, 0.01);
-        assert_eq!(p.update_min_angle, 1f64.to_radians());
+        assert_eq!(p.tracking.update_gate.distance, 0.01);
+        assert_eq!(p.tracking.update_gate.angle, 1f64.to_radians());
         assert!(!p.selective_resampling);
         // No tempering, mode floor or KLD bound; no recovery.
         assert_eq!(p.global_search.tempering, 1.0);

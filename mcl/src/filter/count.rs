@@ -154,7 +154,7 @@ impl Filter {
     /// search): lost detection and re-expansion apply only then.
     pub(super) fn below_global_set(&self) -> bool {
         let searching = self.search().is_some_and(|s| s.kld.is_some());
-        !searching && self.particles.len() < self.config.n_global
+        !searching && self.particles.len() < self.config.global_search.particles
     }
 
     /// Augmented MCL: stochastic rounding of max(0, 1 - w_fast/w_slow) * n.

@@ -11,13 +11,13 @@ use crate::rng::gaussian;
 use crate::{Pose2, wrap_angle};
 
 impl Filter {
-    /// Global initialization: `n_global` particles uniform over free space,
+    /// Global initialization: `global_search.particles` particles uniform over free space,
     /// yaw uniform, equal weights. The next update runs the observation step
     /// whether or not the robot moved.
     pub fn init_global(&mut self) -> Result<(), MclError> {
         let n = match &self.config.count {
             CountPolicy::Kld(k) => k.max_particles,
-            _ => self.config.n_global,
+            _ => self.config.global_search.particles,
         };
         let poses = sample_free_space(self.free.as_ref(), n, &mut self.rng)?;
         self.particles = ParticleSet::with_capacity(n);
@@ -30,7 +30,7 @@ impl Filter {
         Ok(())
     }
 
-    /// Tracking initialization: `n_tracking` particles from a Gaussian around
+    /// Tracking initialization: `tracking.particles` particles from a Gaussian around
     /// `pose` (map frame) with covariance `cov` of (x m, y m, yaw rad); `cov`
     /// must be symmetric positive semi-definite (zero is allowed).
     pub fn init_gaussian(&mut self, pose: Pose2, cov: Matrix3<f64>) -> Result<(), MclError> {
@@ -47,9 +47,10 @@ impl Filter {
         let n = match &self.config.count {
             CountPolicy::Kld(k) => self
                 .config
-                .n_tracking
+                .tracking
+                .particles
                 .clamp(k.min_particles, k.max_particles),
-            _ => self.config.n_tracking,
+            _ => self.config.tracking.particles,
         };
         self.particles = ParticleSet::with_capacity(n);
         for _ in 0..n {
@@ -101,7 +102,7 @@ impl Filter {
         Ok(false)
     }
 
-    /// Adds uniform free-space particles up to `n_global`. The belief becomes
+    /// Adds uniform free-space particles up to `global_search.particles`. The belief becomes
     /// the mixture `(1 - e) * tracked + e * uniform` with
     /// `e = reexpand_uniform_mass`: the tracked particles share `1 - e` of the
     /// weight, the new ones `e`. A false alarm (the tracked cluster still
@@ -110,7 +111,7 @@ impl Filter {
     /// likelihood hands the weight to the new ones within a few updates.
     fn reexpand(&mut self) -> Result<(), MclError> {
         let old = self.particles.len();
-        let extra = self.config.n_global - old;
+        let extra = self.config.global_search.particles - old;
         let poses = sample_free_space(self.free.as_ref(), extra, &mut self.rng)?;
         self.particles.set_uniform();
         let e = self.config.recovery.reexpand_uniform_mass.clamp(0.0, 1.0);

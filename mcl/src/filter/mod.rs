@@ -10,7 +10,8 @@ mod stats;
 mod update;
 
 pub use config::{
-    CountPolicy, FilterConfig, GlobalSearch, Health, KldConfig, MotionKind, Recovery, UpdateGate,
+    CountPolicy, FilterConfig, GlobalSearch, Health, KldConfig, MotionKind, Recovery, Tracking,
+    UpdateGate,
 };
 pub use init::cholesky_psd;
 pub use stats::{Phase, SkipReason, Timings, UpdateOutcome, UpdateStats};
@@ -31,7 +32,7 @@ use crate::rng::{McRng, rng_from_seed};
 /// always applied; the observation step runs when the robot moved enough.
 /// The observation step is:
 ///
-/// 1. (if lost) re-expand to `n_global` particles;
+/// 1. (if lost) re-expand to `global_search.particles` particles;
 /// 2. weight: `logw += beta * ln p(scan | pose)`, with `beta = global_search.tempering`
 ///    in the global phase (with the search's own
 ///    [`UpdateGate`]: the tempering per tracking gate travelled, at most 1)
@@ -46,7 +47,7 @@ use crate::rng::{McRng, rng_from_seed};
 /// 5. resample (systematic; during global search with the mode floor and,
 ///    with `global_search.kld`, to a KLD-sized set) with augmented-MCL injection;
 /// 6. lost detection: `w_fast < lost_ratio * w_slow` for `lost_updates`
-///    consecutive updates (only while below `n_global` particles).
+///    consecutive updates (only while below `global_search.particles` particles).
 ///
 /// `w_slow` and `w_fast` restart from the next `w_avg` whenever the particle
 /// count regime changes (initialization, shrink, re-expansion), because the

@@ -138,20 +138,17 @@ impl Filter {
         took
     }
 
-    /// The update gate: the robot moved more than `update_min_distance`
-    /// metres or turned more than `update_min_angle` radians since the last
-    /// observation step (during global search, the search's
+    /// The update gate of the phase: the robot moved more than its
+    /// distance or turned more than its angle since the last observation
+    /// step (the tracking gate, or during global search the search's
     /// [`UpdateGate`](super::UpdateGate) when it has one).
     fn moved_enough(&self) -> bool {
-        let (distance, angle) = match self.search().and_then(|s| s.update_gate) {
-            Some(g) => (g.distance, g.angle),
-            None => (
-                self.config.update_min_distance,
-                self.config.update_min_angle,
-            ),
-        };
-        libm::hypot(self.since_update.x, self.since_update.y) > distance
-            || self.since_update.yaw.abs() > angle
+        let gate = self
+            .search()
+            .and_then(|s| s.update_gate)
+            .unwrap_or(self.config.tracking.update_gate);
+        libm::hypot(self.since_update.x, self.since_update.y) > gate.distance
+            || self.since_update.yaw.abs() > gate.angle
     }
 
     /// The model's log-likelihoods of the scan into `loglik` (the global
@@ -249,27 +246,27 @@ impl Filter {
         };
         let gates = ratio(
             libm::hypot(self.since_update.x, self.since_update.y),
-            self.config.update_min_distance,
+            self.config.tracking.update_gate.distance,
         )
         .max(ratio(
             self.since_update.yaw.abs(),
-            self.config.update_min_angle,
+            self.config.tracking.update_gate.angle,
         ));
         (s.tempering * gates).clamp(s.tempering, 1.0)
     }
 
     /// The paper's count rule: once the global set's unweighted position
     /// std is below `converge_std` (and no mode lies apart), keep the
-    /// `n_tracking` heaviest particles. Returns whether it shrank.
+    /// `tracking.particles` heaviest particles. Returns whether it shrank.
     fn shrink_if_converged(&mut self) -> bool {
         if let CountPolicy::Paper { converge_std } = self.config.count
             && let Some(search) = self.search()
-            && (self.particles.len() > self.config.n_tracking || search.kld.is_some())
+            && (self.particles.len() > self.config.tracking.particles || search.kld.is_some())
             && !self.modes_apart
             && self.particles.position_std() < converge_std
         {
             let mut keep = self.particles.indices_by_weight();
-            keep.truncate(self.config.n_tracking);
+            keep.truncate(self.config.tracking.particles);
             self.particles.select(&keep);
             self.particles.normalize();
             self.phase = Phase::Tracking;

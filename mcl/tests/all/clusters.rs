@@ -95,11 +95,7 @@ fn circular_mean_and_wrapped_covariance() {
 #[test]
 fn filter_in_twin_rooms_does_not_estimate_a_pose_in_the_wall() {
     let world = Arc::new(World::twin_rooms());
-    let cfg = FilterConfig {
-        n_global: 20_000,
-        n_tracking: 500,
-        ..Default::default()
-    };
+    let cfg = FilterConfig::default().with_particles(20_000, 500);
     // A soft likelihood (lambda 6 instead of 20) so that sampling luck does not
     // let one of the two exactly equivalent modes win within a few updates.
     let obs = ExactObservation::new(world.distance_fn())

@@ -29,13 +29,8 @@ fn run(threads: usize, cfg: FilterConfig) -> (Vec<Pose2>, ParticleSet) {
 #[test]
 fn one_and_two_threads_give_identical_results() {
     let cfgs = [
+        FilterConfig::default().with_particles(9000, 300),
         FilterConfig {
-            n_global: 9000,
-            n_tracking: 300,
-            ..Default::default()
-        },
-        FilterConfig {
-            n_global: 9000,
             motion: MotionKind::Odometry(OdometryMotionModel::default()),
             count: CountPolicy::Kld(KldConfig {
                 min_particles: 300,
@@ -43,14 +38,13 @@ fn one_and_two_threads_give_identical_results() {
                 ..Default::default()
             }),
             selective_resampling: true,
-            ..Default::default()
+            ..FilterConfig::default().with_particles(9000, 1_000)
         },
         // The localizer's global search: tempering, mode floor with
         // roughening, KLD-bounded count, sparse updates.
         FilterConfig {
-            n_global: 9000,
-            n_tracking: 300,
             global_search: mcl::GlobalSearch {
+                particles: 9000,
                 tempering: 0.25,
                 mode_floor: Some(mcl::ModeFloor::default()),
                 kld: Some(KldConfig {
@@ -63,7 +57,7 @@ fn one_and_two_threads_give_identical_results() {
                     angle: 4f64.to_radians(),
                 }),
             },
-            ..Default::default()
+            ..FilterConfig::default().with_particles(9000, 300)
         },
     ];
     for cfg in cfgs {
@@ -82,10 +76,7 @@ fn different_seeds_differ() {
     let mk = |seed| {
         let obs = ExactObservation::new(world.distance_fn()).with_max_beams(16);
         let mut f = Filter::new(
-            FilterConfig {
-                n_global: 500,
-                ..Default::default()
-            },
+            FilterConfig::default().with_particles(500, 1_000),
             Box::new(obs),
             Box::new(world.free_space(0.3)),
             seed,

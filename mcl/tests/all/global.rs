@@ -10,11 +10,7 @@ use mcl::{ExactObservation, Filter, FilterConfig, Phase};
 #[test]
 fn global_localization_converges_to_the_truth() {
     let world = Arc::new(World::box_room());
-    let cfg = FilterConfig {
-        n_global: 20_000,
-        n_tracking: 500,
-        ..Default::default()
-    };
+    let cfg = FilterConfig::default().with_particles(20_000, 500);
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
     let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 42).unwrap();
     f.init_global().unwrap();
@@ -53,9 +49,8 @@ fn global_localization_converges_to_the_truth() {
 fn a_kld_bounded_search_weighs_every_particle_once_then_fewer_and_converges() {
     let world = Arc::new(World::box_room());
     let cfg = FilterConfig {
-        n_global: 20_000,
-        n_tracking: 500,
         global_search: mcl::GlobalSearch {
+            particles: 20_000,
             kld: Some(mcl::KldConfig {
                 min_particles: 500,
                 max_particles: 20_000,
@@ -63,7 +58,7 @@ fn a_kld_bounded_search_weighs_every_particle_once_then_fewer_and_converges() {
             }),
             ..Default::default()
         },
-        ..Default::default()
+        ..FilterConfig::default().with_particles(20_000, 500)
     };
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
     let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 42).unwrap();

@@ -100,8 +100,6 @@ fn sphere_tracing_matches_a_dense_march() {
 fn tracking_filter(health: Health, steps: usize) -> (Arc<World>, Filter, Vec<Pose2>) {
     let world = Arc::new(World::box_room());
     let cfg = FilterConfig {
-        n_global: 20_000,
-        n_tracking: 500,
         recovery: mcl::Recovery {
             alpha_slow: 0.01,
             alpha_fast: 0.3,
@@ -109,7 +107,7 @@ fn tracking_filter(health: Health, steps: usize) -> (Arc<World>, Filter, Vec<Pos
             health,
             ..Default::default()
         },
-        ..Default::default()
+        ..FilterConfig::default().with_particles(20_000, 500)
     };
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
     let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 5).unwrap();

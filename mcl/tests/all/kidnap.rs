@@ -14,8 +14,6 @@ use nalgebra::Matrix3;
 fn kidnap_run(recovery: bool) -> (f64, Vec<mcl::UpdateStats>) {
     let world = Arc::new(World::box_room());
     let cfg = FilterConfig {
-        n_global: 20_000,
-        n_tracking: 500,
         recovery: mcl::Recovery {
             inject_random: recovery,
             reexpand: recovery,
@@ -24,7 +22,7 @@ fn kidnap_run(recovery: bool) -> (f64, Vec<mcl::UpdateStats>) {
             lost_updates: 5,
             ..Default::default()
         },
-        ..Default::default()
+        ..FilterConfig::default().with_particles(20_000, 500)
     };
     let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
     let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 5).unwrap();
@@ -87,13 +85,11 @@ fn false_lost_alarms_do_not_move_the_estimate() {
     let run = || {
         let world = Arc::new(World::box_room());
         let cfg = FilterConfig {
-            n_global: 20_000,
-            n_tracking: 300,
             recovery: mcl::Recovery {
                 reexpand_uniform_mass: 0.5,
                 ..Default::default()
             },
-            ..Default::default()
+            ..FilterConfig::default().with_particles(20_000, 300)
         };
         let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
         let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), 9).unwrap();

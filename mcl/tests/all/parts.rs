@@ -57,10 +57,7 @@ fn exact_filter(cfg: FilterConfig, seed: u64) -> (Filter, Arc<World>) {
 
 #[test]
 fn gaussian_initialization_has_the_requested_covariance() {
-    let cfg = FilterConfig {
-        n_tracking: 100_000,
-        ..Default::default()
-    };
+    let cfg = FilterConfig::default().with_particles(80_000, 100_000);
     let (mut f, _) = exact_filter(cfg, 1);
     let cov = Matrix3::new(0.04, 0.012, -0.003, 0.012, 0.09, 0.0, -0.003, 0.0, 0.01);
     let mean = Pose2::new(3.0, 2.0, 3.1);
@@ -125,10 +122,7 @@ fn counting_filter(cfg: FilterConfig) -> (Filter, Scan) {
 
 #[test]
 fn observation_only_after_enough_motion_but_motion_always_applied() {
-    let cfg = FilterConfig {
-        n_tracking: 200,
-        ..Default::default()
-    };
+    let cfg = FilterConfig::default().with_particles(80_000, 200);
     let (mut f, s) = counting_filter(cfg);
     assert!(
         f.update(Pose2::identity(), &s, MOUNT).unwrap().updated,
@@ -162,9 +156,8 @@ fn observation_only_after_enough_motion_but_motion_always_applied() {
 #[test]
 fn selective_resampling_skips_when_weights_are_even() {
     let cfg = FilterConfig {
-        n_tracking: 300,
         selective_resampling: true,
-        ..Default::default()
+        ..FilterConfig::default().with_particles(80_000, 300)
     };
     let (mut f, s) = counting_filter(cfg);
     let o = f.update(Pose2::identity(), &s, MOUNT).unwrap();
@@ -174,9 +167,8 @@ fn selective_resampling_skips_when_weights_are_even() {
     );
     // With a sharp model, N_eff collapses and resampling happens.
     let cfg = FilterConfig {
-        n_tracking: 300,
         selective_resampling: true,
-        ..Default::default()
+        ..FilterConfig::default().with_particles(80_000, 300)
     };
     let (mut g, world) = exact_filter(cfg, 3);
     g.init_gaussian(Pose2::new(2.0, 2.0, 0.0), Matrix3::identity() * 0.05)
@@ -273,7 +265,7 @@ fn grid_free_space_respects_clearance() {
 fn paper_rule_keeps_the_heaviest_particles() {
     // A model that favours particles near (2, 2): after global init the set
     // is spread (no shrink); once resampling concentrates it, the next update
-    // keeps exactly n_tracking particles.
+    // keeps exactly the tracking count of particles.
     struct Near;
     impl ObservationModel for Near {
         fn log_likelihoods(
@@ -293,11 +285,7 @@ fn paper_rule_keeps_the_heaviest_particles() {
         }
     }
     let world = Arc::new(World::box_room());
-    let cfg = FilterConfig {
-        n_global: 5000,
-        n_tracking: 100,
-        ..Default::default()
-    };
+    let cfg = FilterConfig::default().with_particles(5000, 100);
     let mut f = Filter::new(cfg, Box::new(Near), Box::new(world.free_space(0.3)), 6).unwrap();
     f.init_global().unwrap();
     let s = common::scan(&world, &Pose2::new(2.0, 2.0, 0.0), 31);

@@ -18,13 +18,12 @@ fn both_rooms_alive(global_tempering: f64, seeds: u64) -> usize {
     let mut alive = 0;
     for seed in 0..seeds {
         let cfg = FilterConfig {
-            n_global: 3_000,
-            n_tracking: 500,
             global_search: mcl::GlobalSearch {
+                particles: 3_000,
                 tempering: global_tempering,
                 ..Default::default()
             },
-            ..Default::default()
+            ..FilterConfig::default().with_particles(3_000, 500)
         };
         let obs = ExactObservation::new(world.distance_fn()).with_max_beams(64);
         let mut f = Filter::new(cfg, Box::new(obs), Box::new(world.free_space(0.3)), seed).unwrap();
@@ -132,13 +131,11 @@ impl Scripted {
 fn ends_in_room_a(cfg: FilterConfig, model: Scripted, steps: usize, seed: u64) -> bool {
     let world = Arc::new(World::twin_rooms());
     let cfg = FilterConfig {
-        n_global: 3_000,
-        n_tracking: 500,
         recovery: mcl::Recovery {
             inject_random: false,
             ..cfg.recovery
         },
-        ..cfg
+        ..cfg.with_particles(3_000, 500)
     };
     let path = common::circle_path(1.5, 1.7, 0.5, 0.05, steps);
     *model.truth.lock().unwrap() = path[0];
@@ -287,11 +284,7 @@ impl ObservationModel for PhaseProbe {
 fn global_search_asks_for_the_global_likelihood() {
     let world = Arc::new(World::twin_rooms());
     let probe = Arc::new(PhaseProbe::default());
-    let cfg = FilterConfig {
-        n_global: 500,
-        n_tracking: 100,
-        ..Default::default()
-    };
+    let cfg = FilterConfig::default().with_particles(500, 100);
     let mut f = Filter::new(
         cfg,
         Box::new(Shared(probe.clone())),
@@ -321,9 +314,8 @@ fn roughening_spreads_the_copies_of_a_global_search() {
     let pose = common::circle_path(1.5, 1.7, 0.5, 0.05, 1)[0];
     let after_one_update = |floor: mcl::ModeFloor| {
         let cfg = FilterConfig {
-            n_global: 2_000,
-            n_tracking: 500,
             global_search: mcl::GlobalSearch {
+                particles: 2_000,
                 mode_floor: Some(floor),
                 ..Default::default()
             },
@@ -331,7 +323,7 @@ fn roughening_spreads_the_copies_of_a_global_search() {
                 inject_random: false,
                 ..Default::default()
             },
-            ..Default::default()
+            ..FilterConfig::default().with_particles(2_000, 500)
         };
         let model = Scripted::new(pose, usize::MAX, 0, 0.0, 0.0, SLOPE);
         let mut f = Filter::new(cfg, Box::new(model), Box::new(world.free_space(0.3)), 4).unwrap();

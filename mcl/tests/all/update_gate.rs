@@ -58,10 +58,9 @@ fn filter(gate: Option<mcl::UpdateGate>) -> (Filter, Arc<ByIndex>) {
     let world = Arc::new(World::twin_rooms());
     let model = Arc::new(ByIndex::default());
     let cfg = FilterConfig {
-        n_global: 400,
-        n_tracking: 100,
         selective_resampling: true,
         global_search: GlobalSearch {
+            particles: 400,
             tempering: 0.25,
             update_gate: gate,
             ..Default::default()
@@ -71,7 +70,7 @@ fn filter(gate: Option<mcl::UpdateGate>) -> (Filter, Arc<ByIndex>) {
             reexpand: false,
             ..Default::default()
         },
-        ..Default::default()
+        ..FilterConfig::default().with_particles(400, 100)
     };
     let obs = Box::new(Shared(model.clone()));
     let mut f = Filter::new(cfg, obs, Box::new(world.free_space(0.3)), 3).unwrap();

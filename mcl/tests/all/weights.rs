@@ -11,11 +11,7 @@ use mcl::{
 
 fn filter_with(obs: Box<dyn ObservationModel>) -> Filter {
     let world = Arc::new(World::box_room());
-    let cfg = FilterConfig {
-        n_global: 3000,
-        n_tracking: 300,
-        ..Default::default()
-    };
+    let cfg = FilterConfig::default().with_particles(3000, 300);
     let mut f = Filter::new(cfg, obs, Box::new(world.free_space(0.3)), 11).unwrap();
     f.init_global().unwrap();
     f
