@@ -285,13 +285,7 @@ pub fn trajectory_svg(runs: &[&RunRecord], world: Option<&World>) -> Result<Stri
             .draw()?;
         draw_solids(&mut chart, &shapes)?;
         draw_trajectories(&mut chart, &series)?;
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.4))
-            .draw()?;
-        Ok(())
+        legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
 }
 
@@ -589,13 +583,7 @@ where
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
     }
     draw_kidnap_lines(chart, kidnaps, (ylo, yhi))?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .draw()?;
-    Ok(())
+    legend(chart, SeriesLabelPosition::UpperRight)
 }
 
 fn draw_kidnap_lines<'a, Y>(
@@ -751,7 +739,7 @@ pub fn stress_plot_svg(result: &StressResult) -> Result<String, PlotError> {
                 for (k, l) in lines.iter().enumerate() {
                     draw_stress_line(&mut chart, &l.name, &l.hz, k)?;
                 }
-                stress_legend(&mut chart)?;
+                legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
                 continue;
             }
             let yr = if j == 0 { (0.0, 105.0) } else { crange };
@@ -773,7 +761,7 @@ pub fn stress_plot_svg(result: &StressResult) -> Result<String, PlotError> {
                     draw_convergence_line(&mut chart, l, k)?;
                 }
             }
-            stress_legend(&mut chart)?;
+            legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
         Ok(())
     })
@@ -878,8 +866,10 @@ where
     Ok(())
 }
 
-fn stress_legend<'a, X, Y>(
+/// Draws the series labels of `chart` at `position`, on a light box.
+fn legend<'a, X, Y>(
     chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, Y>>,
+    position: SeriesLabelPosition,
 ) -> DrawResult
 where
     X: Ranged<ValueType = f64>,
@@ -887,7 +877,7 @@ where
 {
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(position)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.4))
         .draw()?;

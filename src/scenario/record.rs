@@ -13,7 +13,7 @@
 //! <out>/suite.json                                       SuiteResult (enmbench test)
 //! ```
 
-use crate::metrics::RunMetrics;
+use crate::metrics::{Frame, RunMetrics};
 use serde::{Deserialize, Serialize};
 
 /// One scored scan of a run (the timeline of the report's plots).
@@ -49,6 +49,23 @@ pub struct TimelinePoint {
     /// null, when the model has no per-beam terms.
     #[serde(default = "nan", with = "nan_as_null")]
     pub fit: f64,
+}
+
+impl TimelinePoint {
+    /// The point of a scored frame: its time, poses, errors and declared
+    /// convergence; the filter's figures are left at 0 and the fit NaN.
+    pub fn of_frame(f: &Frame) -> Self {
+        Self {
+            t: f.t,
+            est: [f.est.x, f.est.y, f.est.yaw],
+            gt: [f.gt.x, f.gt.y, f.gt.yaw],
+            err_m: f.location_error(),
+            err_deg: f.yaw_error().to_degrees(),
+            declared: f.declared,
+            fit: f64::NAN,
+            ..Self::default()
+        }
+    }
 }
 
 /// One expectation and whether the run met it.

@@ -475,17 +475,10 @@ fn look_alike_target(sc: &Scenario, here: sim::Pose2, clearance: f64) -> Result<
 
 /// The timeline point of a scored frame and its filter step.
 fn timeline_point(f: &Frame, step: &Step) -> TimelinePoint {
-    let e = &step.estimate;
     TimelinePoint {
-        t: f.t,
-        est: [e.pose.x, e.pose.y, e.pose.yaw],
-        gt: [f.gt.x, f.gt.y, f.gt.yaw],
-        err_m: f.location_error(),
-        err_deg: f.yaw_error().to_degrees(),
         particles: step.particles,
         filter_s: if step.updated { step.seconds } else { 0.0 },
         updated: step.updated,
-        declared: e.converged,
         mean_q: step.stats.mean_log_likelihood,
         w_ratio: if step.stats.w_slow > 0.0 {
             step.stats.w_fast / step.stats.w_slow
@@ -493,6 +486,7 @@ fn timeline_point(f: &Frame, step: &Step) -> TimelinePoint {
             0.0
         },
         fit: step.stats.best_fit,
+        ..TimelinePoint::of_frame(f)
     }
 }
 

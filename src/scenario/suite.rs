@@ -457,21 +457,20 @@ pub fn shard(names: &[String], k: usize, n: usize) -> Vec<String> {
         .collect()
 }
 
+/// Escapes text for XML 1.0 content and attributes ([`crate::report::escape`]),
+/// with the control characters XML cannot carry replaced by `?`.
 fn xml_escape(s: &str) -> String {
-    let mut o = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => o.push_str("&amp;"),
-            '<' => o.push_str("&lt;"),
-            '>' => o.push_str("&gt;"),
-            '"' => o.push_str("&quot;"),
-            '\'' => o.push_str("&apos;"),
-            // Characters XML 1.0 cannot carry.
-            c if (c as u32) < 0x20 && !matches!(c, '\t' | '\n' | '\r') => o.push('?'),
-            c => o.push(c),
-        }
-    }
-    o
+    let carried: String = s
+        .chars()
+        .map(|c| {
+            if (c as u32) < 0x20 && !matches!(c, '\t' | '\n' | '\r') {
+                '?'
+            } else {
+                c
+            }
+        })
+        .collect();
+    crate::report::escape(&carried)
 }
 
 /// JUnit XML of a suite: one testcase per scenario (and observation), with
@@ -644,7 +643,7 @@ mod tests {
     fn xml_is_escaped() {
         assert_eq!(
             xml_escape("a<b & \"c\" 'd'>"),
-            "a&lt;b &amp; &quot;c&quot; &apos;d&apos;&gt;"
+            "a&lt;b &amp; &quot;c&quot; &#39;d&#39;&gt;"
         );
         assert_eq!(xml_escape("x\u{1}y"), "x?y");
     }

@@ -284,20 +284,7 @@ fn run_record(
         checks.retain(|c| c.name != "no_false_convergence");
     }
     let passed = checks.iter().all(|c| c.passed);
-    let timeline = s
-        .frames
-        .iter()
-        .map(|f| TimelinePoint {
-            t: f.t,
-            est: [f.est.x, f.est.y, f.est.yaw],
-            gt: [f.gt.x, f.gt.y, f.gt.yaw],
-            err_m: f.location_error(),
-            err_deg: f.yaw_error().to_degrees(),
-            declared: f.declared,
-            fit: f64::NAN,
-            ..Default::default()
-        })
-        .collect();
+    let timeline = s.frames.iter().map(TimelinePoint::of_frame).collect();
     RunRecord {
         scenario: ctx.scenario.clone(),
         world: ctx.world.clone(),
