@@ -15,6 +15,7 @@ mod metrics;
 mod outputs;
 mod peak;
 mod progress;
+mod replay;
 mod report;
 mod ros;
 mod scenario;

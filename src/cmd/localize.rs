@@ -1,18 +1,15 @@
 //! `enmbench localize`: run the particle filter offline over a ROS 2 log.
 
 use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind};
-use crate::logs::{PoseTrack, base_frame, laser_mount, read_pose_track, read_scans, topic_frames};
 use crate::maps::{exact_map, grid_from_msg, grid_from_world};
 use crate::metrics;
 use crate::outputs::{self, Batch};
-use crate::progress;
-use crate::ros;
-use crate::session::{Publish, Rates, Session};
+use crate::replay::{InputLog, LogTopics, copy_input, track};
+use crate::session::Rates;
 use crate::summary::summary_for;
-use crate::tf::{TfTree, frame_name};
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use logio::msg::{OccupancyGrid, TFMessage, TransformStamped};
+use logio::msg::OccupancyGrid;
 use logio::tum::write_tum;
 use logio::{BagReader, BagWriter};
 use mcl::enm::Enm;
@@ -114,37 +111,6 @@ pub fn parse_pose(s: &str) -> Result<[f64; 3], String> {
     }
 }
 
-/// Copies every input message to the output, except a `map -> odom_frame`
-/// transform on `/tf`: the localizer's own estimate takes its place (two
-/// publishers of one edge would make the tree jump between them).
-fn copy_input(bag: &BagReader, w: &mut BagWriter, odom_frame: &str) -> Result<()> {
-    let is_replaced = |t: &TransformStamped| {
-        frame_name(&t.header.frame_id) == ros::MAP_FRAME
-            && frame_name(&t.child_frame_id) == odom_frame
-    };
-    for raw in bag.messages()? {
-        let raw = raw?;
-        if raw.topic() != "/tf" {
-            w.write_raw(&raw)?;
-            continue;
-        }
-        // a message that does not decode as a transform is passed on as it is
-        let Ok(mut msg) = raw.decode::<TFMessage>() else {
-            w.write_raw(&raw)?;
-            continue;
-        };
-        if !msg.transforms.iter().any(is_replaced) {
-            w.write_raw(&raw)?;
-            continue;
-        }
-        msg.transforms.retain(|t| !is_replaced(t));
-        if !msg.transforms.is_empty() {
-            w.write("/tf", raw.log_time_ns, &msg)?;
-        }
-    }
-    Ok(())
-}
-
 /// The summary written by `localize`: next to `--out`, else `--trajectory`, else the input
 /// (`run.localize.summary.json`); none when that output is a device or FIFO.
 fn localize_summary_path(args: &LocalizeArgs) -> Option<PathBuf> {
@@ -156,20 +122,28 @@ fn localize_summary_path(args: &LocalizeArgs) -> Option<PathBuf> {
     summary_for(&base)
 }
 
-/// True if a scan has at least one usable return (finite, within [range_min, range_max)).
+/// `enmbench localize`: reads the log, runs the filter over it and writes
+/// the outputs together.
 pub fn run(args: LocalizeArgs) -> Result<()> {
     check_counts(&args)?;
     // Outputs are checked before any work: none is an input, each directory is writable.
     let summary_out = localize_summary_path(&args);
     check_outputs_first(&args, summary_out.as_deref())?;
-    let log = InputLog::read(&args)?;
+    let topics = LogTopics {
+        scan: args.scan_topic.clone(),
+        odom: args.odom_topic.clone(),
+        gt: args.gt_topic.clone(),
+        base_frame: args.base_frame.clone(),
+    };
+    let log = InputLog::read(&args.input, &topics)?;
+    check_beams(&args, &log)?;
     let maps = load_maps(&args, &log.bag)?;
     let loc = Localizer::new(&localizer_config(&args), &maps, log.mount, args.seed)?;
     let mut writer = match &args.out {
         Some(p) => Some(BagWriter::create(p)?),
         None => None,
     };
-    let (run, unusable) = track(&args, &log, loc, writer.as_mut())?;
+    let (run, unusable) = track(&log, loc, writer.as_mut(), args.max_particles_out)?;
     refuse_if_blind(&args, &run.rates, unusable, log.scans.len())?;
     // Every output goes to a temporary file first and all appear together at the end: a
     // failure in one (e.g. the trajectory) leaves none of them behind.
@@ -228,6 +202,22 @@ fn check_counts(args: &LocalizeArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--beams` is at most the beams of a scan.
+fn check_beams(args: &LocalizeArgs, log: &InputLog) -> Result<()> {
+    let scan_beams = log.scans[0].ranges.len();
+    if let Some(b) = args.beams
+        && b > scan_beams
+    {
+        bail!(
+            "--beams {b} is more than the {scan_beams} beams of a scan on {} in {}; give \
+             at most {scan_beams}",
+            args.scan_topic,
+            args.input.display()
+        );
+    }
+    Ok(())
+}
+
 /// No output is an input, and every output directory is writable.
 fn check_outputs_first(args: &LocalizeArgs, summary_out: Option<&Path>) -> Result<()> {
     let world_file = args.world.as_deref().map(PathBuf::from);
@@ -246,71 +236,6 @@ fn check_outputs_first(args: &LocalizeArgs, summary_out: Option<&Path>) -> Resul
         .collect();
     let bags: Vec<&Path> = args.out.as_deref().into_iter().collect();
     outputs::check_outputs(&ins, &outs, &bags)
-}
-
-/// What the filter reads of the input log.
-struct InputLog {
-    bag: BagReader,
-    /// The scans, in log order.
-    scans: Vec<planar::LaserScan>,
-    /// Odometry: the base pose in `odom_frame`.
-    odom: PoseTrack,
-    /// Ground truth (map frame), if the log has it.
-    gt: Option<PoseTrack>,
-    /// The odometry's frame (the child of the published `map -> odom`).
-    odom_frame: String,
-    /// The laser's pose in the base frame.
-    mount: mcl::Pose2,
-}
-
-impl InputLog {
-    fn read(args: &LocalizeArgs) -> Result<Self> {
-        let bag = BagReader::open(&args.input)
-            .with_context(|| format!("opening {}", args.input.display()))?;
-        for w in bag.warnings() {
-            eprintln!("warning: {}: {w}", args.input.display());
-        }
-        let scans = read_scans(&bag, &args.scan_topic)?;
-        let scan_beams = scans[0].ranges.len();
-        if let Some(b) = args.beams
-            && b > scan_beams
-        {
-            bail!(
-                "--beams {b} is more than the {scan_beams} beams of a scan on {} in {}; give \
-                 at most {scan_beams}",
-                args.scan_topic,
-                args.input.display()
-            );
-        }
-        let odom = read_pose_track(&bag, &args.odom_topic).with_context(|| {
-            format!(
-                "the localizer needs odometry; topics in {}:\n{}",
-                args.input.display(),
-                bag.describe_topics()
-            )
-        })?;
-        let gt: Option<PoseTrack> = bag
-            .topic(&args.gt_topic)
-            .map(|_| read_pose_track(&bag, &args.gt_topic))
-            .transpose()?;
-        let odom_frames = topic_frames(&bag, &args.odom_topic)?;
-        let base = base_frame(args.base_frame.as_deref(), &odom_frames);
-        let odom_frame = Some(odom_frames.frame_id.clone())
-            .filter(|f| !f.is_empty())
-            .unwrap_or_else(|| ros::ODOM_FRAME.to_string());
-        let mount = laser_mount(&TfTree::read(&bag)?, &base, &scans[0].header.frame_id);
-        Ok(Self {
-            bag,
-            scans: scans
-                .into_iter()
-                .map(logio::LaserScan::into_planar)
-                .collect(),
-            odom,
-            gt,
-            odom_frame,
-            mount,
-        })
-    }
 }
 
 /// The map the chosen observation model needs.
@@ -392,58 +317,6 @@ fn refuse_if_blind(
         );
     }
     Ok(())
-}
-
-/// Runs the filter over every scan that has odometry; with `writer`, publishes
-/// `map -> odom`, `/mcl/pose` and `/mcl/particles` as it goes. Returns the
-/// session and the number of scans without a usable range.
-fn track(
-    args: &LocalizeArgs,
-    log: &InputLog,
-    loc: Localizer,
-    mut writer: Option<&mut BagWriter>,
-) -> Result<(Session, usize)> {
-    /// Odometry and ground truth are held this long past their ends, nanoseconds.
-    const TOL: u64 = 50_000_000;
-    let publish = Publish {
-        tf_odom_frame: Some(log.odom_frame.clone()),
-        converged: false,
-        max_particles: args.max_particles_out,
-        particles_period_ns: 0,
-    };
-    let bar = progress::bar(log.scans.len() as u64, "localize");
-    let mut session = Session::new(loc, log.scans[0].stamp_ns);
-    let mut unusable = 0;
-    for (k, s) in log.scans.iter().enumerate() {
-        bar.set_position(k as u64);
-        let t = s.stamp_ns;
-        let Some(o) = log.odom.at(t, TOL) else {
-            continue;
-        };
-        if !s.has_valid_beam() {
-            unusable += 1;
-        }
-        let sweep = log
-            .odom
-            .at(s.beam_stamp_ns(s.ranges.len().saturating_sub(1)), TOL)
-            .map(|end| o.between(&end));
-        let step = session.step(s, t, o, sweep)?;
-        if let Some(g) = log.gt.as_ref().and_then(|g| g.at(t, TOL)) {
-            session.score(t, &step.estimate, g);
-        }
-        if let Some(w) = writer.as_deref_mut() {
-            let m = session.messages(&publish, t, &step, &o);
-            if let Some(tf) = &m.tf {
-                w.write("/tf", t, tf)?;
-            }
-            w.write("/mcl/pose", t, &m.pose)?;
-            if let Some(p) = &m.particles {
-                w.write("/mcl/particles", t, p)?;
-            }
-        }
-    }
-    bar.finish_and_clear();
-    Ok((session, unusable))
 }
 
 fn fmt_hz(v: Option<f64>) -> String {
