@@ -1,6 +1,7 @@
 //! `enmbench`: simulation-in-the-loop test bench for 2D-LiDAR global
 //! localization with an efficient neural map (ENM-MCL).
 
+mod bench;
 mod campaign;
 mod cli;
 mod cmd;
