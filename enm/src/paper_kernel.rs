@@ -28,15 +28,15 @@ use crate::net::{NetShape, Network, positional_encoding};
 use std::f64::consts::{PI, TAU};
 
 /// Features per corner.
-const D: usize = 4;
+pub(crate) const D: usize = 4;
 /// SDF hidden width.
-const W: usize = 4;
+pub(crate) const W: usize = 4;
 /// SDF hidden layers.
-const NS: usize = 3;
+pub(crate) const NS: usize = 3;
 /// PSDF hidden width.
-const P: usize = 22;
+pub(crate) const P: usize = 22;
 /// Positional-encoding length (2 + 4 L, L = 4).
-const PE: usize = 18;
+pub(crate) const PE: usize = 18;
 /// PSDF width padded to a multiple of 8.
 const PP: usize = 24;
 /// Vectors (of 8 lanes) per group.
@@ -388,21 +388,37 @@ fn dense22(w: &[[f32; P]; P], b: &[f32; P], x: &[[V8; NV]; P], y: &mut [[V8; NV]
     let idx = &idx[..m];
     for ob in 0..P / 2 {
         let (o0, o1) = (2 * ob, 2 * ob + 1);
-        let mut a0 = [V8::splat(b[o0]); NV];
-        let mut a1 = [V8::splat(b[o1]); NV];
-        for &i in idx {
-            let i = i as usize;
-            let (w0, w1) = (w[o0][i], w[o1][i]);
-            for v in 0..NV {
-                a0[v] = V8::fma_s(w0, x[i][v], a0[v]);
-                a1[v] = V8::fma_s(w1, x[i][v], a1[v]);
-            }
-        }
+        let (a0, a1) = output_pair(w, b, x, idx, o0);
         for v in 0..NV {
             y[o0][v] = a0[v].relu();
             y[o1][v] = a1[v].relu();
         }
     }
+}
+
+/// Pre-activations of the outputs `o0` and `o0 + 1` of a 22 -> 22 layer
+/// over the group: bias first, then the active inputs `idx` (see
+/// [`active_inputs`]) in ascending order, one FMA each.
+#[inline(always)]
+fn output_pair(
+    w: &[[f32; P]; P],
+    b: &[f32; P],
+    x: &[[V8; NV]; P],
+    idx: &[u8],
+    o0: usize,
+) -> ([V8; NV], [V8; NV]) {
+    let o1 = o0 + 1;
+    let mut a0 = [V8::splat(b[o0]); NV];
+    let mut a1 = [V8::splat(b[o1]); NV];
+    for &i in idx {
+        let i = i as usize;
+        let (w0, w1) = (w[o0][i], w[o1][i]);
+        for v in 0..NV {
+            a0[v] = V8::fma_s(w0, x[i][v], a0[v]);
+            a1[v] = V8::fma_s(w1, x[i][v], a1[v]);
+        }
+    }
+    (a0, a1)
 }
 
 /// Evaluates one full group of known queries from their interpolated grid
@@ -590,23 +606,13 @@ fn psdf_part<const AVX: bool>(
     dense22(&pn.pw[0], &pn.pb[0], &ws.h1, &mut ws.h2);
     // Third layer fused with the head (outputs in ascending order).
     // (Zero inputs skipped as in `dense22`.)
-    let (w, b) = (&pn.pw[1], &pn.pb[1]);
     let mut idx = [0u8; P];
     let m = active_inputs(&ws.h2, &mut idx);
     let idx = &idx[..m];
     let mut p = [V8::splat(pn.phb); NV];
     for ob in 0..P / 2 {
         let (o0, o1) = (2 * ob, 2 * ob + 1);
-        let mut a0 = [V8::splat(b[o0]); NV];
-        let mut a1 = [V8::splat(b[o1]); NV];
-        for &i in idx {
-            let i = i as usize;
-            let (w0, w1) = (w[o0][i], w[o1][i]);
-            for v in 0..NV {
-                a0[v] = V8::fma_s(w0, ws.h2[i][v], a0[v]);
-                a1[v] = V8::fma_s(w1, ws.h2[i][v], a1[v]);
-            }
-        }
+        let (a0, a1) = output_pair(&pn.pw[1], &pn.pb[1], &ws.h2, idx, o0);
         for v in 0..NV {
             p[v] = V8::fma_s(pn.phw[o0], a0[v].relu(), p[v]);
             p[v] = V8::fma_s(pn.phw[o1], a1[v].relu(), p[v]);
