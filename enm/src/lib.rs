@@ -291,16 +291,7 @@ impl Enm {
         sdf: &mut [f32],
         psdf: &mut [f32],
     ) {
-        query::query(
-            &self.net,
-            self.paper.as_deref(),
-            &self.known,
-            xs,
-            ys,
-            Some(angles),
-            sdf,
-            Some(psdf),
-        );
+        self.run_query(xs, ys, Some(angles), sdf, Some(psdf));
     }
 
     /// Truncated batched query for likelihoods whose per-beam cost saturates
@@ -325,31 +316,27 @@ impl Enm {
         sdf: &mut [f32],
         psdf: &mut [f32],
     ) {
-        query::query_truncated(
-            &self.net,
-            self.paper.as_deref(),
-            &self.known,
-            xs,
-            ys,
-            angles,
-            tau,
-            sdf,
-            psdf,
-        );
+        let (net, paper, known) = (&self.net, self.paper.as_deref(), &self.known);
+        query::query_truncated(net, paper, known, xs, ys, angles, tau, sdf, psdf);
     }
 
     /// Batched SDF-only query (used e.g. to sample free space), metres.
     pub fn sdf_batch(&self, xs: &[f32], ys: &[f32], sdf: &mut [f32]) {
-        query::query(
-            &self.net,
-            self.paper.as_deref(),
-            &self.known,
-            xs,
-            ys,
-            None,
-            sdf,
-            None,
-        );
+        self.run_query(xs, ys, None, sdf, None);
+    }
+
+    /// [`query::query`] with this map's network and kernels: SDF (metres)
+    /// into `sdf`, and with `angles` (radians) PSDF into `psdf`.
+    fn run_query(
+        &self,
+        xs: &[f32],
+        ys: &[f32],
+        angles: Option<&[f32]>,
+        sdf: &mut [f32],
+        psdf: Option<&mut [f32]>,
+    ) {
+        let (net, paper, known) = (&self.net, self.paper.as_deref(), &self.known);
+        query::query(net, paper, known, xs, ys, angles, sdf, psdf);
     }
 
     /// The level (metres) at which the learned SDF flattens out in open

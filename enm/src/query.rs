@@ -12,7 +12,7 @@
 use crate::UNKNOWN_DISTANCE;
 use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::net::{MAX_WIDTH, Network, positional_encoding};
-use crate::paper_kernel::{GROUP, GroupWork, PaperNet};
+use crate::paper_kernel::{D, GROUP, GroupWork, PaperNet};
 use rayon::prelude::*;
 
 /// Queries per SIMD group.
@@ -207,38 +207,73 @@ fn chunk_kernel_paper<const AVX: bool>(
 ) {
     let mut psdf = psdf;
     let n = locate_known::<AVX>(net, xs, ys, angles, sdf, psdf.as_deref_mut(), sc);
-    const D: usize = 4;
     let mut g0 = 0;
     while g0 < n {
         let m = (n - g0).min(GROUP);
-        let mut feat = [[0.0f32; D]; GROUP];
-        let mut ang = [0.0f32; GROUP];
-        for l in 0..GROUP {
-            // Pad a partial group with copies of its last query.
-            let j = g0 + l.min(m - 1);
-            feat[l] = sc.feat[j];
-            if let Some(a) = angles {
-                ang[l] = a[sc.idx[j] as usize];
-            }
-        }
+        let g = gather_group(&sc.feat, &sc.idx, angles, g0, m);
         let mut s = [0.0f32; GROUP];
         let mut p = [0.0f32; GROUP];
         crate::paper_kernel::eval_group::<AVX>(
             pn,
-            &feat,
-            angles.map(|_| &ang),
+            &g.rows,
+            angles.map(|_| &g.ang),
             &mut sc.work,
             &mut s,
             &mut p,
         );
-        for l in 0..m {
-            let i = sc.idx[g0 + l] as usize;
-            sdf[i] = s[l];
-            if let Some(pp) = psdf.as_deref_mut() {
-                pp[i] = p[l];
-            }
-        }
+        scatter_group(&sc.idx[g0..g0 + m], &s, &p, sdf, psdf.as_deref_mut());
         g0 += GROUP;
+    }
+}
+
+/// The inputs of one full group of [`GROUP`] queries, per lane.
+struct GroupInput {
+    /// Interpolated grid features, or SDF embeddings.
+    rows: [[f32; D]; GROUP],
+    /// Map-frame ray angles, radians (zero for SDF-only queries).
+    ang: [f32; GROUP],
+}
+
+/// One full group of compacted queries, entries `start .. start + k`
+/// (`1 <= k <= GROUP`): their rows of `rows` (interpolated features or SDF
+/// embeddings) and, with `angles`, the map-frame angles (radians) of their
+/// queries `idx[j]`. A partial group is padded with copies of its last
+/// query.
+#[inline(always)]
+fn gather_group(
+    rows: &[[f32; D]],
+    idx: &[u32],
+    angles: Option<&[f32]>,
+    start: usize,
+    k: usize,
+) -> GroupInput {
+    let mut g = GroupInput {
+        rows: [[0.0f32; D]; GROUP],
+        ang: [0.0f32; GROUP],
+    };
+    for l in 0..GROUP {
+        // Pad a partial group with copies of its last query.
+        let j = start + l.min(k - 1);
+        g.rows[l] = rows[j];
+        if let Some(a) = angles {
+            g.ang[l] = a[idx[j] as usize];
+        }
+    }
+    g
+}
+
+/// Writes the results of the queries `idx` (the real lanes of a group, in
+/// lane order) to their places: SDF `s` into `sdf` and, if given, PSDF `p`
+/// into `psdf` (metres).
+#[inline(always)]
+fn scatter_group(idx: &[u32], s: &[f32], p: &[f32], sdf: &mut [f32], psdf: Option<&mut [f32]>) {
+    let mut psdf = psdf;
+    for (l, &i) in idx.iter().enumerate() {
+        let i = i as usize;
+        sdf[i] = s[l];
+        if let Some(pp) = psdf.as_deref_mut() {
+            pp[i] = p[l];
+        }
     }
 }
 
@@ -306,7 +341,6 @@ fn locate_known<const AVX: bool>(
     psdf: Option<&mut [f32]>,
     sc: &mut Scratch,
 ) -> usize {
-    const D: usize = 4;
     let mut psdf = psdf;
     let nx = net.geom.nx;
     let feats = &net.features;
@@ -400,7 +434,6 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
     psdf: &mut [f32],
     sc: &mut Scratch,
 ) {
-    const D: usize = 4;
     let n = locate_known::<AVX>(net, xs, ys, Some(angles), sdf, Some(&mut *psdf), sc);
     sc.surv.clear();
     sc.emb.clear();
@@ -410,20 +443,13 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
     let mut g0 = 0;
     while g0 < n {
         let m = (n - g0).min(GROUP);
-        let mut feat = [[0.0f32; D]; GROUP];
-        let mut ang = [0.0f32; GROUP];
-        for l in 0..GROUP {
-            let j = g0 + l.min(m - 1);
-            feat[l] = sc.feat[j];
-            ang[l] = angles[sc.idx[j] as usize];
-        }
-        let mut s = [0.0f32; GROUP];
-        let mut p = [0.0f32; GROUP];
+        let g = gather_group(&sc.feat, &sc.idx, Some(angles), g0, m);
         let mut e = [[0.0f32; D]; GROUP];
+        let (mut s, mut p) = ([0.0f32; GROUP], [0.0f32; GROUP]);
         let all = crate::paper_kernel::eval_group_truncated::<AVX>(
             pn,
-            &feat,
-            &ang,
+            &g.rows,
+            &g.ang,
             m,
             tau,
             &mut sc.work,
@@ -432,11 +458,7 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
             &mut e,
         );
         if all {
-            for l in 0..m {
-                let i = sc.idx[g0 + l] as usize;
-                sdf[i] = s[l];
-                psdf[i] = p[l];
-            }
+            scatter_group(&sc.idx[g0..g0 + m], &s, &p, sdf, Some(&mut *psdf));
         } else {
             // Branch-free compaction (the survivors' NaN is overwritten
             // when their group runs).
@@ -458,15 +480,9 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
         // Flush full groups of survivors (the last partial one at the end).
         while sc.surv.len() - pending >= GROUP || (g0 >= n && pending < sc.surv.len()) {
             let k = (sc.surv.len() - pending).min(GROUP);
-            let mut emb = [[0.0f32; D]; GROUP];
-            let mut ang = [0.0f32; GROUP];
-            for l in 0..GROUP {
-                let j = pending + l.min(k - 1);
-                emb[l] = sc.emb[j];
-                ang[l] = angles[sc.surv[j] as usize];
-            }
+            let e = gather_group(&sc.emb, &sc.surv, Some(angles), pending, k);
             let mut p = [0.0f32; GROUP];
-            crate::paper_kernel::eval_psdf_group::<AVX>(pn, &emb, &ang, &mut sc.work, &mut p);
+            crate::paper_kernel::eval_psdf_group::<AVX>(pn, &e.rows, &e.ang, &mut sc.work, &mut p);
             for l in 0..k {
                 psdf[sc.surv[pending + l] as usize] = p[l];
             }
@@ -631,6 +647,17 @@ pub fn query(
             sc,
         );
     };
+    for_each_chunk(sdf, psdf, run);
+}
+
+/// Runs `run(offset, sdf, psdf, scratch)` on every chunk of [`CHUNK`]
+/// queries (`offset`: index of the chunk's first query), in parallel when
+/// there are several; `psdf`, if given, is split like `sdf`.
+fn for_each_chunk<F>(sdf: &mut [f32], psdf: Option<&mut [f32]>, run: F)
+where
+    F: Fn(usize, &mut [f32], Option<&mut [f32]>, &mut Scratch) + Sync,
+{
+    let n = sdf.len();
     if n <= CHUNK {
         let mut sc = Scratch::new();
         run(0, sdf, psdf, &mut sc);
@@ -672,7 +699,8 @@ pub fn query_truncated(
         ys.len() == n && angles.len() == n && sdf.len() == n && psdf.len() == n,
         "query slices must have equal lengths"
     );
-    let run = |off: usize, s: &mut [f32], p: &mut [f32], sc: &mut Scratch| {
+    let run = |off: usize, s: &mut [f32], p: Option<&mut [f32]>, sc: &mut Scratch| {
+        let p = p.expect("the PSDF chunks are split like the SDF chunks");
         let m = s.len();
         let (x, y, a) = (&xs[off..off + m], &ys[off..off + m], &angles[off..off + m]);
         if let Some(pn) = paper {
@@ -692,15 +720,7 @@ pub fn query_truncated(
             }
         }
     };
-    if n <= CHUNK {
-        let mut sc = Scratch::new();
-        run(0, sdf, psdf, &mut sc);
-        return;
-    }
-    sdf.par_chunks_mut(CHUNK)
-        .zip(psdf.par_chunks_mut(CHUNK))
-        .enumerate()
-        .for_each_init(Scratch::new, |sc, (ci, (s, p))| run(ci * CHUNK, s, p, sc));
+    for_each_chunk(sdf, Some(psdf), run);
 }
 
 /// Plain scalar reference of one query (SDF, PSDF): straightforward f32 code
