@@ -200,6 +200,14 @@ impl Lane for f64 {
 #[repr(C, align(32))]
 pub struct F32s<const L: usize>(pub [f32; L]);
 
+impl<const L: usize> Default for F32s<L> {
+    /// Every lane `+0.0`.
+    #[inline(always)]
+    fn default() -> Self {
+        F32s([0.0; L])
+    }
+}
+
 macro_rules! lanewise_binop {
     ($tr:ident, $f:ident, $op:tt) => {
         impl<const L: usize> $tr for F32s<L> {

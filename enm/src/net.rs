@@ -400,6 +400,34 @@ pub fn layer_norm<V: Lane>(f: &mut [V], d: usize, eps: V::S) -> V {
     rstd
 }
 
+/// Backward of [`layer_norm`] over the first `d` lane values: from `dz`
+/// (dL/d output), the forward's output `z` and its `rstd`, returns dL/d
+/// input `df = rstd * (dz - mean(dz) - z * mean(dz . z))` (zero past `d`);
+/// sums in ascending order.
+#[inline(always)]
+pub fn layer_norm_backward<V: Lane, const N: usize>(
+    dz: &[V; N],
+    z: &[V; N],
+    rstd: V,
+    d: usize,
+) -> [V; N] {
+    let zero = V::splat(V::S::zero());
+    let inv_d = V::splat(V::S::from_f64(1.0 / d as f64));
+    let mut sdz = zero;
+    let mut sdzz = zero;
+    for i in 0..d {
+        sdz = sdz + dz[i];
+        sdzz = V::fma(dz[i], z[i], sdzz);
+    }
+    let mdz = sdz * inv_d;
+    let mdzz = sdzz * inv_d;
+    let mut df = [zero; N];
+    for i in 0..d {
+        df[i] = rstd * (dz[i] - mdz - z[i] * mdzz);
+    }
+    df
+}
+
 /// SDF forward for a lane-batch of points, recording the tape.
 #[inline(always)]
 pub fn sdf_forward<V: Lane>(net: &Network<V::S>, x: &[V::S], y: &[V::S], tape: &mut SdfTape<V>) {
@@ -586,20 +614,7 @@ pub fn sdf_backward<V: Lane>(
         let n = layer.n_in.min(MAX_WIDTH);
         dh[..n].copy_from_slice(&dx[..n]);
     }
-    // Layer norm backward: df = rstd * (dz - mean(dz) - z * mean(dz . z)).
-    let inv_d = V::splat(V::S::from_f64(1.0 / d as f64));
-    let mut sdz = zero;
-    let mut sdzz = zero;
-    for i in 0..d {
-        sdz = sdz + dh[i];
-        sdzz = V::fma(dh[i], tape.z[i], sdzz);
-    }
-    let mdz = sdz * inv_d;
-    let mdzz = sdzz * inv_d;
-    let mut df = [zero; MAX_WIDTH];
-    for i in 0..d {
-        df[i] = tape.rstd * (dh[i] - mdz - tape.z[i] * mdzz);
-    }
+    let df = layer_norm_backward(&dh, &tape.z, tape.rstd, d);
     let nx = net.geom.nx;
     let mut buf = [V::S::zero(); MAX_WIDTH];
     for l in 0..V::N {

@@ -19,8 +19,8 @@
 
 use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::loss::{Batch, ChunkGrad, Gradient, LossParams, reduce_chunks, sigmoid};
-use crate::net::Network;
-use crate::paper_kernel::is_paper_shape;
+use crate::net::{Network, layer_norm, layer_norm_backward};
+use crate::paper_kernel::{D, NS, P, PE, W, is_paper_shape};
 
 /// Rays per parallel chunk of this kernel (fixed: it defines the reduction
 /// order).
@@ -43,16 +43,13 @@ fn bce_logits_f32(z: f32, y: f32) -> (f32, f32) {
 }
 use rayon::prelude::*;
 
-const D: usize = 4;
-const W: usize = 4;
-const NS: usize = 3;
-const P: usize = 22;
-const PE: usize = 18;
+/// Lanes (rays) per vector.
 const L: usize = 8;
 type V = F32s<L>;
 
 /// Weights of a paper-size network in fixed-size arrays (plus transposes for
 /// the backward pass).
+#[derive(Default)]
 struct Weights {
     sw: [[[f32; W]; W]; NS],
     sb: [[f32; W]; NS],
@@ -73,20 +70,9 @@ struct Weights {
 impl Weights {
     fn new(net: &Network<f32>) -> Box<Weights> {
         let mut w = Box::new(Weights {
-            sw: [[[0.0; W]; W]; NS],
-            sb: [[0.0; W]; NS],
-            swt: [[[0.0; W]; W]; NS],
-            shw: [0.0; W],
             shb: net.sdf_head.b[0],
-            w1e: [[0.0; W]; P],
-            w1et: [[0.0; P]; W],
-            w1d: [[0.0; PE]; P],
-            b1: [0.0; P],
-            pw: [[[0.0; P]; P]; 2],
-            pwt: [[[0.0; P]; P]; 2],
-            pb: [[0.0; P]; 2],
-            phw: [0.0; P],
             phb: net.psdf_head.b[0],
+            ..Weights::default()
         });
         for k in 0..NS {
             for o in 0..W {
@@ -124,7 +110,9 @@ impl Weights {
     }
 }
 
-/// Per-lane gradient accumulators (summed over lanes at the end of a chunk).
+/// Per-lane gradient accumulators (summed over lanes at the end of a chunk);
+/// the default is all zero.
+#[derive(Default)]
 struct Grads {
     sw: [[[V; W]; W]; NS],
     sb: [[V; W]; NS],
@@ -140,26 +128,9 @@ struct Grads {
 }
 
 impl Grads {
-    /// All accumulators zero.
-    const ZERO: Grads = {
-        let z = F32s([0.0; L]);
-        Grads {
-            sw: [[[z; W]; W]; NS],
-            sb: [[z; W]; NS],
-            shw: [z; W],
-            shb: z,
-            w1e: [[z; W]; P],
-            w1d: [[z; PE]; P],
-            b1: [z; P],
-            pw: [[[z; P]; P]; 2],
-            pb: [[z; P]; 2],
-            phw: [z; P],
-            phb: z,
-        }
-    };
-
+    /// Sets every accumulator to zero.
     fn zero(&mut self) {
-        *self = Grads::ZERO;
+        *self = Grads::default();
     }
 
     /// Lane sums in the parameter order of [`Network::layers`] (per layer:
@@ -313,7 +284,7 @@ impl Scratch {
             h: [[z; W]; NS],
             s: z,
         };
-        let g = Box::new(Grads::ZERO);
+        let g = Box::<Grads>::default();
         Scratch {
             g,
             tapes: vec![tape; ne],
@@ -504,20 +475,8 @@ fn sdf_forward(net: &Network<f32>, w: &Weights, x: &[f32; L], y: &[f32; L], t: &
             );
         }
     }
-    // Layer norm.
-    let inv_d = V::splat(1.0 / D as f32);
-    let mean = (((f[0] + f[1]) + f[2]) + f[3]) * inv_d;
-    let mut var = z0;
-    for i in 0..D {
-        f[i] = f[i] - mean;
-        var = V::fma(f[i], f[i], var);
-    }
-    let rstd = V::splat(1.0) / V::fma(var, inv_d, V::splat(net.ln_eps)).sqrt();
-    for i in 0..D {
-        f[i] = f[i] * rstd;
-    }
+    t.rstd = layer_norm(&mut f, D, net.ln_eps);
     t.z = f;
-    t.rstd = rstd;
     let mut x = f;
     for k in 0..NS {
         for o in 0..W {
@@ -571,21 +530,7 @@ fn sdf_backward(w: &Weights, t: &SdfTape, ds: V, dh: Option<&[V; W]>, g: &mut Gr
         }
         d = dx;
     }
-    // Layer norm backward: df = rstd (dz - mean(dz) - z mean(dz z)).
-    let inv_d = V::splat(1.0 / D as f32);
-    let mut sdz = z0;
-    let mut sdzz = z0;
-    for i in 0..D {
-        sdz = sdz + d[i];
-        sdzz = V::fma(d[i], t.z[i], sdzz);
-    }
-    let mdz = sdz * inv_d;
-    let mdzz = sdzz * inv_d;
-    let mut df = [z0; D];
-    for i in 0..D {
-        df[i] = t.rstd * (d[i] - mdz - t.z[i] * mdzz);
-    }
-    df
+    layer_norm_backward(&d, &t.z, t.rstd, D)
 }
 
 /// Adds the grid gradient of lane `l` of the evaluations `tapes` (LN-input
