@@ -28,7 +28,9 @@ mod registry;
 mod stale;
 
 pub use destination::{Destination, OutputNaming, destination, write_bytes};
-pub use names::{TEMP_SUFFIX, final_target, parent_dir, sibling, temp_name, temp_name_pid};
+pub use names::{
+    TEMP_SUFFIX, entry_names, final_target, parent_dir, sibling, temp_name, temp_name_pid,
+};
 pub use registry::{
     abandon_live_temps, commit_temp, create_temp, create_temp_dir, discard_temp, live_temps,
     probe_writable_dir, remove_temp, rename_temp, rename_temp_dir,

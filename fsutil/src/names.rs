@@ -75,6 +75,16 @@ pub fn sibling(target: &Path, name: &str) -> PathBuf {
     }
 }
 
+/// The names of the entries of `dir` (files, directories, links), sorted:
+/// what a directory holds, e.g. to check that no temporary file is left.
+pub fn entry_names(dir: &Path) -> io::Result<Vec<String>> {
+    let mut names = std::fs::read_dir(dir)?
+        .map(|e| e.map(|e| e.file_name().to_string_lossy().into_owned()))
+        .collect::<io::Result<Vec<String>>>()?;
+    names.sort();
+    Ok(names)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

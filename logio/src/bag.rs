@@ -350,7 +350,16 @@ impl BagWriter {
         Ok(())
     }
 
-    fn write_bytes(&mut self, id: u16, topic: &str, log_time_ns: u64) -> Result<(), LogError> {
+    /// Writes one message on the registered channel `id` of `topic`, logged
+    /// and published at the given times (nanoseconds): `data`, or with
+    /// `None` the message just encoded into the scratch buffer.
+    fn write_message(
+        &mut self,
+        id: u16,
+        topic: &str,
+        (log_time_ns, publish_time_ns): (u64, u64),
+        data: Option<&[u8]>,
+    ) -> Result<(), LogError> {
         let ch = self
             .channels
             .get_mut(topic)
@@ -359,7 +368,7 @@ impl BagWriter {
             channel_id: id,
             sequence: ch.sequence,
             log_time: log_time_ns,
-            publish_time: log_time_ns,
+            publish_time: publish_time_ns,
         };
         ch.sequence = ch.sequence.wrapping_add(1);
         ch.count += 1;
@@ -369,7 +378,7 @@ impl BagWriter {
             .as_mut()
             .expect("BagWriter is only without an inner writer after finish() consumed it");
         writer
-            .write_to_known_channel(&header, self.scratch.as_bytes())
+            .write_to_known_channel(&header, data.unwrap_or(self.scratch.as_bytes()))
             .map_err(|source| LogError::Mcap {
                 path: self.path.clone(),
                 source,
@@ -395,7 +404,7 @@ impl BagWriter {
         };
         self.scratch.clear();
         msg.encode(&mut self.scratch);
-        self.write_bytes(id, topic, log_time_ns)
+        self.write_message(id, topic, (log_time_ns, log_time_ns), None)
     }
 
     /// Copies a message read from another bag, keeping its topic, type, schema, encoding and
@@ -411,31 +420,8 @@ impl BagWriter {
             &ch.metadata,
         )?;
         // the raw payload already carries its encapsulation header
-        let writer = self
-            .writer
-            .as_mut()
-            .expect("BagWriter is only without an inner writer after finish() consumed it");
-        let entry = self
-            .channels
-            .get_mut(&ch.topic)
-            .expect("channel registered above");
-        let header = MessageHeader {
-            channel_id: id,
-            sequence: entry.sequence,
-            log_time: msg.log_time_ns,
-            publish_time: msg.publish_time_ns,
-        };
-        entry.sequence = entry.sequence.wrapping_add(1);
-        entry.count += 1;
-        self.time_range = Some(widen(self.time_range, msg.log_time_ns));
-        writer
-            .write_to_known_channel(&header, &msg.data)
-            .map_err(|source| LogError::Mcap {
-                path: self.path.clone(),
-                source,
-            })?;
-        self.message_count += 1;
-        Ok(())
+        let times = (msg.log_time_ns, msg.publish_time_ns);
+        self.write_message(id, &ch.topic, times, Some(&msg.data))
     }
 
     /// Writes the summary and indexes, flushes to disk and renames the file into place.

@@ -31,7 +31,7 @@ use ::fsutil::{
     rename_temp, rename_temp_dir, sibling,
 };
 pub use ::fsutil::{
-    StaleTemp, TEMP_SUFFIX, abandon_live_temps, final_target, live_temps, parent_dir,
+    StaleTemp, TEMP_SUFFIX, abandon_live_temps, entry_names, final_target, live_temps, parent_dir,
     probe_writable_dir, remove_stale_temps, temp_name, temp_name_pid,
 };
 
@@ -362,12 +362,7 @@ mod tests {
     use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 
     fn names(dir: &Path) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        v.sort();
-        v
+        entry_names(dir).unwrap()
     }
 
     #[test]

@@ -293,16 +293,13 @@ impl Simulation {
         let route = Route::new(&route.name, route.waypoints, route.looped)?;
         let clearance = cfg.robot.route_clearance;
         let start_p = DVec2::new(start.x, start.y);
-        if start_p.distance(route.waypoints[0]) > 1e-6 {
-            check_segment(
-                &world.geometry,
-                &format!("{} (leg from the start pose)", route.name),
-                0,
-                start_p,
-                route.waypoints[0],
-                clearance,
-            )?;
-        }
+        check_first_leg(
+            &world.geometry,
+            &route,
+            start_p,
+            "the start pose",
+            clearance,
+        )?;
         route.validate(world, clearance)?;
 
         let step_ns = 1_000_000_000 / cfg.physics_hz as u64;
@@ -428,16 +425,7 @@ impl Simulation {
         let p = self.physics.pose();
         let here = DVec2::new(p.x, p.y);
         let clearance = self.cfg.robot.route_clearance;
-        if here.distance(route.waypoints[0]) > 1e-6 {
-            check_segment(
-                &self.geometry,
-                &format!("{} (leg from the robot)", route.name),
-                0,
-                here,
-                route.waypoints[0],
-                clearance,
-            )?;
-        }
+        check_first_leg(&self.geometry, &route, here, "the robot", clearance)?;
         route.validate_geometry(&self.geometry, clearance)?;
         self.follower = PurePursuit::from_start(here, &route.waypoints, route.looped);
         Ok(())
@@ -614,4 +602,28 @@ impl Simulation {
             .pose_at(t)
             .map(|b| compose(&b, &self.cfg.lidar.mount()))
     }
+}
+
+/// Checks the leg from `from` (map frame, metres; named `what` in the error)
+/// to the route's first waypoint against the walls with `clearance` metres,
+/// when the two are apart.
+fn check_first_leg(
+    geometry: &StaticGeometry,
+    route: &Route,
+    from: DVec2,
+    what: &str,
+    clearance: f64,
+) -> Result<(), SimError> {
+    if from.distance(route.waypoints[0]) <= 1e-6 {
+        return Ok(());
+    }
+    check_segment(
+        geometry,
+        &format!("{} (leg from {what})", route.name),
+        0,
+        from,
+        route.waypoints[0],
+        clearance,
+    )?;
+    Ok(())
 }

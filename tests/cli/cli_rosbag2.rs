@@ -27,12 +27,7 @@ fn localize(input: &Path, extra: &[&str]) -> Output {
 }
 
 fn names(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
+    logio::fsutil::entry_names(dir).unwrap()
 }
 
 fn foreign_bag(input: &Path, out: &Path, extra: &[&str]) {
