@@ -349,7 +349,22 @@ impl Enm {
     /// `None` when no sampled point is known. A deterministic function of
     /// the model (about 65,000 SDF queries).
     pub fn sdf_plateau(&self) -> Option<f32> {
-        const N: usize = 256;
+        let mut known = self.known_sdf_probe();
+        if known.is_empty() {
+            return None;
+        }
+        known.sort_unstable_by(f32::total_cmp);
+        Some(known[(known.len() - 1) * 99 / 100])
+    }
+
+    /// Points per axis of [`Enm::known_sdf_probe`].
+    pub const SDF_PROBE: usize = 256;
+
+    /// The SDF (metres) at the known points among the centres of a regular
+    /// [`Enm::SDF_PROBE`] x [`Enm::SDF_PROBE`] lattice over [`Enm::bounds`],
+    /// x-major: a deterministic sample of the map (about 65,000 queries).
+    pub fn known_sdf_probe(&self) -> Vec<f32> {
+        const N: usize = Enm::SDF_PROBE;
         let [x0, y0, x1, y1] = self.bounds();
         let (mut xs, mut ys) = (Vec::with_capacity(N * N), Vec::with_capacity(N * N));
         for i in 0..N {
@@ -360,15 +375,9 @@ impl Enm {
         }
         let mut sdf = vec![0.0f32; N * N];
         self.sdf_batch(&xs, &ys, &mut sdf);
-        let mut known: Vec<f32> = sdf
-            .into_iter()
+        sdf.into_iter()
             .filter(|s| s.is_finite() && *s < UNKNOWN_DISTANCE)
-            .collect();
-        if known.is_empty() {
-            return None;
-        }
-        known.sort_unstable_by(f32::total_cmp);
-        Some(known[(known.len() - 1) * 99 / 100])
+            .collect()
     }
 
     /// Plain scalar reference of one query `(sdf, psdf)` (metres), for tests

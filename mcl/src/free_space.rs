@@ -99,9 +99,6 @@ impl EnmFreeSpace {
     }
 }
 
-/// Probe points per axis of [`EnmFreeSpace`]'s diagnosis.
-const ENM_PROBE: usize = 256;
-
 impl FreeSpace for EnmFreeSpace {
     fn bounds(&self) -> [f64; 4] {
         self.enm.bounds().map(|v| v as f64)
@@ -110,21 +107,8 @@ impl FreeSpace for EnmFreeSpace {
     /// [`MclError::EnmNoFreeSpace`] with the largest known SDF over a
     /// 256 x 256 probe of the grid (a deterministic function of the model).
     fn no_free_space(&self, attempts: usize) -> MclError {
-        let [x0, y0, x1, y1] = self.enm.bounds();
-        let n = ENM_PROBE;
-        let (mut xs, mut ys) = (Vec::with_capacity(n * n), Vec::with_capacity(n * n));
-        for i in 0..n {
-            for j in 0..n {
-                xs.push(x0 + (x1 - x0) * (i as f32 + 0.5) / n as f32);
-                ys.push(y0 + (y1 - y0) * (j as f32 + 0.5) / n as f32);
-            }
-        }
-        let mut sdf = vec![0f32; n * n];
-        self.enm.sdf_batch(&xs, &ys, &mut sdf);
-        let known: Vec<f32> = sdf
-            .into_iter()
-            .filter(|s| s.is_finite() && *s < enm::UNKNOWN_DISTANCE)
-            .collect();
+        let n = Enm::SDF_PROBE;
+        let known = self.enm.known_sdf_probe();
         MclError::EnmNoFreeSpace {
             attempts,
             bounds: self.bounds(),

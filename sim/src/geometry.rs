@@ -411,19 +411,7 @@ impl StaticGeometry {
         let pad = 1e-9 * scale;
 
         let raw = ray_prims(&shapes, &kinds);
-        let prim_boxes: Vec<Aabb> = raw
-            .iter()
-            .map(|q| {
-                if q.r < 0.0 {
-                    Aabb::EMPTY.grow(q.p).grow(q.p + q.e)
-                } else {
-                    Aabb {
-                        min: q.p - DVec2::splat(q.r),
-                        max: q.p + DVec2::splat(q.r),
-                    }
-                }
-            })
-            .collect();
+        let prim_boxes: Vec<Aabb> = raw.iter().map(Prim::aabb).collect();
         let prim_bvh = Bvh::build(&prim_boxes, PRIM_LEAF, pad);
         let prims: Vec<Prim> = prim_bvh.order.iter().map(|&i| raw[i as usize]).collect();
         let (ray_nodes, ray_root_leaf) = widen(&prim_bvh);
