@@ -135,4 +135,5 @@ pub mod cache;
 pub mod record;
 pub mod runner;
 pub mod spec;
+pub mod stress;
 pub mod suite;
