@@ -186,8 +186,8 @@ pub fn tracking_check(ex: &Excursions) -> Check {
     }
 }
 
-/// What to soak. The CLI checks the numbers ([`crate::cmd::soak`]); the
-/// durations are simulated seconds.
+/// What to soak. The caller checks the numbers (the CLI names its flags in
+/// the errors); the durations are simulated seconds.
 #[derive(Clone, Debug)]
 pub struct SoakPlan {
     /// World: a built-in name or a world file path.
