@@ -590,3 +590,79 @@ fn a_recording_holds_the_simulation_and_the_estimates() {
         .collect();
     assert!(!names.iter().any(|n| n.contains("sim.mcap")), "{names:?}");
 }
+
+/// `stress` over a short box-room scenario with the exact observation model
+/// (no map to train): one point per particle budget, in the JSON, the CSV
+/// and the table, with the plot and each setting's runs.
+#[test]
+fn a_stress_sweep_writes_a_point_per_setting_with_its_csv_plot_and_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("short_box.toml");
+    std::fs::write(
+        &scenario,
+        r#"
+description = "stress test: a short global search in the box room"
+world = "box_room"
+duration_s = 6.0
+seeds = 1
+
+[robot]
+start = [4.5, 2.6, 0.6]
+waypoints = [[4.5, 2.6], [1.5, 2.6], [1.5, 1.0], [4.5, 1.0]]
+looped = true
+
+[localizer]
+tracking_particles = 200
+"#,
+    )
+    .unwrap();
+    let out = dir.path().join("sweep");
+    let o = enmbench(
+        &[
+            "stress",
+            scenario.to_str().unwrap(),
+            "--particles",
+            "400,800",
+            "--seeds",
+            "1",
+            "--observation",
+            "exact",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &[],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let r = read_json(&out.join("stress.json"));
+    let points = r["points"].as_array().unwrap();
+    let budgets: Vec<u64> = points
+        .iter()
+        .map(|p| p["particles"].as_u64().unwrap())
+        .collect();
+    assert_eq!(budgets, [400, 800]);
+    assert_eq!(r["observation"], "exact");
+    for p in points {
+        assert_eq!(p["seeds"].as_array().unwrap().len(), 1);
+        let rate = p["success_rate"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&rate), "{p}");
+    }
+    let csv = std::fs::read_to_string(out.join("stress.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    assert!(rows[0].starts_with("particles,kidnap_rate_per_m,success_rate"));
+    assert!(
+        rows[1].starts_with("400,0,") && rows[2].starts_with("800,0,"),
+        "{csv}"
+    );
+    let svg = std::fs::read_to_string(out.join("stress.svg")).unwrap();
+    assert!(svg.contains("<svg"), "not an SVG");
+    for setting in ["p400-k0", "p800-k0"] {
+        assert!(out.join(setting).is_dir(), "no runs of {setting}");
+    }
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let table_rows = stdout
+        .lines()
+        .filter(|l| l.trim_start().starts_with("400 ") || l.trim_start().starts_with("800 "))
+        .count();
+    assert_eq!(table_rows, 2, "{stdout}");
+}
