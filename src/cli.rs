@@ -132,7 +132,8 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 0.0)]
     pub clutter: f64,
     /// Glass panes, each in a different unit (0: none): a 1.2 m partition
-    /// of glass, which the LiDAR sees only within 20 deg of its normal.
+    /// of glass, which the LiDAR sees only within 20 deg of its normal. In
+    /// the rooms family: interior walls of glass instead.
     #[arg(long, default_value_t = 0)]
     pub glass: usize,
     /// Output world file (TOML).

@@ -110,7 +110,7 @@ fn generate(args: GenerateArgs) -> Result<()> {
     logio::fsutil::write_file(&args.out, g.text.as_bytes())?;
     let (lo, hi) = g.world.geometry.bounds();
     println!(
-        "wrote {}: {} world, {} {}, {} landmark(s), {} glass pane(s), {:.1} x {:.1} m, {} solids, mapping tour of {} waypoints; \
+        "wrote {}: {} world, {} {}, {} landmark(s), {} {}, {:.1} x {:.1} m, {} solids, mapping tour of {} waypoints; \
          the probe pose has {} look-alike places",
         args.out.display(),
         args.family,
@@ -118,6 +118,7 @@ fn generate(args: GenerateArgs) -> Result<()> {
         args.family.units_name(),
         g.landmarks,
         g.glass,
+        args.family.glass_name(),
         hi.x - lo.x,
         hi.y - lo.y,
         g.world.geometry.shapes().len(),

@@ -1,6 +1,6 @@
 //! The floor plan of each family: structure, mapping route, probe, units,
-//! then furniture, landmarks, glass panes and clutter (in that order, from
-//! one seeded stream).
+//! then furniture, landmarks, glass (panes, or in the rooms family glass
+//! walls) and clutter (in that order, from one seeded stream).
 
 use std::f64::consts::PI;
 
@@ -23,7 +23,11 @@ pub fn plan(family: Family, params: &Params) -> Plan {
     };
     furnish(&mut plan, &template, params, &mut draws);
     landmarks(&mut plan, family, params, &mut draws);
-    glass_panes(&mut plan, family, params, &mut draws);
+    if family == Family::Rooms {
+        crate::rooms::glass_partitions(&mut plan, params, &mut draws);
+    } else {
+        glass_panes(&mut plan, family, params, &mut draws);
+    }
     plan.clutter(&mut draws, params.clutter);
     plan
 }

@@ -89,6 +89,11 @@ pub struct Plan {
     pub landmarks: usize,
     /// Indices into `solids` of the glass panes.
     pub glass: Vec<usize>,
+    /// Indices into the [`Structure::Walls`] polylines of glass walls.
+    pub glass_walls: Vec<usize>,
+    /// Glass partitions among the walls (an interior wall with a door is
+    /// two polylines).
+    pub glass_partitions: usize,
 }
 
 impl Plan {
@@ -106,7 +111,14 @@ impl Plan {
             floor: Vec::new(),
             landmarks: 0,
             glass: Vec::new(),
+            glass_walls: Vec::new(),
+            glass_partitions: 0,
         }
+    }
+
+    /// Glass placed: panes plus glass partitions.
+    pub fn glass_count(&self) -> usize {
+        self.glass.len() + self.glass_partitions
     }
 
     /// Places `s` if it lies inside `area`, keeps the route and start
@@ -195,8 +207,8 @@ impl Plan {
         match &self.structure {
             Structure::OfficeRow(row) => w.office_row(row),
             Structure::Walls(walls) => {
-                for (pts, closed) in walls {
-                    w.wall(pts, *closed, WALL);
+                for (i, (pts, closed)) in walls.iter().enumerate() {
+                    w.wall(pts, *closed, WALL, self.glass_walls.contains(&i));
                 }
             }
         }

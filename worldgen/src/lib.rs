@@ -84,6 +84,14 @@ impl Family {
         }
     }
 
+    /// What its glass is, plural form for counts ([`Params::glass`]).
+    pub fn glass_name(self) -> &'static str {
+        match self {
+            Family::Rooms => "glass wall(s)",
+            _ => "glass pane(s)",
+        }
+    }
+
     /// The default number of identical units.
     pub fn default_units(self) -> usize {
         match self {
@@ -146,9 +154,11 @@ pub struct Params {
     /// Small boxes per 100 square metres of floor, placed at random off
     /// the mapping route (0 to [`MAX_CLUTTER`]).
     pub clutter: f64,
-    /// Glass panes, each in a different unit (at most `units`): a 1.2 m x
-    /// 0.05 m partition of glass, which the LiDAR sees only within
-    /// `sim::geometry::GLASS_MAX_INCIDENCE` (20 deg) of its normal.
+    /// Glass, which the LiDAR sees only within
+    /// `sim::geometry::GLASS_MAX_INCIDENCE` (20 deg) of its normal: panes,
+    /// each a 1.2 m x 0.05 m partition in a different unit (at most
+    /// `units`); in the rooms family, interior walls of glass instead (at
+    /// most one per interior wall, both pieces either side of its door).
     pub glass: usize,
 }
 
@@ -217,7 +227,8 @@ impl Params {
         }
         if self.glass > self.units {
             return bad(format!(
-                "glass panes ({}) must be at most the units ({}): one per unit",
+                "glass ({}) must be at most the units ({}): a pane per unit (in the rooms \
+                 family, a glass wall per interior wall, one fewer than the rooms)",
                 self.glass, self.units
             ));
         }
@@ -263,7 +274,8 @@ pub struct Generated {
     /// Landmarks placed (at most [`Params::landmarks`]: a unit too small
     /// for one keeps none).
     pub landmarks: usize,
-    /// Glass panes placed (at most [`Params::glass`], as landmarks).
+    /// Glass panes, or in the rooms family glass walls, placed (at most
+    /// [`Params::glass`], as landmarks).
     pub glass: usize,
     /// The pose whose ambiguity was measured, inside a unit drawn at
     /// random (position metres, yaw radians): a start for global
@@ -322,7 +334,7 @@ fn meta_table(
         ("furniture", params.furniture.to_string()),
         ("variation", format!("{:.3}", params.variation)),
         ("landmarks", plan.landmarks.to_string()),
-        ("glass", plan.glass.len().to_string()),
+        ("glass", plan.glass_count().to_string()),
         ("clutter", format!("{:.3}", params.clutter)),
         ("probe", format!("[{:.3}, {:.3}, {:.4}]", p.x, p.y, yaw)),
         ("ambiguity_places", amb.places.to_string()),
@@ -345,13 +357,14 @@ pub fn generate(family: Family, params: &Params) -> Result<Generated, GenError> 
             params.seed
         ),
         format!(
-            "{} {}, {} furniture per unit (variation {}), {} landmark(s) and {} glass pane(s) placed, clutter {} per 100 m2.",
+            "{} {}, {} furniture per unit (variation {}), {} landmark(s) and {} {} placed, clutter {} per 100 m2.",
             units_made(family, &plan),
             family.units_name(),
             params.furniture,
             params.variation,
             plan.landmarks,
-            plan.glass.len(),
+            plan.glass_count(),
+            family.glass_name(),
             params.clutter
         ),
     ];
@@ -373,7 +386,7 @@ pub fn generate(family: Family, params: &Params) -> Result<Generated, GenError> 
         world,
         units: plan.units.clone(),
         landmarks: plan.landmarks,
-        glass: plan.glass.len(),
+        glass: plan.glass_count(),
         probe: plan.probe,
         ambiguity,
     })

@@ -281,8 +281,8 @@ impl Floor {
         (find(true), find(false))
     }
 
-    /// The walls: the outer walls (closed) and each split's two pieces
-    /// (open polylines of centre lines, metres).
+    /// The walls: the outer walls (closed) first, then each split's two
+    /// pieces in split order (open polylines of centre lines, metres).
     pub fn walls(&self) -> Structure {
         let (w, h) = (self.size.x, self.size.y);
         let outer = vec![
@@ -296,6 +296,21 @@ impl Floor {
             walls.extend(s.pieces());
         }
         Structure::Walls(walls)
+    }
+}
+
+/// Glass in a floor of rooms: `params.glass` interior walls drawn at random
+/// (at most one per interior wall) become glass partitions, both pieces
+/// either side of their door ([`Floor::walls`] gives split `s` the
+/// polylines `1 + 2 s` and `2 + 2 s`).
+pub fn glass_partitions(plan: &mut Plan, params: &Params, draws: &mut Draws) {
+    let Structure::Walls(walls) = &plan.structure else {
+        return;
+    };
+    let splits = walls.len().saturating_sub(1) / 2;
+    for s in draws.distinct(splits, params.glass) {
+        plan.glass_walls.extend([1 + 2 * s, 2 + 2 * s]);
+        plan.glass_partitions += 1;
     }
 }
 

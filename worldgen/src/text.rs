@@ -85,8 +85,9 @@ impl WorldText {
         let _ = writeln!(t, "closed_ends = {}", row.closed_ends);
     }
 
-    /// A `[[wall]]` polyline (closed: back to the first point).
-    pub fn wall(&mut self, pts: &[DVec2], closed: bool, thickness: f64) {
+    /// A `[[wall]]` polyline (closed: back to the first point), of glass or
+    /// not; thickness metres.
+    pub fn wall(&mut self, pts: &[DVec2], closed: bool, thickness: f64, glass: bool) {
         let t = &mut self.tables;
         let _ = writeln!(t, "\n[[wall]]");
         let _ = writeln!(t, "points = {}", points(pts));
@@ -94,6 +95,9 @@ impl WorldText {
             let _ = writeln!(t, "closed = true");
         }
         let _ = writeln!(t, "thickness = {}", m(thickness));
+        if glass {
+            let _ = writeln!(t, "glass = true");
+        }
     }
 
     /// A `[[box]]` or `[[circle]]` solid: centre, size [x, y] metres,

@@ -86,7 +86,10 @@ fn world_properties(f: Family, p: &Params) -> Result<(), TestCaseError> {
         .iter()
         .filter(|k| **k == sim::geometry::SolidKind::Glass)
         .count();
-    prop_assert_eq!(glass_solids, g.glass);
+    // A pane is one solid; a glass wall of the rooms family is the two
+    // pieces either side of its door.
+    let per_glass = if f == Family::Rooms { 2 } else { 1 };
+    prop_assert_eq!(glass_solids, per_glass * g.glass);
     prop_assert_eq!(
         meta["ambiguity_places"].as_integer(),
         Some(g.ambiguity.places as i64)
@@ -143,7 +146,24 @@ fn each_control_adds_what_it_names() {
         assert_eq!(solid_count(&with_landmarks), solid_count(&plain) + 3, "{f}");
         let glazed = generate(f, &Params { glass: 2, ..base }).unwrap();
         assert_eq!(glazed.glass, 2, "{f}");
-        assert_eq!(solid_count(&glazed), solid_count(&plain) + 2, "{f}");
+        let glass_kinds = |g: &worldgen::Generated| {
+            g.world
+                .geometry
+                .kinds()
+                .iter()
+                .filter(|k| **k == sim::geometry::SolidKind::Glass)
+                .count()
+        };
+        if f == Family::Rooms {
+            // Two interior walls turn to glass, both pieces of each.
+            assert_eq!(solid_count(&glazed), solid_count(&plain), "{f}");
+            assert_eq!(glass_kinds(&glazed), 4, "{f}");
+            assert_eq!(glazed.text.matches("glass = true").count(), 4, "{f}");
+        } else {
+            assert_eq!(solid_count(&glazed), solid_count(&plain) + 2, "{f}");
+            assert_eq!(glass_kinds(&glazed), 2, "{f}");
+        }
+        assert_eq!(glass_kinds(&plain), 0, "{f}");
         let cluttered = generate(
             f,
             &Params {
