@@ -89,11 +89,9 @@ pub struct Plan {
     pub landmarks: usize,
     /// Indices into `solids` of the glass panes.
     pub glass: Vec<usize>,
-    /// Indices into the [`Structure::Walls`] polylines of glass walls.
-    pub glass_walls: Vec<usize>,
-    /// Glass partitions among the walls (an interior wall with a door is
-    /// two polylines).
-    pub glass_partitions: usize,
+    /// The glass walls, each as its indices into the [`Structure::Walls`]
+    /// polylines (an interior wall with a door is two of them).
+    pub glass_walls: Vec<Vec<usize>>,
 }
 
 impl Plan {
@@ -112,13 +110,12 @@ impl Plan {
             landmarks: 0,
             glass: Vec::new(),
             glass_walls: Vec::new(),
-            glass_partitions: 0,
         }
     }
 
-    /// Glass placed: panes plus glass partitions.
+    /// Glass placed: panes plus glass walls.
     pub fn glass_count(&self) -> usize {
-        self.glass.len() + self.glass_partitions
+        self.glass.len() + self.glass_walls.len()
     }
 
     /// Places `s` if it lies inside `area`, keeps the route and start
@@ -208,7 +205,8 @@ impl Plan {
             Structure::OfficeRow(row) => w.office_row(row),
             Structure::Walls(walls) => {
                 for (i, (pts, closed)) in walls.iter().enumerate() {
-                    w.wall(pts, *closed, WALL, self.glass_walls.contains(&i));
+                    let glass = self.glass_walls.iter().flatten().any(|&j| j == i);
+                    w.wall(pts, *closed, WALL, glass);
                 }
             }
         }

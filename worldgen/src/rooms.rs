@@ -309,8 +309,7 @@ pub fn glass_partitions(plan: &mut Plan, params: &Params, draws: &mut Draws) {
     };
     let splits = walls.len().saturating_sub(1) / 2;
     for s in draws.distinct(splits, params.glass) {
-        plan.glass_walls.extend([1 + 2 * s, 2 + 2 * s]);
-        plan.glass_partitions += 1;
+        plan.glass_walls.push(vec![1 + 2 * s, 2 + 2 * s]);
     }
 }
 
