@@ -28,6 +28,7 @@ pub struct LogTopics {
 
 /// What the filter reads of the input log.
 pub struct InputLog {
+    /// The log, open.
     pub bag: BagReader,
     /// The scans, in log order.
     pub scans: Vec<planar::LaserScan>,
