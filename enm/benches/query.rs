@@ -1,5 +1,6 @@
 //! `cargo bench -p enm --bench query -- --measurement-time 5`
-//! query_batch on 1 M beam end points in known space (SDF + PSDF), the
+//! query_batch on 1 M beam end points in known space (SDF + PSDF), also
+//! with the kernels capped at AVX2 on an AVX-512 CPU, the
 //! truncated query (no skip, and half skipped), the SDF-only batch, and this machine's f32 FMA peak measured in the same run
 //! (`fma_peak`: throughput in FLOP/s, all rayon threads, AVX2 + FMA).
 
@@ -7,6 +8,7 @@
 mod common;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use enm::lane::{SimdLevel, cap_simd_level};
 use enm::{Enm, ModelConfig};
 
 fn bench(c: &mut Criterion) {
@@ -36,6 +38,14 @@ fn bench(c: &mut Criterion) {
     g.bench_function("query_batch_1M_known", |bch| {
         bch.iter(|| enm.query_batch(&xs, &ys, &a, &mut sdf, &mut psdf))
     });
+    // The same with the kernels capped at AVX2, on a CPU with AVX-512.
+    if enm::lane::detected_simd_level() > SimdLevel::Avx2Fma {
+        cap_simd_level(Some(SimdLevel::Avx2Fma));
+        g.bench_function("query_batch_1M_known_avx2", |bch| {
+            bch.iter(|| enm.query_batch(&xs, &ys, &a, &mut sdf, &mut psdf))
+        });
+        cap_simd_level(None);
+    }
     // Truncated query: nothing skipped (overhead of the two-phase kernel),
     // and tau at the median |sdf| (about half the PSDFs skipped).
     let mut mags: Vec<f32> = {

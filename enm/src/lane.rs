@@ -285,35 +285,58 @@ impl<const L: usize> Lane for F32s<L> {
     }
 }
 
+/// Instruction-set levels of the dispatched kernels, as the values of their
+/// `const ISA: u8` parameter (see [`simd_dispatch`]). Ordered: each level has
+/// every feature of the one below.
+pub mod isa {
+    /// Portable code.
+    pub const PORTABLE: u8 = 0;
+    /// x86-64 AVX2 + FMA.
+    pub const AVX2: u8 = 1;
+    /// x86-64 AVX-512 (F, VL, BW, DQ) + AVX2 + FMA.
+    pub const AVX512: u8 = 2;
+}
+
 /// Defines `$name`, which runs the `#[inline(always)]` function `$inner`
-/// compiled for AVX2 + FMA when the CPU has them (runtime detection) and as
-/// portable code otherwise. Both builds give bit-identical results: only
-/// exactly rounded operations are used, in the same order.
+/// compiled for AVX2 + FMA when the CPU has them (runtime detection, see
+/// [`simd_level`]) and as portable code otherwise. Every build gives
+/// bit-identical results: only exactly rounded operations are used, in the
+/// same order.
 ///
 /// Two forms:
-/// - `=> inner` (or `=> inner::<T>` for a generic `inner`): both builds call
-///   the same `inner`;
-/// - `=> inner::<AVX>` for an `inner<const AVX: bool>`: the AVX2 build calls
-///   `inner::<true>` (which may use x86-64 intrinsics such as prefetches),
-///   the portable one `inner::<false>`.
+/// - `=> inner` (or `=> inner::<T>` for a generic `inner`): both builds
+///   call the same `inner`;
+/// - `=> inner::<ISA>` for an `inner<const ISA: u8>`: each build calls
+///   `inner` with a level of [`isa`], so that it may pick a lane layout or
+///   use x86-64 intrinsics such as prefetches. On an AVX-512 CPU the AVX2
+///   build gets `ISA = AVX512`: `inner` then runs its hot part in functions
+///   compiled for AVX-512 (the rest of the code gains nothing from it, and
+///   LLVM's AVX-512 code for scalar loops is slower).
 ///
 /// Attributes (doc comments) before `fn` are kept on `$name`.
 macro_rules! simd_dispatch {
-    ($(#[$m:meta])* fn $name:ident ($($a:ident : $t:ty),* $(,)?) -> $r:ty => $inner:ident::<AVX>) => {
+    ($(#[$m:meta])* fn $name:ident ($($a:ident : $t:ty),* $(,)?) -> $r:ty => $inner:ident::<ISA>) => {
         $(#[$m])*
         fn $name($($a: $t),*) -> $r {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx2,fma")]
-                fn avx2($($a: $t),*) -> $r {
-                    $inner::<true>($($a),*)
+                fn avx2<const ISA: u8>($($a: $t),*) -> $r {
+                    $inner::<ISA>($($a),*)
                 }
-                if $crate::lane::simd_level() == $crate::lane::SimdLevel::Avx2Fma {
+                match $crate::lane::simd_level() {
+                    // SAFETY: AVX-512 (with AVX2 and FMA) was detected at runtime.
+                    $crate::lane::SimdLevel::Avx512 => {
+                        return unsafe { avx2::<{ $crate::lane::isa::AVX512 }>($($a),*) };
+                    }
                     // SAFETY: AVX2 and FMA were detected at runtime.
-                    return unsafe { avx2($($a),*) };
+                    $crate::lane::SimdLevel::Avx2Fma => {
+                        return unsafe { avx2::<{ $crate::lane::isa::AVX2 }>($($a),*) };
+                    }
+                    $crate::lane::SimdLevel::Portable => {}
                 }
             }
-            $inner::<false>($($a),*)
+            $inner::<{ $crate::lane::isa::PORTABLE }>($($a),*)
         }
     };
     ($(#[$m:meta])* fn $name:ident $(<$($g:ident : $b:path),*>)? ($($a:ident : $t:ty),* $(,)?) -> $r:ty => $inner:path) => {
@@ -325,7 +348,7 @@ macro_rules! simd_dispatch {
                 fn avx2 $(<$($g: $b),*>)? ($($a: $t),*) -> $r {
                     $inner($($a),*)
                 }
-                if $crate::lane::simd_level() == $crate::lane::SimdLevel::Avx2Fma {
+                if $crate::lane::simd_level() >= $crate::lane::SimdLevel::Avx2Fma {
                     // SAFETY: AVX2 and FMA were detected at runtime.
                     return unsafe { avx2 $(::<$($g),*>)? ($($a),*) };
                 }
@@ -336,34 +359,62 @@ macro_rules! simd_dispatch {
 }
 pub(crate) use simd_dispatch;
 
-/// Instruction set used by the batched kernels.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Instruction set used by the batched kernels, from the least to the most
+/// capable.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum SimdLevel {
     /// Portable code (on x86-64 without FMA, `mul_add` is a slow but exact
     /// software routine).
     Portable,
     /// x86-64 AVX2 + FMA.
     Avx2Fma,
+    /// x86-64 AVX-512 F, VL, BW and DQ (with AVX2 + FMA).
+    Avx512,
 }
 
-static FORCE_PORTABLE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+/// The highest level the kernels may use (`SimdLevel as u8`).
+static LEVEL_CAP: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(u8::MAX);
 
-/// Forces the portable code path (used by tests to compare the SIMD and the
-/// portable paths bit for bit). Affects the whole process.
-pub fn force_portable(on: bool) {
-    FORCE_PORTABLE.store(on, std::sync::atomic::Ordering::SeqCst);
+/// Caps the instruction set of the kernels at `level` (`None`: no cap). Used
+/// by tests to compare every path bit for bit, and by the bench to time
+/// each. Affects the whole process.
+pub fn cap_simd_level(level: Option<SimdLevel>) {
+    let cap = level.map_or(u8::MAX, |l| l as u8);
+    LEVEL_CAP.store(cap, std::sync::atomic::Ordering::SeqCst);
 }
 
-/// The instruction set the batched kernels use on this CPU.
-pub fn simd_level() -> SimdLevel {
-    if FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed) {
-        return SimdLevel::Portable;
-    }
+/// The best level this CPU supports, ignoring any cap (detected once).
+pub fn detected_simd_level() -> SimdLevel {
+    static DETECTED: std::sync::OnceLock<SimdLevel> = std::sync::OnceLock::new();
+    *DETECTED.get_or_init(detect)
+}
+
+fn detect() -> SimdLevel {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        use std::arch::is_x86_feature_detected as has;
+        let avx2 = has!("avx2") && has!("fma");
+        if avx2 && has!("avx512f") && has!("avx512vl") && has!("avx512bw") && has!("avx512dq") {
+            return SimdLevel::Avx512;
+        }
+        if avx2 {
             return SimdLevel::Avx2Fma;
         }
     }
     SimdLevel::Portable
+}
+
+/// The instruction set the batched kernels use on this CPU: the detected
+/// level, lowered to the cap of [`cap_simd_level`].
+pub fn simd_level() -> SimdLevel {
+    let cap = LEVEL_CAP.load(std::sync::atomic::Ordering::Relaxed);
+    let best = detected_simd_level();
+    if (best as u8) <= cap {
+        return best;
+    }
+    match cap {
+        0 => SimdLevel::Portable,
+        1 => SimdLevel::Avx2Fma,
+        _ => SimdLevel::Avx512,
+    }
 }

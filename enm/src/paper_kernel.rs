@@ -12,18 +12,20 @@
 //!   measured error (against f64, at interior points) is below
 //!   [`DIR_TABLE_TOL`]. This replaces 396 multiply-adds and 9 sin/cos per
 //!   query by 72 lane multiply-adds (24 neurons x 3 Horner steps).
-//! - Queries are processed in groups of [`GROUP`] (6 vectors of 8 lanes); the
-//!   22 x 22 layers compute 2 outputs x 6 vectors per pass (12 independent
-//!   accumulators, enough to hide the FMA latency).
+//! - Queries are processed in groups of [`GROUP`]: 6 vectors of 8 lanes with
+//!   AVX2 (and in the portable build), 3 vectors of 16 lanes with AVX-512.
+//!   The 22 x 22 layers compute 2 outputs x all vectors per pass (12
+//!   independent accumulators with AVX2, enough to hide the FMA latency).
 //! - The 22 x 22 layers skip inputs that are zero (after the ReLU) in every
 //!   query of the group, which is exact (see `dense22`); how often that
 //!   happens depends on the trained network.
 //!
-//! Only exactly rounded operations are used, in a fixed order, so the AVX2 and
-//! the portable builds give identical bits, and a query's result does not
-//! depend on the other queries of its group.
+//! Only exactly rounded operations are used, in a fixed order, and each lane
+//! holds one query, so the AVX-512, AVX2 and portable builds give identical
+//! bits, and a query's result depends neither on the lane layout nor on the
+//! other queries of its group.
 
-use crate::lane::{F32s, Lane};
+use crate::lane::{F32s, Lane, isa};
 use crate::net::{NetShape, Network, positional_encoding};
 use std::f64::consts::{PI, TAU};
 
@@ -39,18 +41,14 @@ pub(crate) const P: usize = 22;
 pub(crate) const PE: usize = 18;
 /// PSDF width padded to a multiple of 8.
 const PP: usize = 24;
-/// Vectors (of 8 lanes) per group.
-const NV: usize = 6;
-/// Queries per group.
-pub const GROUP: usize = NV * 8;
+/// Queries per group: 6 vectors of 8 lanes (AVX2), or 3 of 16 (AVX-512).
+pub const GROUP: usize = 48;
 /// Largest error (absolute, metres of pre-activation, relative to
 /// `max(1, max |b + W_d PE|)`) accepted for the direction table.
 pub const DIR_TABLE_TOL: f64 = 1.5e-7;
 /// Fewest and most intervals of the direction table.
 const MIN_INTERVALS: usize = 256;
 const MAX_INTERVALS: usize = 8192;
-
-type V8 = F32s<8>;
 
 /// The paper shape, for which this kernel is used.
 pub fn is_paper_shape(s: &NetShape) -> bool {
@@ -273,13 +271,14 @@ impl PaperNet {
     }
 }
 
-/// 8 x 8 transpose: `out[n][q] = m[q][n]`; AVX2 shuffles when `AVX` (the
-/// caller must run with AVX2 enabled), plain moves otherwise.
+/// 8 x 8 transpose: `out[n][q] = m[q][n]`; AVX2 shuffles from level AVX2 of
+/// [`isa`] up (the caller must run with AVX2 enabled), plain moves
+/// otherwise.
 #[inline(always)]
-fn transpose8<const AVX: bool>(m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
+fn transpose8<const ISA: u8>(m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
     #[cfg(target_arch = "x86_64")]
-    if AVX {
-        // SAFETY: AVX is only set by the dispatcher after detecting AVX2;
+    if ISA >= isa::AVX2 {
+        // SAFETY: the dispatcher only passes these levels after detecting AVX2;
         // loads and stores stay inside the arrays.
         return unsafe { transpose8_avx(m) };
     }
@@ -331,34 +330,87 @@ unsafe fn transpose8_avx(m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
     out
 }
 
-/// Reused buffers of one group.
-pub struct GroupWork {
+/// The buffers of one group in the lane layout `NV` vectors of `VW` lanes
+/// (`VW * NV = GROUP`): `F32s<VW>` vector `v`, lane `k` holds query
+/// `v * VW + k`.
+#[repr(C, align(64))]
+struct Work<const VW: usize, const NV: usize> {
     dir: [[f32; PP]; GROUP],
-    dirt: [[V8; NV]; PP],
-    f: [[V8; NV]; D],
-    h1: [[V8; NV]; P],
-    h2: [[V8; NV]; P],
+    dirt: [[F32s<VW>; NV]; PP],
+    f: [[F32s<VW>; NV]; D],
+    h1: [[F32s<VW>; NV]; P],
+    h2: [[F32s<VW>; NV]; P],
 }
 
-impl GroupWork {
-    /// Zeroed buffers (boxed: about 13 KB).
-    pub fn new() -> Box<GroupWork> {
-        let z = V8::splat(0.0);
-        Box::new(GroupWork {
+impl<const VW: usize, const NV: usize> Work<VW, NV> {
+    const LAYOUT_FITS: () = assert!(VW * NV == GROUP && VW.is_multiple_of(8));
+
+    fn zeroed() -> Self {
+        let () = Self::LAYOUT_FITS;
+        let z = F32s::<VW>::splat(0.0);
+        Work {
             dir: [[0.0; PP]; GROUP],
             dirt: [[z; NV]; PP],
             f: [[z; NV]; D],
             h1: [[z; NV]; P],
             h2: [[z; NV]; P],
+        }
+    }
+}
+
+/// Reused buffers of one group, in the lane layout of each instruction set:
+/// 6 vectors of 8 lanes (AVX2, and the portable build), 3 vectors of 16
+/// lanes (AVX-512). A query's result does not depend on the layout.
+pub struct GroupWork {
+    narrow: Work<8, 6>,
+    wide: Work<16, 3>,
+}
+
+impl GroupWork {
+    /// Zeroed buffers (boxed: about 27 KB).
+    pub fn new() -> Box<GroupWork> {
+        Box::new(GroupWork {
+            narrow: Work::zeroed(),
+            wide: Work::zeroed(),
         })
     }
+}
+
+/// Defines the public `$name<const ISA: u8>(args.., ws: &mut GroupWork)`,
+/// which runs `$inner::<ISA, VW, NV>(args.., work)` in the lane layout of
+/// `ISA` (a level of [`isa`]) with that layout's buffers of `ws`. At level
+/// AVX512 the call goes through a function compiled for AVX-512; the caller
+/// must run with the features of its level.
+macro_rules! in_each_layout {
+    ($(#[$m:meta])* pub fn $name:ident($($a:ident: $t:ty),*) -> $r:ty => $inner:ident) => {
+        $(#[$m])*
+        #[inline(always)]
+        pub fn $name<const ISA: u8>($($a: $t),*, ws: &mut GroupWork) -> $r {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+                fn wide($($a: $t),*, ws: &mut Work<16, 3>) -> $r {
+                    $inner::<{ isa::AVX512 }, 16, 3>($($a),*, ws)
+                }
+                if ISA == isa::AVX512 {
+                    // SAFETY: the dispatcher passes AVX512 only after
+                    // detecting these features.
+                    return unsafe { wide($($a),*, &mut ws.wide) };
+                }
+            }
+            $inner::<ISA, 8, 6>($($a),*, &mut ws.narrow)
+        }
+    };
 }
 
 /// Indices (ascending) of the inputs that are non-zero in some query of the
 /// group; returns their count. The inputs are ReLU outputs, so every value
 /// is either positive or +0.0.
 #[inline(always)]
-fn active_inputs(x: &[[V8; NV]; P], idx: &mut [u8; P]) -> usize {
+fn active_inputs<const VW: usize, const NV: usize>(
+    x: &[[F32s<VW>; NV]; P],
+    idx: &mut [u8; P],
+) -> usize {
     let mut m = 0;
     for (i, xi) in x.iter().enumerate() {
         let mut bits = 0u32;
@@ -373,8 +425,10 @@ fn active_inputs(x: &[[V8; NV]; P], idx: &mut [u8; P]) -> usize {
     m
 }
 
-/// One 22 -> 22 ReLU layer over the group: 2 outputs x 6 vectors per pass,
-/// bias first, then the active inputs in ascending order (one FMA each).
+/// One 22 -> 22 ReLU layer over the group: bias first, then the active
+/// inputs in ascending order (one FMA each), for 12 accumulators at a time
+/// (2 outputs x 6 vectors of 8 lanes, or 4 outputs x 3 vectors of 16),
+/// enough to hide the FMA latency.
 ///
 /// Skipping an input that is +0.0 in every query is exact: with a finite
 /// weight `w` (checked in [`PaperNet::new`]), `fma(w, +0, acc)` equals `acc`
@@ -382,17 +436,51 @@ fn active_inputs(x: &[[V8; NV]; P], idx: &mut [u8; P]) -> usize {
 /// that every accumulator passes through maps both to +0.0. In tracking
 /// about a third of the inputs are zero in the whole group.
 #[inline(always)]
-fn dense22(w: &[[f32; P]; P], b: &[f32; P], x: &[[V8; NV]; P], y: &mut [[V8; NV]; P]) {
+fn dense22<const VW: usize, const NV: usize>(
+    w: &[[f32; P]; P],
+    b: &[f32; P],
+    x: &[[F32s<VW>; NV]; P],
+    y: &mut [[F32s<VW>; NV]; P],
+) {
+    if NV <= 3 {
+        dense22_by::<VW, NV, true>(w, b, x, y);
+    } else {
+        dense22_by::<VW, NV, false>(w, b, x, y);
+    }
+}
+
+/// [`dense22`] with 4 outputs per pass (`QUADS`) or 2, then pairs for the
+/// outputs left over.
+#[inline(always)]
+fn dense22_by<const VW: usize, const NV: usize, const QUADS: bool>(
+    w: &[[f32; P]; P],
+    b: &[f32; P],
+    x: &[[F32s<VW>; NV]; P],
+    y: &mut [[F32s<VW>; NV]; P],
+) {
     let mut idx = [0u8; P];
     let m = active_inputs(x, &mut idx);
     let idx = &idx[..m];
-    for ob in 0..P / 2 {
-        let (o0, o1) = (2 * ob, 2 * ob + 1);
+    let mut o0 = 0;
+    if QUADS {
+        while o0 + 4 <= P {
+            let [a0, a1, a2, a3] = output_quad(w, b, x, idx, o0);
+            for v in 0..NV {
+                y[o0][v] = a0[v].relu();
+                y[o0 + 1][v] = a1[v].relu();
+                y[o0 + 2][v] = a2[v].relu();
+                y[o0 + 3][v] = a3[v].relu();
+            }
+            o0 += 4;
+        }
+    }
+    while o0 < P {
         let (a0, a1) = output_pair(w, b, x, idx, o0);
         for v in 0..NV {
             y[o0][v] = a0[v].relu();
-            y[o1][v] = a1[v].relu();
+            y[o0 + 1][v] = a1[v].relu();
         }
+        o0 += 2;
     }
 }
 
@@ -400,232 +488,292 @@ fn dense22(w: &[[f32; P]; P], b: &[f32; P], x: &[[V8; NV]; P], y: &mut [[V8; NV]
 /// over the group: bias first, then the active inputs `idx` (see
 /// [`active_inputs`]) in ascending order, one FMA each.
 #[inline(always)]
-fn output_pair(
+fn output_pair<const VW: usize, const NV: usize>(
     w: &[[f32; P]; P],
     b: &[f32; P],
-    x: &[[V8; NV]; P],
+    x: &[[F32s<VW>; NV]; P],
     idx: &[u8],
     o0: usize,
-) -> ([V8; NV], [V8; NV]) {
+) -> ([F32s<VW>; NV], [F32s<VW>; NV]) {
+    type V<const N: usize> = F32s<N>;
     let o1 = o0 + 1;
-    let mut a0 = [V8::splat(b[o0]); NV];
-    let mut a1 = [V8::splat(b[o1]); NV];
+    let mut a0 = [V::<VW>::splat(b[o0]); NV];
+    let mut a1 = [V::<VW>::splat(b[o1]); NV];
     for &i in idx {
         let i = i as usize;
         let (w0, w1) = (w[o0][i], w[o1][i]);
         for v in 0..NV {
-            a0[v] = V8::fma_s(w0, x[i][v], a0[v]);
-            a1[v] = V8::fma_s(w1, x[i][v], a1[v]);
+            a0[v] = V::fma_s(w0, x[i][v], a0[v]);
+            a1[v] = V::fma_s(w1, x[i][v], a1[v]);
         }
     }
     (a0, a1)
 }
 
-/// Evaluates one full group of known queries from their interpolated grid
-/// features, and (for SDF + PSDF) their map-frame angles. Writes SDF and, if
-/// `ang` is given, PSDF.
+/// The outputs `o0 .. o0 + 4`, each as in [`output_pair`].
 #[inline(always)]
-pub fn eval_group<const AVX: bool>(
+fn output_quad<const VW: usize, const NV: usize>(
+    w: &[[f32; P]; P],
+    b: &[f32; P],
+    x: &[[F32s<VW>; NV]; P],
+    idx: &[u8],
+    o0: usize,
+) -> [[F32s<VW>; NV]; 4] {
+    type V<const N: usize> = F32s<N>;
+    let mut a0 = [V::<VW>::splat(b[o0]); NV];
+    let mut a1 = [V::<VW>::splat(b[o0 + 1]); NV];
+    let mut a2 = [V::<VW>::splat(b[o0 + 2]); NV];
+    let mut a3 = [V::<VW>::splat(b[o0 + 3]); NV];
+    for &i in idx {
+        let i = i as usize;
+        let (w0, w1, w2, w3) = (w[o0][i], w[o0 + 1][i], w[o0 + 2][i], w[o0 + 3][i]);
+        for v in 0..NV {
+            let xv = x[i][v];
+            a0[v] = V::fma_s(w0, xv, a0[v]);
+            a1[v] = V::fma_s(w1, xv, a1[v]);
+            a2[v] = V::fma_s(w2, xv, a2[v]);
+            a3[v] = V::fma_s(w3, xv, a3[v]);
+        }
+    }
+    [a0, a1, a2, a3]
+}
+
+in_each_layout!(
+    /// Evaluates one full group of known queries from their interpolated
+    /// grid features, and (for SDF + PSDF) their map-frame angles. Writes
+    /// SDF and, if `ang` is given, PSDF.
+    pub fn eval_group(
+        pn: &PaperNet,
+        feat: &[[f32; D]; GROUP],
+        ang: Option<&[f32; GROUP]>,
+        s_out: &mut [f32; GROUP],
+        p_out: &mut [f32; GROUP]
+    ) -> () => group_in
+);
+
+#[inline(always)]
+fn group_in<const ISA: u8, const VW: usize, const NV: usize>(
     pn: &PaperNet,
     feat: &[[f32; D]; GROUP],
     ang: Option<&[f32; GROUP]>,
-    ws: &mut GroupWork,
     s_out: &mut [f32; GROUP],
     p_out: &mut [f32; GROUP],
+    ws: &mut Work<VW, NV>,
 ) {
-    let mut emb = [[V8::splat(0.0); NV]; W];
-    sdf_part(pn, feat, ws, s_out, &mut emb);
+    let emb = sdf_part(pn, feat, ws, s_out);
     if let Some(ang) = ang {
-        psdf_part::<AVX>(pn, &emb, ang, ws, p_out);
+        psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
     }
 }
 
-/// The SDF branch of one full group: writes the SDF (metres) and, per query,
-/// the SDF embedding (the input of the PSDF branch, see
-/// [`eval_psdf_group`]). The same operations as [`eval_group`].
-#[inline(always)]
-pub fn eval_sdf_group(
-    pn: &PaperNet,
-    feat: &[[f32; D]; GROUP],
-    ws: &mut GroupWork,
-    s_out: &mut [f32; GROUP],
-    emb_out: &mut [[f32; W]; GROUP],
-) {
-    let mut emb = [[V8::splat(0.0); NV]; W];
-    sdf_part(pn, feat, ws, s_out, &mut emb);
-    for l in 0..GROUP {
-        for i in 0..W {
-            emb_out[l][i] = emb[i][l / 8].0[l % 8];
-        }
-    }
-}
+in_each_layout!(
+    /// SDF of one full group, then, if every query of the first `m` has
+    /// `|sdf| < tau`, its PSDF too (returns true; the same operations as
+    /// [`eval_group`]). Otherwise returns false and writes the per-query SDF
+    /// embeddings into `emb_out` for [`eval_psdf_group`].
+    pub fn eval_group_truncated(
+        pn: &PaperNet,
+        feat: &[[f32; D]; GROUP],
+        ang: &[f32; GROUP],
+        m: usize,
+        tau: f32,
+        s_out: &mut [f32; GROUP],
+        p_out: &mut [f32; GROUP],
+        emb_out: &mut [[f32; W]; GROUP]
+    ) -> bool => group_truncated_in
+);
 
-/// SDF of one full group, then, if every query of the first `m` has
-/// `|sdf| < tau`, its PSDF too (returns true; the same operations as
-/// [`eval_group`]). Otherwise returns false and writes the per-query SDF
-/// embeddings into `emb_out` for [`eval_psdf_group`].
 #[inline(always)]
-pub fn eval_group_truncated<const AVX: bool>(
+#[allow(clippy::too_many_arguments)]
+fn group_truncated_in<const ISA: u8, const VW: usize, const NV: usize>(
     pn: &PaperNet,
     feat: &[[f32; D]; GROUP],
     ang: &[f32; GROUP],
     m: usize,
     tau: f32,
-    ws: &mut GroupWork,
     s_out: &mut [f32; GROUP],
     p_out: &mut [f32; GROUP],
     emb_out: &mut [[f32; W]; GROUP],
+    ws: &mut Work<VW, NV>,
 ) -> bool {
-    let mut emb = [[V8::splat(0.0); NV]; W];
-    sdf_part(pn, feat, ws, s_out, &mut emb);
+    let emb = sdf_part(pn, feat, ws, s_out);
     if s_out[..m].iter().all(|s| s.abs() < tau) {
-        psdf_part::<AVX>(pn, &emb, ang, ws, p_out);
+        psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
         return true;
     }
     for l in 0..GROUP {
         for i in 0..W {
-            emb_out[l][i] = emb[i][l / 8].0[l % 8];
+            emb_out[l][i] = emb[i][l / VW].0[l % VW];
         }
     }
     false
 }
 
-/// The PSDF branch of one full group from per-query SDF embeddings (as
-/// written by [`eval_sdf_group`]) and map-frame angles (radians): gives the
-/// same bits as [`eval_group`] for the same queries.
+in_each_layout!(
+    /// The PSDF branch of one full group from per-query SDF embeddings (as
+    /// written by [`eval_group_truncated`]) and map-frame angles (radians):
+    /// gives the same bits as [`eval_group`] for the same queries.
+    pub fn eval_psdf_group(
+        pn: &PaperNet,
+        emb_in: &[[f32; W]; GROUP],
+        ang: &[f32; GROUP],
+        p_out: &mut [f32; GROUP]
+    ) -> () => psdf_group_in
+);
+
 #[inline(always)]
-pub fn eval_psdf_group<const AVX: bool>(
+fn psdf_group_in<const ISA: u8, const VW: usize, const NV: usize>(
     pn: &PaperNet,
     emb_in: &[[f32; W]; GROUP],
     ang: &[f32; GROUP],
-    ws: &mut GroupWork,
     p_out: &mut [f32; GROUP],
+    ws: &mut Work<VW, NV>,
 ) {
-    let mut emb = [[V8::splat(0.0); NV]; W];
+    let mut emb = [[F32s::<VW>::splat(0.0); NV]; W];
     for l in 0..GROUP {
         for i in 0..W {
-            emb[i][l / 8].0[l % 8] = emb_in[l][i];
+            emb[i][l / VW].0[l % VW] = emb_in[l][i];
         }
     }
-    psdf_part::<AVX>(pn, &emb, ang, ws, p_out);
+    psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
 }
 
-/// Layer norm and SDF MLP of one group; embeddings in lanes.
+/// Layer norm and SDF MLP of one group: writes the SDF (metres) and returns
+/// the SDF embeddings (the input of the PSDF branch) in lanes.
 #[inline(always)]
-fn sdf_part(
+fn sdf_part<const VW: usize, const NV: usize>(
     pn: &PaperNet,
     feat: &[[f32; D]; GROUP],
-    ws: &mut GroupWork,
+    ws: &mut Work<VW, NV>,
     s_out: &mut [f32; GROUP],
-    emb: &mut [[V8; NV]; W],
-) {
+) -> [[F32s<VW>; NV]; W] {
+    type V<const N: usize> = F32s<N>;
     for l in 0..GROUP {
         for k in 0..D {
-            ws.f[k][l / 8].0[l % 8] = feat[l][k];
+            ws.f[k][l / VW].0[l % VW] = feat[l][k];
         }
     }
-    // Layer norm (no affine), then the SDF MLP.
-    let inv_d = V8::splat(1.0 / D as f32);
-    let eps = V8::splat(pn.ln_eps);
-    let one = V8::splat(1.0);
+    // Layer norm (no affine), then the SDF MLP, each step over every
+    // vector of the group at once (independent chains in flight).
+    let inv_d = V::<VW>::splat(1.0 / D as f32);
+    let eps = V::<VW>::splat(pn.ln_eps);
+    let one = V::<VW>::splat(1.0);
+    let mut z = ws.f;
     for v in 0..NV {
-        let mut z = [ws.f[0][v], ws.f[1][v], ws.f[2][v], ws.f[3][v]];
-        let mean = (((z[0] + z[1]) + z[2]) + z[3]) * inv_d;
-        let mut var = V8::splat(0.0);
-        for k in 0..D {
-            z[k] = z[k] - mean;
-            var = V8::fma(z[k], z[k], var);
+        let mean = (((z[0][v] + z[1][v]) + z[2][v]) + z[3][v]) * inv_d;
+        let mut var = V::<VW>::splat(0.0);
+        for zk in z.iter_mut() {
+            zk[v] = zk[v] - mean;
+            var = V::fma(zk[v], zk[v], var);
         }
-        let rstd = one / V8::fma(var, inv_d, eps).sqrt();
-        for k in 0..D {
-            z[k] = z[k] * rstd;
-        }
-        for layer in 0..NS {
-            let (w, b) = (&pn.sdf_w[layer], &pn.sdf_b[layer]);
-            let mut y = [V8::splat(0.0); W];
-            for o in 0..W {
-                let mut acc = V8::splat(b[o]);
-                for i in 0..W {
-                    acc = V8::fma_s(w[o][i], z[i], acc);
-                }
-                y[o] = acc.relu();
-            }
-            z = y;
-        }
-        let mut s = V8::splat(pn.sdf_hb);
-        for i in 0..W {
-            s = V8::fma_s(pn.sdf_hw[i], z[i], s);
-        }
-        s_out[v * 8..v * 8 + 8].copy_from_slice(&s.0);
-        for i in 0..W {
-            emb[i][v] = z[i];
+        let rstd = one / V::fma(var, inv_d, eps).sqrt();
+        for zk in z.iter_mut() {
+            zk[v] = zk[v] * rstd;
         }
     }
+    for layer in 0..NS {
+        let (w, b) = (&pn.sdf_w[layer], &pn.sdf_b[layer]);
+        let mut y = [[V::<VW>::splat(0.0); NV]; W];
+        for o in 0..W {
+            let mut acc = [V::<VW>::splat(b[o]); NV];
+            for i in 0..W {
+                for v in 0..NV {
+                    acc[v] = V::fma_s(w[o][i], z[i][v], acc[v]);
+                }
+            }
+            for v in 0..NV {
+                y[o][v] = acc[v].relu();
+            }
+        }
+        z = y;
+    }
+    let mut s = [V::<VW>::splat(pn.sdf_hb); NV];
+    for i in 0..W {
+        for v in 0..NV {
+            s[v] = V::fma_s(pn.sdf_hw[i], z[i][v], s[v]);
+        }
+    }
+    for v in 0..NV {
+        s_out[v * VW..(v + 1) * VW].copy_from_slice(&s[v].0);
+    }
+    z
 }
 
-/// PSDF branch of one group from lane embeddings.
+/// The direction part of the first PSDF layer of every query of a group,
+/// from the table, transposed into lanes over queries (`ws.dirt`).
 #[inline(always)]
-fn psdf_part<const AVX: bool>(
+fn direction_lanes<const ISA: u8, const VW: usize, const NV: usize>(
     pn: &PaperNet,
-    emb: &[[V8; NV]; W],
     ang: &[f32; GROUP],
-    ws: &mut GroupWork,
-    p_out: &mut [f32; GROUP],
+    ws: &mut Work<VW, NV>,
 ) {
-    // Direction part of the first PSDF layer from the table, per query.
     let mut js = [0u32; GROUP];
     let mut ts = [0.0f32; GROUP];
     pn.locate_angles(ang, &mut js, &mut ts);
     for l in 0..GROUP {
         horner(&pn.table[js[l] as usize], ts[l], &mut ws.dir[l]);
     }
-    // Transpose to lanes over queries (data movement only).
+    // Transpose in 8 x 8 blocks (data movement only).
     for v in 0..NV {
-        for ob in 0..PP / 8 {
-            let mut blk = [[0.0f32; 8]; 8];
-            for q in 0..8 {
-                blk[q].copy_from_slice(&ws.dir[v * 8 + q][ob * 8..ob * 8 + 8]);
-            }
-            let t = transpose8::<AVX>(&blk);
-            for n in 0..8 {
-                ws.dirt[ob * 8 + n][v] = F32s(t[n]);
+        for half in 0..VW / 8 {
+            let q0 = v * VW + half * 8;
+            for ob in 0..PP / 8 {
+                let mut blk = [[0.0f32; 8]; 8];
+                for q in 0..8 {
+                    blk[q].copy_from_slice(&ws.dir[q0 + q][ob * 8..ob * 8 + 8]);
+                }
+                let t = transpose8::<ISA>(&blk);
+                for n in 0..8 {
+                    ws.dirt[ob * 8 + n][v].0[half * 8..half * 8 + 8].copy_from_slice(&t[n]);
+                }
             }
         }
     }
+}
+
+/// PSDF branch of one group from lane embeddings.
+#[inline(always)]
+fn psdf_part<const ISA: u8, const VW: usize, const NV: usize>(
+    pn: &PaperNet,
+    emb: &[[F32s<VW>; NV]; W],
+    ang: &[f32; GROUP],
+    ws: &mut Work<VW, NV>,
+    p_out: &mut [f32; GROUP],
+) {
+    type V<const N: usize> = F32s<N>;
+    direction_lanes::<ISA, VW, NV>(pn, ang, ws);
     // First PSDF layer: direction part + embedding part, ReLU.
     for o in 0..P {
         let w = &pn.we[o];
         for v in 0..NV {
             let mut acc = ws.dirt[o][v];
             for i in 0..W {
-                acc = V8::fma_s(w[i], emb[i][v], acc);
+                acc = V::fma_s(w[i], emb[i][v], acc);
             }
             ws.h1[o][v] = acc.relu();
         }
     }
     dense22(&pn.pw[0], &pn.pb[0], &ws.h1, &mut ws.h2);
-    // Third layer fused with the head (outputs in ascending order).
-    // (Zero inputs skipped as in `dense22`.)
-    let mut idx = [0u8; P];
-    let m = active_inputs(&ws.h2, &mut idx);
-    let idx = &idx[..m];
-    let mut p = [V8::splat(pn.phb); NV];
-    for ob in 0..P / 2 {
-        let (o0, o1) = (2 * ob, 2 * ob + 1);
-        let (a0, a1) = output_pair(&pn.pw[1], &pn.pb[1], &ws.h2, idx, o0);
+    // The third layer (back into `h1`), then the head, its inputs in
+    // ascending order.
+    dense22(&pn.pw[1], &pn.pb[1], &ws.h2, &mut ws.h1);
+    let mut p = [V::<VW>::splat(pn.phb); NV];
+    for o in 0..P {
         for v in 0..NV {
-            p[v] = V8::fma_s(pn.phw[o0], a0[v].relu(), p[v]);
-            p[v] = V8::fma_s(pn.phw[o1], a1[v].relu(), p[v]);
+            p[v] = V::fma_s(pn.phw[o], ws.h1[o][v], p[v]);
         }
     }
     for v in 0..NV {
-        p_out[v * 8..v * 8 + 8].copy_from_slice(&p[v].0);
+        p_out[v * VW..(v + 1) * VW].copy_from_slice(&p[v].0);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const NV: usize = 6;
+    type V8 = F32s<8>;
 
     /// The plain layer: every input, one FMA each, in ascending order.
     fn dense22_all(w: &[[f32; P]; P], b: &[f32; P], x: &[[V8; NV]; P], y: &mut [[V8; NV]; P]) {
@@ -637,6 +785,80 @@ mod tests {
                 }
                 y[o][v] = a.relu();
             }
+        }
+    }
+
+    /// A paper-size network with weights from a xorshift generator.
+    fn random_paper_net(seed: u64) -> PaperNet {
+        use crate::net::{GridGeom, NetShape};
+        let shape = NetShape {
+            feature_dim: D,
+            sdf_width: W,
+            sdf_layers: NS,
+            psdf_width: P,
+            psdf_layers: 3,
+            pe_bands: 4,
+        };
+        let mut net = Network::<f32>::zeros(shape, GridGeom::new([0.0, 0.0], 0.1, 4, 4), 1e-5);
+        let mut r = seed | 1;
+        for l in net.layers_mut() {
+            let scale = 1.5 / (l.n_in as f32).sqrt();
+            for w in l.w.iter_mut().chain(l.b.iter_mut()) {
+                r ^= r << 13;
+                r ^= r >> 7;
+                r ^= r << 17;
+                *w = ((r >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale;
+            }
+        }
+        PaperNet::new(&net).expect("paper shape")
+    }
+
+    /// The wide lane layout (AVX-512) gives the bits of the narrow one
+    /// (AVX2, portable), here both in the portable build, so that the check
+    /// runs on any CPU.
+    #[test]
+    fn both_lane_layouts_give_the_same_bits() {
+        const PORT: u8 = isa::PORTABLE;
+        let pn = random_paper_net(7);
+        let (mut narrow, mut wide) = (Work::<8, 6>::zeroed(), Work::<16, 3>::zeroed());
+        for case in 0..20u32 {
+            let feat: [[f32; D]; GROUP] = std::array::from_fn(|l| {
+                std::array::from_fn(|k| ((l * 7 + k * 3 + case as usize) as f32 * 0.37).sin())
+            });
+            let ang: [f32; GROUP] =
+                std::array::from_fn(|l| ((l as u32 * 13 + case) as f32 * 0.71).sin() * 3.2);
+            let out =
+                |s: &[f32; GROUP], p: &[f32; GROUP]| (s.map(f32::to_bits), p.map(f32::to_bits));
+            let (mut s8, mut p8, mut s16, mut p16) =
+                ([0.0; GROUP], [0.0; GROUP], [0.0; GROUP], [0.0; GROUP]);
+            group_in::<PORT, 8, 6>(&pn, &feat, Some(&ang), &mut s8, &mut p8, &mut narrow);
+            group_in::<PORT, 16, 3>(&pn, &feat, Some(&ang), &mut s16, &mut p16, &mut wide);
+            assert_eq!(out(&s8, &p8), out(&s16, &p16), "case {case}");
+            // The truncated pair, and the PSDF from the embeddings.
+            let tau = 0.5;
+            let (mut e8, mut e16) = ([[0.0; W]; GROUP], [[0.0; W]; GROUP]);
+            let all8 = group_truncated_in::<PORT, 8, 6>(
+                &pn,
+                &feat,
+                &ang,
+                GROUP,
+                tau,
+                &mut s8,
+                &mut p8,
+                &mut e8,
+                &mut narrow,
+            );
+            let all16 = group_truncated_in::<PORT, 16, 3>(
+                &pn, &feat, &ang, GROUP, tau, &mut s16, &mut p16, &mut e16, &mut wide,
+            );
+            assert_eq!(all8, all16);
+            assert_eq!(
+                e8.map(|e| e.map(f32::to_bits)),
+                e16.map(|e| e.map(f32::to_bits))
+            );
+            psdf_group_in::<PORT, 8, 6>(&pn, &e8, &ang, &mut p8, &mut narrow);
+            psdf_group_in::<PORT, 16, 3>(&pn, &e16, &ang, &mut p16, &mut wide);
+            assert_eq!(p8.map(f32::to_bits), p16.map(f32::to_bits), "case {case}");
         }
     }
 

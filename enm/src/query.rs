@@ -195,7 +195,7 @@ fn chunk_kernel_generic(
 /// grid, a cell with a non-zero corner, finite angle); then groups of
 /// [`GROUP`] known queries run through [`crate::paper_kernel::eval_group`].
 #[inline(always)]
-fn chunk_kernel_paper<const AVX: bool>(
+fn chunk_kernel_paper<const ISA: u8>(
     net: &Network<f32>,
     pn: &PaperNet,
     xs: &[f32],
@@ -206,20 +206,20 @@ fn chunk_kernel_paper<const AVX: bool>(
     sc: &mut Scratch,
 ) {
     let mut psdf = psdf;
-    let n = locate_known::<AVX>(net, xs, ys, angles, sdf, psdf.as_deref_mut(), sc);
+    let n = locate_known::<ISA>(net, xs, ys, angles, sdf, psdf.as_deref_mut(), sc);
     let mut g0 = 0;
     while g0 < n {
         let m = (n - g0).min(GROUP);
         let g = gather_group(&sc.feat, &sc.idx, angles, g0, m);
         let mut s = [0.0f32; GROUP];
         let mut p = [0.0f32; GROUP];
-        crate::paper_kernel::eval_group::<AVX>(
+        crate::paper_kernel::eval_group::<ISA>(
             pn,
             &g.rows,
             angles.map(|_| &g.ang),
-            &mut sc.work,
             &mut s,
             &mut p,
+            &mut sc.work,
         );
         scatter_group(&sc.idx[g0..g0 + m], &s, &p, sdf, psdf.as_deref_mut());
         g0 += GROUP;
@@ -332,7 +332,7 @@ fn locate_cells(
 /// [`UNKNOWN_DISTANCE`], and the `n` known queries (returned) are compacted
 /// into `sc.idx` (query index) and `sc.feat` (interpolated features).
 #[inline(always)]
-fn locate_known<const AVX: bool>(
+fn locate_known<const ISA: u8>(
     net: &Network<f32>,
     xs: &[f32],
     ys: &[f32],
@@ -358,7 +358,7 @@ fn locate_known<const AVX: bool>(
             p[i] = UNKNOWN_DISTANCE;
         }
         #[cfg(target_arch = "x86_64")]
-        if AVX && i + AHEAD < n_all {
+        if ISA >= crate::lane::isa::AVX2 && i + AHEAD < n_all {
             let c = (sc.cell[i + AHEAD] as usize).saturating_sub(1);
             // SAFETY: prefetching has no effect on memory; the addresses
             // are inside the feature array (cell c and the row above).
@@ -403,8 +403,9 @@ fn locate_known<const AVX: bool>(
 }
 
 simd_dispatch!(
-    /// Runs [`chunk_kernel_paper`] compiled for AVX2 + FMA when the CPU has
-    /// them (runtime detection), portable otherwise; both give identical bits.
+    /// Runs [`chunk_kernel_paper`] compiled for the best instruction set of
+    /// the CPU (AVX-512, AVX2 + FMA or portable; runtime detection); all
+    /// give identical bits.
     fn chunk_kernel_paper_dispatched(
         net: &Network<f32>,
         pn: &PaperNet,
@@ -414,7 +415,7 @@ simd_dispatch!(
         sdf: &mut [f32],
         psdf: Option<&mut [f32]>,
         sc: &mut Scratch,
-    ) -> () => chunk_kernel_paper::<AVX>
+    ) -> () => chunk_kernel_paper::<ISA>
 );
 
 /// The truncated paper-size kernel of one chunk: the SDF branch for every
@@ -423,7 +424,7 @@ simd_dispatch!(
 /// `psdf = NaN`; unknown ones [`UNKNOWN_DISTANCE`] for both. Computed values
 /// are bit-identical to [`chunk_kernel_paper`].
 #[inline(always)]
-fn chunk_kernel_paper_truncated<const AVX: bool>(
+fn chunk_kernel_paper_truncated<const ISA: u8>(
     net: &Network<f32>,
     pn: &PaperNet,
     xs: &[f32],
@@ -434,7 +435,7 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
     psdf: &mut [f32],
     sc: &mut Scratch,
 ) {
-    let n = locate_known::<AVX>(net, xs, ys, Some(angles), sdf, Some(&mut *psdf), sc);
+    let n = locate_known::<ISA>(net, xs, ys, Some(angles), sdf, Some(&mut *psdf), sc);
     sc.surv.clear();
     sc.emb.clear();
     // Survivors of partly skipped groups wait in `surv`/`emb` and run in
@@ -446,16 +447,16 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
         let g = gather_group(&sc.feat, &sc.idx, Some(angles), g0, m);
         let mut e = [[0.0f32; D]; GROUP];
         let (mut s, mut p) = ([0.0f32; GROUP], [0.0f32; GROUP]);
-        let all = crate::paper_kernel::eval_group_truncated::<AVX>(
+        let all = crate::paper_kernel::eval_group_truncated::<ISA>(
             pn,
             &g.rows,
             &g.ang,
             m,
             tau,
-            &mut sc.work,
             &mut s,
             &mut p,
             &mut e,
+            &mut sc.work,
         );
         if all {
             scatter_group(&sc.idx[g0..g0 + m], &s, &p, sdf, Some(&mut *psdf));
@@ -482,7 +483,7 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
             let k = (sc.surv.len() - pending).min(GROUP);
             let e = gather_group(&sc.emb, &sc.surv, Some(angles), pending, k);
             let mut p = [0.0f32; GROUP];
-            crate::paper_kernel::eval_psdf_group::<AVX>(pn, &e.rows, &e.ang, &mut sc.work, &mut p);
+            crate::paper_kernel::eval_psdf_group::<ISA>(pn, &e.rows, &e.ang, &mut p, &mut sc.work);
             for l in 0..k {
                 psdf[sc.surv[pending + l] as usize] = p[l];
             }
@@ -492,7 +493,8 @@ fn chunk_kernel_paper_truncated<const AVX: bool>(
 }
 
 simd_dispatch!(
-    /// Runs [`chunk_kernel_paper_truncated`] with AVX2 + FMA when available.
+    /// Runs [`chunk_kernel_paper_truncated`] with the best instruction set
+    /// of the CPU, as [`chunk_kernel_paper_dispatched`].
     fn chunk_kernel_paper_truncated_dispatched(
         net: &Network<f32>,
         pn: &PaperNet,
@@ -503,7 +505,7 @@ simd_dispatch!(
         sdf: &mut [f32],
         psdf: &mut [f32],
         sc: &mut Scratch,
-    ) -> () => chunk_kernel_paper_truncated::<AVX>
+    ) -> () => chunk_kernel_paper_truncated::<ISA>
 );
 
 simd_dispatch!(fn chunk_kernel_generic_dispatched(

@@ -25,6 +25,7 @@ use crate::localizer::{Localizer, LocalizerConfig, MapInputs, ObservationKind};
 use crate::peak::{self, FmaPeak};
 use crate::scenario::suite;
 use crate::session::sim_scan_odometry;
+use enm::lane::SimdLevel;
 use mcl::enm::Enm;
 use sim::{Route, SimConfig, SimEvent, Simulation, World};
 
@@ -291,10 +292,27 @@ fn bench_queries(
         t.elapsed().as_secs_f64()
     });
     let q = n as f64;
+    // The full query again on each instruction set this CPU has (from
+    // AVX2 up): the kernels' paths compared in the same run.
+    let mut by_level = serde_json::Map::new();
+    for (name, level) in [("avx512", SimdLevel::Avx512), ("avx2", SimdLevel::Avx2Fma)] {
+        if level <= enm::lane::detected_simd_level() {
+            enm::lane::cap_simd_level(Some(level));
+            let t = median_seconds(repeats, || {
+                let t = Instant::now();
+                enm.query_batch(&xs, &ys, &aa, &mut s, &mut p);
+                t.elapsed().as_secs_f64()
+            });
+            by_level.insert(name.to_string(), json!(q / t));
+        }
+    }
+    enm::lane::cap_simd_level(None);
     let share = |qps: f64| peak.map(|pk| qps * FLOP_PER_QUERY / 1e9 / pk);
     json!({
         "queries": n,
         "threads": threads,
+        "simd_level": format!("{:?}", enm::lane::simd_level()),
+        "network_per_s_by_simd_level": by_level,
         "network_per_s": q / net_full,
         "network_share_of_peak": share(q / net_full),
         "network_truncated_1m_per_s": q / net_trunc,

@@ -76,6 +76,17 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
         100.0 * q["network_share_of_peak"].as_f64().unwrap_or(0.0),
         q["network_truncated_1m_per_s"].as_f64().unwrap_or(0.0) / 1e6,
     );
+    if let Some(levels) = q["network_per_s_by_simd_level"].as_object() {
+        let each: Vec<String> = levels
+            .iter()
+            .map(|(name, r)| format!("{name} {:.2} M/s", r.as_f64().unwrap_or(0.0) / 1e6))
+            .collect();
+        println!(
+            "ENM queries by instruction set (default {}): {}",
+            q["simd_level"].as_str().unwrap_or("?"),
+            each.join(", ")
+        );
+    }
     println!(
         "{:<18} {:>10} {:>13} {:>14} {:>10} {:>22} {:>13}",
         "filter (Hz)",

@@ -163,14 +163,15 @@ fn paper_training_kernel_matches_generic_f64_gradient() {
         let b64 = cast_batch(&b32, |x| x as f64);
         assert_eq!(b64.n_rays, n_rays);
         let paper = loss_and_gradient_paper(&net32, &b32, &lp).expect("paper shape");
-        // The portable build of the kernel gives the same bits.
-        enm::lane::force_portable(true);
-        let portable = loss_and_gradient_paper(&net32, &b32, &lp).unwrap();
-        enm::lane::force_portable(false);
+        // The builds for lower instruction sets give the same bits.
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&portable.mlp), bits(&paper.mlp));
-        assert_eq!(bits(&portable.grid), bits(&paper.grid));
-        assert_eq!(portable.loss, paper.loss);
+        let lower = common::at_lower_simd_levels(|| loss_and_gradient_paper(&net32, &b32, &lp));
+        for (level, lower) in lower {
+            let lower = lower.unwrap();
+            assert_eq!(bits(&lower.mlp), bits(&paper.mlp), "{level:?}");
+            assert_eq!(bits(&lower.grid), bits(&paper.grid), "{level:?}");
+            assert_eq!(lower.loss, paper.loss, "{level:?}");
+        }
         let slow = loss_and_gradient::<f64>(&net64, &b64, &lp);
         let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-12);
         assert!(rel(paper.loss.bce, slow.loss.bce) < 1e-5, "bce");

@@ -3,6 +3,7 @@
 
 use crate::common;
 
+use enm::lane::SimdLevel;
 use enm::{Enm, ModelConfig, UNKNOWN_DISTANCE};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -87,11 +88,12 @@ fn results_do_not_depend_on_thread_count_or_simd_path() {
     assert_eq!(bits(&rev(&sr)), bits(&s1));
     assert_eq!(bits(&rev(&pr)), bits(&p1));
     eprintln!("SIMD level: {:?}", enm::lane::simd_level());
-    enm::lane::force_portable(true);
-    let (sp, pp) = with(2);
-    enm::lane::force_portable(false);
-    assert_eq!(bits(&sp), bits(&s1));
-    assert_eq!(bits(&pp), bits(&p1));
+    let lower = common::at_lower_simd_levels(|| with(2));
+    assert!(!lower.is_empty() || enm::lane::simd_level() == SimdLevel::Portable);
+    for (level, (sp, pp)) in lower {
+        assert_eq!(bits(&sp), bits(&s1), "{level:?}");
+        assert_eq!(bits(&pp), bits(&p1), "{level:?}");
+    }
 }
 
 #[test]
@@ -191,11 +193,10 @@ fn generic_kernel_for_other_sizes_matches_reference() {
     assert!(known > 3000);
     // Its portable build gives the same bits.
     let (s1, p1) = run(&enm, &xs, &ys, &a);
-    enm::lane::force_portable(true);
-    let (sp, pp) = run(&enm, &xs, &ys, &a);
-    enm::lane::force_portable(false);
-    assert_eq!(bits(&sp), bits(&s1));
-    assert_eq!(bits(&pp), bits(&p1));
+    for (level, (sp, pp)) in common::at_lower_simd_levels(|| run(&enm, &xs, &ys, &a)) {
+        assert_eq!(bits(&sp), bits(&s1), "{level:?}");
+        assert_eq!(bits(&pp), bits(&p1), "{level:?}");
+    }
     // The truncated query on this path: same values, skipped ones marked.
     let [c, k, _] = check_truncated(&enm, &xs, &ys, &a, median_abs_sdf(&s1));
     eprintln!("generic truncated: {c} computed, {k} skipped");
@@ -311,11 +312,10 @@ fn truncated_query_does_not_depend_on_thread_count_or_simd_path() {
     let (sr, pr) = run_truncated(&enm, &rev(&xs), &rev(&ys), &rev(&a), tau);
     assert_eq!(bits(&rev(&sr)), bits(&s1));
     assert_eq!(bits(&rev(&pr)), bits(&p1));
-    enm::lane::force_portable(true);
-    let (sp, pp) = with(2);
-    enm::lane::force_portable(false);
-    assert_eq!(bits(&sp), bits(&s1));
-    assert_eq!(bits(&pp), bits(&p1));
+    for (level, (sp, pp)) in common::at_lower_simd_levels(|| with(2)) {
+        assert_eq!(bits(&sp), bits(&s1), "{level:?}");
+        assert_eq!(bits(&pp), bits(&p1), "{level:?}");
+    }
     // Non-trivial split.
     let nan = p1.iter().filter(|v| v.is_nan()).count();
     let computed = p1

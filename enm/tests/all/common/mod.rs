@@ -133,3 +133,21 @@ pub fn random_network(seed: u64, nx: usize, ny: usize, zero_fraction: f64) -> Ne
     }
     net
 }
+
+/// Runs `f` with the kernels capped at each level below the one this CPU
+/// uses (AVX2 and portable on an AVX-512 CPU), and returns each level with
+/// its result, so that a test can compare every path with the default one.
+pub fn at_lower_simd_levels<R>(f: impl Fn() -> R) -> Vec<(enm::lane::SimdLevel, R)> {
+    use enm::lane::{SimdLevel, cap_simd_level, detected_simd_level};
+    let levels = [SimdLevel::Portable, SimdLevel::Avx2Fma];
+    let out = levels
+        .into_iter()
+        .filter(|&l| l < detected_simd_level())
+        .map(|l| {
+            cap_simd_level(Some(l));
+            (l, f())
+        })
+        .collect();
+    cap_simd_level(None);
+    out
+}
