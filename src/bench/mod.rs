@@ -293,20 +293,28 @@ fn bench_queries(
     });
     let q = n as f64;
     // The full query again on each instruction set this CPU has (from
-    // AVX2 up): the kernels' paths compared in the same run.
-    let mut by_level = serde_json::Map::new();
-    for (name, level) in [("avx512", SimdLevel::Avx512), ("avx2", SimdLevel::Avx2Fma)] {
-        if level <= enm::lane::detected_simd_level() {
+    // AVX2 up), the levels taking turns so that the machine's drift falls
+    // on each alike: the kernels' paths compared in the same run.
+    let levels: Vec<(&str, SimdLevel)> =
+        [("avx512", SimdLevel::Avx512), ("avx2", SimdLevel::Avx2Fma)]
+            .into_iter()
+            .filter(|&(_, l)| l <= enm::lane::detected_simd_level())
+            .collect();
+    let mut times = vec![Vec::new(); levels.len()];
+    for _ in 0..repeats.max(9) {
+        for (t, &(_, level)) in times.iter_mut().zip(&levels) {
             enm::lane::cap_simd_level(Some(level));
-            let t = median_seconds(repeats, || {
-                let t = Instant::now();
-                enm.query_batch(&xs, &ys, &aa, &mut s, &mut p);
-                t.elapsed().as_secs_f64()
-            });
-            by_level.insert(name.to_string(), json!(q / t));
+            let start = Instant::now();
+            enm.query_batch(&xs, &ys, &aa, &mut s, &mut p);
+            t.push(start.elapsed().as_secs_f64());
         }
     }
     enm::lane::cap_simd_level(None);
+    let by_level: serde_json::Map<String, serde_json::Value> = levels
+        .iter()
+        .zip(times)
+        .map(|(&(name, _), t)| (name.to_string(), json!(median(t).map(|t| q / t))))
+        .collect();
     let share = |qps: f64| peak.map(|pk| qps * FLOP_PER_QUERY / 1e9 / pk);
     json!({
         "queries": n,

@@ -31,6 +31,16 @@ fn the_quick_benchmark_writes_every_figure() {
     };
     if std::arch::is_x86_feature_detected!("avx2") {
         positive("/machine/fma_peak_gflops/avx2_gflops");
+        // The query is timed on each instruction set from AVX2 up.
+        positive("/enm_queries/network_per_s_by_simd_level/avx2");
+    }
+    let level = v.pointer("/enm_queries/simd_level").and_then(|l| l.as_str());
+    if enm::lane::detected_simd_level() == enm::lane::SimdLevel::Avx512 {
+        assert_eq!(level, Some("Avx512"));
+        positive("/enm_queries/network_per_s_by_simd_level/avx512");
+        assert!(stdout.contains("avx512"), "{stdout}");
+    } else {
+        assert!(v.pointer("/enm_queries/network_per_s_by_simd_level/avx512").is_none());
     }
     positive("/simulation/x_real_time");
     positive("/simulation/rays_per_s");
