@@ -46,6 +46,8 @@ pub const GROUP: usize = 48;
 /// Largest error (absolute, metres of pre-activation, relative to
 /// `max(1, max |b + W_d PE|)`) accepted for the direction table.
 pub const DIR_TABLE_TOL: f64 = 1.5e-7;
+/// 2^52: the f64 whose unit in the last place is 1.
+const TWO_POW_52: f64 = 4_503_599_627_370_496.0;
 /// Fewest and most intervals of the direction table.
 const MIN_INTERVALS: usize = 256;
 const MAX_INTERVALS: usize = 8192;
@@ -265,7 +267,10 @@ impl PaperNet {
             let u = (r + PI) * scale;
             // `f64::max` ignores NaN: NaN gives 0, as `as usize` does.
             let fj = u.floor().max(0.0).min(last);
-            js[l] = fj as i32 as u32;
+            // `fj` is a whole number in [0, n): adding 2^52 puts it in the
+            // low bits of the sum, exactly (a conversion that vectorizes,
+            // unlike the saturating `as`).
+            js[l] = (fj + TWO_POW_52).to_bits() as u32;
             ts[l] = (u - fj) as f32;
         }
     }
@@ -859,6 +864,39 @@ mod tests {
             psdf_group_in::<PORT, 8, 6>(&pn, &e8, &ang, &mut p8, &mut narrow);
             psdf_group_in::<PORT, 16, 3>(&pn, &e16, &ang, &mut p16, &mut wide);
             assert_eq!(p8.map(f32::to_bits), p16.map(f32::to_bits), "case {case}");
+        }
+    }
+
+    /// The interval index of every angle is the one of the scalar rule
+    /// `min(floor(u) as usize, n - 1)`, at the ends and for NaN too.
+    #[test]
+    fn angles_find_the_interval_of_the_scalar_rule() {
+        let pn = random_paper_net(3);
+        let n = pn.table.len();
+        let mut angles: Vec<f32> = (0..4800).map(|k| -3.3 + k as f32 * 0.0014).collect();
+        let edges = [
+            -PI as f32,
+            PI as f32,
+            0.0,
+            -0.0,
+            f32::NAN,
+            1e30,
+            -1e30,
+            f32::MIN_POSITIVE,
+        ];
+        angles.extend(edges);
+        for chunk in angles.chunks(GROUP) {
+            let mut ang = [0.0f32; GROUP];
+            ang[..chunk.len()].copy_from_slice(chunk);
+            let (mut js, mut ts) = ([0u32; GROUP], [0.0f32; GROUP]);
+            pn.locate_angles(&ang, &mut js, &mut ts);
+            for l in 0..GROUP {
+                let a = ang[l] as f64;
+                let r = a - (a * (1.0 / TAU)).round_ties_even() * TAU;
+                let u = (r + PI) * (n as f64 / TAU);
+                let want = (u.floor() as usize).min(n - 1);
+                assert_eq!(js[l] as usize, want, "angle {}", ang[l]);
+            }
         }
     }
 

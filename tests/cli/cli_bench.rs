@@ -34,13 +34,18 @@ fn the_quick_benchmark_writes_every_figure() {
         // The query is timed on each instruction set from AVX2 up.
         positive("/enm_queries/network_per_s_by_simd_level/avx2");
     }
-    let level = v.pointer("/enm_queries/simd_level").and_then(|l| l.as_str());
+    let level = v
+        .pointer("/enm_queries/simd_level")
+        .and_then(|l| l.as_str());
     if enm::lane::detected_simd_level() == enm::lane::SimdLevel::Avx512 {
         assert_eq!(level, Some("Avx512"));
         positive("/enm_queries/network_per_s_by_simd_level/avx512");
         assert!(stdout.contains("avx512"), "{stdout}");
     } else {
-        assert!(v.pointer("/enm_queries/network_per_s_by_simd_level/avx512").is_none());
+        assert!(
+            v.pointer("/enm_queries/network_per_s_by_simd_level/avx512")
+                .is_none()
+        );
     }
     positive("/simulation/x_real_time");
     positive("/simulation/rays_per_s");
