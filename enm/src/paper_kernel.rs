@@ -381,29 +381,40 @@ impl GroupWork {
     }
 }
 
-/// Defines the public `$name<const ISA: u8>(args.., ws: &mut GroupWork)`,
-/// which runs `$inner::<ISA, VW, NV>(args.., work)` in the lane layout of
-/// `ISA` (a level of [`isa`]) with that layout's buffers of `ws`. At level
-/// AVX512 the call goes through a function compiled for AVX-512; the caller
-/// must run with the features of its level.
+/// Defines, from one signature and body, the lane-generic `$inner<ISA, VW,
+/// NV>(args.., $ws: &mut Work<VW, NV>)` and the public `$name<const ISA:
+/// u8>(args.., $ws: &mut GroupWork)`, which runs `$inner` in the lane layout
+/// of `ISA` (a level of [`isa`]) with that layout's buffers. At level AVX512
+/// the call goes through a function compiled for AVX-512; the caller must
+/// run with the features of its level.
 macro_rules! in_each_layout {
-    ($(#[$m:meta])* pub fn $name:ident($($a:ident: $t:ty),*) -> $r:ty => $inner:ident) => {
+    (
+        $(#[$m:meta])*
+        pub fn $name:ident / $inner:ident($($a:ident: $t:ty),*; $ws:ident) -> $r:ty $body:block
+    ) => {
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        fn $inner<const ISA: u8, const VW: usize, const NV: usize>(
+            $($a: $t,)*
+            $ws: &mut Work<VW, NV>,
+        ) -> $r $body
+
         $(#[$m])*
         #[inline(always)]
-        pub fn $name<const ISA: u8>($($a: $t),*, ws: &mut GroupWork) -> $r {
+        pub fn $name<const ISA: u8>($($a: $t,)* $ws: &mut GroupWork) -> $r {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-                fn wide($($a: $t),*, ws: &mut Work<16, 3>) -> $r {
-                    $inner::<{ isa::AVX512 }, 16, 3>($($a),*, ws)
+                fn wide($($a: $t,)* $ws: &mut Work<16, 3>) -> $r {
+                    $inner::<{ isa::AVX512 }, 16, 3>($($a,)* $ws)
                 }
                 if ISA == isa::AVX512 {
                     // SAFETY: the dispatcher passes AVX512 only after
                     // detecting these features.
-                    return unsafe { wide($($a),*, &mut ws.wide) };
+                    return unsafe { wide($($a,)* &mut $ws.wide) };
                 }
             }
-            $inner::<ISA, 8, 6>($($a),*, &mut ws.narrow)
+            $inner::<ISA, 8, 6>($($a,)* &mut $ws.narrow)
         }
     };
 }
@@ -547,36 +558,27 @@ in_each_layout!(
     /// Evaluates one full group of known queries from their interpolated
     /// grid features, and (for SDF + PSDF) their map-frame angles. Writes
     /// SDF and, if `ang` is given, PSDF.
-    pub fn eval_group(
+    pub fn eval_group / group_in(
         pn: &PaperNet,
         feat: &[[f32; D]; GROUP],
         ang: Option<&[f32; GROUP]>,
         s_out: &mut [f32; GROUP],
-        p_out: &mut [f32; GROUP]
-    ) -> () => group_in
-);
-
-#[inline(always)]
-fn group_in<const ISA: u8, const VW: usize, const NV: usize>(
-    pn: &PaperNet,
-    feat: &[[f32; D]; GROUP],
-    ang: Option<&[f32; GROUP]>,
-    s_out: &mut [f32; GROUP],
-    p_out: &mut [f32; GROUP],
-    ws: &mut Work<VW, NV>,
-) {
-    let emb = sdf_part(pn, feat, ws, s_out);
-    if let Some(ang) = ang {
-        psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
+        p_out: &mut [f32; GROUP];
+        ws
+    ) -> () {
+        let emb = sdf_part(pn, feat, ws, s_out);
+        if let Some(ang) = ang {
+            psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
+        }
     }
-}
+);
 
 in_each_layout!(
     /// SDF of one full group, then, if every query of the first `m` has
     /// `|sdf| < tau`, its PSDF too (returns true; the same operations as
     /// [`eval_group`]). Otherwise returns false and writes the per-query SDF
     /// embeddings into `emb_out` for [`eval_psdf_group`].
-    pub fn eval_group_truncated(
+    pub fn eval_group_truncated / group_truncated_in(
         pn: &PaperNet,
         feat: &[[f32; D]; GROUP],
         ang: &[f32; GROUP],
@@ -584,64 +586,43 @@ in_each_layout!(
         tau: f32,
         s_out: &mut [f32; GROUP],
         p_out: &mut [f32; GROUP],
-        emb_out: &mut [[f32; W]; GROUP]
-    ) -> bool => group_truncated_in
-);
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn group_truncated_in<const ISA: u8, const VW: usize, const NV: usize>(
-    pn: &PaperNet,
-    feat: &[[f32; D]; GROUP],
-    ang: &[f32; GROUP],
-    m: usize,
-    tau: f32,
-    s_out: &mut [f32; GROUP],
-    p_out: &mut [f32; GROUP],
-    emb_out: &mut [[f32; W]; GROUP],
-    ws: &mut Work<VW, NV>,
-) -> bool {
-    let emb = sdf_part(pn, feat, ws, s_out);
-    if s_out[..m].iter().all(|s| s.abs() < tau) {
-        psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
-        return true;
-    }
-    for l in 0..GROUP {
-        for i in 0..W {
-            emb_out[l][i] = emb[i][l / VW].0[l % VW];
+        emb_out: &mut [[f32; W]; GROUP];
+        ws
+    ) -> bool {
+        let emb = sdf_part(pn, feat, ws, s_out);
+        if s_out[..m].iter().all(|s| s.abs() < tau) {
+            psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
+            return true;
         }
+        for l in 0..GROUP {
+            for i in 0..W {
+                emb_out[l][i] = emb[i][l / VW].0[l % VW];
+            }
+        }
+        false
     }
-    false
-}
+);
 
 in_each_layout!(
     /// The PSDF branch of one full group from per-query SDF embeddings (as
     /// written by [`eval_group_truncated`]) and map-frame angles (radians):
     /// gives the same bits as [`eval_group`] for the same queries.
-    pub fn eval_psdf_group(
+    pub fn eval_psdf_group / psdf_group_in(
         pn: &PaperNet,
         emb_in: &[[f32; W]; GROUP],
         ang: &[f32; GROUP],
-        p_out: &mut [f32; GROUP]
-    ) -> () => psdf_group_in
-);
-
-#[inline(always)]
-fn psdf_group_in<const ISA: u8, const VW: usize, const NV: usize>(
-    pn: &PaperNet,
-    emb_in: &[[f32; W]; GROUP],
-    ang: &[f32; GROUP],
-    p_out: &mut [f32; GROUP],
-    ws: &mut Work<VW, NV>,
-) {
-    let mut emb = [[F32s::<VW>::splat(0.0); NV]; W];
-    for l in 0..GROUP {
-        for i in 0..W {
-            emb[i][l / VW].0[l % VW] = emb_in[l][i];
+        p_out: &mut [f32; GROUP];
+        ws
+    ) -> () {
+        let mut emb = [[F32s::<VW>::splat(0.0); NV]; W];
+        for l in 0..GROUP {
+            for i in 0..W {
+                emb[i][l / VW].0[l % VW] = emb_in[l][i];
+            }
         }
+        psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
     }
-    psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
-}
+);
 
 /// Layer norm and SDF MLP of one group: writes the SDF (metres) and returns
 /// the SDF embeddings (the input of the PSDF branch) in lanes.
