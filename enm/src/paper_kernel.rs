@@ -342,7 +342,6 @@ unsafe fn transpose8_avx(m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
 struct Work<const VW: usize, const NV: usize> {
     dir: [[f32; PP]; GROUP],
     dirt: [[F32s<VW>; NV]; PP],
-    f: [[F32s<VW>; NV]; D],
     h1: [[F32s<VW>; NV]; P],
     h2: [[F32s<VW>; NV]; P],
 }
@@ -356,7 +355,6 @@ impl<const VW: usize, const NV: usize> Work<VW, NV> {
         Work {
             dir: [[0.0; PP]; GROUP],
             dirt: [[z; NV]; PP],
-            f: [[z; NV]; D],
             h1: [[z; NV]; P],
             h2: [[z; NV]; P],
         }
@@ -566,7 +564,7 @@ in_each_layout!(
         p_out: &mut [f32; GROUP];
         ws
     ) -> () {
-        let emb = sdf_part(pn, feat, ws, s_out);
+        let emb = sdf_part(pn, feat, s_out);
         if let Some(ang) = ang {
             psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
         }
@@ -589,7 +587,7 @@ in_each_layout!(
         emb_out: &mut [[f32; W]; GROUP];
         ws
     ) -> bool {
-        let emb = sdf_part(pn, feat, ws, s_out);
+        let emb = sdf_part(pn, feat, s_out);
         if s_out[..m].iter().all(|s| s.abs() < tau) {
             psdf_part::<ISA, VW, NV>(pn, &emb, ang, ws, p_out);
             return true;
@@ -630,13 +628,14 @@ in_each_layout!(
 fn sdf_part<const VW: usize, const NV: usize>(
     pn: &PaperNet,
     feat: &[[f32; D]; GROUP],
-    ws: &mut Work<VW, NV>,
     s_out: &mut [f32; GROUP],
 ) -> [[F32s<VW>; NV]; W] {
     type V<const N: usize> = F32s<N>;
+    // The features in lanes over queries.
+    let mut z = [[V::<VW>::splat(0.0); NV]; D];
     for l in 0..GROUP {
         for k in 0..D {
-            ws.f[k][l / VW].0[l % VW] = feat[l][k];
+            z[k][l / VW].0[l % VW] = feat[l][k];
         }
     }
     // Layer norm (no affine), then the SDF MLP, each step over every
@@ -644,7 +643,6 @@ fn sdf_part<const VW: usize, const NV: usize>(
     let inv_d = V::<VW>::splat(1.0 / D as f32);
     let eps = V::<VW>::splat(pn.ln_eps);
     let one = V::<VW>::splat(1.0);
-    let mut z = ws.f;
     for v in 0..NV {
         let mean = (((z[0][v] + z[1][v]) + z[2][v]) + z[3][v]) * inv_d;
         let mut var = V::<VW>::splat(0.0);
