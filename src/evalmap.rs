@@ -1017,6 +1017,67 @@ pub fn psdf_metrics(model: &Enm, pts: &PsdfPoints) -> PsdfMetrics {
     }
 }
 
+/// The baked map (`enm::BakedEnm` with its default lattice, what the
+/// localizer queries by default) on the same samples as the network.
+#[derive(Clone, Debug, Serialize)]
+pub struct BakedReport {
+    /// Node spacing, metres, and tabulated directions.
+    pub node_spacing_m: f32,
+    pub directions: usize,
+    /// Table size, bytes.
+    pub bytes: usize,
+    /// Seconds to bake.
+    pub bake_s: f64,
+    /// Free-side SDF MAE against the exact geometry (the network's
+    /// band points), centimetres.
+    pub sdf_mae_cm: Option<f64>,
+    /// PSDF MAE against the exact geometry (the network's ray samples),
+    /// centimetres.
+    pub psdf_mae_cm: Option<f64>,
+    /// Its difference from the network near surfaces.
+    pub against_network: enm::BakeErrors,
+}
+
+/// Bakes `model` and measures the baked map on the samples of the
+/// network's metrics (free side: `0 < exact <= band_m` metres); `None` when
+/// the map is too large to bake.
+pub fn baked_report(
+    model: &Enm,
+    band: &BandPoints,
+    band_m: f64,
+    rays: &PsdfPoints,
+) -> Option<BakedReport> {
+    let t = std::time::Instant::now();
+    let baked = enm::BakedEnm::bake(model, enm::BakeConfig::default()).ok()?;
+    let bake_s = t.elapsed().as_secs_f64();
+    let mask = KnownMask::new(model);
+    let n = band.xs.len();
+    let (mut sdf, mut psdf) = (vec![0.0f32; n], vec![0.0f32; n]);
+    baked.query_batch(&band.xs, &band.ys, &vec![0.0; n], &mut sdf, &mut psdf);
+    let known: Vec<bool> = (0..n)
+        .map(|i| mask.is_known(band.xs[i], band.ys[i]))
+        .collect();
+    let free: Vec<bool> = band.exact.iter().map(|&e| e > 0.0 && e <= band_m).collect();
+    let sdf_stats = error_stats(&sdf, &band.exact, &known, &free);
+    let (xs, ys, angles) = psdf_queries(rays);
+    let m = xs.len();
+    let (mut s2, mut p2) = (vec![0.0f32; m], vec![0.0f32; m]);
+    baked.query_batch(&xs, &ys, &angles, &mut s2, &mut p2);
+    let known: Vec<bool> = (0..m).map(|i| mask.is_known(xs[i], ys[i])).collect();
+    let exact: Vec<f64> = rays.samples.iter().map(|s| s.t).collect();
+    let psdf_stats = error_stats(&p2, &exact, &known, &vec![true; m]);
+    let cfg = baked.config();
+    Some(BakedReport {
+        node_spacing_m: baked.spacing(),
+        directions: cfg.directions,
+        bytes: baked.bytes(),
+        bake_s,
+        sdf_mae_cm: sdf_stats.mae.map(|e| 100.0 * e),
+        psdf_mae_cm: psdf_stats.mae.map(|e| 100.0 * e),
+        against_network: baked.error_against(model),
+    })
+}
+
 /// Full report, as written to `eval-map.json` (distances in metres unless
 /// the field name says `_cm`).
 #[derive(Clone, Debug, Serialize)]
@@ -1056,6 +1117,8 @@ pub struct EvalReport {
     pub sdf: SdfMetrics,
     /// Details.
     pub psdf: PsdfMetrics,
+    /// The baked map on the same samples (`None`: too large to bake).
+    pub baked: Option<BakedReport>,
     /// Image pixel size actually used, metres, and raster size (w, h).
     pub image_pixel: f64,
     /// Raster size (columns, rows).
@@ -1129,6 +1192,7 @@ pub fn evaluate<S: StageProgress>(
     // Throughput of the batched kernel on the ray samples.
     let (xs, ys, angles) = psdf_queries(&psdf_pts);
     let qps = query_throughput(model, &xs, &ys, &angles, cfg.throughput_reps);
+    let baked = baked_report(model, &band_pts, cfg.band, &psdf_pts);
 
     // Images.
     let raster_rows = ((bounds.1.y - bounds.0.y) / cfg.pixel).ceil().max(1.0) as u64;
@@ -1160,6 +1224,7 @@ pub fn evaluate<S: StageProgress>(
         throughput_known_fraction: 1.0 - psdf.errors.unknown_fraction,
         sdf,
         psdf,
+        baked,
         image_pixel: raster.pixel,
         image_size: (raster.width, raster.height),
     };

@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
-use mcl::enm::Enm;
+use mcl::enm::{BakeConfig, BakedEnm, Enm};
 use mcl::{
     DistanceFn, EnmFreeSpace, EnmObservation, Estimate, ExactObservation, Filter, FilterConfig,
     FnFreeSpace, FreeSpace, GridFreeSpace, GridMap, LikelihoodField, LikelihoodFieldConfig,
@@ -14,7 +14,7 @@ use mcl::{
 use nalgebra::Matrix3;
 use planar::LaserScan;
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use crate::logs::interpolate;
@@ -143,6 +143,11 @@ pub struct LocalizerConfig {
     /// that of a tempered update at every gate, for a quarter of the
     /// updates. False weighs every gate, tempered (as before).
     pub sparse_search: bool,
+    /// ENM: query the network tabulated once as a cache (`enm::BakedEnm`
+    /// with its default lattice: 5 cm nodes at the paper's 0.1 m grid, 64
+    /// directions) instead of the network itself. False queries the network
+    /// (the paper).
+    pub baked_map: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -165,7 +170,8 @@ impl LocalizerConfig {
     /// The publication's localizer (DESIGN §4) on `mcl::FilterConfig::paper`:
     /// the ENM with lambda 20 and 128 beams, 80,000 particles then 1,000, no
     /// recovery, no tempering, no mode floor, no KLD bound, every particle
-    /// on every beam and the plain truncated cost (no open-space level).
+    /// on every beam, the plain truncated cost (no open-space level) and the
+    /// network itself (no baked map).
     /// The ENM's 1 m cost truncation and the de-skew have no paper setting
     /// here and stay the bench's.
     pub fn paper() -> Self {
@@ -178,6 +184,7 @@ impl LocalizerConfig {
             open_space: false,
             kld_search: false,
             sparse_search: false,
+            baked_map: false,
             ..Self::bench()
         }
     }
@@ -230,6 +237,7 @@ impl LocalizerConfig {
             open_space: true,
             kld_search: true,
             sparse_search: true,
+            baked_map: true,
         }
     }
 }
@@ -289,6 +297,27 @@ pub struct MapInputs {
     pub enm: Option<Arc<Enm>>,
     pub grid: Option<GridMap>,
     pub exact: Option<ExactMap>,
+    /// `enm` baked ([`BakedEnm`], [`BakeConfig::default`]) by the first
+    /// localizer that queries a baked map, and shared by every clone of
+    /// these inputs (`None` inside when the map was too large to bake).
+    pub(crate) baked_enm: Arc<OnceLock<Option<Arc<BakedEnm>>>>,
+}
+
+impl MapInputs {
+    /// The baked form of `enm` (the first call bakes it; see
+    /// [`MapInputs::baked_enm`]). A map too large for the table's limit
+    /// gives `None` with a note, and the localizer queries the network.
+    fn baked(&self, enm: &Enm) -> Option<Arc<BakedEnm>> {
+        self.baked_enm
+            .get_or_init(|| match BakedEnm::bake(enm, BakeConfig::default()) {
+                Ok(b) => Some(Arc::new(b)),
+                Err(e) => {
+                    eprintln!("note: {e}; the localizer queries the network instead");
+                    None
+                }
+            })
+            .clone()
+    }
 }
 
 /// Clearance of grid free-space samples from occupied cells, metres.
@@ -342,9 +371,15 @@ impl Localizer {
                     .enm
                     .clone()
                     .context("the enm observation model needs a model (--model)")?;
+                let baked = if cfg.baked_map {
+                    maps.baked(&enm)
+                } else {
+                    None
+                };
                 let mut o = EnmObservation::new(enm.clone())
                     .with_lambda(cfg.lambda)
-                    .with_screening(cfg.screening.then(mcl::Screening::default));
+                    .with_screening(cfg.screening.then(mcl::Screening::default))
+                    .with_baked(baked);
                 if !cfg.open_space {
                     o = o.with_open_space(None);
                 }
@@ -625,6 +660,36 @@ mod tests {
     }
 
     #[test]
+    fn the_baked_map_is_baked_once_and_shared_by_every_localizer() {
+        let enm = Arc::new(small_enm());
+        let maps = MapInputs {
+            enm: Some(enm.clone()),
+            ..MapInputs::default()
+        };
+        let copy = maps.clone();
+        let first = maps.baked(&enm).expect("a small map bakes");
+        let again = copy.baked(&enm).expect("the same map");
+        assert!(Arc::ptr_eq(&first, &again));
+        assert_eq!(first.config(), BakeConfig::default());
+        // The bench's localizer queries it, the paper's the network.
+        assert!(LocalizerConfig::bench().baked_map);
+        assert!(!LocalizerConfig::paper().baked_map);
+    }
+
+    /// A trained-looking ENM is not needed here: a grid of non-zero
+    /// features (every cell known) with the paper's sizes.
+    fn small_enm() -> Enm {
+        let cfg = mcl::enm::ModelConfig::default();
+        let shape = cfg.shape();
+        let geom = mcl::enm::net::GridGeom::new([0.0, 0.0], cfg.grid_res, 21, 11);
+        let mut net = mcl::enm::net::Network::<f32>::zeros(shape, geom, 1e-5);
+        for (i, f) in net.features.iter_mut().enumerate() {
+            *f = ((i % 7) as f32 - 3.0) * 0.1;
+        }
+        Enm::from_network(cfg, net, String::new(), String::new())
+    }
+
+    #[test]
     fn the_paper_preset_is_the_publication() {
         let p = LocalizerConfig::paper();
         assert_eq!(p, LocalizerConfig::preset(Preset::Paper));
@@ -632,7 +697,7 @@ mod tests {
         assert_eq!((p.particles, p.tracking_particles), (80_000, 1_000));
         assert_eq!((p.beams, p.lambda), (None, 20.0));
         assert!(!p.recovery && !p.mode_floor && !p.kld_search && !p.sparse_search);
-        assert!(!p.screening && !p.open_space);
+        assert!(!p.screening && !p.open_space && !p.baked_map);
         assert_eq!(p.global_tempering, 1.0);
         let f = p.filter_config();
         assert!(!f.recovery.inject_random && !f.recovery.reexpand);

@@ -27,6 +27,7 @@
 // purpose (explicit, fixed operation order).
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
+pub mod baked;
 pub mod error;
 pub mod gradient;
 pub mod io;
@@ -38,6 +39,7 @@ pub mod paper_kernel;
 pub mod query;
 pub mod train;
 
+pub use baked::{BakeConfig, BakeErrors, BakedEnm};
 pub use error::EnmError;
 pub use loss::LossTerms;
 pub use train::{PosedScan, TrainConfig, TrainProgress, TrainReport, train};

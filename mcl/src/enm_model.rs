@@ -45,7 +45,7 @@
 use std::cell::RefCell;
 use std::sync::Arc;
 
-use enm::Enm;
+use enm::{BakedEnm, Enm};
 use rayon::prelude::*;
 use std::f64::consts::{PI, TAU};
 
@@ -73,6 +73,10 @@ pub const OPEN_SPACE_FRACTION: f64 = 0.8;
 #[derive(Clone, Debug)]
 pub struct EnmObservation {
     enm: Arc<Enm>,
+    /// The network tabulated as a cache ([`BakedEnm`]): when set, every
+    /// query goes to it instead of the network. `None` (the default)
+    /// queries the network.
+    baked: Option<Arc<BakedEnm>>,
     /// Scale of the cost, 1/metres (paper: 20).
     pub lambda: f64,
     /// Number of beams, evenly decimated over the scan (paper: 128).
@@ -178,6 +182,7 @@ impl EnmObservation {
             max_cost: Some(DEFAULT_MAX_COST),
             screening: Some(Screening::default()),
             open_space: enm.sdf_plateau().map(|p| OPEN_SPACE_FRACTION * p as f64),
+            baked: None,
             enm,
         }
     }
@@ -186,6 +191,18 @@ impl EnmObservation {
     pub fn with_open_space(mut self, level: Option<f64>) -> Self {
         self.open_space = level;
         self
+    }
+
+    /// Queries `baked` (the model's network tabulated, see [`BakedEnm`])
+    /// instead of the network; `None` queries the network.
+    pub fn with_baked(mut self, baked: Option<Arc<BakedEnm>>) -> Self {
+        self.baked = baked;
+        self
+    }
+
+    /// Whether the queries go to a baked map.
+    pub fn is_baked(&self) -> bool {
+        self.baked.is_some()
     }
 
     /// Sets the two-stage screening (`None`: every particle on every beam).
@@ -297,13 +314,19 @@ impl EnmObservation {
         match (tau, tau32) {
             (Some(t), Some(t32)) => {
                 let cut = if open { self.full_cost_from(t) } else { t32 };
-                self.enm.query_batch_truncated(qx, qy, qa, cut, sdf, psdf);
+                match &self.baked {
+                    Some(b) => b.query_batch_truncated(qx, qy, qa, cut, sdf, psdf),
+                    None => self.enm.query_batch_truncated(qx, qy, qa, cut, sdf, psdf),
+                }
                 for q in 0..m {
                     costs[q] = truncated_cost(sdf[q], psdf[q], t, t32, cut);
                 }
             }
             _ => {
-                self.enm.query_batch(qx, qy, qa, sdf, psdf);
+                match &self.baked {
+                    Some(b) => b.query_batch(qx, qy, qa, sdf, psdf),
+                    None => self.enm.query_batch(qx, qy, qa, sdf, psdf),
+                }
                 for q in 0..m {
                     costs[q] = 0.5 * (sdf[q].abs() + psdf[q].abs());
                 }

@@ -123,13 +123,17 @@ pub fn measure(opts: &BenchOptions) -> Result<(FmaPeak, serde_json::Value)> {
     maps.enm = Some(enm.clone());
     let mount = drive_mount(&sc)?;
     let mut filters = serde_json::Map::new();
-    for (name, obs) in [
-        ("enm", ObservationKind::Enm),
-        ("likelihood_field", ObservationKind::LikelihoodField),
+    // The ENM on its baked map (the default) and on the network, then the
+    // likelihood field.
+    for (name, obs, baked_map) in [
+        ("enm", ObservationKind::Enm, true),
+        ("enm_network", ObservationKind::Enm, false),
+        ("likelihood_field", ObservationKind::LikelihoodField, false),
     ] {
         eprintln!("filter updates: {name} ...");
         let cfg = LocalizerConfig {
             observation: obs,
+            baked_map,
             ..sc.localizer.clone()
         };
         let f = bench_filter(&cfg, &maps, mount, &drive, &plan, best)?;
@@ -316,7 +320,9 @@ fn bench_queries(
         .map(|(&(name, _), t)| (name.to_string(), json!(median(t).map(|t| q / t))))
         .collect();
     let share = |qps: f64| peak.map(|pk| qps * FLOP_PER_QUERY / 1e9 / pk);
+    let baked = bench_baked(enm, &xs, &ys, &aa, repeats, q / net_full);
     json!({
+        "baked": baked,
         "queries": n,
         "threads": threads,
         "simd_level": format!("{:?}", enm::lane::simd_level()),
@@ -325,6 +331,50 @@ fn bench_queries(
         "network_share_of_peak": share(q / net_full),
         "network_truncated_1m_per_s": q / net_trunc,
         "network_truncated_1m_share_of_peak": share(q / net_trunc),
+    })
+}
+
+/// The baked map ([`enm::BakedEnm`], default lattice) of `enm`: bake
+/// seconds, size, its queries per second on the same queries as the
+/// network's (`network_per_s` measured beside), and its difference from the
+/// network near surfaces.
+fn bench_baked(
+    enm: &Enm,
+    xs: &[f32],
+    ys: &[f32],
+    aa: &[f32],
+    repeats: usize,
+    network_per_s: f64,
+) -> serde_json::Value {
+    let t = Instant::now();
+    let baked = match enm::BakedEnm::bake(enm, enm::BakeConfig::default()) {
+        Ok(b) => b,
+        Err(e) => return json!({ "error": e.to_string() }),
+    };
+    let bake_s = t.elapsed().as_secs_f64();
+    let n = xs.len();
+    let (mut s, mut p) = (vec![0.0f32; n], vec![0.0f32; n]);
+    let full = median_seconds(repeats, || {
+        let t = Instant::now();
+        baked.query_batch(xs, ys, aa, &mut s, &mut p);
+        t.elapsed().as_secs_f64()
+    });
+    let trunc = median_seconds(repeats, || {
+        let t = Instant::now();
+        baked.query_batch_truncated(xs, ys, aa, 1.0, &mut s, &mut p);
+        t.elapsed().as_secs_f64()
+    });
+    let cfg = baked.config();
+    json!({
+        "subdivision": cfg.subdivision,
+        "directions": cfg.directions,
+        "node_spacing_m": baked.spacing(),
+        "bytes": baked.bytes(),
+        "bake_s": bake_s,
+        "per_s": n as f64 / full,
+        "truncated_1m_per_s": n as f64 / trunc,
+        "speedup_over_network": n as f64 / full / network_per_s,
+        "error_against_network": baked.error_against(enm),
     })
 }
 

@@ -87,6 +87,7 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
             each.join(", ")
         );
     }
+    print_baked(&q["baked"]);
     println!(
         "{:<18} {:>10} {:>13} {:>14} {:>10} {:>22} {:>13}",
         "filter (Hz)",
@@ -112,4 +113,34 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
             );
         }
     }
+}
+
+/// The baked map's line: size, speed against the network, error.
+fn print_baked(b: &serde_json::Value) {
+    if let Some(e) = b["error"].as_str() {
+        println!("baked ENM: {e}");
+        return;
+    }
+    let mm = |k: &str| b["error_against_network"][k].as_f64().unwrap_or(f64::NAN) * 1e3;
+    println!(
+        "baked ENM ({:.0} mm nodes, {} directions, {:.1} MiB, baked in {:.2} s): {:.2} M/s, {:.2}x the \
+         network; truncated at 1 m {:.2} M/s",
+        b["node_spacing_m"].as_f64().unwrap_or(0.0) * 1e3,
+        b["directions"],
+        b["bytes"].as_f64().unwrap_or(0.0) / (1 << 20) as f64,
+        b["bake_s"].as_f64().unwrap_or(0.0),
+        b["per_s"].as_f64().unwrap_or(0.0) / 1e6,
+        b["speedup_over_network"].as_f64().unwrap_or(0.0),
+        b["truncated_1m_per_s"].as_f64().unwrap_or(0.0) / 1e6,
+    );
+    println!(
+        "baked ENM against the network within 0.25 m of surfaces: SDF mean {:.1} / p99 {:.1} / max \
+         {:.1} mm, PSDF mean {:.1} / p99 {:.1} / max {:.1} mm",
+        mm("sdf_mean_m"),
+        mm("sdf_p99_m"),
+        mm("sdf_max_m"),
+        mm("psdf_mean_m"),
+        mm("psdf_p99_m"),
+        mm("psdf_max_m"),
+    );
 }

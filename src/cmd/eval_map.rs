@@ -307,7 +307,38 @@ fn print_report(report: &EvalReport, cfg: &EvalConfig) {
     for (k, v) in &rows {
         println!("  {k:<44} {v:>12}");
     }
+    print_baked(report);
     print_breakdowns(s);
+}
+
+/// The baked map's lines: its size and errors against the exact geometry
+/// (beside the network's above) and against the network.
+fn print_baked(report: &EvalReport) {
+    let Some(b) = &report.baked else {
+        println!("  baked map: too large to bake; the localizer queries the network");
+        return;
+    };
+    let a = &b.against_network;
+    let mm = |m: f64| format!("{:.1}", 1e3 * m);
+    println!(
+        "  baked map ({:.0} mm nodes, {} directions, {:.1} MiB, {:.2} s): SDF MAE {}, PSDF MAE {}",
+        1e3 * b.node_spacing_m,
+        b.directions,
+        b.bytes as f64 / (1 << 20) as f64,
+        b.bake_s,
+        cm(b.sdf_mae_cm.map(|c| c / 100.0)),
+        cm(b.psdf_mae_cm.map(|c| c / 100.0)),
+    );
+    println!(
+        "  baked map - network within 0.25 m of surfaces, mm: SDF mean {} / p99 {} / max {}, \
+         PSDF mean {} / p99 {} / max {}",
+        mm(a.sdf_mean_m),
+        mm(a.sdf_p99_m),
+        mm(a.sdf_max_m),
+        mm(a.psdf_mean_m),
+        mm(a.psdf_p99_m),
+        mm(a.psdf_max_m)
+    );
 }
 
 /// Prints the free-side MAE by exact distance, near corners, by view from

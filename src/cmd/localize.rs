@@ -83,6 +83,10 @@ pub struct LocalizeArgs {
     /// keeps particles, see README).
     #[arg(long)]
     pub no_mode_floor: bool,
+    /// ENM: query the network itself (default: the network tabulated once
+    /// as a baked map, about twice as fast; see README).
+    #[arg(long)]
+    pub no_baked_map: bool,
     /// Output bag: the input topics plus what AMCL publishes: /tf map -> odom from the
     /// estimate, /mcl/pose (with covariance) and /mcl/particles; a map -> odom transform of
     /// the input is left out (the estimate replaces it). A name ending in .mcap is one MCAP
@@ -284,6 +288,7 @@ fn localizer_config(args: &LocalizeArgs) -> LocalizerConfig {
         screening: !args.no_screening,
         open_space: !args.no_open_space,
         mode_floor: !args.no_mode_floor,
+        baked_map: !args.no_baked_map,
         ..LocalizerConfig::default()
     }
 }

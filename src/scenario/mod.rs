@@ -51,6 +51,7 @@
 //! mode_floor = true             # keep every plausible mode populated during global search
 //! kld_search = true             # after the first update, KLD-sized search (+ mode floors)
 //! sparse_search = true          # global search: full-likelihood updates every 1/global_tempering gates
+//! baked_map = true              # ENM: query the network tabulated once (false: the network)
 //! # beams, initial_pose = [x, y, yaw], initial_std, deskew, lambda, screening, open_space
 //!
 //! [[kidnap]]                    # teleport at at_s (odometry does not see it)

@@ -56,7 +56,16 @@ fn the_quick_benchmark_writes_every_figure() {
     positive("/training/seconds");
     positive("/enm_queries/network_per_s");
     positive("/enm_queries/network_truncated_1m_per_s");
-    for model in ["enm", "likelihood_field"] {
+    // The baked map beside the network, on the same queries.
+    positive("/enm_queries/baked/per_s");
+    positive("/enm_queries/baked/truncated_1m_per_s");
+    positive("/enm_queries/baked/speedup_over_network");
+    positive("/enm_queries/baked/bytes");
+    for e in ["sdf_mean_m", "sdf_max_m", "psdf_mean_m", "psdf_max_m"] {
+        positive(&format!("/enm_queries/baked/error_against_network/{e}"));
+    }
+    assert!(stdout.contains("baked ENM"), "{stdout}");
+    for model in ["enm", "enm_network", "likelihood_field"] {
         for f in [
             "global_first_hz",
             "global_steady_hz",

@@ -303,6 +303,20 @@ fn tracking_ate_cm(extra: &[&str]) -> f64 {
 }
 
 #[test]
+fn enm_tracking_on_the_network_itself_is_under_5_cm_as_on_the_baked_map() {
+    // The default queries the baked map; `--no-baked-map` the network. Both
+    // track within 5 cm, and they are two computations (the ATE differs).
+    let model = fixture().model.to_str().unwrap();
+    let baked = tracking_ate_cm(&["--model", model]);
+    let network = tracking_ate_cm(&["--model", model, "--no-baked-map"]);
+    assert!(
+        baked < 5.0 && network < 5.0,
+        "baked {baked} cm, network {network} cm"
+    );
+    assert_ne!(baked.to_bits(), network.to_bits(), "{baked} cm both");
+}
+
+#[test]
 fn exact_tracking_is_under_5_cm() {
     let ate = tracking_ate_cm(&[
         "--observation",

@@ -299,6 +299,7 @@ fn eval(model: &Path, out_dir: &Path, seed: u64, threads: Option<usize>) -> serd
     ok(&out, "eval-map");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("SDF MAE"), "{stdout}");
+    assert!(stdout.contains("baked map"), "{stdout}");
     let text = std::fs::read_to_string(out_dir.join("eval-map.json")).unwrap();
     serde_json::from_str(&text).unwrap()
 }
@@ -307,6 +308,7 @@ fn eval(model: &Path, out_dir: &Path, seed: u64, threads: Option<usize>) -> serd
 fn metrics_only(v: &serde_json::Value) -> serde_json::Value {
     let mut r = v["report"].clone();
     r.as_object_mut().unwrap().remove("queries_per_second");
+    r["baked"].as_object_mut().unwrap().remove("bake_s");
     r
 }
 
@@ -337,6 +339,19 @@ fn box_room_map_quality_end_to_end() {
     assert!((file_kb - bytes as f64 / 1024.0).abs() < 1e-9);
     assert!(bytes >= 4 * params);
     assert!(r["queries_per_second"].as_f64().unwrap() > 0.0);
+    // The baked map, on the same samples, is within a centimetre of the
+    // network's errors and differs from the network by millimetres.
+    let b = &r["baked"];
+    let (bs, bp) = (
+        b["sdf_mae_cm"].as_f64().unwrap(),
+        b["psdf_mae_cm"].as_f64().unwrap(),
+    );
+    assert!(bs > 0.0 && bs < sdf_mae + 1.0, "baked SDF MAE {bs} cm");
+    assert!(bp > 0.0 && bp < psdf_mae + 1.0, "baked PSDF MAE {bp} cm");
+    let net = &b["against_network"];
+    assert!(net["sdf_mean_m"].as_f64().unwrap() < 0.01, "{net}");
+    assert!(net["psdf_mean_m"].as_f64().unwrap() < 0.01, "{net}");
+    assert!(b["bytes"].as_u64().unwrap() > 0);
     // Images exist, decode, and have the raster's size (box_room is
     // 6.1 x 4.1 m at 2 cm per pixel).
     let (w, h) = (

@@ -4,6 +4,7 @@
 
 mod common;
 
+mod baked;
 mod deskew;
 mod gradcheck;
 mod io;

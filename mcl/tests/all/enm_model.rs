@@ -384,3 +384,58 @@ fn enm_likelihood_of_a_particle_does_not_depend_on_the_set() {
         }
     }
 }
+
+#[test]
+fn enm_baked_likelihood_follows_the_network() {
+    // The same observation model on the network tabulated once: its
+    // log-likelihoods differ from the network's only by the table's error
+    // (mean beam costs within a few millimetres), and it ranks the poses
+    // alike. It does query the table (the bits differ).
+    let world = World::box_room();
+    let enm = model();
+    let baked = Arc::new(enm::BakedEnm::bake(&enm, enm::BakeConfig::default()).unwrap());
+    let net = EnmObservation::new(enm.clone());
+    let tab = EnmObservation::new(enm.clone()).with_baked(Some(baked));
+    assert!(tab.is_baked() && !net.is_baked());
+    let (mut differ, mut worst) = (0, 0.0f64);
+    for truth in [Pose2::new(2.5, 2.0, 0.3), Pose2::new(6.0, 3.5, -2.0)] {
+        let scan = common::scan(&world, &truth, 1081);
+        let mut p = ParticleSet::default();
+        for s in [
+            (0.0, 0.0, 0.0),
+            (0.15, 0.0, 0.0),
+            (0.0, -0.15, 0.0),
+            (0.0, 0.0, 0.08),
+        ] {
+            p.push(
+                Pose2::new(truth.x + s.0, truth.y + s.1, truth.yaw + s.2),
+                0.0,
+            );
+        }
+        for global in [false, true] {
+            let (mut a, mut b) = (vec![0.0; p.len()], vec![0.0; p.len()]);
+            if global {
+                net.log_likelihoods_global(&p, &scan, &MOUNT, &mut a);
+                tab.log_likelihoods_global(&p, &scan, &MOUNT, &mut b);
+            } else {
+                net.log_likelihoods(&p, &scan, &MOUNT, &mut a);
+                tab.log_likelihoods(&p, &scan, &MOUNT, &mut b);
+            }
+            for k in 0..a.len() {
+                // lambda 20 / m: 0.2 nats is 1 cm of mean beam cost.
+                worst = worst.max((a[k] - b[k]).abs());
+                differ += (a[k].to_bits() != b[k].to_bits()) as usize;
+            }
+            for k in 1..a.len() {
+                assert!(
+                    b[0] > b[k],
+                    "baked: the truth {} against shift {k}: {}",
+                    b[0],
+                    b[k]
+                );
+            }
+        }
+    }
+    assert!(worst < 0.2, "largest difference {worst} nats");
+    assert!(differ > 0, "the baked model gave the network's bits");
+}

@@ -1,0 +1,852 @@
+//! A baked ENM: the network tabulated once as a cache, the SDF over
+//! position and the PSDF over position x direction, and interpolated at
+//! query time instead of evaluating the MLPs.
+//!
+//! Lattice (map frame): nodes sit `h = grid_res / subdivision` metres apart,
+//! node `(i, j)` at `origin + (i, j) * h`, so every feature-grid corner is a
+//! node and each feature cell holds `subdivision^2` lattice cells. The PSDF
+//! is tabulated at `directions` map-frame ray angles `-pi + k * 2 pi /
+//! directions`, stored direction-innermost (`[node][k]`), so the two angles
+//! a query needs sit side by side.
+//!
+//! A query:
+//! - is *unknown* exactly where the network's is (the same cell arithmetic
+//!   and the same known cells, [`crate::Enm`]): it gives
+//!   [`UNKNOWN_DISTANCE`] for both outputs, as do non-finite angles;
+//! - else interpolates the SDF bilinearly over its lattice cell, and the
+//!   PSDF linearly in angle at each of the cell's four nodes, then
+//!   bilinearly.
+//!
+//! Node values come from the network itself. A node on the border of a
+//! known feature cell is evaluated a hair (a thousandth of a grid cell)
+//! inside a known neighbour, so that it carries the known cell's value even
+//! when the cell on its other side is unknown (the network's features are
+//! continuous across cells; the shift moves a value by well under a
+//! micrometre per metre of gradient). Nodes of no known cell are never
+//! read and hold [`UNKNOWN_DISTANCE`].
+//!
+//! Results are deterministic: every query is the same f32 operations in
+//! one order, independent of its neighbours and of the thread count.
+
+use half::f16;
+use rayon::prelude::*;
+
+use crate::error::EnmError;
+use crate::{Enm, UNKNOWN_DISTANCE};
+
+/// Lattice and table size of a [`BakedEnm`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BakeConfig {
+    /// Lattice cells per feature-grid cell along each axis (1 puts nodes
+    /// on the grid corners only; 2 gives 5 cm at the paper's 0.1 m grid).
+    pub subdivision: usize,
+    /// Tabulated ray directions over the full turn.
+    pub directions: usize,
+    /// Largest table, bytes (SDF and PSDF together): baking a larger map
+    /// fails with [`EnmError::InvalidConfig`] instead of allocating it.
+    pub max_bytes: usize,
+}
+
+impl Default for BakeConfig {
+    /// 5 cm nodes at the paper's grid, 32 directions (11.25 degrees), at
+    /// most 2 GiB.
+    fn default() -> Self {
+        Self {
+            subdivision: 2,
+            directions: 32,
+            max_bytes: 2 << 30,
+        }
+    }
+}
+
+/// An ENM tabulated on a lattice (see the module docs).
+#[derive(Clone, Debug)]
+pub struct BakedEnm {
+    config: BakeConfig,
+    /// Feature grid: corner (0, 0), 1 / cell size, corners along x and y.
+    origin: [f32; 2],
+    inv_res: f32,
+    nx: usize,
+    ny: usize,
+    /// Known feature cells (the network's), indexed by corner `iy * nx +
+    /// ix`: -1 known, 0 unknown (a gather mask).
+    known: Vec<i32>,
+    /// Nodes along x and y: `(nx - 1) * subdivision + 1`, the same in y.
+    nodes_x: usize,
+    nodes_y: usize,
+    /// SDF at each node, metres, row-major `[j][i]`, then a row and a node
+    /// of padding (so that every query's four nodes can be read, also where
+    /// the lattice has a single row).
+    sdf: Vec<f32>,
+    /// PSDF at each node and direction, metres, as IEEE half-precision
+    /// bits, `[j][i][k]` with `directions + 1` entries per node (the last
+    /// repeats the first, so the two directions of a query always sit side
+    /// by side), padded as `sdf`.
+    psdf: Vec<u16>,
+}
+
+/// Queries per parallel task.
+const CHUNK: usize = 4096;
+
+impl BakedEnm {
+    /// Tabulates `enm` (about `nodes * (directions + 1)` network queries,
+    /// only at the nodes of known cells). Fails for a zero subdivision or
+    /// direction count, or when the table would exceed `max_bytes`.
+    pub fn bake(enm: &Enm, config: BakeConfig) -> Result<Self, EnmError> {
+        let g = enm.net.geom;
+        let (sub, nd) = (config.subdivision, config.directions);
+        if sub == 0 || nd == 0 {
+            return Err(EnmError::InvalidConfig(format!(
+                "a baked map needs a subdivision and a direction count of at least 1 \
+                 (got {sub} and {nd})"
+            )));
+        }
+        let nodes_x = (g.nx.max(1) - 1).saturating_mul(sub).saturating_add(1);
+        let nodes_y = (g.ny.max(1) - 1).saturating_mul(sub).saturating_add(1);
+        let slots = nodes_x
+            .saturating_mul(nodes_y.saturating_add(1))
+            .saturating_add(1);
+        let values = slots.saturating_mul(nd.saturating_add(2));
+        let bytes = slots
+            .saturating_mul(4)
+            .saturating_add(slots.saturating_mul(nd.saturating_add(1)).saturating_mul(2));
+        // Table indices are i32 (the gathers'), whatever the limit says.
+        if bytes > config.max_bytes || values > i32::MAX as usize {
+            return Err(EnmError::InvalidConfig(format!(
+                "the baked map would take {:.1} MiB ({nodes_x} x {nodes_y} nodes x {} values), \
+                 more than its limit of {:.1} MiB: use fewer directions or a coarser \
+                 subdivision, or query the network",
+                bytes as f64 / (1 << 20) as f64,
+                nd + 1,
+                config.max_bytes as f64 / (1 << 20) as f64
+            )));
+        }
+        let mut baked = BakedEnm {
+            config,
+            origin: g.origin,
+            inv_res: g.inv_res,
+            nx: g.nx,
+            ny: g.ny,
+            known: enm.known.iter().map(|&k| -(k as i32)).collect(),
+            nodes_x,
+            nodes_y,
+            sdf: vec![UNKNOWN_DISTANCE; slots],
+            psdf: vec![f16::from_f32(UNKNOWN_DISTANCE).to_bits(); slots * (nd + 1)],
+        };
+        baked.fill(enm);
+        Ok(baked)
+    }
+
+    /// Evaluates the network at every node of a known cell, a block of
+    /// nodes at a time (bounded scratch memory).
+    fn fill(&mut self, enm: &Enm) {
+        const BLOCK: usize = 8192;
+        let mut ids = Vec::new();
+        let (mut xs, mut ys) = (Vec::new(), Vec::new());
+        for j in 0..self.nodes_y {
+            for i in 0..self.nodes_x {
+                if let Some((x, y)) = self.node_sample_point(i, j) {
+                    ids.push(j * self.nodes_x + i);
+                    xs.push(x);
+                    ys.push(y);
+                }
+            }
+        }
+        let mut sdf = vec![0.0f32; ids.len()];
+        enm.sdf_batch(&xs, &ys, &mut sdf);
+        for (&id, &s) in ids.iter().zip(&sdf) {
+            self.sdf[id] = s;
+        }
+        let nd = self.config.directions;
+        let angles: Vec<f32> = (0..nd).map(|k| self.direction(k)).collect();
+        let m = BLOCK * nd;
+        let (mut qx, mut qy, mut qa) = (
+            Vec::with_capacity(m),
+            Vec::with_capacity(m),
+            Vec::with_capacity(m),
+        );
+        let (mut s, mut p) = (vec![0.0f32; m], vec![0.0f32; m]);
+        for start in (0..ids.len()).step_by(BLOCK) {
+            let end = (start + BLOCK).min(ids.len());
+            qx.clear();
+            qy.clear();
+            qa.clear();
+            for q in start..end {
+                qx.extend(std::iter::repeat_n(xs[q], nd));
+                qy.extend(std::iter::repeat_n(ys[q], nd));
+                qa.extend_from_slice(&angles);
+            }
+            let k = qx.len();
+            enm.query_batch(&qx, &qy, &qa, &mut s[..k], &mut p[..k]);
+            for (q, &id) in ids[start..end].iter().enumerate() {
+                let row = &mut self.psdf[id * (nd + 1)..(id + 1) * (nd + 1)];
+                for (k, v) in row.iter_mut().enumerate() {
+                    *v = f16::from_f32(p[q * nd + k % nd]).to_bits();
+                }
+            }
+        }
+    }
+
+    /// Map-frame angle of tabulated direction `k`, radians.
+    fn direction(&self, k: usize) -> f32 {
+        let nd = self.config.directions as f64;
+        (-std::f64::consts::PI + k as f64 * std::f64::consts::TAU / nd) as f32
+    }
+
+    /// Where node `(i, j)` is evaluated: the node itself, moved a
+    /// thousandth of a cell into a known feature cell it borders when it
+    /// lies on a cell edge (preferring the cell the network would locate it
+    /// in); `None` when it borders no known cell.
+    fn node_sample_point(&self, i: usize, j: usize) -> Option<(f32, f32)> {
+        let sub = self.config.subdivision;
+        let cells = |n: usize, corners: usize| -> Vec<usize> {
+            let c = n / sub;
+            let mut v = Vec::with_capacity(2);
+            if c + 1 < corners {
+                v.push(c);
+            }
+            if n.is_multiple_of(sub) && c >= 1 {
+                v.push(c - 1);
+            }
+            v
+        };
+        let (cxs, cys) = (cells(i, self.nx), cells(j, self.ny));
+        let (cx, cy) = cys
+            .iter()
+            .flat_map(|&cy| cxs.iter().map(move |&cx| (cx, cy)))
+            .find(|&(cx, cy)| self.known[cy * self.nx + cx] != 0)?;
+        let res = 1.0 / self.inv_res as f64;
+        let h = res / sub as f64;
+        let shift = 1e-3 * res;
+        let toward = |node: usize, cell: usize| -> f64 {
+            if !node.is_multiple_of(sub) {
+                0.0
+            } else if node / sub == cell {
+                shift
+            } else {
+                -shift
+            }
+        };
+        let x = self.origin[0] as f64 + i as f64 * h + toward(i, cx);
+        let y = self.origin[1] as f64 + j as f64 * h + toward(j, cy);
+        Some((x as f32, y as f32))
+    }
+
+    /// Map-frame position of node `(0, 0)`, metres (the feature grid's
+    /// corner `(0, 0)`).
+    pub fn origin(&self) -> [f32; 2] {
+        self.origin
+    }
+
+    /// Node spacing, metres.
+    pub fn spacing(&self) -> f32 {
+        1.0 / self.inv_res / self.config.subdivision as f32
+    }
+
+    /// Nodes along x and y.
+    pub fn nodes(&self) -> (usize, usize) {
+        (self.nodes_x, self.nodes_y)
+    }
+
+    /// The SDF stored at node `(i, j)`, metres. Panics outside the lattice.
+    pub fn node_sdf(&self, i: usize, j: usize) -> f32 {
+        assert!(
+            i < self.nodes_x && j < self.nodes_y,
+            "node ({i}, {j}) outside the lattice"
+        );
+        self.sdf[j * self.nodes_x + i]
+    }
+
+    /// The PSDF stored at node `(i, j)` for each tabulated direction,
+    /// metres (rounded to half precision). Panics outside the lattice.
+    pub fn node_psdf(&self, i: usize, j: usize) -> Vec<f32> {
+        assert!(
+            i < self.nodes_x && j < self.nodes_y,
+            "node ({i}, {j}) outside the lattice"
+        );
+        let nd = self.config.directions;
+        let n = j * self.nodes_x + i;
+        self.psdf[n * (nd + 1)..n * (nd + 1) + nd]
+            .iter()
+            .map(|&h| half_to_f32(h))
+            .collect()
+    }
+
+    /// The difference from the network near surfaces, on a fixed probe:
+    /// the known points of a regular [`ERROR_PROBE`] x [`ERROR_PROBE`]
+    /// lattice over the map's bounds (offset from the nodes) where the
+    /// network's SDF is within [`ERROR_BAND`] of a surface, each along
+    /// [`ERROR_DIRECTIONS`] ray directions between the tabulated ones. The
+    /// PSDF counts where the network's is below 1 m (where the filter's
+    /// truncated beam cost uses it). Deterministic.
+    pub fn error_against(&self, enm: &Enm) -> BakeErrors {
+        let [x0, y0, x1, y1] = enm.bounds();
+        let n = ERROR_PROBE;
+        let (mut xs, mut ys) = (Vec::with_capacity(n * n), Vec::with_capacity(n * n));
+        for i in 0..n {
+            for j in 0..n {
+                xs.push(x0 + (x1 - x0) * (i as f32 + 0.37) / n as f32);
+                ys.push(y0 + (y1 - y0) * (j as f32 + 0.61) / n as f32);
+            }
+        }
+        let mut s = vec![0.0f32; xs.len()];
+        enm.sdf_batch(&xs, &ys, &mut s);
+        let (mut qx, mut qy, mut qa) = (Vec::new(), Vec::new(), Vec::new());
+        for q in 0..xs.len() {
+            if s[q] != UNKNOWN_DISTANCE && s[q].abs() < ERROR_BAND {
+                for k in 0..ERROR_DIRECTIONS {
+                    let a = -std::f32::consts::PI
+                        + (k as f32 + 0.5 + 0.29 * (q % 3) as f32) * std::f32::consts::TAU
+                            / ERROR_DIRECTIONS as f32;
+                    qx.push(xs[q]);
+                    qy.push(ys[q]);
+                    qa.push(a);
+                }
+            }
+        }
+        let m = qx.len();
+        let (mut s0, mut p0, mut s1, mut p1) =
+            (vec![0.0; m], vec![0.0; m], vec![0.0; m], vec![0.0; m]);
+        enm.query_batch(&qx, &qy, &qa, &mut s0, &mut p0);
+        self.query_batch(&qx, &qy, &qa, &mut s1, &mut p1);
+        let mut ds: Vec<f32> = (0..m)
+            .step_by(ERROR_DIRECTIONS)
+            .map(|q| (s0[q] - s1[q]).abs())
+            .collect();
+        let mut dp: Vec<f32> = (0..m)
+            .filter(|&q| p0[q].abs() < 1.0)
+            .map(|q| (p0[q] - p1[q]).abs())
+            .collect();
+        let (sdf_mean_m, sdf_p99_m, sdf_max_m) = summary(&mut ds);
+        let (psdf_mean_m, psdf_p99_m, psdf_max_m) = summary(&mut dp);
+        BakeErrors {
+            points: ds.len(),
+            sdf_mean_m,
+            sdf_p99_m,
+            sdf_max_m,
+            psdf_mean_m,
+            psdf_p99_m,
+            psdf_max_m,
+        }
+    }
+
+    /// The settings it was baked with.
+    pub fn config(&self) -> BakeConfig {
+        self.config
+    }
+
+    /// Size of the tables, bytes.
+    pub fn bytes(&self) -> usize {
+        self.sdf.len() * std::mem::size_of::<f32>()
+            + self.psdf.len() * std::mem::size_of::<u16>()
+            + self.known.len() * std::mem::size_of::<i32>()
+    }
+
+    /// Batched query, as [`Enm::query_batch`]: map-frame points (metres) and
+    /// ray directions (radians, any finite value) to SDF and PSDF (metres),
+    /// interpolated from the tables. Panics if the slices differ in length.
+    pub fn query_batch(
+        &self,
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        sdf: &mut [f32],
+        psdf: &mut [f32],
+    ) {
+        self.query_batch_truncated(xs, ys, angles, f32::INFINITY, sdf, psdf);
+    }
+
+    /// Truncated batched query, as [`Enm::query_batch_truncated`]: the PSDF
+    /// is interpolated only where `|sdf| < tau`, and is `NaN` at the other
+    /// known points; unknown points and non-finite angles give
+    /// [`UNKNOWN_DISTANCE`] for both outputs. Panics if the slices differ in
+    /// length. Parallel over chunks; results do not depend on the thread
+    /// count.
+    pub fn query_batch_truncated(
+        &self,
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        tau: f32,
+        sdf: &mut [f32],
+        psdf: &mut [f32],
+    ) {
+        let n = xs.len();
+        assert!(
+            ys.len() == n && angles.len() == n && sdf.len() == n && psdf.len() == n,
+            "query slices must have equal lengths"
+        );
+        sdf.par_chunks_mut(CHUNK)
+            .zip(psdf.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(c, (s, p))| {
+                let o = c * CHUNK;
+                let m = s.len();
+                self.query_chunk(&xs[o..o + m], &ys[o..o + m], &angles[o..o + m], tau, s, p);
+            });
+    }
+
+    fn query_chunk(
+        &self,
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        tau: f32,
+        sdf: &mut [f32],
+        psdf: &mut [f32],
+    ) {
+        lookup_chunk_dispatched(self, xs, ys, angles, tau, sdf, psdf);
+    }
+
+    /// The tabulated direction below angle `a` (radians, finite), `k` in
+    /// `0..directions`, and the fraction of the way to direction `k + 1`
+    /// (stored after it, also for the last).
+    #[inline(always)]
+    fn direction_interval(&self, a: f32) -> (usize, f32) {
+        let nd = self.config.directions;
+        let ndf = nd as f32;
+        let turns = (a + std::f32::consts::PI) * (1.0 / std::f32::consts::TAU);
+        let r = (turns - turns.floor()) * ndf;
+        let k = (r.floor() as usize).min(nd - 1);
+        let ta = (r - k as f32).clamp(0.0, 1.0);
+        (k, ta)
+    }
+}
+
+/// Points per axis of the probe of [`BakedEnm::error_against`].
+pub const ERROR_PROBE: usize = 256;
+/// Metres from a surface (network SDF) within which a probe point counts.
+pub const ERROR_BAND: f32 = 0.25;
+/// Ray directions per probe point.
+pub const ERROR_DIRECTIONS: usize = 16;
+
+/// Absolute differences between a baked map and its network
+/// ([`BakedEnm::error_against`]), metres.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct BakeErrors {
+    /// Probe points (known, near a surface).
+    pub points: usize,
+    /// SDF: mean, 99th percentile and largest difference.
+    pub sdf_mean_m: f64,
+    pub sdf_p99_m: f64,
+    pub sdf_max_m: f64,
+    /// PSDF (where the network's is below 1 m): mean, 99th percentile and
+    /// largest difference.
+    pub psdf_mean_m: f64,
+    pub psdf_p99_m: f64,
+    pub psdf_max_m: f64,
+}
+
+/// Mean, 99th percentile and maximum (0 for an empty set).
+fn summary(v: &mut [f32]) -> (f64, f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0, 0.0);
+    }
+    v.sort_unstable_by(f32::total_cmp);
+    let mean = v.iter().map(|x| *x as f64).sum::<f64>() / v.len() as f64;
+    (
+        mean,
+        v[(v.len() - 1) * 99 / 100] as f64,
+        v[v.len() - 1] as f64,
+    )
+}
+
+/// Per-query state between the two passes of [`lookup_chunk`].
+#[derive(Clone, Copy, Default)]
+struct Located {
+    /// 1 + node `(i, j)` of the lattice cell, 0 when no PSDF is needed.
+    node: u32,
+    /// Bilinear weights of the cell's nodes `00, 10, 01, 11`.
+    w: [f32; 4],
+}
+
+/// Both passes over one chunk: (1) known test, lattice cell, weights and
+/// SDF for every query, branch-free; (2) the PSDF of the known queries with
+/// `|sdf| < tau`.
+#[inline(always)]
+fn lookup_chunk(
+    t: &BakedEnm,
+    xs: &[f32],
+    ys: &[f32],
+    angles: &[f32],
+    tau: f32,
+    sdf: &mut [f32],
+    psdf: &mut [f32],
+) {
+    let n = xs.len();
+    let (ys, angles, sdf, psdf) = (&ys[..n], &angles[..n], &mut sdf[..n], &mut psdf[..n]);
+    let mut loc = [Located::default(); CHUNK];
+    let loc = &mut loc[..n];
+    let sub = t.config.subdivision;
+    let subf = sub as f32;
+    let (mx, my) = ((t.nx - 1) as f32, (t.ny - 1) as f32);
+    for q in 0..n {
+        let u = (xs[q] - t.origin[0]) * t.inv_res;
+        let v = (ys[q] - t.origin[1]) * t.inv_res;
+        let (fu, fv) = (u.floor(), v.floor());
+        let inside = (u >= 0.0) & (v >= 0.0) & (fu < mx) & (fv < my) & angles[q].is_finite();
+        let (cu, cv) = if inside {
+            (fu as usize, fv as usize)
+        } else {
+            (0, 0)
+        };
+        let known = inside && t.known[cv * t.nx + cu] != 0;
+        let ru = ((u - fu) * subf).clamp(0.0, subf);
+        let rv = ((v - fv) * subf).clamp(0.0, subf);
+        let (ku, kv) = (
+            (ru.floor() as usize).min(sub - 1),
+            (rv.floor() as usize).min(sub - 1),
+        );
+        let (tx, ty) = (ru - ku as f32, rv - kv as f32);
+        let node = if known {
+            (cv * sub + kv) * t.nodes_x + cu * sub + ku
+        } else {
+            0
+        };
+        let (gx, gy) = (1.0 - tx, 1.0 - ty);
+        let w = [gx * gy, tx * gy, gx * ty, tx * ty];
+        let st = &t.sdf;
+        let nx = t.nodes_x;
+        let s =
+            w[0] * st[node] + w[1] * st[node + 1] + w[2] * st[node + nx] + w[3] * st[node + nx + 1];
+        sdf[q] = if known { s } else { UNKNOWN_DISTANCE };
+        psdf[q] = if known { f32::NAN } else { UNKNOWN_DISTANCE };
+        loc[q] = Located {
+            node: if known && s.abs() < tau {
+                node as u32 + 1
+            } else {
+                0
+            },
+            w,
+        };
+    }
+    for q in 0..n {
+        if loc[q].node != 0 {
+            psdf[q] = psdf_at(t, angles[q], loc[q].node as usize - 1, loc[q].w);
+        }
+    }
+}
+
+/// Pass 2 of one query: the PSDF at angle `a` (radians, finite), linear in
+/// angle at the four nodes of the lattice cell from `node`, then bilinear
+/// with the weights `w`.
+#[inline(always)]
+fn psdf_at(t: &BakedEnm, a: f32, node: usize, w: [f32; 4]) -> f32 {
+    let (k, ta) = t.direction_interval(a);
+    let stride = t.config.directions + 1;
+    let pt = &t.psdf;
+    let at = |node: usize| -> f32 {
+        let i = node * stride + k;
+        (1.0 - ta) * half_to_f32(pt[i]) + ta * half_to_f32(pt[i + 1])
+    };
+    let nx = t.nodes_x;
+    w[0] * at(node) + w[1] * at(node + 1) + w[2] * at(node + nx) + w[3] * at(node + nx + 1)
+}
+
+/// [`lookup_chunk`] with AVX2 gathers where the CPU has AVX2 and FMA (the
+/// same operations per query, so the same bits), else the portable loop.
+fn lookup_chunk_dispatched(
+    t: &BakedEnm,
+    xs: &[f32],
+    ys: &[f32],
+    angles: &[f32],
+    tau: f32,
+    sdf: &mut [f32],
+    psdf: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::lane::simd_level() >= crate::lane::SimdLevel::Avx2Fma
+        && std::arch::is_x86_feature_detected!("f16c")
+    {
+        // SAFETY: AVX2, FMA and F16C were detected at runtime.
+        unsafe { avx2::lookup_chunk(t, xs, ys, angles, tau, sdf, psdf) };
+        return;
+    }
+    lookup_chunk(t, xs, ys, angles, tau, sdf, psdf);
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    //! [`super::lookup_chunk`] eight queries at a time: the same f32
+    //! operations in the same order per query (no fused multiply-adds), the
+    //! table reads as gathers. The last `n % 8` queries take the portable
+    //! loop.
+
+    use std::arch::x86_64::*;
+
+    use super::{BakedEnm, CHUNK, UNKNOWN_DISTANCE};
+
+    /// See the module docs. Safety: the CPU must have AVX2, FMA and F16C.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    pub(super) unsafe fn lookup_chunk(
+        t: &BakedEnm,
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        tau: f32,
+        sdf: &mut [f32],
+        psdf: &mut [f32],
+    ) {
+        let n = xs.len();
+        assert!(
+            n <= CHUNK && ys.len() == n && angles.len() == n && sdf.len() == n && psdf.len() == n
+        );
+        let n8 = n / 8 * 8;
+        let mut node = [0i32; CHUNK];
+        let mut w = [[0.0f32; CHUNK]; 4];
+        let mut need = [0i32; CHUNK + 8];
+        let mut n_need = 0;
+        for q in (0..n8).step_by(8) {
+            // SAFETY: q + 8 <= n for every slice; the table indices are in
+            // bounds (see `locate`).
+            let needs = unsafe { locate(t, xs, ys, angles, tau, q, sdf, psdf, &mut node, &mut w) };
+            let mut bits = needs as u32;
+            while bits != 0 {
+                need[n_need] = q as i32 + bits.trailing_zeros() as i32;
+                n_need += 1;
+                bits &= bits - 1;
+            }
+        }
+        let n_full = n_need / 8 * 8;
+        for g in (0..n_full).step_by(8) {
+            // SAFETY: the eight entries of `need` from `g` are located
+            // queries.
+            unsafe { interpolate_psdf(t, angles, &need[g..g + 8], &node, &w, psdf) };
+        }
+        // The rest, and the queries past the last full vector, one by one
+        // (the portable arithmetic, the same bits).
+        let rest: Vec<usize> = need[n_full..n_need].iter().map(|&q| q as usize).collect();
+        for q in rest {
+            psdf[q] = super::psdf_at(
+                t,
+                angles[q],
+                node[q] as usize,
+                [w[0][q], w[1][q], w[2][q], w[3][q]],
+            );
+        }
+        if n8 < n {
+            super::lookup_chunk(
+                t,
+                &xs[n8..],
+                &ys[n8..],
+                &angles[n8..],
+                tau,
+                &mut sdf[n8..],
+                &mut psdf[n8..],
+            );
+        }
+    }
+
+    /// Pass 1 for queries `q..q + 8`: writes their SDF and provisional
+    /// PSDF, their node and weights; returns the mask of those that need a
+    /// PSDF (known, `|sdf| < tau`). Safety: AVX2; `q + 8 <= xs.len()`.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    unsafe fn locate(
+        t: &BakedEnm,
+        xs: &[f32],
+        ys: &[f32],
+        angles: &[f32],
+        tau: f32,
+        q: usize,
+        sdf: &mut [f32],
+        psdf: &mut [f32],
+        node: &mut [i32; CHUNK],
+        w: &mut [[f32; CHUNK]; 4],
+    ) -> i32 {
+        let sub = t.config.subdivision as i32;
+        let subf = _mm256_set1_ps(sub as f32);
+        let zero = _mm256_setzero_ps();
+        let one = _mm256_set1_ps(1.0);
+        // SAFETY (all loads and stores): q + 8 <= len of every slice.
+        let (x, y, a) = unsafe {
+            (
+                _mm256_loadu_ps(xs.as_ptr().add(q)),
+                _mm256_loadu_ps(ys.as_ptr().add(q)),
+                _mm256_loadu_ps(angles.as_ptr().add(q)),
+            )
+        };
+        let u = _mm256_mul_ps(
+            _mm256_sub_ps(x, _mm256_set1_ps(t.origin[0])),
+            _mm256_set1_ps(t.inv_res),
+        );
+        let v = _mm256_mul_ps(
+            _mm256_sub_ps(y, _mm256_set1_ps(t.origin[1])),
+            _mm256_set1_ps(t.inv_res),
+        );
+        let (fu, fv) = (_mm256_floor_ps(u), _mm256_floor_ps(v));
+        let abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+        let finite =
+            _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(a, abs), _mm256_set1_ps(f32::INFINITY));
+        let inside = _mm256_and_ps(
+            _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GE_OQ>(u, zero),
+                _mm256_cmp_ps::<_CMP_GE_OQ>(v, zero),
+            ),
+            _mm256_and_ps(
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(fu, _mm256_set1_ps((t.nx - 1) as f32)),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(fv, _mm256_set1_ps((t.ny - 1) as f32)),
+                ),
+                finite,
+            ),
+        );
+        let cu = _mm256_cvttps_epi32(_mm256_and_ps(fu, inside));
+        let cv = _mm256_cvttps_epi32(_mm256_and_ps(fv, inside));
+        let cell = _mm256_add_epi32(_mm256_mullo_epi32(cv, _mm256_set1_epi32(t.nx as i32)), cu);
+        // SAFETY: `cell` is a corner index of a cell (0 outside the grid).
+        let known = unsafe {
+            _mm256_mask_i32gather_epi32::<4>(
+                _mm256_setzero_si256(),
+                t.known.as_ptr(),
+                cell,
+                _mm256_castps_si256(inside),
+            )
+        };
+        let known = _mm256_and_ps(_mm256_castsi256_ps(known), inside);
+        let ru = _mm256_max_ps(
+            _mm256_min_ps(_mm256_mul_ps(_mm256_sub_ps(u, fu), subf), subf),
+            zero,
+        );
+        let rv = _mm256_max_ps(
+            _mm256_min_ps(_mm256_mul_ps(_mm256_sub_ps(v, fv), subf), subf),
+            zero,
+        );
+        let top = _mm256_set1_epi32(sub - 1);
+        let ku = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_floor_ps(ru)), top);
+        let kv = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_floor_ps(rv)), top);
+        let tx = _mm256_sub_ps(ru, _mm256_cvtepi32_ps(ku));
+        let ty = _mm256_sub_ps(rv, _mm256_cvtepi32_ps(kv));
+        let sv = _mm256_set1_epi32(sub);
+        let row = _mm256_add_epi32(_mm256_mullo_epi32(cv, sv), kv);
+        let col = _mm256_add_epi32(_mm256_mullo_epi32(cu, sv), ku);
+        let nodes_x = _mm256_set1_epi32(t.nodes_x as i32);
+        let nd00 = _mm256_add_epi32(_mm256_mullo_epi32(row, nodes_x), col);
+        let nd00 = _mm256_and_si256(nd00, _mm256_castps_si256(known));
+        let (gx, gy) = (_mm256_sub_ps(one, tx), _mm256_sub_ps(one, ty));
+        let ws = [
+            _mm256_mul_ps(gx, gy),
+            _mm256_mul_ps(tx, gy),
+            _mm256_mul_ps(gx, ty),
+            _mm256_mul_ps(tx, ty),
+        ];
+        let offs = [0, 1, t.nodes_x as i32, t.nodes_x as i32 + 1];
+        let st = t.sdf.as_ptr();
+        // SAFETY: node + offset is within the padded table for every node
+        // of the lattice (and for node 0).
+        let g = |k: usize| unsafe {
+            _mm256_i32gather_ps::<4>(st, _mm256_add_epi32(nd00, _mm256_set1_epi32(offs[k])))
+        };
+        let s = _mm256_add_ps(
+            _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(ws[0], g(0)), _mm256_mul_ps(ws[1], g(1))),
+                _mm256_mul_ps(ws[2], g(2)),
+            ),
+            _mm256_mul_ps(ws[3], g(3)),
+        );
+        let unknown = _mm256_set1_ps(UNKNOWN_DISTANCE);
+        let needs = _mm256_and_ps(
+            known,
+            _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(s, abs), _mm256_set1_ps(tau)),
+        );
+        unsafe {
+            _mm256_storeu_ps(sdf.as_mut_ptr().add(q), _mm256_blendv_ps(unknown, s, known));
+            _mm256_storeu_ps(
+                psdf.as_mut_ptr().add(q),
+                _mm256_blendv_ps(unknown, _mm256_set1_ps(f32::NAN), known),
+            );
+            _mm256_storeu_si256(node.as_mut_ptr().add(q) as *mut __m256i, nd00);
+            for k in 0..4 {
+                _mm256_storeu_ps(w[k].as_mut_ptr().add(q), ws[k]);
+            }
+        }
+        _mm256_movemask_ps(needs)
+    }
+
+    /// Pass 2 for the eight queries `idx`: the PSDF, linear in angle at the
+    /// four nodes, then bilinear. Safety: AVX2; `idx` are located queries.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    unsafe fn interpolate_psdf(
+        t: &BakedEnm,
+        angles: &[f32],
+        idx: &[i32],
+        node: &[i32; CHUNK],
+        w: &[[f32; CHUNK]; 4],
+        psdf: &mut [f32],
+    ) {
+        let nd = t.config.directions as i32;
+        // SAFETY: idx holds 8 query indices below the chunk's length.
+        let (id, a, nd00) = unsafe {
+            let id = _mm256_loadu_si256(idx.as_ptr() as *const __m256i);
+            (
+                id,
+                _mm256_i32gather_ps::<4>(angles.as_ptr(), id),
+                _mm256_i32gather_epi32::<4>(node.as_ptr(), id),
+            )
+        };
+        let wk = |k: usize| unsafe { _mm256_i32gather_ps::<4>(w[k].as_ptr(), id) };
+        let (k0, ta) = direction_interval(a, nd);
+        let one = _mm256_set1_ps(1.0);
+        let ga = _mm256_sub_ps(one, ta);
+        let stride = nd + 1;
+        let base = _mm256_add_epi32(_mm256_mullo_epi32(nd00, _mm256_set1_epi32(stride)), k0);
+        let pt = t.psdf.as_ptr() as *const i32;
+        let nx = t.nodes_x as i32;
+        let offs = [0, stride, nx * stride, (nx + 1) * stride];
+        let low = _mm256_set1_epi32(0xffff);
+        // SAFETY: every node of a located query and its direction entries
+        // k and k + 1 lie inside the padded table; a 4-byte gather at the
+        // 2-byte index i reads entries i and i + 1.
+        let at = |k: usize| unsafe {
+            let pair =
+                _mm256_i32gather_epi32::<2>(pt, _mm256_add_epi32(base, _mm256_set1_epi32(offs[k])));
+            let halves = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(
+                _mm256_and_si256(pair, low),
+                _mm256_srli_epi32::<16>(pair),
+            ));
+            let p0 = _mm256_cvtph_ps(_mm256_castsi256_si128(halves));
+            let p1 = _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(halves));
+            _mm256_add_ps(_mm256_mul_ps(ga, p0), _mm256_mul_ps(ta, p1))
+        };
+        let p = _mm256_add_ps(
+            _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(wk(0), at(0)), _mm256_mul_ps(wk(1), at(1))),
+                _mm256_mul_ps(wk(2), at(2)),
+            ),
+            _mm256_mul_ps(wk(3), at(3)),
+        );
+        let mut out = [0.0f32; 8];
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), p) };
+        for l in 0..8 {
+            psdf[idx[l] as usize] = out[l];
+        }
+    }
+
+    /// [`BakedEnm::direction_interval`](super::BakedEnm) for eight angles
+    /// (finite, radians): the two direction indices and the fraction.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    fn direction_interval(a: __m256, nd: i32) -> (__m256i, __m256) {
+        let turns = _mm256_mul_ps(
+            _mm256_add_ps(a, _mm256_set1_ps(std::f32::consts::PI)),
+            _mm256_set1_ps(1.0 / std::f32::consts::TAU),
+        );
+        let r = _mm256_mul_ps(
+            _mm256_sub_ps(turns, _mm256_floor_ps(turns)),
+            _mm256_set1_ps(nd as f32),
+        );
+        let k = _mm256_min_epi32(
+            _mm256_cvttps_epi32(_mm256_floor_ps(r)),
+            _mm256_set1_epi32(nd - 1),
+        );
+        let ta = _mm256_max_ps(
+            _mm256_min_ps(_mm256_sub_ps(r, _mm256_cvtepi32_ps(k)), _mm256_set1_ps(1.0)),
+            _mm256_setzero_ps(),
+        );
+        (k, ta)
+    }
+}
+
+/// The f32 value of half-precision bits (exact).
+#[inline(always)]
+fn half_to_f32(h: u16) -> f32 {
+    f16::from_bits(h).to_f32()
+}
