@@ -382,20 +382,16 @@ impl BakedEnm {
             .for_each(|(c, (s, p))| {
                 let o = c * CHUNK;
                 let m = s.len();
-                self.query_chunk(&xs[o..o + m], &ys[o..o + m], &angles[o..o + m], tau, s, p);
+                lookup_chunk_dispatched(
+                    self,
+                    &xs[o..o + m],
+                    &ys[o..o + m],
+                    &angles[o..o + m],
+                    tau,
+                    s,
+                    p,
+                );
             });
-    }
-
-    fn query_chunk(
-        &self,
-        xs: &[f32],
-        ys: &[f32],
-        angles: &[f32],
-        tau: f32,
-        sdf: &mut [f32],
-        psdf: &mut [f32],
-    ) {
-        lookup_chunk_dispatched(self, xs, ys, angles, tau, sdf, psdf);
     }
 
     /// The tabulated direction below angle `a` (radians, finite), `k` in
@@ -653,10 +649,6 @@ mod avx2 {
         node: &mut [i32; CHUNK],
         w: &mut [[f32; CHUNK]; 4],
     ) -> i32 {
-        let sub = t.config.subdivision as i32;
-        let subf = _mm256_set1_ps(sub as f32);
-        let zero = _mm256_setzero_ps();
-        let one = _mm256_set1_ps(1.0);
         // SAFETY (all loads and stores): q + 8 <= len of every slice.
         let (x, y, a) = unsafe {
             (
@@ -665,85 +657,16 @@ mod avx2 {
                 _mm256_loadu_ps(angles.as_ptr().add(q)),
             )
         };
-        let u = _mm256_mul_ps(
-            _mm256_sub_ps(x, _mm256_set1_ps(t.origin[0])),
-            _mm256_set1_ps(t.inv_res),
-        );
-        let v = _mm256_mul_ps(
-            _mm256_sub_ps(y, _mm256_set1_ps(t.origin[1])),
-            _mm256_set1_ps(t.inv_res),
-        );
-        let (fu, fv) = (_mm256_floor_ps(u), _mm256_floor_ps(v));
-        let abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
-        let finite =
-            _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(a, abs), _mm256_set1_ps(f32::INFINITY));
-        let inside = _mm256_and_ps(
-            _mm256_and_ps(
-                _mm256_cmp_ps::<_CMP_GE_OQ>(u, zero),
-                _mm256_cmp_ps::<_CMP_GE_OQ>(v, zero),
-            ),
-            _mm256_and_ps(
-                _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(fu, _mm256_set1_ps((t.nx - 1) as f32)),
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(fv, _mm256_set1_ps((t.ny - 1) as f32)),
-                ),
-                finite,
-            ),
-        );
-        let cu = _mm256_cvttps_epi32(_mm256_and_ps(fu, inside));
-        let cv = _mm256_cvttps_epi32(_mm256_and_ps(fv, inside));
-        let cell = _mm256_add_epi32(_mm256_mullo_epi32(cv, _mm256_set1_epi32(t.nx as i32)), cu);
-        // SAFETY: `cell` is a corner index of a cell (0 outside the grid).
-        let known = unsafe {
-            _mm256_mask_i32gather_epi32::<4>(
-                _mm256_setzero_si256(),
-                t.known.as_ptr(),
-                cell,
-                _mm256_castps_si256(inside),
-            )
-        };
-        let known = _mm256_and_ps(_mm256_castsi256_ps(known), inside);
-        let ru = _mm256_max_ps(
-            _mm256_min_ps(_mm256_mul_ps(_mm256_sub_ps(u, fu), subf), subf),
-            zero,
-        );
-        let rv = _mm256_max_ps(
-            _mm256_min_ps(_mm256_mul_ps(_mm256_sub_ps(v, fv), subf), subf),
-            zero,
-        );
-        let top = _mm256_set1_epi32(sub - 1);
-        let ku = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_floor_ps(ru)), top);
-        let kv = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_floor_ps(rv)), top);
-        let tx = _mm256_sub_ps(ru, _mm256_cvtepi32_ps(ku));
-        let ty = _mm256_sub_ps(rv, _mm256_cvtepi32_ps(kv));
-        let sv = _mm256_set1_epi32(sub);
-        let row = _mm256_add_epi32(_mm256_mullo_epi32(cv, sv), kv);
-        let col = _mm256_add_epi32(_mm256_mullo_epi32(cu, sv), ku);
-        let nodes_x = _mm256_set1_epi32(t.nodes_x as i32);
-        let nd00 = _mm256_add_epi32(_mm256_mullo_epi32(row, nodes_x), col);
-        let nd00 = _mm256_and_si256(nd00, _mm256_castps_si256(known));
-        let (gx, gy) = (_mm256_sub_ps(one, tx), _mm256_sub_ps(one, ty));
-        let ws = [
-            _mm256_mul_ps(gx, gy),
-            _mm256_mul_ps(tx, gy),
-            _mm256_mul_ps(gx, ty),
-            _mm256_mul_ps(tx, ty),
-        ];
+        let (known, nd00, ws) = lattice_cell(t, x, y, a);
         let offs = [0, 1, t.nodes_x as i32, t.nodes_x as i32 + 1];
         let st = t.sdf.as_ptr();
         // SAFETY: node + offset is within the padded table for every node
         // of the lattice (and for node 0).
-        let g = |k: usize| unsafe {
+        let s = bilinear(&ws, |k| unsafe {
             _mm256_i32gather_ps::<4>(st, _mm256_add_epi32(nd00, _mm256_set1_epi32(offs[k])))
-        };
-        let s = _mm256_add_ps(
-            _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(ws[0], g(0)), _mm256_mul_ps(ws[1], g(1))),
-                _mm256_mul_ps(ws[2], g(2)),
-            ),
-            _mm256_mul_ps(ws[3], g(3)),
-        );
+        });
         let unknown = _mm256_set1_ps(UNKNOWN_DISTANCE);
+        let abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
         let needs = _mm256_and_ps(
             known,
             _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(s, abs), _mm256_set1_ps(tau)),
@@ -760,6 +683,92 @@ mod avx2 {
             }
         }
         _mm256_movemask_ps(needs)
+    }
+
+    /// The known test and the lattice cell of eight queries (map-frame
+    /// points `x`, `y`, metres; angles `a`, radians): the mask of the known
+    /// ones, their node `(i, j)` (0 for the others) and the bilinear weights
+    /// of its four nodes, as the portable pass computes them.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    fn lattice_cell(
+        t: &BakedEnm,
+        x: __m256,
+        y: __m256,
+        a: __m256,
+    ) -> (__m256, __m256i, [__m256; 4]) {
+        let sub = t.config.subdivision as i32;
+        let subf = _mm256_set1_ps(sub as f32);
+        let zero = _mm256_setzero_ps();
+        let one = _mm256_set1_ps(1.0);
+        let ir = _mm256_set1_ps(t.inv_res);
+        let u = _mm256_mul_ps(_mm256_sub_ps(x, _mm256_set1_ps(t.origin[0])), ir);
+        let v = _mm256_mul_ps(_mm256_sub_ps(y, _mm256_set1_ps(t.origin[1])), ir);
+        let (fu, fv) = (_mm256_floor_ps(u), _mm256_floor_ps(v));
+        let abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+        let finite =
+            _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(a, abs), _mm256_set1_ps(f32::INFINITY));
+        let ge0 = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_GE_OQ>(u, zero),
+            _mm256_cmp_ps::<_CMP_GE_OQ>(v, zero),
+        );
+        let below = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_LT_OQ>(fu, _mm256_set1_ps((t.nx - 1) as f32)),
+            _mm256_cmp_ps::<_CMP_LT_OQ>(fv, _mm256_set1_ps((t.ny - 1) as f32)),
+        );
+        let inside = _mm256_and_ps(_mm256_and_ps(ge0, below), finite);
+        let cu = _mm256_cvttps_epi32(_mm256_and_ps(fu, inside));
+        let cv = _mm256_cvttps_epi32(_mm256_and_ps(fv, inside));
+        let cell = _mm256_add_epi32(_mm256_mullo_epi32(cv, _mm256_set1_epi32(t.nx as i32)), cu);
+        // SAFETY: `cell` is a corner index of a cell (0 outside the grid).
+        let known = unsafe {
+            _mm256_mask_i32gather_epi32::<4>(
+                _mm256_setzero_si256(),
+                t.known.as_ptr(),
+                cell,
+                _mm256_castps_si256(inside),
+            )
+        };
+        let known = _mm256_and_ps(_mm256_castsi256_ps(known), inside);
+        // Within the feature cell: the lattice cell `k` and the fraction.
+        let top = _mm256_set1_epi32(sub - 1);
+        let split = |r: __m256, f: __m256| {
+            let r = _mm256_max_ps(
+                _mm256_min_ps(_mm256_mul_ps(_mm256_sub_ps(r, f), subf), subf),
+                zero,
+            );
+            let k = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_floor_ps(r)), top);
+            (k, _mm256_sub_ps(r, _mm256_cvtepi32_ps(k)))
+        };
+        let ((ku, tx), (kv, ty)) = (split(u, fu), split(v, fv));
+        let sv = _mm256_set1_epi32(sub);
+        let row = _mm256_add_epi32(_mm256_mullo_epi32(cv, sv), kv);
+        let col = _mm256_add_epi32(_mm256_mullo_epi32(cu, sv), ku);
+        let nd00 = _mm256_add_epi32(
+            _mm256_mullo_epi32(row, _mm256_set1_epi32(t.nodes_x as i32)),
+            col,
+        );
+        let nd00 = _mm256_and_si256(nd00, _mm256_castps_si256(known));
+        let (gx, gy) = (_mm256_sub_ps(one, tx), _mm256_sub_ps(one, ty));
+        let ws = [
+            _mm256_mul_ps(gx, gy),
+            _mm256_mul_ps(tx, gy),
+            _mm256_mul_ps(gx, ty),
+            _mm256_mul_ps(tx, ty),
+        ];
+        (known, nd00, ws)
+    }
+
+    /// `((w0 v0 + w1 v1) + w2 v2) + w3 v3` per lane, the portable order,
+    /// with `v(k)` the value at node `k` (00, 10, 01, 11).
+    #[target_feature(enable = "avx2,fma,f16c")]
+    fn bilinear(w: &[__m256; 4], v: impl Fn(usize) -> __m256) -> __m256 {
+        _mm256_add_ps(
+            _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(w[0], v(0)), _mm256_mul_ps(w[1], v(1))),
+                _mm256_mul_ps(w[2], v(2)),
+            ),
+            _mm256_mul_ps(w[3], v(3)),
+        )
     }
 
     /// Pass 2 for the eight queries `idx`: the PSDF, linear in angle at the
@@ -807,13 +816,7 @@ mod avx2 {
             let p1 = _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(halves));
             _mm256_add_ps(_mm256_mul_ps(ga, p0), _mm256_mul_ps(ta, p1))
         };
-        let p = _mm256_add_ps(
-            _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(wk(0), at(0)), _mm256_mul_ps(wk(1), at(1))),
-                _mm256_mul_ps(wk(2), at(2)),
-            ),
-            _mm256_mul_ps(wk(3), at(3)),
-        );
+        let p = bilinear(&[wk(0), wk(1), wk(2), wk(3)], at);
         let mut out = [0.0f32; 8];
         unsafe { _mm256_storeu_ps(out.as_mut_ptr(), p) };
         for l in 0..8 {
