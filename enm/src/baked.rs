@@ -563,14 +563,19 @@ fn lookup_chunk_dispatched(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    //! [`super::lookup_chunk`] eight queries at a time: the same f32
+    //! [`super::lookup_chunk`] eight queries at a time, in one pass: the
+    //! lattice cell and the SDF of all eight, then the PSDF of the lanes
+    //! that need it (masked gathers; none when no lane does). The same f32
     //! operations in the same order per query (no fused multiply-adds), the
     //! table reads as gathers. The last `n % 8` queries take the portable
-    //! loop.
+    //! loop. Measured against the former two passes (the PSDF lanes
+    //! compacted, then gathered again): `inhouse_seq4` global 16.2 against
+    //! 11.6 Hz and tracking 612 against 429 Hz; 15 s of
+    //! `long_corridor_global` 35 against 42 s (two runs each, in turn).
 
     use std::arch::x86_64::*;
 
-    use super::{BakedEnm, CHUNK, UNKNOWN_DISTANCE};
+    use super::{BakedEnm, UNKNOWN_DISTANCE};
 
     /// See the module docs. Safety: the CPU must have AVX2, FMA and F16C.
     #[target_feature(enable = "avx2,fma,f16c")]
@@ -584,41 +589,42 @@ mod avx2 {
         psdf: &mut [f32],
     ) {
         let n = xs.len();
-        assert!(
-            n <= CHUNK && ys.len() == n && angles.len() == n && sdf.len() == n && psdf.len() == n
-        );
+        assert!(ys.len() == n && angles.len() == n && sdf.len() == n && psdf.len() == n);
         let n8 = n / 8 * 8;
-        let mut node = [0i32; CHUNK];
-        let mut w = [[0.0f32; CHUNK]; 4];
-        let mut need = [0i32; CHUNK + 8];
-        let mut n_need = 0;
+        let unknown = _mm256_set1_ps(UNKNOWN_DISTANCE);
+        let abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+        let offs = [0, 1, t.nodes_x as i32, t.nodes_x as i32 + 1];
+        let st = t.sdf.as_ptr();
         for q in (0..n8).step_by(8) {
-            // SAFETY: q + 8 <= n for every slice; the table indices are in
-            // bounds (see `locate`).
-            let needs = unsafe { locate(t, xs, ys, angles, tau, q, sdf, psdf, &mut node, &mut w) };
-            let mut bits = needs as u32;
-            while bits != 0 {
-                need[n_need] = q as i32 + bits.trailing_zeros() as i32;
-                n_need += 1;
-                bits &= bits - 1;
-            }
-        }
-        let n_full = n_need / 8 * 8;
-        for g in (0..n_full).step_by(8) {
-            // SAFETY: the eight entries of `need` from `g` are located
-            // queries.
-            unsafe { interpolate_psdf(t, angles, &need[g..g + 8], &node, &w, psdf) };
-        }
-        // The rest, and the queries past the last full vector, one by one
-        // (the portable arithmetic, the same bits).
-        let rest: Vec<usize> = need[n_full..n_need].iter().map(|&q| q as usize).collect();
-        for q in rest {
-            psdf[q] = super::psdf_at(
-                t,
-                angles[q],
-                node[q] as usize,
-                [w[0][q], w[1][q], w[2][q], w[3][q]],
+            // SAFETY (all loads and stores): q + 8 <= n for every slice.
+            let (x, y, a) = unsafe {
+                (
+                    _mm256_loadu_ps(xs.as_ptr().add(q)),
+                    _mm256_loadu_ps(ys.as_ptr().add(q)),
+                    _mm256_loadu_ps(angles.as_ptr().add(q)),
+                )
+            };
+            let (known, nd00, ws) = lattice_cell(t, x, y, a);
+            // SAFETY: node + offset is within the padded table for every
+            // node of the lattice (and for node 0).
+            let s = bilinear(&ws, |k| unsafe {
+                _mm256_i32gather_ps::<4>(st, _mm256_add_epi32(nd00, _mm256_set1_epi32(offs[k])))
+            });
+            let needs = _mm256_and_ps(
+                known,
+                _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(s, abs), _mm256_set1_ps(tau)),
             );
+            let mut p = _mm256_blendv_ps(unknown, _mm256_set1_ps(f32::NAN), known);
+            if _mm256_movemask_ps(needs) != 0 {
+                // SAFETY: the lanes of `needs` are known queries with
+                // finite angles; the others read nothing.
+                let v = unsafe { psdf_x8(t, a, nd00, ws, needs) };
+                p = _mm256_blendv_ps(p, v, needs);
+            }
+            unsafe {
+                _mm256_storeu_ps(sdf.as_mut_ptr().add(q), _mm256_blendv_ps(unknown, s, known));
+                _mm256_storeu_ps(psdf.as_mut_ptr().add(q), p);
+            }
         }
         if n8 < n {
             super::lookup_chunk(
@@ -633,56 +639,45 @@ mod avx2 {
         }
     }
 
-    /// Pass 1 for queries `q..q + 8`: writes their SDF and provisional
-    /// PSDF, their node and weights; returns the mask of those that need a
-    /// PSDF (known, `|sdf| < tau`). Safety: AVX2; `q + 8 <= xs.len()`.
+    /// The PSDF of the lanes `mask` of eight located queries (angles `a`,
+    /// radians; node `nd00` and weights `w` of [`lattice_cell`]): linear in
+    /// angle at the four nodes, then bilinear; other lanes give garbage.
+    /// Safety: AVX2 and F16C; the lanes of `mask` are known queries with
+    /// finite angles.
     #[target_feature(enable = "avx2,fma,f16c")]
-    unsafe fn locate(
+    unsafe fn psdf_x8(
         t: &BakedEnm,
-        xs: &[f32],
-        ys: &[f32],
-        angles: &[f32],
-        tau: f32,
-        q: usize,
-        sdf: &mut [f32],
-        psdf: &mut [f32],
-        node: &mut [i32; CHUNK],
-        w: &mut [[f32; CHUNK]; 4],
-    ) -> i32 {
-        // SAFETY (all loads and stores): q + 8 <= len of every slice.
-        let (x, y, a) = unsafe {
-            (
-                _mm256_loadu_ps(xs.as_ptr().add(q)),
-                _mm256_loadu_ps(ys.as_ptr().add(q)),
-                _mm256_loadu_ps(angles.as_ptr().add(q)),
-            )
+        a: __m256,
+        nd00: __m256i,
+        w: [__m256; 4],
+        mask: __m256,
+    ) -> __m256 {
+        let nd = t.config.directions as i32;
+        let (k0, ta) = direction_interval(a, nd);
+        let ga = _mm256_sub_ps(_mm256_set1_ps(1.0), ta);
+        let stride = nd + 1;
+        let base = _mm256_add_epi32(_mm256_mullo_epi32(nd00, _mm256_set1_epi32(stride)), k0);
+        let pt = t.psdf.as_ptr() as *const i32;
+        let nx = t.nodes_x as i32;
+        let offs = [0, stride, nx * stride, (nx + 1) * stride];
+        let low = _mm256_set1_epi32(0xffff);
+        let mask = _mm256_castps_si256(mask);
+        // SAFETY: for the lanes of `mask`, every node of the query and its
+        // direction entries k and k + 1 lie inside the padded table (a
+        // 4-byte gather at the 2-byte index i reads entries i and i + 1);
+        // the other lanes are not read.
+        let at = |k: usize| unsafe {
+            let idx = _mm256_add_epi32(base, _mm256_set1_epi32(offs[k]));
+            let pair = _mm256_mask_i32gather_epi32::<2>(_mm256_setzero_si256(), pt, idx, mask);
+            let halves = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(
+                _mm256_and_si256(pair, low),
+                _mm256_srli_epi32::<16>(pair),
+            ));
+            let p0 = _mm256_cvtph_ps(_mm256_castsi256_si128(halves));
+            let p1 = _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(halves));
+            _mm256_add_ps(_mm256_mul_ps(ga, p0), _mm256_mul_ps(ta, p1))
         };
-        let (known, nd00, ws) = lattice_cell(t, x, y, a);
-        let offs = [0, 1, t.nodes_x as i32, t.nodes_x as i32 + 1];
-        let st = t.sdf.as_ptr();
-        // SAFETY: node + offset is within the padded table for every node
-        // of the lattice (and for node 0).
-        let s = bilinear(&ws, |k| unsafe {
-            _mm256_i32gather_ps::<4>(st, _mm256_add_epi32(nd00, _mm256_set1_epi32(offs[k])))
-        });
-        let unknown = _mm256_set1_ps(UNKNOWN_DISTANCE);
-        let abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
-        let needs = _mm256_and_ps(
-            known,
-            _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(s, abs), _mm256_set1_ps(tau)),
-        );
-        unsafe {
-            _mm256_storeu_ps(sdf.as_mut_ptr().add(q), _mm256_blendv_ps(unknown, s, known));
-            _mm256_storeu_ps(
-                psdf.as_mut_ptr().add(q),
-                _mm256_blendv_ps(unknown, _mm256_set1_ps(f32::NAN), known),
-            );
-            _mm256_storeu_si256(node.as_mut_ptr().add(q) as *mut __m256i, nd00);
-            for k in 0..4 {
-                _mm256_storeu_ps(w[k].as_mut_ptr().add(q), ws[k]);
-            }
-        }
-        _mm256_movemask_ps(needs)
+        bilinear(&w, at)
     }
 
     /// The known test and the lattice cell of eight queries (map-frame
@@ -769,59 +764,6 @@ mod avx2 {
             ),
             _mm256_mul_ps(w[3], v(3)),
         )
-    }
-
-    /// Pass 2 for the eight queries `idx`: the PSDF, linear in angle at the
-    /// four nodes, then bilinear. Safety: AVX2; `idx` are located queries.
-    #[target_feature(enable = "avx2,fma,f16c")]
-    unsafe fn interpolate_psdf(
-        t: &BakedEnm,
-        angles: &[f32],
-        idx: &[i32],
-        node: &[i32; CHUNK],
-        w: &[[f32; CHUNK]; 4],
-        psdf: &mut [f32],
-    ) {
-        let nd = t.config.directions as i32;
-        // SAFETY: idx holds 8 query indices below the chunk's length.
-        let (id, a, nd00) = unsafe {
-            let id = _mm256_loadu_si256(idx.as_ptr() as *const __m256i);
-            (
-                id,
-                _mm256_i32gather_ps::<4>(angles.as_ptr(), id),
-                _mm256_i32gather_epi32::<4>(node.as_ptr(), id),
-            )
-        };
-        let wk = |k: usize| unsafe { _mm256_i32gather_ps::<4>(w[k].as_ptr(), id) };
-        let (k0, ta) = direction_interval(a, nd);
-        let one = _mm256_set1_ps(1.0);
-        let ga = _mm256_sub_ps(one, ta);
-        let stride = nd + 1;
-        let base = _mm256_add_epi32(_mm256_mullo_epi32(nd00, _mm256_set1_epi32(stride)), k0);
-        let pt = t.psdf.as_ptr() as *const i32;
-        let nx = t.nodes_x as i32;
-        let offs = [0, stride, nx * stride, (nx + 1) * stride];
-        let low = _mm256_set1_epi32(0xffff);
-        // SAFETY: every node of a located query and its direction entries
-        // k and k + 1 lie inside the padded table; a 4-byte gather at the
-        // 2-byte index i reads entries i and i + 1.
-        let at = |k: usize| unsafe {
-            let pair =
-                _mm256_i32gather_epi32::<2>(pt, _mm256_add_epi32(base, _mm256_set1_epi32(offs[k])));
-            let halves = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(
-                _mm256_and_si256(pair, low),
-                _mm256_srli_epi32::<16>(pair),
-            ));
-            let p0 = _mm256_cvtph_ps(_mm256_castsi256_si128(halves));
-            let p1 = _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(halves));
-            _mm256_add_ps(_mm256_mul_ps(ga, p0), _mm256_mul_ps(ta, p1))
-        };
-        let p = bilinear(&[wk(0), wk(1), wk(2), wk(3)], at);
-        let mut out = [0.0f32; 8];
-        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), p) };
-        for l in 0..8 {
-            psdf[idx[l] as usize] = out[l];
-        }
     }
 
     /// [`BakedEnm::direction_interval`](super::BakedEnm) for eight angles
