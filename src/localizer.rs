@@ -144,8 +144,8 @@ pub struct LocalizerConfig {
     /// updates. False weighs every gate, tempered (as before).
     pub sparse_search: bool,
     /// ENM: query the network tabulated once as a cache (`enm::BakedEnm`
-    /// with its default lattice: 5 cm nodes at the paper's 0.1 m grid, 64
-    /// directions) instead of the network itself. False queries the network
+    /// with its default lattice: 5 cm nodes at the paper's 0.1 m grid, 32
+    /// directions in half precision) instead of the network itself. False queries the network
     /// (the paper).
     pub baked_map: bool,
 }

@@ -21,8 +21,8 @@
 //! known feature cell is evaluated a hair (a thousandth of a grid cell)
 //! inside a known neighbour, so that it carries the known cell's value even
 //! when the cell on its other side is unknown (the network's features are
-//! continuous across cells; the shift moves a value by well under a
-//! micrometre per metre of gradient). Nodes of no known cell are never
+//! continuous across cells; the shift, 0.1 mm at the paper's grid, moves a
+//! value by 0.1 mm per unit of its gradient). Nodes of no known cell are never
 //! read and hold [`UNKNOWN_DISTANCE`].
 //!
 //! Results are deterministic: every query is the same f32 operations in
@@ -106,12 +106,13 @@ impl BakedEnm {
         let slots = nodes_x
             .saturating_mul(nodes_y.saturating_add(1))
             .saturating_add(1);
-        let values = slots.saturating_mul(nd.saturating_add(2));
-        let bytes = slots
-            .saturating_mul(4)
-            .saturating_add(slots.saturating_mul(nd.saturating_add(1)).saturating_mul(2));
+        // Half-precision PSDF entries, then the f32 SDF (and the known mask).
+        let entries = slots.saturating_mul(nd.saturating_add(1));
+        let bytes = entries
+            .saturating_mul(2)
+            .saturating_add(slots.saturating_mul(4));
         // Table indices are i32 (the gathers'), whatever the limit says.
-        if bytes > config.max_bytes || values > i32::MAX as usize {
+        if bytes > config.max_bytes || entries > i32::MAX as usize {
             return Err(EnmError::InvalidConfig(format!(
                 "the baked map would take {:.1} MiB ({nodes_x} x {nodes_y} nodes x {} values), \
                  more than its limit of {:.1} MiB: use fewer directions or a coarser \
@@ -137,8 +138,9 @@ impl BakedEnm {
         Ok(baked)
     }
 
-    /// Evaluates the network at every node of a known cell, a block of
-    /// nodes at a time (bounded scratch memory).
+    /// Evaluates the network at every node of a known cell (SDF and PSDF
+    /// in one query per direction), a block of nodes at a time (bounded
+    /// scratch memory).
     fn fill(&mut self, enm: &Enm) {
         const BLOCK: usize = 8192;
         let mut ids = Vec::new();
@@ -151,11 +153,6 @@ impl BakedEnm {
                     ys.push(y);
                 }
             }
-        }
-        let mut sdf = vec![0.0f32; ids.len()];
-        enm.sdf_batch(&xs, &ys, &mut sdf);
-        for (&id, &s) in ids.iter().zip(&sdf) {
-            self.sdf[id] = s;
         }
         let nd = self.config.directions;
         let angles: Vec<f32> = (0..nd).map(|k| self.direction(k)).collect();
@@ -179,6 +176,8 @@ impl BakedEnm {
             let k = qx.len();
             enm.query_batch(&qx, &qy, &qa, &mut s[..k], &mut p[..k]);
             for (q, &id) in ids[start..end].iter().enumerate() {
+                // The SDF does not depend on the direction.
+                self.sdf[id] = s[q * nd];
                 let row = &mut self.psdf[id * (nd + 1)..(id + 1) * (nd + 1)];
                 for (k, v) in row.iter_mut().enumerate() {
                     *v = f16::from_f32(p[q * nd + k % nd]).to_bits();
@@ -447,18 +446,9 @@ fn summary(v: &mut [f32]) -> (f64, f64, f64) {
     )
 }
 
-/// Per-query state between the two passes of [`lookup_chunk`].
-#[derive(Clone, Copy, Default)]
-struct Located {
-    /// 1 + node `(i, j)` of the lattice cell, 0 when no PSDF is needed.
-    node: u32,
-    /// Bilinear weights of the cell's nodes `00, 10, 01, 11`.
-    w: [f32; 4],
-}
-
-/// Both passes over one chunk: (1) known test, lattice cell, weights and
-/// SDF for every query, branch-free; (2) the PSDF of the known queries with
-/// `|sdf| < tau`.
+/// One pass over one chunk, a query at a time: the known test, the lattice
+/// cell and the SDF, then the PSDF where the query is known and `|sdf| <
+/// tau` (the portable path and the reference of the AVX2 one).
 #[inline(always)]
 fn lookup_chunk(
     t: &BakedEnm,
@@ -471,59 +461,57 @@ fn lookup_chunk(
 ) {
     let n = xs.len();
     let (ys, angles, sdf, psdf) = (&ys[..n], &angles[..n], &mut sdf[..n], &mut psdf[..n]);
-    let mut loc = [Located::default(); CHUNK];
-    let loc = &mut loc[..n];
-    let sub = t.config.subdivision;
-    let subf = sub as f32;
-    let (mx, my) = ((t.nx - 1) as f32, (t.ny - 1) as f32);
+    let (st, nx) = (&t.sdf, t.nodes_x);
     for q in 0..n {
-        let u = (xs[q] - t.origin[0]) * t.inv_res;
-        let v = (ys[q] - t.origin[1]) * t.inv_res;
-        let (fu, fv) = (u.floor(), v.floor());
-        let inside = (u >= 0.0) & (v >= 0.0) & (fu < mx) & (fv < my) & angles[q].is_finite();
-        let (cu, cv) = if inside {
-            (fu as usize, fv as usize)
-        } else {
-            (0, 0)
+        let Some((node, w)) = lattice_cell(t, xs[q], ys[q], angles[q]) else {
+            sdf[q] = UNKNOWN_DISTANCE;
+            psdf[q] = UNKNOWN_DISTANCE;
+            continue;
         };
-        let known = inside && t.known[cv * t.nx + cu] != 0;
-        let ru = ((u - fu) * subf).clamp(0.0, subf);
-        let rv = ((v - fv) * subf).clamp(0.0, subf);
-        let (ku, kv) = (
-            (ru.floor() as usize).min(sub - 1),
-            (rv.floor() as usize).min(sub - 1),
-        );
-        let (tx, ty) = (ru - ku as f32, rv - kv as f32);
-        let node = if known {
-            (cv * sub + kv) * t.nodes_x + cu * sub + ku
-        } else {
-            0
-        };
-        let (gx, gy) = (1.0 - tx, 1.0 - ty);
-        let w = [gx * gy, tx * gy, gx * ty, tx * ty];
-        let st = &t.sdf;
-        let nx = t.nodes_x;
         let s =
             w[0] * st[node] + w[1] * st[node + 1] + w[2] * st[node + nx] + w[3] * st[node + nx + 1];
-        sdf[q] = if known { s } else { UNKNOWN_DISTANCE };
-        psdf[q] = if known { f32::NAN } else { UNKNOWN_DISTANCE };
-        loc[q] = Located {
-            node: if known && s.abs() < tau {
-                node as u32 + 1
-            } else {
-                0
-            },
-            w,
+        sdf[q] = s;
+        psdf[q] = if s.abs() < tau {
+            psdf_at(t, angles[q], node, w)
+        } else {
+            f32::NAN
         };
-    }
-    for q in 0..n {
-        if loc[q].node != 0 {
-            psdf[q] = psdf_at(t, angles[q], loc[q].node as usize - 1, loc[q].w);
-        }
     }
 }
 
-/// Pass 2 of one query: the PSDF at angle `a` (radians, finite), linear in
+/// The lattice cell of a known query (map-frame point `(x, y)`, metres;
+/// angle `a`, radians): its node `(i, j)` and the bilinear weights of the
+/// cell's nodes `00, 10, 01, 11`; `None` for unknown points and non-finite
+/// angles. The network's cell arithmetic (`GridGeom::locate`).
+#[inline(always)]
+fn lattice_cell(t: &BakedEnm, x: f32, y: f32, a: f32) -> Option<(usize, [f32; 4])> {
+    let u = (x - t.origin[0]) * t.inv_res;
+    let v = (y - t.origin[1]) * t.inv_res;
+    let (fu, fv) = (u.floor(), v.floor());
+    let (mx, my) = ((t.nx - 1) as f32, (t.ny - 1) as f32);
+    let inside = (u >= 0.0) & (v >= 0.0) & (fu < mx) & (fv < my) & a.is_finite();
+    if !inside {
+        return None;
+    }
+    let (cu, cv) = (fu as usize, fv as usize);
+    if t.known[cv * t.nx + cu] == 0 {
+        return None;
+    }
+    // Within the feature cell: the lattice cell `k` and the fraction.
+    let sub = t.config.subdivision;
+    let subf = sub as f32;
+    let split = |r: f32, f: f32| {
+        let r = ((r - f) * subf).clamp(0.0, subf);
+        let k = (r.floor() as usize).min(sub - 1);
+        (k, r - k as f32)
+    };
+    let ((ku, tx), (kv, ty)) = (split(u, fu), split(v, fv));
+    let node = (cv * sub + kv) * t.nodes_x + cu * sub + ku;
+    let (gx, gy) = (1.0 - tx, 1.0 - ty);
+    Some((node, [gx * gy, tx * gy, gx * ty, tx * ty]))
+}
+
+/// The PSDF of one query at angle `a` (radians, finite), linear in
 /// angle at the four nodes of the lattice cell from `node`, then bilinear
 /// with the weights `w`.
 #[inline(always)]
