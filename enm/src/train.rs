@@ -28,6 +28,7 @@ use crate::net::{NetShape, Network, positional_encoding};
 use crate::{Enm, EnmError, ModelConfig};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::time::Instant;
@@ -606,18 +607,18 @@ fn run_attempt(
 }
 
 /// Adam state of a training attempt, and the grid gradient of the current
-/// iteration (dense, same layout as the features) with the corners that
-/// ever received one.
+/// iteration (dense, same layout as the features).
 struct Optimizer {
     adam_mlp: Adam,
     adam_grid: Adam,
     grid_grad: Vec<f32>,
-    active_flag: Vec<bool>,
-    active: Vec<u32>,
     /// The MLP parameters, flat (parameter order of [`Network::layers`]).
     flat: Vec<f32>,
     feature_dim: usize,
 }
+
+/// Grid elements per parallel task of the dense Adam step.
+const ADAM_TASK: usize = 1 << 14;
 
 impl Optimizer {
     fn new(net: &Network<f32>) -> Self {
@@ -626,8 +627,6 @@ impl Optimizer {
             adam_mlp: Adam::new(n_mlp),
             adam_grid: Adam::new(net.features.len()),
             grid_grad: vec![0.0f32; net.features.len()],
-            active_flag: vec![false; net.geom.nx * net.geom.ny],
-            active: Vec::new(),
             flat: vec![0.0f32; n_mlp],
             feature_dim: net.shape.feature_dim,
         }
@@ -636,11 +635,14 @@ impl Optimizer {
     /// Fixed-order (chunk order) reduction: the MLP gradient, the loss sums
     /// (BCE, SmoothL1, Eikonal) and whether any grid gradient arrived; the
     /// grid gradient goes to `grid_grad`.
+    ///
+    /// The grid is cut into one band of corners per thread; every band
+    /// walks the chunks in order and adds the corners it holds, so each
+    /// element gets its terms in chunk order whatever the thread count.
     fn accumulate(&mut self, chunks: &[ChunkGrad<f32>]) -> (Vec<f64>, [f64; 3], bool) {
         let d = self.feature_dim;
         let mut mlp_grad = vec![0.0f64; self.flat.len()];
         let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
-        let mut grid_nonzero = false;
         for c in chunks {
             b += c.bce;
             s += c.sl1;
@@ -648,27 +650,35 @@ impl Optimizer {
             for (a, v) in mlp_grad.iter_mut().zip(&c.mlp) {
                 *a += v;
             }
-            for (q, &corner) in c.corner.iter().enumerate() {
-                let corner = corner as usize;
-                if !self.active_flag[corner] {
-                    self.active_flag[corner] = true;
-                    self.active.push(corner as u32);
-                }
-                let gsl = &mut self.grid_grad[corner * d..corner * d + d];
-                for i in 0..d {
-                    gsl[i] += c.val[q * d + i];
-                }
-                grid_nonzero = true;
-            }
         }
+        let grid_nonzero = chunks.iter().any(|c| !c.corner.is_empty());
+        let corners = self.grid_grad.len() / d.max(1);
+        let band = corners.div_ceil(rayon::current_num_threads()).max(1);
+        self.grid_grad
+            .par_chunks_mut(band * d)
+            .enumerate()
+            .for_each(|(k, grad)| {
+                let lo = (k * band) as u32;
+                let hi = lo + (grad.len() / d) as u32;
+                for c in chunks {
+                    for (q, &corner) in c.corner.iter().enumerate() {
+                        if (lo..hi).contains(&corner) {
+                            let o = (corner - lo) as usize * d;
+                            for (g, v) in grad[o..o + d].iter_mut().zip(&c.val[q * d..q * d + d]) {
+                                *g += v;
+                            }
+                        }
+                    }
+                }
+            });
         (mlp_grad, [b, s, e], grid_nonzero)
     }
 
-    /// One Adam step of every parameter (PyTorch semantics: parameters that
-    /// never received a gradient have zero moments and stay put, so only the
-    /// active grid corners are visited); clears the grid gradient.
+    /// One Adam step of every parameter (PyTorch semantics); clears the grid
+    /// gradient. The grid step is dense: a parameter that never received a
+    /// gradient has zero moments, and the step leaves it exactly as it is
+    /// (`p - step * (0 / eps)` is `p`), so visiting it changes nothing.
     fn step(&mut self, net: &mut Network<f32>, mlp_grad: &[f64], step: &AdamStep) {
-        let d = self.feature_dim;
         let flat = &mut self.flat;
         let mut k = 0;
         for layer in net.layers() {
@@ -693,19 +703,17 @@ impl Optimizer {
                 k += 1;
             }
         }
-        for &c in &self.active {
-            let o = c as usize * d;
-            for i in o..o + d {
-                adam_elem(
-                    &mut net.features[i],
-                    &mut self.adam_grid.m[i],
-                    &mut self.adam_grid.v[i],
-                    self.grid_grad[i],
-                    step,
-                );
-                self.grid_grad[i] = 0.0;
-            }
-        }
+        net.features
+            .par_chunks_mut(ADAM_TASK)
+            .zip(self.adam_grid.m.par_chunks_mut(ADAM_TASK))
+            .zip(self.adam_grid.v.par_chunks_mut(ADAM_TASK))
+            .zip(self.grid_grad.par_chunks_mut(ADAM_TASK))
+            .for_each(|(((p, m), v), g)| {
+                for (((p, m), v), g) in p.iter_mut().zip(m).zip(v).zip(g) {
+                    adam_elem(p, m, v, *g, step);
+                    *g = 0.0;
+                }
+            });
     }
 }
 
@@ -752,6 +760,113 @@ fn sample_batch(
             let u = unit(&mut rng) * free_len;
             b.free_x.push(r.ox + u * r.dx);
             b.free_y.push(r.oy + u * r.dy);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small paper-shape network on a 13 x 11 grid.
+    fn small_net() -> Network<f32> {
+        let mc = ModelConfig::default();
+        let geom = mc.geometry_for([0.0, 0.0, 1.2, 1.0]).unwrap();
+        let mut net = Network::<f32>::zeros(mc.shape(), geom, mc.layer_norm_eps as f64);
+        init_mlp(&mut net, 3, 0);
+        net
+    }
+
+    /// Random chunk gradients touching random corners (unique within a
+    /// chunk, as the kernels produce them), leaving some corners untouched.
+    fn chunks(net: &Network<f32>, rng: &mut Pcg64Mcg) -> Vec<ChunkGrad<f32>> {
+        let (d, n) = (net.shape.feature_dim, net.geom.nx * net.geom.ny);
+        (0..12)
+            .map(|_| {
+                let mut corner: Vec<u32> = (0..n as u32).filter(|_| unit(rng) < 0.8).collect();
+                corner.retain(|c| c % 7 != 0);
+                // Magnitudes over six decades, so that the order of the sums
+                // shows in the bits.
+                let val = (0..corner.len() * d)
+                    .map(|_| (unit(rng) - 0.5) * 10f32.powi((unit(rng) * 6.0) as i32 - 3))
+                    .collect();
+                ChunkGrad {
+                    bce: unit(rng) as f64,
+                    sl1: unit(rng) as f64,
+                    eik: unit(rng) as f64,
+                    mlp: (0..net.mlp_param_count())
+                        .map(|_| unit(rng) as f64)
+                        .collect(),
+                    corner,
+                    val,
+                }
+            })
+            .collect()
+    }
+
+    /// The obvious form: a sequential scatter in chunk order, then Adam on
+    /// the corners that ever received a gradient only.
+    fn reference_steps(net: &mut Network<f32>, cfg: &TrainConfig, seed: u64) {
+        let d = net.shape.feature_dim;
+        let mut m = vec![0.0f32; net.features.len()];
+        let mut v = vec![0.0f32; net.features.len()];
+        let mut touched = vec![false; net.features.len() / d];
+        let mut rng = derive(seed, 1, 2);
+        for t in 1..=4 {
+            let cs = chunks(net, &mut rng);
+            let mut grad = vec![0.0f32; net.features.len()];
+            for c in &cs {
+                for (q, &corner) in c.corner.iter().enumerate() {
+                    touched[corner as usize] = true;
+                    for i in 0..d {
+                        grad[corner as usize * d + i] += c.val[q * d + i];
+                    }
+                }
+            }
+            let step = AdamStep::new(cfg, t);
+            for (corner, _) in touched.iter().enumerate().filter(|(_, t)| **t) {
+                for i in corner * d..corner * d + d {
+                    adam_elem(&mut net.features[i], &mut m[i], &mut v[i], grad[i], &step);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn banded_scatter_and_dense_adam_match_the_sparse_reference_at_any_thread_count() {
+        let cfg = TrainConfig::default();
+        let mut want = small_net();
+        reference_steps(&mut want, &cfg, 9);
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let got = pool.install(|| {
+                let mut net = small_net();
+                let mut opt = Optimizer::new(&net);
+                let mut rng = derive(9, 1, 2);
+                for t in 1..=4 {
+                    let cs = chunks(&net, &mut rng);
+                    let (mlp, _, nonzero) = opt.accumulate(&cs);
+                    assert!(nonzero);
+                    opt.step(&mut net, &mlp, &AdamStep::new(&cfg, t));
+                }
+                assert!(opt.grid_grad.iter().all(|g| *g == 0.0));
+                net
+            });
+            let bits =
+                |n: &Network<f32>| n.features.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{threads} threads");
+            // Untouched corners (every 7th) stayed at zero; touched ones moved.
+            let d = got.shape.feature_dim;
+            assert!(
+                got.features
+                    .chunks(d)
+                    .step_by(7)
+                    .all(|f| f.iter().all(|x| *x == 0.0))
+            );
+            assert!(got.features.iter().filter(|x| **x != 0.0).count() > got.features.len() / 3);
         }
     }
 }
