@@ -14,6 +14,7 @@ use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::net::{MAX_WIDTH, Network, positional_encoding};
 use crate::paper_kernel::{D, GROUP, GroupWork, PaperNet};
 use rayon::prelude::*;
+use std::cell::RefCell;
 
 /// Queries per SIMD group.
 pub const LANES: usize = 16;
@@ -652,6 +653,22 @@ pub fn query(
     for_each_chunk(sdf, psdf, run);
 }
 
+thread_local! {
+    /// The scratch of this thread, kept between queries: building one zeroes
+    /// and moves about 40 KB, which costs more than a query of a few hundred
+    /// points. Every kernel writes what it reads, so a used scratch gives
+    /// the same bits as a new one.
+    static SCRATCH: RefCell<Option<Scratch>> = const { RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's scratch (a new one if it is in use).
+fn with_scratch<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut kept) => f(kept.get_or_insert_with(Scratch::new)),
+        Err(_) => f(&mut Scratch::new()),
+    })
+}
+
 /// Runs `run(offset, sdf, psdf, scratch)` on every chunk of [`CHUNK`]
 /// queries (`offset`: index of the chunk's first query), in parallel when
 /// there are several; `psdf`, if given, is split like `sdf`.
@@ -661,8 +678,7 @@ where
 {
     let n = sdf.len();
     if n <= CHUNK {
-        let mut sc = Scratch::new();
-        run(0, sdf, psdf, &mut sc);
+        with_scratch(|sc| run(0, sdf, psdf, sc));
         return;
     }
     match psdf {
@@ -671,14 +687,12 @@ where
             sdf.par_chunks_mut(CHUNK)
                 .zip(p.par_chunks_mut(CHUNK))
                 .enumerate()
-                .for_each_init(Scratch::new, |sc, (ci, (s, p))| {
-                    run(ci * CHUNK, s, Some(p), sc)
-                });
+                .for_each(|(ci, (s, p))| with_scratch(|sc| run(ci * CHUNK, s, Some(p), sc)));
         }
         None => {
             sdf.par_chunks_mut(CHUNK)
                 .enumerate()
-                .for_each_init(Scratch::new, |sc, (ci, s)| run(ci * CHUNK, s, None, sc));
+                .for_each(|(ci, s)| with_scratch(|sc| run(ci * CHUNK, s, None, sc)));
         }
     }
 }

@@ -151,9 +151,18 @@ struct Buffers {
     qa: Vec<f32>,
     sdf: Vec<f32>,
     psdf: Vec<f32>,
-    /// Per particle: x, y (metres, f32), cos and sin of yaw (f32), yaw
-    /// (radians).
-    pose: Vec<(f32, f32, f32, f32, f64)>,
+    pose: PoseColumns,
+}
+
+/// The poses of the particles of one batch, side by side: x, y (metres,
+/// f32), cos and sin of yaw (f32), yaw (radians).
+#[derive(Default)]
+struct PoseColumns {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    yaw: Vec<f64>,
 }
 
 impl Buffers {
@@ -274,43 +283,16 @@ impl EnmObservation {
         let m = np * nk;
         let (bx, by, ba) = (&beams.x, &beams.y, &beams.angle);
         let max_abs_angle = ba.iter().fold(0.0f64, |m, a| m.max(a.abs()));
-        buf.pose.clear();
-        buf.pose.extend(ids.iter().map(|&id| {
-            let i = id as usize;
-            let yaw = particles.yaw[i];
-            let (s, c) = (libm::sin(yaw) as f32, libm::cos(yaw) as f32);
-            (particles.x[i] as f32, particles.y[i] as f32, c, s, yaw)
-        }));
-        let shift_ok = buf
-            .pose
+        let poses = buf.pose.fill(particles, ids);
+        let shift_ok = poses
+            .yaw
             .iter()
-            .all(|p| p.4.abs() + max_abs_angle < WRAP_BY_SHIFT);
-        for b in 0..nk {
-            let q = b * np;
-            let (qx, qy, qa) = (
-                &mut buf.qx[q..q + np],
-                &mut buf.qy[q..q + np],
-                &mut buf.qa[q..q + np],
-            );
-            let (ex, ey, ea) = (bx[b] as f32, by[b] as f32, ba[b]);
-            for (j, &(x, y, c, s, _)) in buf.pose.iter().enumerate() {
-                qx[j] = x + (c * ex - s * ey);
-                qy[j] = y + (s * ex + c * ey);
-            }
-            // Map-frame beam directions; the ENM accepts any angle, wrapping
-            // keeps f32 precision.
-            if shift_ok {
-                for (j, p) in buf.pose.iter().enumerate() {
-                    qa[j] = wrap_by_shift(p.4 + ea) as f32;
-                }
-            } else {
-                for (j, p) in buf.pose.iter().enumerate() {
-                    qa[j] = crate::wrap_angle(p.4 + ea) as f32;
-                }
-            }
-        }
+            .all(|y| y.abs() + max_abs_angle < WRAP_BY_SHIFT);
+        let q = [&mut buf.qx[..m], &mut buf.qy[..m], &mut buf.qa[..m]];
+        end_points(&poses, [bx, by, ba], shift_ok, q);
         let (qx, qy, qa) = (&buf.qx[..m], &buf.qy[..m], &buf.qa[..m]);
         let (sdf, psdf) = (&mut buf.sdf[..m], &mut buf.psdf[..m]);
+        let costs = &mut costs[..m];
         match (tau, tau32) {
             (Some(t), Some(t32)) => {
                 let cut = if open { self.full_cost_from(t) } else { t32 };
@@ -318,20 +300,141 @@ impl EnmObservation {
                     Some(b) => b.query_batch_truncated(qx, qy, qa, cut, sdf, psdf),
                     None => self.enm.query_batch_truncated(qx, qy, qa, cut, sdf, psdf),
                 }
-                for q in 0..m {
-                    costs[q] = truncated_cost(sdf[q], psdf[q], t, t32, cut);
-                }
+                truncated_costs(sdf, psdf, [t32, cut], t, costs);
             }
             _ => {
                 match &self.baked {
                     Some(b) => b.query_batch(qx, qy, qa, sdf, psdf),
                     None => self.enm.query_batch(qx, qy, qa, sdf, psdf),
                 }
-                for q in 0..m {
-                    costs[q] = 0.5 * (sdf[q].abs() + psdf[q].abs());
-                }
+                plain_costs(sdf, psdf, costs);
             }
         }
+    }
+}
+
+/// The poses of the particles of one batch (see [`PoseColumns`]).
+struct Poses<'a> {
+    x: &'a [f32],
+    y: &'a [f32],
+    cos: &'a [f32],
+    sin: &'a [f32],
+    yaw: &'a [f64],
+}
+
+impl PoseColumns {
+    /// The poses of the particles `ids`.
+    fn fill(&mut self, particles: &ParticleSet, ids: &[u32]) -> Poses<'_> {
+        for v in [&mut self.x, &mut self.y, &mut self.cos, &mut self.sin] {
+            v.clear();
+        }
+        self.yaw.clear();
+        for &id in ids {
+            let i = id as usize;
+            let yaw = particles.yaw[i];
+            self.x.push(particles.x[i] as f32);
+            self.y.push(particles.y[i] as f32);
+            self.cos.push(libm::cos(yaw) as f32);
+            self.sin.push(libm::sin(yaw) as f32);
+            self.yaw.push(yaw);
+        }
+        Poses {
+            x: &self.x,
+            y: &self.y,
+            cos: &self.cos,
+            sin: &self.sin,
+            yaw: &self.yaw,
+        }
+    }
+}
+
+/// Defines `$name`, which runs the `#[inline(always)]` function `$body`
+/// compiled for AVX2 when the CPU has it, so that its loops run eight f32
+/// (four f64) lanes wide, and as it is otherwise. The same operations either
+/// way (Rust fuses no multiply-add), so the same bits.
+macro_rules! wide {
+    ($(#[$m:meta])* fn $name:ident($($a:ident: $t:ty),* $(,)?) => $body:ident) => {
+        $(#[$m])*
+        fn $name($($a: $t),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                fn avx2($($a: $t),*) {
+                    $body($($a),*)
+                }
+                if enm::lane::simd_level() != enm::lane::SimdLevel::Portable {
+                    // SAFETY: `simd_level` found AVX2 on this CPU.
+                    return unsafe { avx2($($a),*) };
+                }
+            }
+            $body($($a),*)
+        }
+    };
+}
+
+wide! {
+    /// The map-frame end points (metres) and directions (radians, wrapped to
+    /// (-pi, pi]) of every beam for every particle of `poses`, beam-major:
+    /// `q = [x, y, angle]`, entry `b * n + j` for beam `b` and particle `j`.
+    /// The beams are `beams = [x, y, angle]` in `base_link`. `shift_ok`:
+    /// every `yaw + angle` is within [`WRAP_BY_SHIFT`].
+    fn end_points(poses: &Poses, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3])
+        => end_points_body
+}
+
+#[inline(always)]
+fn end_points_body(p: &Poses, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3]) {
+    let n = p.x.len();
+    let [qx, qy, qa] = q;
+    let (x, y, c, s) = (p.x, &p.y[..n], &p.cos[..n], &p.sin[..n]);
+    let yaws = &p.yaw[..n];
+    for (b, ((&bx, &by), &ba)) in beams[0].iter().zip(beams[1]).zip(beams[2]).enumerate() {
+        let (ex, ey) = (bx as f32, by as f32);
+        let (qx, qy, qa) = (
+            &mut qx[b * n..b * n + n],
+            &mut qy[b * n..b * n + n],
+            &mut qa[b * n..b * n + n],
+        );
+        for j in 0..n {
+            qx[j] = x[j] + (c[j] * ex - s[j] * ey);
+            qy[j] = y[j] + (s[j] * ex + c[j] * ey);
+        }
+        // The ENM accepts any angle; wrapping keeps f32 precision.
+        if shift_ok {
+            for (a, &yaw) in qa.iter_mut().zip(yaws) {
+                *a = wrap_by_shift(yaw + ba) as f32;
+            }
+        } else {
+            for (a, &yaw) in qa.iter_mut().zip(yaws) {
+                *a = crate::wrap_angle(yaw + ba) as f32;
+            }
+        }
+    }
+}
+
+wide! {
+    /// [`truncated_cost`] of every query: `costs[q]` from `sdf[q]` and
+    /// `psdf[q]`, with `cuts = [tau32, cut]`.
+    fn truncated_costs(sdf: &[f32], psdf: &[f32], cuts: [f32; 2], tau: f64, costs: &mut [f32])
+        => truncated_costs_body
+}
+
+#[inline(always)]
+fn truncated_costs_body(sdf: &[f32], psdf: &[f32], cuts: [f32; 2], tau: f64, costs: &mut [f32]) {
+    for ((c, &s), &p) in costs.iter_mut().zip(sdf).zip(psdf) {
+        *c = truncated_cost(s, p, tau, cuts[0], cuts[1]);
+    }
+}
+
+wide! {
+    /// The untruncated cost `(|sdf| + |psdf|) / 2` of every query.
+    fn plain_costs(sdf: &[f32], psdf: &[f32], costs: &mut [f32]) => plain_costs_body
+}
+
+#[inline(always)]
+fn plain_costs_body(sdf: &[f32], psdf: &[f32], costs: &mut [f32]) {
+    for ((c, &s), &p) in costs.iter_mut().zip(sdf).zip(psdf) {
+        *c = 0.5 * (s.abs() + p.abs());
     }
 }
 
@@ -668,11 +771,16 @@ fn with_scratch<R>(f: impl FnOnce(&mut Buffers, &mut Vec<f32>) -> R) -> R {
     })
 }
 
-/// `out[j]` = the sum over beams, in ascending beam order and in f64, of
-/// the beam-major costs `c[b * out.len() + j]`: per particle the same
-/// additions in the same order as a sequential loop over its beams, with
-/// the particles side by side (so the loop vectorizes).
-fn sums_in_beam_order(c: &[f32], out: &mut [f64]) {
+wide! {
+    /// `out[j]` = the sum over beams, in ascending beam order and in f64, of
+    /// the beam-major costs `c[b * out.len() + j]`: per particle the same
+    /// additions in the same order as a sequential loop over its beams, with
+    /// the particles side by side (so the loop vectorizes).
+    fn sums_in_beam_order(c: &[f32], out: &mut [f64]) => sums_in_beam_order_body
+}
+
+#[inline(always)]
+fn sums_in_beam_order_body(c: &[f32], out: &mut [f64]) {
     let np = out.len();
     out.fill(0.0);
     if np == 0 {

@@ -439,3 +439,42 @@ fn enm_baked_likelihood_follows_the_network() {
     assert!(worst < 0.2, "largest difference {worst} nats");
     assert!(differ > 0, "the baked model gave the network's bits");
 }
+
+/// The per-beam loops of the observation model (end points, costs, sums)
+/// run eight lanes wide where the CPU has AVX2 and one at a time where it
+/// has not: the log-likelihoods are the same bits either way, on the
+/// network and on the baked map, while tracking and in a global search.
+#[test]
+fn enm_likelihoods_are_the_same_bits_with_and_without_avx2() {
+    use enm::lane::{SimdLevel, cap_simd_level};
+    let (_, scan, poses) = scan_and_free_poses(3_000, 11);
+    let mut p = ParticleSet::default();
+    for q in &poses {
+        p.push(*q, 0.0);
+    }
+    let enm = model();
+    let baked = Arc::new(enm::BakedEnm::bake(&enm, enm::BakeConfig::default()).unwrap());
+    for obs in [
+        EnmObservation::new(enm.clone()),
+        EnmObservation::new(enm.clone()).with_baked(Some(baked)),
+    ] {
+        let run = |global: bool| {
+            let mut out = vec![0.0; p.len()];
+            if global {
+                obs.log_likelihoods_global(&p, &scan, &MOUNT, &mut out);
+            } else {
+                obs.log_likelihoods(&p, &scan, &MOUNT, &mut out);
+            }
+            out.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        };
+        for global in [false, true] {
+            let wide = run(global);
+            cap_simd_level(Some(SimdLevel::Portable));
+            let narrow = run(global);
+            cap_simd_level(None);
+            assert_eq!(wide, narrow, "baked {}, global {global}", obs.is_baked());
+            // Not vacuous: the particles have different likelihoods.
+            assert!(wide.iter().any(|b| *b != wide[0]));
+        }
+    }
+}
