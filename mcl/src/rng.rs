@@ -1,6 +1,7 @@
 //! Portable random draws. The filter uses one seeded `Pcg64Mcg` stream and
-//! derives per-chunk streams from it; every transform uses `libm`, so a seed
-//! gives the same numbers on every machine and with any thread count.
+//! derives per-chunk streams from it; every transform uses `libm` or tables
+//! built with it, so a seed gives the same numbers on every machine and with
+//! any thread count.
 
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -41,11 +42,11 @@ pub fn uniform_in(rng: &mut McRng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * uniform(rng)
 }
 
-/// Standard normal draw (Box-Muller with `libm`).
+/// Standard normal draw (the portable ziggurat of
+/// [`planar::standard_normal`]: one draw of `rng` for most samples).
+#[inline]
 pub fn gaussian(rng: &mut McRng) -> f64 {
-    let u1 = 1.0 - uniform(rng); // (0, 1]
-    let u2 = uniform(rng);
-    libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(2.0 * std::f64::consts::PI * u2)
+    planar::standard_normal(|| rng.next_u64())
 }
 
 /// Uniform integer in [0, n) for n > 0 (multiply-shift; the bias is below
