@@ -152,6 +152,8 @@ struct Buffers {
     sdf: Vec<f32>,
     psdf: Vec<f32>,
     pose: PoseColumns,
+    /// Screening stage 2: the full cost sum of each survivor.
+    sums: Vec<f64>,
 }
 
 /// The poses of the particles of one batch, side by side: x, y (metres,
@@ -573,28 +575,11 @@ impl EnmObservation {
                     let ids: Vec<u32> = js.iter().map(|&j| chunk_ids[j]).collect();
                     c2.resize(ids.len() * n2, 0.0);
                     self.beam_costs(ev.particles, &ids, &stages.rest, ev.global, b, c2);
-                    // Both cost arrays are beam-major: stage-1 beam `ia` of
-                    // chunk particle `j` is `c[ia * np + j]`, remaining beam
-                    // `ir` of survivor `s` is `c2[ir * ns + s]`.
-                    let (np, ns) = (o.len(), ids.len());
-                    for (s, &j) in js.iter().enumerate() {
-                        let mut cost = 0.0f64;
-                        // Beam order: beam k is a stage-1 beam when k is
-                        // a multiple of `stride` (a counter instead of `%`).
-                        let (mut ia, mut ir, mut phase) = (0, 0, 0);
-                        for _ in 0..nb {
-                            if phase == 0 {
-                                cost += c[ia * np + j] as f64;
-                                ia += 1;
-                            } else {
-                                cost += c2[ir * ns + s] as f64;
-                                ir += 1;
-                            }
-                            phase += 1;
-                            if phase == stride {
-                                phase = 0;
-                            }
-                        }
+                    let sums = &mut b.sums;
+                    sums.clear();
+                    sums.resize(ids.len(), 0.0);
+                    survivor_sums([c, c2], o.len(), &js, stride, sums);
+                    for (&j, &cost) in js.iter().zip(sums.iter()) {
                         o[j] = -scale * cost;
                     }
                 })
@@ -769,6 +754,46 @@ fn with_scratch<R>(f: impl FnOnce(&mut Buffers, &mut Vec<f32>) -> R) -> R {
         }
         Err(_) => f(&mut Buffers::default(), &mut Vec::new()),
     })
+}
+
+wide! {
+    /// The sum over all beams, in beam order and in f64, of the cost of each
+    /// survivor `s` of a screened chunk (chunk particle `js[s]`), into
+    /// `sums[s]`: beam `k` is stage-1 beam `k / stride` when `stride`
+    /// divides `k`, else the next remaining beam. Both cost arrays are
+    /// beam-major: stage-1 beam `ia` of chunk particle `j` is
+    /// `c[0][ia * np + j]` (`np` chunk particles), remaining beam `ir` of
+    /// survivor `s` is `c[1][ir * ns + s]` (`ns` survivors). The survivors
+    /// are summed side by side, beam after beam: per survivor the same
+    /// additions in the same order as a loop over its beams.
+    fn survivor_sums(c: [&[f32]; 2], np: usize, js: &[usize], stride: usize, sums: &mut [f64])
+        => survivor_sums_body
+}
+
+#[inline(always)]
+fn survivor_sums_body(c: [&[f32]; 2], np: usize, js: &[usize], stride: usize, sums: &mut [f64]) {
+    let ns = js.len();
+    if ns == 0 || np == 0 {
+        return;
+    }
+    let [c1, c2] = c;
+    let (n1, n2) = (c1.len() / np, c2.len() / ns);
+    let (mut ia, mut ir) = (0, 0);
+    for k in 0..n1 + n2 {
+        if k % stride == 0 {
+            let row = &c1[ia * np..ia * np + np];
+            for (sum, &j) in sums.iter_mut().zip(js) {
+                *sum += row[j] as f64;
+            }
+            ia += 1;
+        } else {
+            let row = &c2[ir * ns..ir * ns + ns];
+            for (sum, &v) in sums.iter_mut().zip(row) {
+                *sum += v as f64;
+            }
+            ir += 1;
+        }
+    }
 }
 
 wide! {
