@@ -291,7 +291,7 @@ impl EnmObservation {
             .iter()
             .all(|y| y.abs() + max_abs_angle < WRAP_BY_SHIFT);
         let q = [&mut buf.qx[..m], &mut buf.qy[..m], &mut buf.qa[..m]];
-        end_points(&poses, [bx, by, ba], shift_ok, q);
+        end_points(poses, [bx, by, ba], shift_ok, q);
         let (qx, qy, qa) = (&buf.qx[..m], &buf.qy[..m], &buf.qa[..m]);
         let (sdf, psdf) = (&mut buf.sdf[..m], &mut buf.psdf[..m]);
         let costs = &mut costs[..m];
@@ -315,18 +315,9 @@ impl EnmObservation {
     }
 }
 
-/// The poses of the particles of one batch (see [`PoseColumns`]).
-struct Poses<'a> {
-    x: &'a [f32],
-    y: &'a [f32],
-    cos: &'a [f32],
-    sin: &'a [f32],
-    yaw: &'a [f64],
-}
-
 impl PoseColumns {
-    /// The poses of the particles `ids`.
-    fn fill(&mut self, particles: &ParticleSet, ids: &[u32]) -> Poses<'_> {
+    /// Holds the poses of the particles `ids`.
+    fn fill(&mut self, particles: &ParticleSet, ids: &[u32]) -> &PoseColumns {
         for v in [&mut self.x, &mut self.y, &mut self.cos, &mut self.sin] {
             v.clear();
         }
@@ -340,13 +331,7 @@ impl PoseColumns {
             self.sin.push(libm::sin(yaw) as f32);
             self.yaw.push(yaw);
         }
-        Poses {
-            x: &self.x,
-            y: &self.y,
-            cos: &self.cos,
-            sin: &self.sin,
-            yaw: &self.yaw,
-        }
+        self
     }
 }
 
@@ -380,15 +365,15 @@ wide! {
     /// `q = [x, y, angle]`, entry `b * n + j` for beam `b` and particle `j`.
     /// The beams are `beams = [x, y, angle]` in `base_link`. `shift_ok`:
     /// every `yaw + angle` is within [`WRAP_BY_SHIFT`].
-    fn end_points(poses: &Poses, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3])
+    fn end_points(poses: &PoseColumns, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3])
         => end_points_body
 }
 
 #[inline(always)]
-fn end_points_body(p: &Poses, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3]) {
+fn end_points_body(p: &PoseColumns, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3]) {
     let n = p.x.len();
     let [qx, qy, qa] = q;
-    let (x, y, c, s) = (p.x, &p.y[..n], &p.cos[..n], &p.sin[..n]);
+    let (x, y, c, s) = (&p.x[..n], &p.y[..n], &p.cos[..n], &p.sin[..n]);
     let yaws = &p.yaw[..n];
     for (b, ((&bx, &by), &ba)) in beams[0].iter().zip(beams[1]).zip(beams[2]).enumerate() {
         let (ex, ey) = (bx as f32, by as f32);
