@@ -1,6 +1,7 @@
 //! Particles in structure-of-arrays layout with f64 log-weights.
 
 use crate::{Pose2, wrap_angle};
+use rayon::prelude::*;
 
 /// Floor for normalized log-weights. A particle that some model rules out
 /// (log-likelihood -inf or NaN) ends at this value instead of -inf, so every
@@ -106,12 +107,12 @@ impl ParticleSet {
     /// Normalized linear weights (exp of the log-weights). Assumes the set is
     /// normalized.
     pub fn weights(&self) -> Vec<f64> {
-        self.logw.iter().map(|&w| libm::exp(w)).collect()
+        map_each(&self.logw, libm::exp)
     }
 
     /// Effective sample size 1 / sum(w_i^2) of the normalized weights.
     pub fn n_eff(&self) -> f64 {
-        let s: f64 = self.logw.iter().map(|&w| libm::exp(2.0 * w)).sum();
+        let s: f64 = map_each(&self.logw, |w| libm::exp(2.0 * w)).iter().sum();
         if s > 0.0 { 1.0 / s } else { 0.0 }
     }
 
@@ -178,10 +179,60 @@ pub fn log_sum_exp(v: &[f64]) -> Option<f64> {
     if !m.is_finite() {
         return None;
     }
+    let e = map_each(v, |w| libm::exp(w - m));
     let s: f64 = v
         .iter()
-        .filter(|w| w.is_finite())
-        .map(|&w| libm::exp(w - m))
+        .zip(&e)
+        .filter(|(w, _)| w.is_finite())
+        .map(|(_, e)| e)
         .sum();
     Some(m + libm::log(s))
+}
+
+/// Entries from which [`map_each`] runs in parallel.
+const PARALLEL_FROM: usize = 8192;
+
+/// `f` of every entry of `v`, in order: in parallel for a large set (an
+/// 80,000-particle search), on this thread for a small one. Each entry is
+/// computed on its own, so the values are the same bits either way; sums
+/// over them stay sequential, in index order.
+pub(crate) fn map_each(v: &[f64], f: impl Fn(f64) -> f64 + Sync) -> Vec<f64> {
+    if v.len() < PARALLEL_FROM {
+        v.iter().map(|&x| f(x)).collect()
+    } else {
+        v.par_iter()
+            .with_min_len(PARALLEL_FROM / 2)
+            .map(|&x| f(x))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn map_each_and_the_sums_over_it_are_the_same_bits_at_any_thread_count() {
+        // Log-weights of a large set (the parallel path) and of a small one.
+        for n in [100, 50_000] {
+            let v: Vec<f64> = (0..n)
+                .map(|i| -((i * 7919 % 1000) as f64) * 0.013)
+                .collect();
+            let seq: Vec<u64> = v.iter().map(|&w| libm::exp(w).to_bits()).collect();
+            let lse = |v: &[f64]| {
+                let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                m + libm::log(v.iter().map(|&w| libm::exp(w - m)).sum::<f64>())
+            };
+            for threads in [1, 2, 3] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let (got, sum) = pool.install(|| (map_each(&v, libm::exp), log_sum_exp(&v)));
+                let got: Vec<u64> = got.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(got, seq, "n {n}, {threads} threads");
+                assert_eq!(sum.unwrap().to_bits(), lse(&v).to_bits());
+            }
+        }
+    }
 }

@@ -204,18 +204,20 @@ impl Filter {
         let n = self.particles.len();
         let mut terms = Vec::with_capacity(n);
         let mut mean_q = 0.0;
+        let weights = self.particles.weights();
         self.fit.clear();
-        for i in 0..n {
+        let prior = self.particles.logw.iter().zip(&weights);
+        for (&loglik, (&logw, &w)) in self.loglik[..n].iter().zip(prior) {
             let q = self
                 .observation
-                .normalized_log_likelihood(self.loglik[i], valid_beams);
+                .normalized_log_likelihood(loglik, valid_beams);
             let q = if q.is_nan() {
                 MIN_LOG_WEIGHT
             } else {
                 q.clamp(MIN_LOG_WEIGHT, 700.0)
             };
-            mean_q += libm::exp(self.particles.logw[i]) * q;
-            terms.push(self.particles.logw[i] + q);
+            mean_q += w * q;
+            terms.push(logw + q);
             self.fit.push(q);
         }
         let w_avg = log_sum_exp(&terms)

@@ -337,7 +337,7 @@ impl Bins {
         resampler: &dyn Resampler,
         rng: &mut McRng,
     ) -> (Vec<usize>, Vec<f64>) {
-        let weights: Vec<f64> = lw.iter().map(|&l| libm::exp(l)).collect();
+        let weights = crate::particles::map_each(lw, libm::exp);
         let ln_rest = if rest > 0 {
             libm::log(rest as f64)
         } else {
