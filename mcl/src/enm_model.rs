@@ -270,28 +270,26 @@ impl EnmObservation {
     /// layout.
     fn beam_costs(
         &self,
-        particles: &ParticleSet,
-        ids: &[u32],
+        poses: Poses,
         beams: &BeamEnds,
         open: bool,
         buf: &mut Buffers,
         costs: &mut [f32],
     ) {
         let nk = beams.len();
-        let np = ids.len();
+        let np = poses.len();
         let tau = self.tau();
         let tau32 = tau.map(|t| t as f32);
         buf.ensure(np * nk);
         let m = np * nk;
         let (bx, by, ba) = (&beams.x, &beams.y, &beams.angle);
         let max_abs_angle = ba.iter().fold(0.0f64, |m, a| m.max(a.abs()));
-        let poses = buf.pose.fill(particles, ids);
         let shift_ok = poses
             .yaw
             .iter()
             .all(|y| y.abs() + max_abs_angle < WRAP_BY_SHIFT);
         let q = [&mut buf.qx[..m], &mut buf.qy[..m], &mut buf.qa[..m]];
-        end_points(poses, [bx, by, ba], shift_ok, q);
+        end_points(&poses, [bx, by, ba], shift_ok, q);
         let (qx, qy, qa) = (&buf.qx[..m], &buf.qy[..m], &buf.qa[..m]);
         let (sdf, psdf) = (&mut buf.sdf[..m], &mut buf.psdf[..m]);
         let costs = &mut costs[..m];
@@ -315,23 +313,104 @@ impl EnmObservation {
     }
 }
 
+/// Some rows of [`PoseColumns`].
+#[derive(Clone, Copy)]
+struct Poses<'a> {
+    x: &'a [f32],
+    y: &'a [f32],
+    cos: &'a [f32],
+    sin: &'a [f32],
+    yaw: &'a [f64],
+}
+
+impl<'a> Poses<'a> {
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// The rows `r`.
+    fn rows(&self, r: std::ops::Range<usize>) -> Poses<'a> {
+        Poses {
+            x: &self.x[r.clone()],
+            y: &self.y[r.clone()],
+            cos: &self.cos[r.clone()],
+            sin: &self.sin[r.clone()],
+            yaw: &self.yaw[r],
+        }
+    }
+}
+
+/// Particles per task of [`PoseColumns::fill`].
+const POSE_TASK: usize = 4096;
+
 impl PoseColumns {
-    /// Holds the poses of the particles `ids`.
-    fn fill(&mut self, particles: &ParticleSet, ids: &[u32]) -> &PoseColumns {
+    /// Holds the poses of the particles `ids`, in that order (in parallel
+    /// for a large set; each row is computed on its own, so the same bits).
+    fn fill(&mut self, particles: &ParticleSet, ids: &[u32]) -> Poses<'_> {
+        let n = ids.len();
         for v in [&mut self.x, &mut self.y, &mut self.cos, &mut self.sin] {
-            v.clear();
+            v.resize(n, 0.0);
         }
+        self.yaw.resize(n, 0.0);
+        if n > POSE_TASK {
+            self.x
+                .par_chunks_mut(POSE_TASK)
+                .zip(self.y.par_chunks_mut(POSE_TASK))
+                .zip(self.cos.par_chunks_mut(POSE_TASK))
+                .zip(self.sin.par_chunks_mut(POSE_TASK))
+                .zip(self.yaw.par_chunks_mut(POSE_TASK))
+                .zip(ids.par_chunks(POSE_TASK))
+                .for_each(|(((((x, y), c), s), yaw), ids)| {
+                    pose_rows(particles, ids, [x, y, c, s], yaw)
+                });
+        } else {
+            let xycs = [&mut self.x[..], &mut self.y, &mut self.cos, &mut self.sin];
+            pose_rows(particles, ids, xycs, &mut self.yaw);
+        }
+        self.view()
+    }
+
+    /// Holds the rows `rows` of `from`, in that order.
+    fn pick(&mut self, from: Poses, rows: &[usize]) -> Poses<'_> {
+        self.x.clear();
+        self.y.clear();
+        self.cos.clear();
+        self.sin.clear();
         self.yaw.clear();
-        for &id in ids {
-            let i = id as usize;
-            let yaw = particles.yaw[i];
-            self.x.push(particles.x[i] as f32);
-            self.y.push(particles.y[i] as f32);
-            self.cos.push(libm::cos(yaw) as f32);
-            self.sin.push(libm::sin(yaw) as f32);
-            self.yaw.push(yaw);
+        for &r in rows {
+            self.x.push(from.x[r]);
+            self.y.push(from.y[r]);
+            self.cos.push(from.cos[r]);
+            self.sin.push(from.sin[r]);
+            self.yaw.push(from.yaw[r]);
         }
-        self
+        self.view()
+    }
+
+    fn view(&self) -> Poses<'_> {
+        Poses {
+            x: &self.x,
+            y: &self.y,
+            cos: &self.cos,
+            sin: &self.sin,
+            yaw: &self.yaw,
+        }
+    }
+}
+
+/// The rows of [`PoseColumns::fill`] for the particles `ids`: x, y (metres)
+/// and the cosine and sine of the yaw in f32 into `xycs`, the yaw (radians)
+/// into `yaw`.
+fn pose_rows(particles: &ParticleSet, ids: &[u32], xycs: [&mut [f32]; 4], yaw: &mut [f64]) {
+    let [x, y, c, s] = xycs;
+    for (k, &id) in ids.iter().enumerate() {
+        let i = id as usize;
+        let a = particles.yaw[i];
+        x[k] = particles.x[i] as f32;
+        y[k] = particles.y[i] as f32;
+        c[k] = libm::cos(a) as f32;
+        s[k] = libm::sin(a) as f32;
+        yaw[k] = a;
     }
 }
 
@@ -365,12 +444,12 @@ wide! {
     /// `q = [x, y, angle]`, entry `b * n + j` for beam `b` and particle `j`.
     /// The beams are `beams = [x, y, angle]` in `base_link`. `shift_ok`:
     /// every `yaw + angle` is within [`WRAP_BY_SHIFT`].
-    fn end_points(poses: &PoseColumns, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3])
+    fn end_points(poses: &Poses, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3])
         => end_points_body
 }
 
 #[inline(always)]
-fn end_points_body(p: &PoseColumns, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3]) {
+fn end_points_body(p: &Poses, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]; 3]) {
     let n = p.x.len();
     let [qx, qy, qa] = q;
     let (x, y, c, s) = (&p.x[..n], &p.y[..n], &p.cos[..n], &p.sin[..n]);
@@ -425,14 +504,22 @@ fn plain_costs_body(sdf: &[f32], psdf: &[f32], costs: &mut [f32]) {
     }
 }
 
-/// What every stage of one evaluation shares: the particles, the order in
-/// which they are evaluated (see [`query_order`]) and whether the filter is
-/// searching globally (the open-space level and the screening apply).
+/// What every stage of one evaluation shares: the poses of the particles
+/// in the order in which they are evaluated (see [`query_order`]), computed
+/// once for all stages, and whether the filter is searching globally (the
+/// open-space level and the screening apply).
 #[derive(Clone, Copy)]
 struct Evaluation<'a> {
-    particles: &'a ParticleSet,
-    order: &'a [u32],
+    poses: Poses<'a>,
     global: bool,
+}
+
+impl<'a> Evaluation<'a> {
+    /// The poses of chunk `k` (of [`QUERY_PARTICLES`]), which holds `n`.
+    fn chunk(&self, k: usize, n: usize) -> Poses<'a> {
+        let start = k * QUERY_PARTICLES;
+        self.poses.rows(start..start + n)
+    }
 }
 
 /// The beams of a screened evaluation: stage 1 takes every `stride`-th beam
@@ -444,7 +531,7 @@ struct Stages {
 }
 
 impl EnmObservation {
-    /// The log-likelihoods of the particles `ev.order[k]` into `out[k]`, for
+    /// The log-likelihoods of the particles of `ev.poses` into `out`, for
     /// the `nb >= 1` beam end points `ends`.
     fn sorted_log_likelihoods(&self, ev: Evaluation, ends: &BeamEnds, out: &mut [f64]) {
         let nb = ends.len();
@@ -495,17 +582,18 @@ impl EnmObservation {
     }
 
     /// Every particle on all the beams `all`: `out[k]` is `-lambda` times
-    /// the mean cost of particle `ev.order[k]`.
+    /// the mean cost of the particle of row `k` of `ev.poses`.
     #[inline]
     fn unscreened(&self, ev: Evaluation, all: &BeamEnds, out: &mut [f64]) {
         let nb = all.len();
         let scale = self.lambda / nb as f64;
         out.par_chunks_mut(QUERY_PARTICLES)
-            .zip(ev.order.par_chunks(QUERY_PARTICLES))
-            .for_each(|(o, ids)| {
+            .enumerate()
+            .for_each(|(k, o)| {
                 with_scratch(|b, costs| {
                     costs.resize(o.len() * nb, 0.0);
-                    self.beam_costs(ev.particles, ids, all, ev.global, b, costs);
+                    let poses = ev.chunk(k, o.len());
+                    self.beam_costs(poses, all, ev.global, b, costs);
                     sums_in_beam_order(costs, o);
                     for oj in o.iter_mut() {
                         *oj *= -scale;
@@ -524,10 +612,11 @@ impl EnmObservation {
         let mut c1 = vec![0.0f32; out.len() * n1];
         c1.par_chunks_mut(QUERY_PARTICLES * n1)
             .zip(out.par_chunks_mut(QUERY_PARTICLES))
-            .zip(ev.order.par_chunks(QUERY_PARTICLES))
-            .for_each(|((c, o), ids)| {
+            .enumerate()
+            .for_each(|(k, (c, o))| {
                 with_scratch(|b, _| {
-                    self.beam_costs(ev.particles, ids, first, ev.global, b, c);
+                    let poses = ev.chunk(k, o.len());
+                    self.beam_costs(poses, first, ev.global, b, c);
                     // The stage-1 estimate of the mean cost, kept by the
                     // particles that are screened out.
                     sums_in_beam_order(c, o);
@@ -550,19 +639,23 @@ impl EnmObservation {
         let scale = self.lambda / nb as f64;
         out.par_chunks_mut(QUERY_PARTICLES)
             .zip(c1.par_chunks(QUERY_PARTICLES * n1))
-            .zip(ev.order.par_chunks(QUERY_PARTICLES))
-            .for_each(|((o, c), chunk_ids)| {
+            .enumerate()
+            .for_each(|(k, (o, c))| {
                 with_scratch(|b, c2| {
                     let js: Vec<usize> = (0..o.len()).filter(|&j| o[j] >= cut).collect();
                     if js.is_empty() {
                         return;
                     }
-                    let ids: Vec<u32> = js.iter().map(|&j| chunk_ids[j]).collect();
-                    c2.resize(ids.len() * n2, 0.0);
-                    self.beam_costs(ev.particles, &ids, &stages.rest, ev.global, b, c2);
+                    c2.resize(js.len() * n2, 0.0);
+                    // The survivors' poses, out of the buffers while they
+                    // are read.
+                    let mut columns = std::mem::take(&mut b.pose);
+                    let poses = columns.pick(ev.chunk(k, o.len()), &js);
+                    self.beam_costs(poses, &stages.rest, ev.global, b, c2);
+                    b.pose = columns;
                     let sums = &mut b.sums;
                     sums.clear();
-                    sums.resize(ids.len(), 0.0);
+                    sums.resize(js.len(), 0.0);
                     survivor_sums([c, c2], o.len(), &js, stride, sums);
                     for (&j, &cost) in js.iter().zip(sums.iter()) {
                         o[j] = -scale * cost;
@@ -636,9 +729,9 @@ impl EnmObservation {
         // is the log-likelihood of particle `order[k]`.
         let order = query_order(particles);
         let mut sorted = vec![0.0f64; out.len()];
+        let mut columns = PoseColumns::default();
         let ev = Evaluation {
-            particles,
-            order: &order,
+            poses: columns.fill(particles, &order),
             global,
         };
         self.sorted_log_likelihoods(ev, &ends, &mut sorted);
@@ -689,14 +782,9 @@ impl ObservationModel for EnmObservation {
         let mut one = ParticleSet::with_capacity(1);
         one.push(*pose, 0.0);
         let mut costs = vec![0.0f32; nb];
-        self.beam_costs(
-            &one,
-            &[0],
-            &ends,
-            false,
-            &mut Buffers::default(),
-            &mut costs,
-        );
+        let mut columns = PoseColumns::default();
+        let poses = columns.fill(&one, &[0]);
+        self.beam_costs(poses, &ends, false, &mut Buffers::default(), &mut costs);
         let (mut qx, mut qy, mut sdf) = (Vec::new(), Vec::new(), Vec::new());
         let through = see_through_beams(pose, mount, &ends, margin, |xs, ys, d| {
             qx.clear();
