@@ -151,6 +151,7 @@ struct Buffers {
     qa: Vec<f32>,
     sdf: Vec<f32>,
     psdf: Vec<f32>,
+    /// Screening stage 2: the survivors' poses.
     pose: PoseColumns,
     /// Screening stage 2: the full cost sum of each survivor.
     sums: Vec<f64>,
