@@ -36,6 +36,7 @@ use rapier2d::glamx::DVec2;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 /// LiDAR parameters. Defaults: Hokuyo UTM-30LX.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -245,6 +246,25 @@ impl PoseHistory {
         }
     }
 
+    /// The samples that place every time in `[t0, t1]` (seconds), as a
+    /// history of their own, or `None` if this history does not cover that
+    /// span (from its first sample to its last, inclusive).
+    fn covering(&self, t0: f64, t1: f64) -> Option<PoseHistory> {
+        let last = self.samples.back()?;
+        if t1 > last.t {
+            return None;
+        }
+        let from = self.locate(t0)?;
+        let to = self.locate(t1)?;
+        Some(PoseHistory {
+            samples: self
+                .samples
+                .range(from..(to + 2).min(self.samples.len()))
+                .copied()
+                .collect(),
+        })
+    }
+
     /// Samples held.
     pub fn samples(&self) -> &VecDeque<PoseSample> {
         &self.samples
@@ -423,7 +443,7 @@ pub struct ScanCaster {
 
 /// Per-scan inputs and scratch buffers.
 #[derive(Clone, Debug, Default)]
-struct ScanScratch {
+pub(crate) struct ScanScratch {
     origins: Vec<DVec2>,
     dirs: Vec<DVec2>,
     times: Vec<f64>,
@@ -760,13 +780,20 @@ fn cast_disc_into(
     });
 }
 
-/// The simulated LiDAR: configuration, caster, noise streams and buffers.
-#[derive(Clone, Debug)]
-pub struct Lidar {
+/// What every sweep of a LiDAR shares: the configuration, the caster and
+/// the beam directions. Immutable, so sweeps can be cast on any thread.
+#[derive(Debug)]
+struct SweepCaster {
     cfg: LidarConfig,
     caster: ScanCaster,
     /// (cos, sin) of each beam's angle in `base_link` (mount yaw included).
     beam_dirs: Vec<(f64, f64)>,
+}
+
+/// The simulated LiDAR: configuration, caster, noise streams and buffers.
+#[derive(Clone, Debug)]
+pub struct Lidar {
+    sweeps: Arc<SweepCaster>,
     range_rng: NoiseRng,
     dropout_rng: NoiseRng,
     scratch: ScanScratch,
@@ -785,24 +812,26 @@ impl Lidar {
             })
             .collect();
         Self {
-            caster: ScanCaster::new(geometry),
-            beam_dirs,
+            sweeps: Arc::new(SweepCaster {
+                caster: ScanCaster::new(geometry),
+                beam_dirs,
+                cfg,
+            }),
             range_rng: NoiseRng::new(seed, Stream::LidarRange),
             dropout_rng: NoiseRng::new(seed, Stream::LidarDropout),
             scratch: ScanScratch::default(),
             rays_cast: 0,
-            cfg,
         }
     }
 
     /// The configuration.
     pub fn config(&self) -> &LidarConfig {
-        &self.cfg
+        &self.sweeps.cfg
     }
 
     /// The static-geometry caster.
     pub fn caster(&self) -> &ScanCaster {
-        &self.caster
+        &self.sweeps.caster
     }
 
     /// Rays cast so far.
@@ -812,14 +841,14 @@ impl Lidar {
 
     /// Time (seconds) of beam `i` of a scan stamped `stamp_ns`.
     pub fn beam_time(&self, stamp_ns: u64, i: usize) -> f64 {
-        stamp_ns as f64 * 1e-9 + i as f64 * self.cfg.time_increment()
+        stamp_ns as f64 * 1e-9 + i as f64 * self.config().time_increment()
     }
 
     /// Exact laser pose (`map` frame) of beam `i` for a trajectory: the
     /// reference the scan must match.
     pub fn beam_laser_pose(&self, history: &PoseHistory, stamp_ns: u64, i: usize) -> Option<Pose2> {
         let body = history.pose_at(self.beam_time(stamp_ns, i))?;
-        Some(compose(&body, &self.cfg.mount()))
+        Some(compose(&body, &self.config().mount()))
     }
 
     /// Produce the scan stamped `stamp_ns`: every beam from the laser pose at
@@ -833,34 +862,114 @@ impl Lidar {
         history: &PoseHistory,
         people: &[Person],
     ) -> Option<LaserScan> {
-        let n = self.cfg.num_beams();
+        self.sweep(stamp_ns, history)?
+            .cast(people, &mut self.scratch)
+    }
+
+    /// The sweep stamped `stamp_ns`, ready to cast on any thread: the part
+    /// of `history` it covers and its noise, drawn now, so that the noise
+    /// streams run in stamp order whatever the order of casting. `None` if
+    /// the history does not cover the sweep (no noise is drawn then).
+    pub(crate) fn sweep(&mut self, stamp_ns: u64, history: &PoseHistory) -> Option<Sweep> {
+        let cfg = &self.sweeps.cfg;
+        let n = cfg.num_beams();
         let t0 = stamp_ns as f64 * 1e-9;
-        let dt_beam = self.cfg.time_increment();
-        let s = &mut self.scratch;
+        let t_last = t0 + (n - 1) as f64 * cfg.time_increment();
+        let history = history.covering(t0, t_last)?;
+        self.rays_cast += n as u64;
+        Some(Sweep {
+            sweeps: Arc::clone(&self.sweeps),
+            stamp_ns,
+            history,
+            noise: BeamNoise::draw(n, &mut self.range_rng, &mut self.dropout_rng),
+        })
+    }
+}
+
+/// One sweep of the LiDAR, with everything it needs but the people: cast it
+/// with [`Sweep::cast`].
+pub(crate) struct Sweep {
+    sweeps: Arc<SweepCaster>,
+    stamp_ns: u64,
+    /// The body trajectory over the sweep.
+    history: PoseHistory,
+    noise: BeamNoise,
+}
+
+impl Sweep {
+    /// The scan: every beam cast from the laser pose at its own time, with
+    /// `people` at their positions at the beam times, then its noise.
+    /// (Always `Some`: the sweep's history covers its beams.)
+    pub(crate) fn cast(&self, people: &[Person], s: &mut ScanScratch) -> Option<LaserScan> {
+        let SweepCaster {
+            cfg,
+            caster,
+            beam_dirs,
+        } = &*self.sweeps;
+        let n = cfg.num_beams();
+        let t0 = self.stamp_ns as f64 * 1e-9;
         s.origins.clear();
         s.dirs.clear();
         s.times.clear();
         s.best.clear();
-        s.best.resize(n, self.cfg.range_max);
+        s.best.resize(n, cfg.range_max);
+        let (yaw0, dmin, dmax) = beam_poses(cfg, beam_dirs, &self.history, t0, s)?;
+        let sb = sweep_bounds(cfg, &s.origins, yaw0, dmin, dmax);
+        caster.cast_sweep(&sb, s, cfg.range_max);
+        cast_people(
+            &sb,
+            s,
+            people,
+            t0,
+            t0 + (n - 1) as f64 * cfg.time_increment(),
+        );
+        let ranges = self.noise.ranges(cfg, &s.best);
+        Some(laser_scan(cfg, self.stamp_ns, ranges))
+    }
+}
 
-        let (yaw0, dmin, dmax) = beam_poses(&self.cfg, &self.beam_dirs, history, t0, s)?;
-        let sb = sweep_bounds(&self.cfg, &s.origins, yaw0, dmin, dmax);
-        self.caster.cast_sweep(&sb, s, self.cfg.range_max);
-        cast_people(&sb, s, people, t0, t0 + (n - 1) as f64 * dt_beam);
-        let cfg = &self.cfg;
-        let ranges = noisy_ranges(cfg, &s.best, &mut self.range_rng, &mut self.dropout_rng);
-        self.rays_cast += n as u64;
-        Some(LaserScan {
-            stamp_ns,
-            angle_min: cfg.angle_min as f32,
-            angle_max: (cfg.angle_min + (n - 1) as f64 * cfg.angle_increment) as f32,
-            angle_increment: cfg.angle_increment as f32,
-            time_increment: cfg.time_increment() as f32,
-            scan_time: cfg.scan_time() as f32,
-            range_min: cfg.range_min as f32,
-            range_max: cfg.range_max as f32,
-            ranges,
-        })
+/// A scan message stamped `stamp_ns` with `ranges` (metres).
+fn laser_scan(cfg: &LidarConfig, stamp_ns: u64, ranges: Vec<f32>) -> LaserScan {
+    let n = ranges.len();
+    LaserScan {
+        stamp_ns,
+        angle_min: cfg.angle_min as f32,
+        angle_max: (cfg.angle_min + (n - 1) as f64 * cfg.angle_increment) as f32,
+        angle_increment: cfg.angle_increment as f32,
+        time_increment: cfg.time_increment() as f32,
+        scan_time: cfg.scan_time() as f32,
+        range_min: cfg.range_min as f32,
+        range_max: cfg.range_max as f32,
+        ranges,
+    }
+}
+
+/// The noise draws of a scan, in beam order: one standard normal (range
+/// noise) and one uniform (dropout) per beam, whatever the beam's outcome,
+/// so the streams depend only on the seed and the beam count.
+struct BeamNoise {
+    normal: Vec<f64>,
+    uniform: Vec<f64>,
+}
+
+impl BeamNoise {
+    /// `beams` draws from each stream.
+    fn draw(beams: usize, range_rng: &mut NoiseRng, dropout_rng: &mut NoiseRng) -> Self {
+        Self {
+            normal: (0..beams).map(|_| range_rng.standard_normal()).collect(),
+            uniform: (0..beams).map(|_| dropout_rng.uniform()).collect(),
+        }
+    }
+
+    /// The ranges of a scan (metres, ROS conventions) from the true
+    /// distances `truth`: noise, dropouts (NaN), `+inf` for no return and
+    /// `-inf` below the minimum range.
+    fn ranges(&self, cfg: &LidarConfig, truth: &[f64]) -> Vec<f32> {
+        truth
+            .iter()
+            .zip(self.normal.iter().zip(&self.uniform))
+            .map(|(&truth, (&z, &u))| noisy_range(cfg, truth, z, u))
+            .collect()
     }
 }
 
@@ -1030,43 +1139,29 @@ fn cast_people(sb: &SweepBounds, s: &mut ScanScratch, people: &[Person], t0: f64
     }
 }
 
-/// The ranges of a scan (metres, ROS conventions) from the true distances
-/// `best`: noise, dropouts (NaN), `+inf` for no return and `-inf` below the
-/// minimum range.
-fn noisy_ranges(
-    cfg: &LidarConfig,
-    best: &[f64],
-    range_rng: &mut NoiseRng,
-    dropout_rng: &mut NoiseRng,
-) -> Vec<f32> {
-    // Noise and conversion to ROS conventions. One Gaussian and one
-    // uniform are drawn per beam whatever the outcome, so the noise
-    // sequence depends only on the seed and the beam count.
-    best.iter()
-        .map(|&truth| {
-            let z = range_rng.standard_normal();
-            let u = dropout_rng.uniform();
-            if u < cfg.dropout_probability {
-                return f32::NAN;
-            }
-            if truth >= cfg.range_max {
-                return f32::INFINITY;
-            }
-            let sigma = if truth < cfg.sigma_switch_range {
-                cfg.sigma_near
-            } else {
-                cfg.sigma_far
-            };
-            let r = truth + sigma * z;
-            if r < cfg.range_min {
-                f32::NEG_INFINITY
-            } else if r >= cfg.range_max {
-                f32::INFINITY
-            } else {
-                r as f32
-            }
-        })
-        .collect()
+/// One beam's range (metres, ROS conventions) from its true distance
+/// `truth`, a standard normal draw `z` and a uniform draw `u` in [0, 1).
+#[inline]
+fn noisy_range(cfg: &LidarConfig, truth: f64, z: f64, u: f64) -> f32 {
+    if u < cfg.dropout_probability {
+        return f32::NAN;
+    }
+    if truth >= cfg.range_max {
+        return f32::INFINITY;
+    }
+    let sigma = if truth < cfg.sigma_switch_range {
+        cfg.sigma_near
+    } else {
+        cfg.sigma_far
+    };
+    let r = truth + sigma * z;
+    if r < cfg.range_min {
+        f32::NEG_INFINITY
+    } else if r >= cfg.range_max {
+        f32::INFINITY
+    } else {
+        r as f32
+    }
 }
 
 #[cfg(test)]

@@ -23,7 +23,9 @@
 //! ```
 
 use crate::geometry::{Pose2, StaticGeometry};
-use crate::lidar::{LaserScan, Lidar, LidarConfig, PoseHistory, PoseSample, compose};
+use crate::lidar::{
+    LaserScan, Lidar, LidarConfig, PoseHistory, PoseSample, ScanScratch, Sweep, compose,
+};
 use crate::odometry::{OdomSample, OdometryConfig, WheelOdometry};
 use crate::physics::{PhysicsError, RobotPhysics};
 use crate::robot::{RobotConfig, VelocityLimiter};
@@ -32,8 +34,26 @@ use crate::world::{Person, World};
 use planar::wrap_angle_shifted;
 use rapier2d::glamx::DVec2;
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BinaryHeap, VecDeque};
+use std::sync::atomic::{self, AtomicUsize};
+use std::sync::{Arc, mpsc};
+
+/// A call of [`Simulation::step_until`] that spans at least this many scan
+/// periods casts its sweeps on other threads while it runs the physics; a
+/// shorter one (a scan or so: the loop of a localizer) casts them itself,
+/// since waking a thread would cost more than it saves.
+const PARALLEL_SPAN_SCANS: u64 = 2;
+
+/// Sweeps handed to other threads and not yet cast, at most: a few per
+/// thread keeps every thread busy, and holds a few hundred kilobytes.
+const MAX_SWEEPS_IN_FLIGHT: usize = 16;
+
+thread_local! {
+    /// Each thread's buffers for casting sweeps.
+    static SCRATCH: RefCell<ScanScratch> = RefCell::default();
+}
 
 /// Configuration of a simulation run. Every field has a default; unknown
 /// fields are rejected when deserialized.
@@ -194,6 +214,10 @@ impl Clock {
     fn advance(&mut self) {
         self.k += 1;
     }
+    /// The nominal period (nanoseconds).
+    fn period_ns(&self) -> u64 {
+        libm::round(1e9 / self.rate_hz) as u64
+    }
 }
 
 /// A running simulation.
@@ -201,7 +225,7 @@ pub struct Simulation {
     cfg: SimConfig,
     start: Pose2,
     geometry: StaticGeometry,
-    people: Vec<Person>,
+    people: Arc<[Person]>,
     physics: RobotPhysics,
     limiter: VelocityLimiter,
     follower: PurePursuit,
@@ -209,6 +233,9 @@ pub struct Simulation {
     lidar_enabled: bool,
     odometry: WheelOdometry,
     history: PoseHistory,
+    /// Complete sweeps not yet cast (all are cast before events are handed
+    /// out).
+    due_sweeps: Vec<Sweep>,
     epoch: u32,
     step_ns: u64,
     end_ns: u64,
@@ -327,7 +354,7 @@ impl Simulation {
             scan_gt_clock: Clock::new(cfg.lidar.rate_hz),
             start,
             geometry: world.geometry.clone(),
-            people: world.people.clone(),
+            people: world.people.clone().into(),
             physics,
             limiter: VelocityLimiter::default(),
             follower,
@@ -335,6 +362,7 @@ impl Simulation {
             lidar_enabled: true,
             odometry,
             history,
+            due_sweeps: Vec::new(),
             epoch: 0,
             step_ns,
             end_ns,
@@ -508,14 +536,79 @@ impl Simulation {
             let stamp = self.scan_clock.next_ns();
             self.scan_clock.advance();
             if self.lidar_enabled
-                && let Some(scan) = self.lidar.scan(stamp, &self.history, &self.people)
+                && let Some(sweep) = self.lidar.sweep(stamp, &self.history)
             {
-                self.stats.scans += 1;
-                self.push(SimEvent::Scan(scan));
+                self.due_sweeps.push(sweep);
             }
         }
         let keep_from = self.scan_clock.next_ns().min(now) as f64 * 1e-9;
         self.history.trim_before(keep_from);
+    }
+
+    /// Queue a cast scan.
+    fn push_scan(&mut self, scan: Option<LaserScan>) {
+        if let Some(scan) = scan {
+            self.stats.scans += 1;
+            self.push(SimEvent::Scan(scan));
+        }
+    }
+
+    /// Physics steps up to `target_ns`, casting each due sweep at once.
+    fn advance_casting_inline(&mut self, target_ns: u64) {
+        loop {
+            for sweep in std::mem::take(&mut self.due_sweeps) {
+                let scan = SCRATCH.with_borrow_mut(|s| sweep.cast(&self.people, s));
+                self.push_scan(scan);
+            }
+            if self.now_ns >= target_ns {
+                break;
+            }
+            self.physics_step();
+            self.publish_due();
+        }
+    }
+
+    /// Physics steps up to `target_ns` on this thread while the due sweeps
+    /// are cast on the others; the scans are queued once all are cast. When
+    /// the casting falls [`MAX_SWEEPS_IN_FLIGHT`] behind, this thread casts
+    /// too, which bounds the sweeps held.
+    fn advance_casting_beside(&mut self, target_ns: u64) {
+        let (done, cast) = mpsc::channel();
+        let in_flight = AtomicUsize::new(0);
+        rayon::in_place_scope(|scope| {
+            loop {
+                for sweep in self.due_sweeps.drain(..) {
+                    let cast_one = {
+                        let (people, done) = (Arc::clone(&self.people), done.clone());
+                        move || {
+                            let scan = SCRATCH.with_borrow_mut(|s| sweep.cast(&people, s));
+                            // The receiver outlives the scope.
+                            let _ = done.send(scan);
+                        }
+                    };
+                    if in_flight.load(atomic::Ordering::Acquire) >= MAX_SWEEPS_IN_FLIGHT {
+                        cast_one();
+                        continue;
+                    }
+                    in_flight.fetch_add(1, atomic::Ordering::AcqRel);
+                    let in_flight = &in_flight;
+                    scope.spawn(move |_| {
+                        cast_one();
+                        in_flight.fetch_sub(1, atomic::Ordering::AcqRel);
+                    });
+                }
+                if self.now_ns >= target_ns {
+                    break;
+                }
+                self.physics_step();
+                self.publish_due();
+            }
+        });
+        drop(done);
+        // The event queue puts them in stamp order.
+        for scan in cast {
+            self.push_scan(scan);
+        }
     }
 
     /// One physics step: follow the route, move, sense.
@@ -581,9 +674,12 @@ impl Simulation {
         }
         // Physics must run one sweep ahead so scans stamped <= t are complete.
         let target = (t_ns + self.sweep_ns).min(self.end_ns);
-        while self.now_ns < target {
-            self.physics_step();
-            self.publish_due();
+        // Sweeps are cast beside the physics when the call spans several;
+        // the scans are the same either way.
+        if target.saturating_sub(self.now_ns) >= PARALLEL_SPAN_SCANS * self.scan_clock.period_ns() {
+            self.advance_casting_beside(target);
+        } else {
+            self.advance_casting_inline(target);
         }
         self.emit_until(t_ns, &mut on_event);
     }

@@ -182,6 +182,66 @@ fn stepping_gives_the_same_events_as_run() {
     assert_eq!(serialize(&all), serialize(&stepped));
 }
 
+/// Events of `world`'s mapping route, stepped in slices of `slice_ns`, on
+/// a pool of `threads` threads.
+fn sliced_events(world: &World, cfg: &SimConfig, slice_ns: u64, threads: usize) -> Vec<SimEvent> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let route = Route::resolve(world, "mapping").unwrap();
+    let mut sim = Simulation::new(world, route, cfg.clone()).unwrap();
+    let mut events = Vec::new();
+    let mut t = 0;
+    while !sim.is_finished() {
+        t += slice_ns;
+        pool.install(|| sim.step_until(t, |e| events.push(e.clone())));
+    }
+    events
+}
+
+#[test]
+fn sweeps_cast_beside_the_physics_give_the_same_events_at_any_thread_count() {
+    // People walk through the scans, and the dropouts and noise draw from
+    // both streams: the casts on other threads must leave every stream in
+    // stamp order.
+    let mut world = World::load("inhouse").unwrap();
+    // Two people walking across the view from the start pose from t = 0.
+    let walker = |path: [(f64, f64); 2]| sim::Person {
+        radius: 0.25,
+        path: path.iter().map(|&(x, y)| DVec2::new(x, y)).collect(),
+        speed: 1.0,
+        start_time: 0.0,
+        looped: true,
+    };
+    world.people = vec![
+        walker([(3.0, 7.0), (3.0, 10.0)]),
+        walker([(2.5, 9.5), (5.0, 9.5)]),
+    ];
+    let mut cfg = SimConfig {
+        duration_s: 6.0,
+        seed: 11,
+        ..SimConfig::default()
+    };
+    cfg.lidar.dropout_probability = 0.05;
+    // Slices of one scan or less cast on the calling thread; longer ones
+    // beside the physics (the whole run in one call holds 240 sweeps, more
+    // than are ever in flight at once).
+    let inline = serialize(&sliced_events(&world, &cfg, 7_000_000, 2));
+    let scans = sliced_events(&world, &cfg, 7_000_000, 1)
+        .iter()
+        .filter(|e| matches!(e, SimEvent::Scan(_)))
+        .count();
+    assert_eq!(scans, 240);
+    for (slice_ns, threads) in [(1_000_000_000, 1), (1_000_000_000, 3), (10_000_000_000, 2)] {
+        let beside = serialize(&sliced_events(&world, &cfg, slice_ns, threads));
+        assert!(
+            beside == inline,
+            "slices of {slice_ns} ns on {threads} threads"
+        );
+    }
+}
+
 #[test]
 fn lidar_can_be_disabled() {
     let world = box_room();
