@@ -555,7 +555,9 @@ mod avx2 {
     //! lattice cell and the SDF of all eight, then the PSDF of the lanes
     //! that need it (masked gathers; none when no lane does). The same f32
     //! operations in the same order per query (no fused multiply-adds), the
-    //! table reads as gathers. The last `n % 8` queries take the portable
+    //! table reads as gathers: the SDF of a row's two nodes as one 64-bit
+    //! element (half the elements of one gather per node; in turns within
+    //! one run of the steady global search, about 4 % off the update). The last `n % 8` queries take the portable
     //! loop. Measured against the former two passes (the PSDF lanes
     //! compacted, then gathered again): `inhouse_seq4` global 16.2 against
     //! 11.6 Hz and tracking 612 against 429 Hz; 15 s of
@@ -595,9 +597,10 @@ mod avx2 {
             let (known, nd00, ws) = lattice_cell(t, x, y, a);
             // SAFETY: node + offset is within the padded table for every
             // node of the lattice (and for node 0).
-            let s = bilinear(&ws, |k| unsafe {
-                _mm256_i32gather_ps::<4>(st, _mm256_add_epi32(nd00, _mm256_set1_epi32(offs[k])))
+            let rows = [0, 1].map(|r| unsafe {
+                node_pairs(st, _mm256_add_epi32(nd00, _mm256_set1_epi32(offs[2 * r])))
             });
+            let s = bilinear(&ws, |k| rows[k / 2][k % 2]);
             let needs = _mm256_and_ps(
                 known,
                 _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(s, abs), _mm256_set1_ps(tau)),
@@ -625,6 +628,30 @@ mod avx2 {
                 &mut psdf[n8..],
             );
         }
+    }
+
+    /// The table values at the nodes `i` and `i + 1` for eight node
+    /// indices `i`: one 64-bit gather per four lanes (the pair sits side by
+    /// side in a row), then the pairs split into two vectors.
+    /// Safety: AVX2; `i` and `i + 1` lie inside `table` for every lane.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    unsafe fn node_pairs(table: *const f32, i: __m256i) -> [__m256; 2] {
+        let table = table as *const i64;
+        // SAFETY: the caller's.
+        let (lo, hi) = unsafe {
+            (
+                _mm256_i32gather_epi64::<4>(table, _mm256_castsi256_si128(i)),
+                _mm256_i32gather_epi64::<4>(table, _mm256_extracti128_si256::<1>(i)),
+            )
+        };
+        let (lo, hi) = (_mm256_castsi256_ps(lo), _mm256_castsi256_ps(hi));
+        // Per 128-bit half: lanes (0, 1, 4, 5), then (2, 3, 6, 7).
+        let first = _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi);
+        let second = _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi);
+        let order = |v: __m256| {
+            _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)))
+        };
+        [order(first), order(second)]
     }
 
     /// The PSDF of the lanes `mask` of eight located queries (angles `a`,
