@@ -107,7 +107,7 @@ pub fn measure(opts: &BenchOptions) -> Result<(FmaPeak, serde_json::Value)> {
     // The world as its file gives it (its own start pose and people).
     let world = World::load(&sc.world_spec)?;
     eprintln!("simulating the {} mapping route ...", world.name);
-    let (sim_fig, mapping_scans) = bench_simulation(&world, plan.mapping_s)?;
+    let (sim_fig, mapping_scans) = bench_simulation(&world, plan.mapping_s, plan.repeats)?;
     let training = if opts.skip_training {
         None
     } else {
@@ -153,29 +153,44 @@ pub fn measure(opts: &BenchOptions) -> Result<(FmaPeak, serde_json::Value)> {
     Ok((peak, out))
 }
 
-/// Simulated seconds per wall second on the world's mapping route.
+/// Simulated seconds per wall second on the world's mapping route: the
+/// median of `runs` runs (each a fraction of a second, so one alone is at
+/// the mercy of the machine's other work), and the posed scans of the route.
 fn bench_simulation(
     world: &World,
     seconds: f64,
+    runs: usize,
 ) -> Result<(serde_json::Value, Vec<enm::PosedScan>)> {
     let route = Route::resolve(world, "mapping")?;
     let cfg = SimConfig {
         duration_s: seconds,
         ..SimConfig::default()
     };
-    let mut sim = Simulation::new(world, route, cfg).context("setting up the mapping run")?;
-    let mount = sim.base_to_laser();
-    let mut scans = Vec::new();
-    let mut gt = Vec::new();
-    let t = Instant::now();
-    let end = sim.end_ns();
-    sim.step_until(end, |ev| match ev {
-        SimEvent::Scan(s) => scans.push(crate::ros::scan_msg(s)),
-        SimEvent::GroundTruth(g) => gt.push((g.stamp_ns, g.pose)),
-        _ => {}
-    });
-    let wall = t.elapsed().as_secs_f64();
-    let simulated = sim.physics_time_ns() as f64 * 1e-9;
+    let mut walls = Vec::new();
+    let mut recorded = None;
+    for _ in 0..runs.max(1) {
+        let mut sim = Simulation::new(world, route.clone(), cfg.clone())
+            .context("setting up the mapping run")?;
+        let mut scans = Vec::new();
+        let mut gt = Vec::new();
+        let t = Instant::now();
+        let end = sim.end_ns();
+        sim.step_until(end, |ev| match ev {
+            SimEvent::Scan(s) => scans.push(crate::ros::scan_msg(s)),
+            SimEvent::GroundTruth(g) => gt.push((g.stamp_ns, g.pose)),
+            _ => {}
+        });
+        walls.push(t.elapsed().as_secs_f64());
+        // Every run gives the same events.
+        recorded.get_or_insert((
+            sim.physics_time_ns() as f64 * 1e-9,
+            sim.base_to_laser(),
+            scans,
+            gt,
+        ));
+    }
+    let (simulated, mount, scans, gt) = recorded.context("no simulation run")?;
+    let wall = median(walls.clone()).context("no simulation run")?;
     let beams = scans.first().map_or(0, |s| s.ranges.len());
     let rays: f64 = scans.iter().map(|s| s.ranges.len() as f64).sum();
     let track = crate::logs::PoseTrack::from_samples(gt);
@@ -184,6 +199,7 @@ fn bench_simulation(
         "world": world.name,
         "beams": beams,
         "simulated_s": simulated,
+        "runs": walls.len(),
         "wall_s": wall,
         "x_real_time": simulated / wall,
         "rays_per_s": rays / wall,

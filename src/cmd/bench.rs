@@ -52,13 +52,14 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
     );
     let s = &v["simulation"];
     println!(
-        "simulation ({}, {} beams): {} x real time, {} M rays/s",
+        "simulation ({}, {} beams): {} x real time, {} M rays/s (median of {} runs)",
         s["world"].as_str().unwrap_or("?"),
         s["beams"],
         g(&s["x_real_time"]),
         s["rays_per_s"]
             .as_f64()
-            .map_or("-".into(), |r| format!("{:.2}", r / 1e6))
+            .map_or("-".into(), |r| format!("{:.2}", r / 1e6)),
+        s["runs"]
     );
     if let Some(t) = v["training"].as_object() {
         println!(

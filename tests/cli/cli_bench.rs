@@ -49,6 +49,11 @@ fn the_quick_benchmark_writes_every_figure() {
     }
     positive("/simulation/x_real_time");
     positive("/simulation/rays_per_s");
+    // The median of the plan's repeats (two in the quick run).
+    assert_eq!(
+        v.pointer("/simulation/runs").and_then(|r| r.as_u64()),
+        Some(2)
+    );
     assert_eq!(
         v.pointer("/simulation/beams").and_then(|b| b.as_u64()),
         Some(1081)
