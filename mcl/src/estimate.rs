@@ -5,9 +5,10 @@ use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
 use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
 
 use crate::grid::floor_i64;
-use crate::particles::ParticleSet;
+use crate::particles::{ParticleSet, map_index};
 use crate::{Pose2, wrap_angle};
 
 /// How the estimate is formed.
@@ -89,16 +90,14 @@ impl Estimate {
 /// (index in 0..n_yaw_bins).
 pub fn bin_keys(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<(i64, i64, i64)>, i64) {
     let n_yaw = (libm::ceil(2.0 * std::f64::consts::PI / bin_yaw) as i64).max(1);
-    let keys = (0..p.len())
-        .map(|i| {
-            let t = floor_i64((wrap_angle(p.yaw[i]) + std::f64::consts::PI) / bin_yaw);
-            (
-                floor_i64(p.x[i] / bin_xy),
-                floor_i64(p.y[i] / bin_xy),
-                t.clamp(0, n_yaw - 1),
-            )
-        })
-        .collect();
+    let keys = map_index(p.len(), |i| {
+        let t = floor_i64((wrap_angle(p.yaw[i]) + std::f64::consts::PI) / bin_yaw);
+        (
+            floor_i64(p.x[i] / bin_xy),
+            floor_i64(p.y[i] / bin_xy),
+            t.clamp(0, n_yaw - 1),
+        )
+    });
     (keys, n_yaw)
 }
 
@@ -107,19 +106,21 @@ pub fn bin_keys(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<(i64, i64, i
 /// Labels are dense, in ascending order of each cluster's smallest bin key.
 pub fn cluster_labels(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<usize>, usize) {
     let (keys, n_yaw) = bin_keys(p, bin_xy, bin_yaw);
-    // The distinct bins in ascending key order, and each particle's bin.
-    let mut slot: BinMap = BinMap::default();
-    let mut bins: Vec<BinKey> = Vec::new();
-    for k in &keys {
-        slot.entry(*k).or_insert_with(|| {
-            bins.push(*k);
-            0
-        });
-    }
-    bins.sort_unstable();
-    for (b, k) in bins.iter().enumerate() {
-        slot.insert(*k, b as u32);
-    }
+    labels_of_bins(&keys, n_yaw)
+}
+
+/// [`cluster_labels`] of the particles in the bins `keys` (of
+/// [`bin_keys`], with `n_yaw` yaw bins).
+fn labels_of_bins(keys: &[BinKey], n_yaw: i64) -> (Vec<usize>, usize) {
+    // The distinct bins in ascending key order, and each one's slot.
+    let mut bins = keys.to_vec();
+    bins.par_sort_unstable();
+    bins.dedup();
+    let slot: BinMap = bins
+        .iter()
+        .enumerate()
+        .map(|(b, k)| (*k, b as u32))
+        .collect();
     // Union-find over bins. Adjacency is symmetric, so the 13 neighbours
     // that come after a bin in (dx, dy, dt) order give the same partition as
     // all 26.
@@ -155,10 +156,9 @@ pub fn cluster_labels(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<usize>
         }
         *label = label_of_root[r];
     }
-    let labels = keys
-        .iter()
-        .map(|k| bin_label[slot.get(k).copied().unwrap_or(0) as usize])
-        .collect();
+    let labels = map_index(keys.len(), |i| {
+        bin_label[slot.get(&keys[i]).copied().unwrap_or(0) as usize]
+    });
     (labels, n)
 }
 
@@ -207,6 +207,13 @@ impl Hasher for BinHasher {
 /// Weighted mean (circular for yaw) and covariance of the particles `idx`
 /// with linear weights `w`. Returns (mean, covariance, total weight).
 pub fn weighted_stats(p: &ParticleSet, idx: &[usize], w: &[f64]) -> (Pose2, Matrix3<f64>, f64) {
+    // The per-particle functions in parallel, every sum in index order.
+    let (sin, cos): (Vec<f64>, Vec<f64>) = map_index(idx.len(), |k| {
+        let yaw = p.yaw[idx[k]];
+        (libm::sin(yaw), libm::cos(yaw))
+    })
+    .into_iter()
+    .unzip();
     let total: f64 = idx.iter().map(|&i| w[i]).sum();
     let uniform = !(total.is_finite() && total > 0.0);
     let wt = |i: usize| {
@@ -217,22 +224,23 @@ pub fn weighted_stats(p: &ParticleSet, idx: &[usize], w: &[f64]) -> (Pose2, Matr
         }
     };
     let (mut mx, mut my, mut sn, mut cs) = (0.0, 0.0, 0.0, 0.0);
-    for &i in idx {
+    for (k, &i) in idx.iter().enumerate() {
         let a = wt(i);
         mx += a * p.x[i];
         my += a * p.y[i];
-        sn += a * libm::sin(p.yaw[i]);
-        cs += a * libm::cos(p.yaw[i]);
+        sn += a * sin[k];
+        cs += a * cos[k];
     }
     let myaw = if sn == 0.0 && cs == 0.0 {
         0.0
     } else {
         libm::atan2(sn, cs)
     };
+    let dyaw = map_index(idx.len(), |k| wrap_angle(p.yaw[idx[k]] - myaw));
     let mut cov = Matrix3::zeros();
-    for &i in idx {
+    for (&i, &dyaw) in idx.iter().zip(&dyaw) {
         let a = wt(i);
-        let r = Vector3::new(p.x[i] - mx, p.y[i] - my, wrap_angle(p.yaw[i] - myaw));
+        let r = Vector3::new(p.x[i] - mx, p.y[i] - my, dyaw);
         cov += a * r * r.transpose();
     }
     (
@@ -249,7 +257,8 @@ pub fn estimate(p: &ParticleSet, cfg: &EstimateConfig) -> Estimate {
     }
     let w = p.weights();
     let total: f64 = w.iter().sum();
-    let (labels, n_clusters) = cluster_labels(p, cfg.bin_xy, cfg.bin_yaw);
+    let (keys, n_yaw) = bin_keys(p, cfg.bin_xy, cfg.bin_yaw);
+    let (labels, n_clusters) = labels_of_bins(&keys, n_yaw);
     let idx: Vec<usize> = match cfg.kind {
         EstimatorKind::Clustered => {
             let mut cw = vec![0.0; n_clusters];
@@ -280,7 +289,7 @@ pub fn estimate(p: &ParticleSet, cfg: &EstimateConfig) -> Estimate {
     let weight = if total > 0.0 { wsum / total } else { 0.0 };
     let position_std = libm::sqrt((covariance[(0, 0)] + covariance[(1, 1)]).max(0.0));
     if cfg.kind == EstimatorKind::Clustered && position_std >= cfg.converged_std {
-        pose = mode_pose(p, &idx, &w, cfg);
+        pose = mode_pose(p, (&keys, n_yaw), &idx, &w);
     }
     Estimate {
         pose,
@@ -298,8 +307,10 @@ pub fn estimate(p: &ParticleSet, cfg: &EstimateConfig) -> Estimate {
 /// than `converged_std` (e.g. a band of look-alike poses along a corridor)
 /// has a mean that may lie far from any of its particles; the mode is a pose
 /// the particles support. The covariance stays that of the whole cluster.
-fn mode_pose(p: &ParticleSet, idx: &[usize], w: &[f64], cfg: &EstimateConfig) -> Pose2 {
-    let (keys, n_yaw) = bin_keys(p, cfg.bin_xy, cfg.bin_yaw);
+/// `bins`: every particle's bin and the yaw bin count ([`bin_keys`]); `idx`
+/// the cluster's particles; `w` every particle's linear weight.
+fn mode_pose(p: &ParticleSet, bins: (&[BinKey], i64), idx: &[usize], w: &[f64]) -> Pose2 {
+    let (keys, n_yaw) = bins;
     let mut bins: Vec<((i64, i64, i64), f64)> = idx.iter().map(|&i| (keys[i], w[i])).collect();
     bins.sort_unstable_by_key(|b| b.0);
     let mut best = (bins[0].0, f64::NEG_INFINITY);
@@ -405,6 +416,67 @@ mod tests {
             assert_eq!(fast, slow, "seed {seed}");
             assert_eq!(n, slow.iter().max().map_or(0, |m| m + 1), "seed {seed}");
         }
+    }
+
+    /// [`weighted_stats`] as it reads, one particle at a time.
+    fn stats_one_by_one(p: &ParticleSet, idx: &[usize], w: &[f64]) -> (Pose2, Matrix3<f64>) {
+        let total: f64 = idx.iter().map(|&i| w[i]).sum();
+        let (mut mx, mut my, mut sn, mut cs) = (0.0, 0.0, 0.0, 0.0);
+        for &i in idx {
+            let a = w[i] / total;
+            mx += a * p.x[i];
+            my += a * p.y[i];
+            sn += a * libm::sin(p.yaw[i]);
+            cs += a * libm::cos(p.yaw[i]);
+        }
+        let myaw = libm::atan2(sn, cs);
+        let mut cov = Matrix3::zeros();
+        for &i in idx {
+            let a = w[i] / total;
+            let r = Vector3::new(p.x[i] - mx, p.y[i] - my, wrap_angle(p.yaw[i] - myaw));
+            cov += a * r * r.transpose();
+        }
+        (Pose2::new(mx, my, myaw), cov)
+    }
+
+    #[test]
+    fn the_estimate_of_a_large_set_is_the_same_bits_at_any_thread_count() {
+        // 30,000 particles (the per-particle work runs in parallel) in three
+        // wide blobs: the heaviest cluster is wider than `converged_std`, so
+        // the mode's bins are searched too.
+        let mut rng = rng_from_seed(5);
+        let mut p = ParticleSet::default();
+        for i in 0..30_000 {
+            let b = (i % 3) as f64;
+            let yaw = wrap_angle(3.0 - 2.0 * b + 0.5 * gaussian(&mut rng));
+            let (x, y) = (4.0 * b + 0.8 * gaussian(&mut rng), 0.8 * gaussian(&mut rng));
+            p.push(Pose2::new(x, y, yaw), -0.3 * b - 0.1 * uniform(&mut rng));
+        }
+        p.normalize();
+        let cfg = EstimateConfig::default();
+        let bits = |e: &Estimate| format!("{e:?}");
+        let at = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| (estimate(&p, &cfg), cluster_labels(&p, 0.5, 0.2)))
+        };
+        let (one, labels) = at(1);
+        assert!(one.position_std >= cfg.converged_std, "{one:?}");
+        for threads in [2, 3] {
+            let (e, l) = at(threads);
+            assert_eq!(bits(&e), bits(&one), "{threads} threads");
+            assert_eq!(l, labels, "{threads} threads");
+        }
+        let w = p.weights();
+        let all: Vec<usize> = (0..p.len()).collect();
+        let (pose, cov, _) = weighted_stats(&p, &all, &w);
+        let (want_pose, want_cov) = stats_one_by_one(&p, &all, &w);
+        assert_eq!(
+            format!("{pose:?} {cov:?}"),
+            format!("{want_pose:?} {want_cov:?}")
+        );
     }
 
     #[test]

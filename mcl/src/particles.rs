@@ -196,13 +196,20 @@ const PARALLEL_FROM: usize = 8192;
 /// 80,000-particle search), on this thread for a small one. Each entry is
 /// computed on its own, so the values are the same bits either way; sums
 /// over them stay sequential, in index order.
-pub(crate) fn map_each(v: &[f64], f: impl Fn(f64) -> f64 + Sync) -> Vec<f64> {
-    if v.len() < PARALLEL_FROM {
-        v.iter().map(|&x| f(x)).collect()
+pub(crate) fn map_each(v: &[f64], f: impl Fn(f64) -> f64 + Sync + Send) -> Vec<f64> {
+    map_index(v.len(), |i| f(v[i]))
+}
+
+/// `f(i)` for every index `i < n`, in order, as [`map_each`]: in parallel
+/// from [`PARALLEL_FROM`] entries, each entry on its own.
+pub(crate) fn map_index<U: Send>(n: usize, f: impl Fn(usize) -> U + Sync + Send) -> Vec<U> {
+    if n < PARALLEL_FROM {
+        (0..n).map(f).collect()
     } else {
-        v.par_iter()
+        (0..n)
+            .into_par_iter()
             .with_min_len(PARALLEL_FROM / 2)
-            .map(|&x| f(x))
+            .map(f)
             .collect()
     }
 }
