@@ -5,9 +5,10 @@
 use std::f64::consts::{PI, TAU};
 
 use super::Resampler;
-use crate::particles::{ParticleSet, log_sum_exp};
+use crate::particles::{ParticleSet, log_sum_exp, map_index};
 use crate::rng::{McRng, gaussian};
 use crate::wrap_angle;
+use rayon::prelude::*;
 
 /// Mode-preserving resampling during global search.
 ///
@@ -233,9 +234,11 @@ impl Bins {
                 libm::floor(yaw / floor.yaw_bin) as i64,
             )
         };
-        let keys: Vec<(i64, i64, i64)> = (0..m).map(key).collect();
+        let keys: Vec<(i64, i64, i64)> = map_index(m, key);
         let mut order: Vec<usize> = (0..m).collect();
-        order.sort_by_key(|&i| (keys[i], i));
+        // Every sort key is distinct (the index breaks ties), so any sort
+        // gives this one order.
+        order.par_sort_unstable_by_key(|&i| (keys[i], i));
         let mut ranges: Vec<(usize, usize, f64)> = Vec::new();
         let mut start = 0;
         let mut scratch = Vec::new();
