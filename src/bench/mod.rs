@@ -54,6 +54,9 @@ struct Plan {
     mapping_s: f64,
     drive_s: f64,
     repeats: usize,
+    /// Global updates timed per figure (their median): 60 in the full run,
+    /// since the median of 20 moved by 10 % from run to run on a machine
+    /// whose other work comes and goes.
     steady_updates: usize,
     tracking_updates: usize,
     train_iterations: Option<usize>,
@@ -77,7 +80,7 @@ impl Plan {
                 mapping_s: 120.0,
                 drive_s: 20.0,
                 repeats: 5,
-                steady_updates: 20,
+                steady_updates: 60,
                 tracking_updates: 300,
                 train_iterations: None,
             }
