@@ -9,7 +9,7 @@ use crate::ros::Recorder;
 use crate::summary::summary_for;
 use anyhow::{Context, Result, bail};
 use serde_json::json;
-use sim::{Route, SimConfig, Simulation, World};
+use sim::{Route, SimConfig, SimEvent, Simulation, World};
 use std::time::Instant;
 
 pub fn run(args: SimulateArgs) -> Result<()> {
@@ -48,21 +48,8 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     }
 
     let started = Instant::now();
-    let end_ns = sim.end_ns();
-    let bar = progress::bar(end_ns / 1_000_000, "simulate");
-    let mut result = Ok(());
-    // Step in 1 s slices so the progress bar moves and write errors stop the run early.
-    let mut t = 0u64;
-    while !sim.is_finished() && result.is_ok() {
-        t = (t + 1_000_000_000).min(end_ns);
-        sim.step_until(t, |ev| {
-            if result.is_ok() {
-                result = rec.record(ev);
-            }
-        });
-        bar.set_position(t / 1_000_000);
-    }
-    result?;
+    let bar = progress::bar(sim.end_ns() / 1_000_000, "simulate");
+    let rec = record_while_simulating(&mut sim, rec, &bar)?;
     let stats = sim.stats();
     let collisions: Vec<_> = rec
         .collisions()
@@ -109,6 +96,46 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// Runs `sim` to its end in 1 s slices (the progress bar moves, and a
+/// write error stops the run within a slice or two), while `rec` writes
+/// each slice's events on a thread of its own, in order: the same bag as
+/// writing them in turn, with the compression beside the simulation.
+fn record_while_simulating(
+    sim: &mut Simulation,
+    mut rec: Recorder,
+    bar: &indicatif::ProgressBar,
+) -> Result<Recorder> {
+    // Slices queued for the writer, at most (a slice is 40 scans).
+    const QUEUED_SLICES: usize = 4;
+    let end_ns = sim.end_ns();
+    std::thread::scope(|scope| {
+        let (slices, queue) = std::sync::mpsc::sync_channel::<Vec<SimEvent>>(QUEUED_SLICES);
+        let writer = scope.spawn(move || -> Result<Recorder> {
+            for slice in queue {
+                for ev in &slice {
+                    rec.record(ev)?;
+                }
+            }
+            Ok(rec)
+        });
+        let mut t = 0u64;
+        while !sim.is_finished() {
+            t = (t + 1_000_000_000).min(end_ns);
+            let mut slice = Vec::new();
+            sim.step_until(t, |ev| slice.push(ev.clone()));
+            bar.set_position(t / 1_000_000);
+            // A closed queue: the writer stopped at an error, which it returns.
+            if slices.send(slice).is_err() {
+                break;
+            }
+        }
+        drop(slices);
+        writer
+            .join()
+            .map_err(|_| anyhow::anyhow!("the bag writer panicked"))?
+    })
 }
 
 /// The `/enmbench/events` header of a simulation: no scenario, no expectations.

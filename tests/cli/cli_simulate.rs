@@ -260,6 +260,18 @@ fn bad_input_gives_clear_errors() {
 }
 
 #[test]
+fn a_write_error_during_the_run_is_a_clean_error() {
+    // The bag is written on a thread of its own: a device that takes no
+    // bytes must still stop the run with the writer's error, not a panic
+    // or a hang (one simulated hour would take tens of seconds).
+    if !Path::new("/dev/full").exists() {
+        return;
+    }
+    let o = simulate_cmd("inhouse", "3600", "/dev/full", &[]);
+    assert_clean_error(&o, "no space left on device");
+}
+
+#[test]
 fn failed_run_keeps_an_existing_output() {
     let dir = tempfile::tempdir().unwrap();
     let good = simulate(dir.path(), "keep.mcap", 3, "2");
