@@ -443,7 +443,7 @@ pub struct ScanCaster {
 
 /// Per-scan inputs and scratch buffers.
 #[derive(Clone, Debug, Default)]
-pub(crate) struct ScanScratch {
+struct ScanScratch {
     origins: Vec<DVec2>,
     dirs: Vec<DVec2>,
     times: Vec<f64>,
@@ -796,7 +796,6 @@ pub struct Lidar {
     sweeps: Arc<SweepCaster>,
     range_rng: NoiseRng,
     dropout_rng: NoiseRng,
-    scratch: ScanScratch,
     rays_cast: u64,
 }
 
@@ -819,7 +818,6 @@ impl Lidar {
             }),
             range_rng: NoiseRng::new(seed, Stream::LidarRange),
             dropout_rng: NoiseRng::new(seed, Stream::LidarDropout),
-            scratch: ScanScratch::default(),
             rays_cast: 0,
         }
     }
@@ -862,8 +860,7 @@ impl Lidar {
         history: &PoseHistory,
         people: &[Person],
     ) -> Option<LaserScan> {
-        self.sweep(stamp_ns, history)?
-            .cast(people, &mut self.scratch)
+        self.sweep(stamp_ns, history)?.cast(people)
     }
 
     /// The sweep stamped `stamp_ns`, ready to cast on any thread: the part
@@ -899,8 +896,17 @@ pub(crate) struct Sweep {
 impl Sweep {
     /// The scan: every beam cast from the laser pose at its own time, with
     /// `people` at their positions at the beam times, then its noise.
-    /// (Always `Some`: the sweep's history covers its beams.)
-    pub(crate) fn cast(&self, people: &[Person], s: &mut ScanScratch) -> Option<LaserScan> {
+    /// (Always `Some`: the sweep's history covers its beams.) Each thread
+    /// keeps its casting buffers between sweeps.
+    pub(crate) fn cast(&self, people: &[Person]) -> Option<LaserScan> {
+        thread_local! {
+            static SCRATCH: std::cell::RefCell<ScanScratch> = Default::default();
+        }
+        SCRATCH.with_borrow_mut(|s| self.cast_with(people, s))
+    }
+
+    /// [`Sweep::cast`] with the buffers `s`.
+    fn cast_with(&self, people: &[Person], s: &mut ScanScratch) -> Option<LaserScan> {
         let SweepCaster {
             cfg,
             caster,

@@ -23,9 +23,7 @@
 //! ```
 
 use crate::geometry::{Pose2, StaticGeometry};
-use crate::lidar::{
-    LaserScan, Lidar, LidarConfig, PoseHistory, PoseSample, ScanScratch, Sweep, compose,
-};
+use crate::lidar::{LaserScan, Lidar, LidarConfig, PoseHistory, PoseSample, Sweep, compose};
 use crate::odometry::{OdomSample, OdometryConfig, WheelOdometry};
 use crate::physics::{PhysicsError, RobotPhysics};
 use crate::robot::{RobotConfig, VelocityLimiter};
@@ -34,7 +32,6 @@ use crate::world::{Person, World};
 use planar::wrap_angle_shifted;
 use rapier2d::glamx::DVec2;
 use serde::{Deserialize, Serialize};
-use std::cell::RefCell;
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BinaryHeap, VecDeque};
 use std::sync::atomic::{self, AtomicUsize};
@@ -49,11 +46,6 @@ const PARALLEL_SPAN_SCANS: u64 = 2;
 /// Sweeps handed to other threads and not yet cast, at most: a few per
 /// thread keeps every thread busy, and holds a few hundred kilobytes.
 const MAX_SWEEPS_IN_FLIGHT: usize = 16;
-
-thread_local! {
-    /// Each thread's buffers for casting sweeps.
-    static SCRATCH: RefCell<ScanScratch> = RefCell::default();
-}
 
 /// Configuration of a simulation run. Every field has a default; unknown
 /// fields are rejected when deserialized.
@@ -557,7 +549,7 @@ impl Simulation {
     fn advance_casting_inline(&mut self, target_ns: u64) {
         loop {
             for sweep in std::mem::take(&mut self.due_sweeps) {
-                let scan = SCRATCH.with_borrow_mut(|s| sweep.cast(&self.people, s));
+                let scan = sweep.cast(&self.people);
                 self.push_scan(scan);
             }
             if self.now_ns >= target_ns {
@@ -581,7 +573,7 @@ impl Simulation {
                     let cast_one = {
                         let (people, done) = (Arc::clone(&self.people), done.clone());
                         move || {
-                            let scan = SCRATCH.with_borrow_mut(|s| sweep.cast(&people, s));
+                            let scan = sweep.cast(&people);
                             // The receiver outlives the scope.
                             let _ = done.send(scan);
                         }

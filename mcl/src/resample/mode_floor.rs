@@ -5,7 +5,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::Resampler;
-use crate::particles::{ParticleSet, log_sum_exp, map_index};
+use crate::particles::{ParticleSet, log_sum_exp, map_each, map_index};
 use crate::rng::{McRng, gaussian};
 use crate::wrap_angle;
 use rayon::prelude::*;
@@ -340,7 +340,7 @@ impl Bins {
         resampler: &dyn Resampler,
         rng: &mut McRng,
     ) -> (Vec<usize>, Vec<f64>) {
-        let weights = crate::particles::map_each(lw, libm::exp);
+        let weights = map_each(lw, libm::exp);
         let ln_rest = if rest > 0 {
             libm::log(rest as f64)
         } else {
