@@ -275,7 +275,7 @@ struct Scratch {
 impl Scratch {
     fn new(spr: usize, fpr: usize) -> Self {
         let z = V::splat(0.0);
-        let ne = spr * 5 + fpr;
+        let ne = spr * SIDE + fpr;
         let tape = SdfTape {
             cell: [u32::MAX; L],
             bw: [z; 4],
@@ -356,15 +356,22 @@ fn dense<const NI: usize, const NO: usize>(
     y: &mut [[V; NO]],
     relu: bool,
 ) {
+    // Blocks of 5 samples, then one block of the rest: a block's
+    // accumulators are independent chains, and a lone sample's chain would
+    // wait on each multiply-add in turn. The blocking does not change any
+    // element's operations.
     let nb = x.len();
     let mut b0 = 0;
-    while b0 + 4 <= nb {
-        dense_block::<NI, NO, 4>(w, bias, x, y, b0, relu);
-        b0 += 4;
+    while b0 + 5 <= nb {
+        dense_block::<NI, NO, 5>(w, bias, x, y, b0, relu);
+        b0 += 5;
     }
-    while b0 < nb {
-        dense_block::<NI, NO, 1>(w, bias, x, y, b0, relu);
-        b0 += 1;
+    match nb - b0 {
+        4 => dense_block::<NI, NO, 4>(w, bias, x, y, b0, relu),
+        3 => dense_block::<NI, NO, 3>(w, bias, x, y, b0, relu),
+        2 => dense_block::<NI, NO, 2>(w, bias, x, y, b0, relu),
+        1 => dense_block::<NI, NO, 1>(w, bias, x, y, b0, relu),
+        _ => {}
     }
 }
 
@@ -403,6 +410,20 @@ fn acc_weight_grad<const NI: usize, const NO: usize>(
             }
             i += 4;
         }
+        // The last inputs in one block too (the paper's 22 = 5 x 4 + 2).
+        if i + 2 <= NI {
+            let mut a = [g[o][i], g[o][i + 1], g[o + 1][i], g[o + 1][i + 1]];
+            for b in 0..nb {
+                let (y0, y1) = (dy[b][o], dy[b][o + 1]);
+                let (x0, x1) = (x[b][i], x[b][i + 1]);
+                a[0] = V::fma(y0, x0, a[0]);
+                a[1] = V::fma(y0, x1, a[1]);
+                a[2] = V::fma(y1, x0, a[2]);
+                a[3] = V::fma(y1, x1, a[3]);
+            }
+            [g[o][i], g[o][i + 1], g[o + 1][i], g[o + 1][i + 1]] = a;
+            i += 2;
+        }
         while i < NI {
             for r in 0..2 {
                 let mut a = g[o + r][i];
@@ -433,6 +454,10 @@ fn acc_weight_grad<const NI: usize, const NO: usize>(
         gb[o] = a;
     }
 }
+
+/// Evaluations per surface sample: the sample and its four Eikonal probes
+/// (the stride of a surface sample's tapes).
+const SIDE: usize = 5;
 
 /// SDF forward of one evaluation (8 lanes of points).
 #[inline(always)]
@@ -656,7 +681,7 @@ fn sdf_forward_group(
             y[l] = batch.surf_y[j];
             tv[s][l] = batch.surf_t[j];
         }
-        let e = s * 5;
+        let e = s * SIDE;
         sdf_forward(net, w, &x, &y, &mut sc.tapes[e]);
         for (p, (dx, dy)) in [(eps, 0.0), (-eps, 0.0), (0.0, eps), (0.0, -eps)]
             .into_iter()
@@ -680,7 +705,7 @@ fn sdf_forward_group(
             x[l] = batch.free_x[j];
             y[l] = batch.free_y[j];
         }
-        sdf_forward(net, w, &x, &y, &mut sc.tapes[spr * 5 + f]);
+        sdf_forward(net, w, &x, &y, &mut sc.tapes[spr * SIDE + f]);
     }
 }
 
@@ -728,7 +753,7 @@ fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch,
         *v = z0;
     }
     for s in 0..spr {
-        let e = s * 5;
+        let e = s * SIDE;
         let mut dp = z0;
         for l in 0..m {
             let sv = sc.tapes[e].s.0[l];
@@ -764,7 +789,7 @@ fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch,
         sc.dp[s] = dp;
     }
     for f in 0..fpr {
-        let e = spr * 5 + f;
+        let e = spr * SIDE + f;
         for l in 0..m {
             let (lb, dz) = bce_logits_f32(-k * sc.tapes[e].s.0[l], 0.0);
             sums.bce += lb as f64;
@@ -831,20 +856,20 @@ fn sdf_backward_group(
     let z0 = V::splat(0.0);
     let g = &mut *sc.g;
     let nx = net.geom.nx as u32;
-    let mut dfs = [[z0; D]; 5];
+    let mut dfs = [[z0; D]; SIDE];
     for s in 0..spr {
-        let e = s * 5;
-        for p in 1..5 {
+        let e = s * SIDE;
+        for p in 1..SIDE {
             dfs[p] = sdf_backward(w, &sc.tapes[e + p], sc.ds[e + p], None, g);
         }
         let demb = sc.demb[s];
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], Some(&demb), g);
         for l in 0..m {
-            scatter_lane(nx, &sc.tapes[e..e + 5], &dfs, l, &mut sc.grid);
+            scatter_lane(nx, &sc.tapes[e..e + SIDE], &dfs, l, &mut sc.grid);
         }
     }
     for f in 0..fpr {
-        let e = spr * 5 + f;
+        let e = spr * SIDE + f;
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], None, g);
         for l in 0..m {
             scatter_lane(nx, &sc.tapes[e..e + 1], &dfs[..1], l, &mut sc.grid);

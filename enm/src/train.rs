@@ -717,7 +717,14 @@ impl Optimizer {
     }
 }
 
-/// Draws the samples of iteration `it` (sequential, seeded per iteration).
+/// Rays per parallel task of [`sample_batch`].
+const SAMPLE_TASK_RAYS: usize = 128;
+
+/// Draws the samples of iteration `it` from one stream seeded per
+/// iteration: per ray, its pool index, then one uniform per truncated,
+/// occupied and free sample. The draws are taken in that order first; the
+/// samples are then placed in parallel (the pool is large, so placing them
+/// is mostly waiting for memory).
 fn sample_batch(
     cfg: &TrainConfig,
     pool: &[PoolRay],
@@ -727,41 +734,81 @@ fn sample_batch(
     b: &mut Batch<f32>,
 ) {
     let mut rng = derive(cfg.seed, 0x5A3B, it as u64);
-    b.surf_x.clear();
-    b.surf_y.clear();
-    b.surf_t.clear();
-    b.ray_pe.clear();
-    b.free_x.clear();
-    b.free_y.clear();
+    let (nt, no, nf) = (cfg.n_truncated, cfg.n_occupied, cfg.n_free);
+    let per_ray = nt + no + nf;
     let n = pool.len() as u64;
+    let mut picks = Vec::with_capacity(cfg.batch_rays);
+    let mut units = Vec::with_capacity(cfg.batch_rays * per_ray);
     for _ in 0..cfg.batch_rays {
         // Multiply-shift maps 64 random bits to 0..n without modulo bias
         // worth mentioning (n << 2^64).
-        let idx = ((rng.next_u64() as u128 * n as u128) >> 64) as usize;
-        let r = pool[idx];
-        b.ray_pe
-            .extend_from_slice(&pool_pe[idx * pel..(idx + 1) * pel]);
-        let ex = r.ox + r.range * r.dx;
-        let ey = r.oy + r.range * r.dy;
-        for _ in 0..cfg.n_truncated {
-            let t = unit(&mut rng) * cfg.truncation;
-            b.surf_x.push(ex - t * r.dx);
-            b.surf_y.push(ey - t * r.dy);
-            b.surf_t.push(t);
-        }
-        for _ in 0..cfg.n_occupied {
-            let t = unit(&mut rng) * cfg.occupied_depth;
-            b.surf_x.push(ex + t * r.dx);
-            b.surf_y.push(ey + t * r.dy);
-            b.surf_t.push(-t);
-        }
-        let free_len = (r.range - cfg.truncation).max(0.0);
-        for _ in 0..cfg.n_free {
-            let u = unit(&mut rng) * free_len;
-            b.free_x.push(r.ox + u * r.dx);
-            b.free_y.push(r.oy + u * r.dy);
-        }
+        picks.push(((rng.next_u64() as u128 * n as u128) >> 64) as usize);
+        units.extend((0..per_ray).map(|_| unit(&mut rng)));
     }
+    let (spr, fpr, rays) = (nt + no, nf, cfg.batch_rays);
+    for (v, len) in [
+        (&mut b.surf_x, rays * spr),
+        (&mut b.surf_y, rays * spr),
+        (&mut b.surf_t, rays * spr),
+        (&mut b.ray_pe, rays * pel),
+        (&mut b.free_x, rays * fpr),
+        (&mut b.free_y, rays * fpr),
+    ] {
+        v.clear();
+        v.resize(len, 0.0);
+    }
+    let t = SAMPLE_TASK_RAYS;
+    let tasks = || (picks.par_chunks(t), units.par_chunks(t * per_ray));
+    let surf = (
+        b.surf_x.par_chunks_mut(t * spr),
+        b.surf_y.par_chunks_mut(t * spr),
+        b.surf_t.par_chunks_mut(t * spr),
+        b.ray_pe.par_chunks_mut(t * pel),
+    );
+    (surf, tasks())
+        .into_par_iter()
+        .for_each(|((sx, sy, st, pe), (picks, units))| {
+            for (i, &idx) in picks.iter().enumerate() {
+                let r = pool[idx];
+                pe[i * pel..(i + 1) * pel].copy_from_slice(&pool_pe[idx * pel..(idx + 1) * pel]);
+                let u = &units[i * per_ray..(i + 1) * per_ray];
+                let ex = r.ox + r.range * r.dx;
+                let ey = r.oy + r.range * r.dy;
+                for (j, &v) in u[..nt].iter().enumerate() {
+                    let t = v * cfg.truncation;
+                    let o = i * spr + j;
+                    (sx[o], sy[o], st[o]) = (ex - t * r.dx, ey - t * r.dy, t);
+                }
+                for (j, &v) in u[nt..nt + no].iter().enumerate() {
+                    let t = v * cfg.occupied_depth;
+                    let o = i * spr + nt + j;
+                    (sx[o], sy[o], st[o]) = (ex + t * r.dx, ey + t * r.dy, -t);
+                }
+            }
+        });
+    if fpr == 0 {
+        return;
+    }
+    let free = (
+        b.free_x.par_chunks_mut(t * fpr),
+        b.free_y.par_chunks_mut(t * fpr),
+    );
+    (free, tasks())
+        .into_par_iter()
+        .for_each(|((fx, fy), (picks, units))| {
+            for (i, &idx) in picks.iter().enumerate() {
+                let r = pool[idx];
+                let free_len = (r.range - cfg.truncation).max(0.0);
+                for (j, &v) in units[i * per_ray + spr..(i + 1) * per_ray]
+                    .iter()
+                    .enumerate()
+                {
+                    let d = v * free_len;
+                    let o = i * fpr + j;
+                    (fx[o], fy[o]) = (r.ox + d * r.dx, r.oy + d * r.dy);
+                }
+            }
+        });
 }
 
 #[cfg(test)]
@@ -867,6 +914,99 @@ mod tests {
                     .all(|f| f.iter().all(|x| *x == 0.0))
             );
             assert!(got.features.iter().filter(|x| **x != 0.0).count() > got.features.len() / 3);
+        }
+    }
+
+    fn empty_batch(cfg: &TrainConfig) -> Batch<f32> {
+        Batch {
+            n_rays: cfg.batch_rays,
+            surf_per_ray: cfg.n_truncated + cfg.n_occupied,
+            free_per_ray: cfg.n_free,
+            surf_x: Vec::new(),
+            surf_y: Vec::new(),
+            surf_t: Vec::new(),
+            ray_pe: Vec::new(),
+            free_x: Vec::new(),
+            free_y: Vec::new(),
+        }
+    }
+
+    /// The obvious form of [`sample_batch`]: one ray at a time, drawing as
+    /// it goes.
+    fn reference_batch(
+        cfg: &TrainConfig,
+        pool: &[PoolRay],
+        pe: &[f32],
+        pel: usize,
+        it: usize,
+    ) -> Batch<f32> {
+        let mut rng = derive(cfg.seed, 0x5A3B, it as u64);
+        let mut b = empty_batch(cfg);
+        for _ in 0..cfg.batch_rays {
+            let idx = ((rng.next_u64() as u128 * pool.len() as u128) >> 64) as usize;
+            let r = pool[idx];
+            b.ray_pe.extend_from_slice(&pe[idx * pel..(idx + 1) * pel]);
+            let (ex, ey) = (r.ox + r.range * r.dx, r.oy + r.range * r.dy);
+            for _ in 0..cfg.n_truncated {
+                let t = unit(&mut rng) * cfg.truncation;
+                b.surf_x.push(ex - t * r.dx);
+                b.surf_y.push(ey - t * r.dy);
+                b.surf_t.push(t);
+            }
+            for _ in 0..cfg.n_occupied {
+                let t = unit(&mut rng) * cfg.occupied_depth;
+                b.surf_x.push(ex + t * r.dx);
+                b.surf_y.push(ey + t * r.dy);
+                b.surf_t.push(-t);
+            }
+            let free_len = (r.range - cfg.truncation).max(0.0);
+            for _ in 0..cfg.n_free {
+                let u = unit(&mut rng) * free_len;
+                b.free_x.push(r.ox + u * r.dx);
+                b.free_y.push(r.oy + u * r.dy);
+            }
+        }
+        b
+    }
+
+    #[test]
+    fn batch_sampling_in_parallel_places_what_one_ray_at_a_time_does() {
+        let mut rng = derive(5, 6, 7);
+        let pel = 3;
+        let pool: Vec<PoolRay> = (0..997)
+            .map(|_| PoolRay {
+                ox: unit(&mut rng) * 10.0,
+                oy: unit(&mut rng) * 10.0,
+                dx: unit(&mut rng) - 0.5,
+                dy: unit(&mut rng) - 0.5,
+                range: unit(&mut rng) * 5.0,
+            })
+            .collect();
+        let pe: Vec<f32> = (0..pool.len() * pel).map(|_| unit(&mut rng)).collect();
+        // Batches that do not fill the last task, and one without free samples.
+        for (rays, free) in [(1000, 5), (300, 0), (1, 2)] {
+            let cfg = TrainConfig {
+                batch_rays: rays,
+                n_free: free,
+                seed: 11,
+                ..TrainConfig::default()
+            };
+            let mut got = empty_batch(&cfg);
+            for it in [0, 3] {
+                sample_batch(&cfg, &pool, &pe, pel, it, &mut got);
+                let want = reference_batch(&cfg, &pool, &pe, pel, it);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                for (g, w) in [
+                    (&got.surf_x, &want.surf_x),
+                    (&got.surf_y, &want.surf_y),
+                    (&got.surf_t, &want.surf_t),
+                    (&got.ray_pe, &want.ray_pe),
+                    (&got.free_x, &want.free_x),
+                    (&got.free_y, &want.free_y),
+                ] {
+                    assert_eq!(bits(g), bits(w), "{rays} rays, {free} free, iteration {it}");
+                }
+            }
         }
     }
 }

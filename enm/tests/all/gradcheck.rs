@@ -11,13 +11,18 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 fn batch(net: &Network<f64>, seed: u64) -> Batch<f64> {
-    batch_of(net, seed, 3)
+    batch_of(net, seed, 3, (10, 5))
 }
 
-fn batch_of(net: &Network<f64>, seed: u64, n_rays: usize) -> Batch<f64> {
+/// `n_rays` random rays with `spr` surface and `fpr` free samples each.
+fn batch_of(
+    net: &Network<f64>,
+    seed: u64,
+    n_rays: usize,
+    (spr, fpr): (usize, usize),
+) -> Batch<f64> {
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let mut u = move || (rng.next_u32() >> 8) as f64 / 16_777_216.0;
-    let (spr, fpr) = (10, 5);
     let pel = net.shape.pe_len();
     let mut b = Batch {
         n_rays,
@@ -148,10 +153,21 @@ fn cast_batch<A: Copy, B>(b: &Batch<A>, f: impl Fn(A) -> B) -> Batch<B> {
 /// The specialized f32 training kernel (paper sizes, used by `train`) against
 /// the generic f64 path (checked above against finite differences), on the
 /// same f32-representable inputs, for several ray counts (partial lane groups
-/// and several chunks).
+/// and several chunks), with the paper's 10 + 5 samples per ray and with
+/// other counts (every remainder of the kernel's blocks of 5 samples).
 #[test]
 fn paper_training_kernel_matches_generic_f64_gradient() {
-    for (seed, n_rays, eik_w) in [(3u64, 3usize, 0.1), (4, 45, 0.1), (5, 70, 20.0)] {
+    let cases = [
+        (3u64, 3usize, 0.1, (10, 5)),
+        (4, 45, 0.1, (10, 5)),
+        (5, 70, 20.0, (10, 5)),
+        (6, 9, 0.1, (9, 3)),
+        (7, 11, 0.1, (8, 0)),
+        (8, 5, 0.1, (7, 1)),
+        (9, 4, 0.1, (6, 2)),
+        (10, 13, 0.1, (3, 4)),
+    ];
+    for (seed, n_rays, eik_w, samples) in cases {
         let lp = LossParams {
             bce_scale: 20.0,
             eikonal_weight: eik_w,
@@ -159,7 +175,7 @@ fn paper_training_kernel_matches_generic_f64_gradient() {
         };
         let net32 = common::random_network(seed, 12, 10, 0.0);
         let net64: Network<f64> = net32.cast();
-        let b32 = to_f32(&batch_of(&net64, seed + 100, n_rays));
+        let b32 = to_f32(&batch_of(&net64, seed + 100, n_rays, samples));
         let b64 = cast_batch(&b32, |x| x as f64);
         assert_eq!(b64.n_rays, n_rays);
         let paper = loss_and_gradient_paper(&net32, &b32, &lp).expect("paper shape");
