@@ -733,19 +733,8 @@ fn sample_batch(
     it: usize,
     b: &mut Batch<f32>,
 ) {
-    let mut rng = derive(cfg.seed, 0x5A3B, it as u64);
-    let (nt, no, nf) = (cfg.n_truncated, cfg.n_occupied, cfg.n_free);
-    let per_ray = nt + no + nf;
-    let n = pool.len() as u64;
-    let mut picks = Vec::with_capacity(cfg.batch_rays);
-    let mut units = Vec::with_capacity(cfg.batch_rays * per_ray);
-    for _ in 0..cfg.batch_rays {
-        // Multiply-shift maps 64 random bits to 0..n without modulo bias
-        // worth mentioning (n << 2^64).
-        picks.push(((rng.next_u64() as u128 * n as u128) >> 64) as usize);
-        units.extend((0..per_ray).map(|_| unit(&mut rng)));
-    }
-    let (spr, fpr, rays) = (nt + no, nf, cfg.batch_rays);
+    let draws = RayDraws::new(cfg, pool.len(), it);
+    let (spr, fpr, rays) = (cfg.n_truncated + cfg.n_occupied, cfg.n_free, cfg.batch_rays);
     for (v, len) in [
         (&mut b.surf_x, rays * spr),
         (&mut b.surf_y, rays * spr),
@@ -757,15 +746,72 @@ fn sample_batch(
         v.clear();
         v.resize(len, 0.0);
     }
-    let t = SAMPLE_TASK_RAYS;
-    let tasks = || (picks.par_chunks(t), units.par_chunks(t * per_ray));
+    place_surface_samples(cfg, pool, pool_pe, pel, &draws, b);
+    if fpr > 0 {
+        place_free_samples(cfg, pool, &draws, b);
+    }
+}
+
+/// The random draws of one batch, in stream order.
+struct RayDraws {
+    /// Pool index of each ray.
+    picks: Vec<usize>,
+    /// Per ray, a uniform in [0, 1) per truncated, occupied and free sample.
+    units: Vec<f32>,
+    /// Uniforms per ray.
+    per_ray: usize,
+}
+
+impl RayDraws {
+    fn new(cfg: &TrainConfig, pool_len: usize, it: usize) -> Self {
+        let mut rng = derive(cfg.seed, 0x5A3B, it as u64);
+        let per_ray = cfg.n_truncated + cfg.n_occupied + cfg.n_free;
+        let n = pool_len as u64;
+        let mut picks = Vec::with_capacity(cfg.batch_rays);
+        let mut units = Vec::with_capacity(cfg.batch_rays * per_ray);
+        for _ in 0..cfg.batch_rays {
+            // Multiply-shift maps 64 random bits to 0..n without modulo bias
+            // worth mentioning (n << 2^64).
+            picks.push(((rng.next_u64() as u128 * n as u128) >> 64) as usize);
+            units.extend((0..per_ray).map(|_| unit(&mut rng)));
+        }
+        RayDraws {
+            picks,
+            units,
+            per_ray,
+        }
+    }
+
+    /// The draws in tasks of [`SAMPLE_TASK_RAYS`] rays.
+    fn tasks(&self) -> impl IndexedParallelIterator<Item = (&[usize], &[f32])> {
+        let t = SAMPLE_TASK_RAYS;
+        (
+            self.picks.par_chunks(t),
+            self.units.par_chunks(t * self.per_ray),
+        )
+            .into_par_iter()
+    }
+}
+
+/// Places the truncated and occupied samples of `draws` and the rays'
+/// encodings in `b` (sized already).
+fn place_surface_samples(
+    cfg: &TrainConfig,
+    pool: &[PoolRay],
+    pool_pe: &[f32],
+    pel: usize,
+    draws: &RayDraws,
+    b: &mut Batch<f32>,
+) {
+    let (nt, no, per_ray) = (cfg.n_truncated, cfg.n_occupied, draws.per_ray);
+    let (spr, t) = (nt + no, SAMPLE_TASK_RAYS);
     let surf = (
         b.surf_x.par_chunks_mut(t * spr),
         b.surf_y.par_chunks_mut(t * spr),
         b.surf_t.par_chunks_mut(t * spr),
         b.ray_pe.par_chunks_mut(t * pel),
     );
-    (surf, tasks())
+    (surf, draws.tasks())
         .into_par_iter()
         .for_each(|((sx, sy, st, pe), (picks, units))| {
             for (i, &idx) in picks.iter().enumerate() {
@@ -786,26 +832,27 @@ fn sample_batch(
                 }
             }
         });
-    if fpr == 0 {
-        return;
-    }
+}
+
+/// Places the free samples of `draws` in `b` (sized already; at least one
+/// free sample per ray).
+fn place_free_samples(cfg: &TrainConfig, pool: &[PoolRay], draws: &RayDraws, b: &mut Batch<f32>) {
+    let (fpr, per_ray, t) = (cfg.n_free, draws.per_ray, SAMPLE_TASK_RAYS);
+    let first = per_ray - fpr;
     let free = (
         b.free_x.par_chunks_mut(t * fpr),
         b.free_y.par_chunks_mut(t * fpr),
     );
-    (free, tasks())
+    (free, draws.tasks())
         .into_par_iter()
         .for_each(|((fx, fy), (picks, units))| {
             for (i, &idx) in picks.iter().enumerate() {
                 let r = pool[idx];
                 let free_len = (r.range - cfg.truncation).max(0.0);
-                for (j, &v) in units[i * per_ray + spr..(i + 1) * per_ray]
-                    .iter()
-                    .enumerate()
-                {
+                let u = &units[i * per_ray + first..(i + 1) * per_ray];
+                for (j, &v) in u.iter().enumerate() {
                     let d = v * free_len;
-                    let o = i * fpr + j;
-                    (fx[o], fy[o]) = (r.ox + d * r.dx, r.oy + d * r.dy);
+                    (fx[i * fpr + j], fy[i * fpr + j]) = (r.ox + d * r.dx, r.oy + d * r.dy);
                 }
             }
         });
