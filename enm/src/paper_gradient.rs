@@ -275,7 +275,7 @@ struct Scratch {
 impl Scratch {
     fn new(spr: usize, fpr: usize) -> Self {
         let z = V::splat(0.0);
-        let ne = spr * SIDE + fpr;
+        let ne = spr * SURFACE_EVALS + fpr;
         let tape = SdfTape {
             cell: [u32::MAX; L],
             bw: [z; 4],
@@ -457,7 +457,7 @@ fn acc_weight_grad<const NI: usize, const NO: usize>(
 
 /// Evaluations per surface sample: the sample and its four Eikonal probes
 /// (the stride of a surface sample's tapes).
-const SIDE: usize = 5;
+const SURFACE_EVALS: usize = 5;
 
 /// SDF forward of one evaluation (8 lanes of points).
 #[inline(always)]
@@ -681,7 +681,7 @@ fn sdf_forward_group(
             y[l] = batch.surf_y[j];
             tv[s][l] = batch.surf_t[j];
         }
-        let e = s * SIDE;
+        let e = s * SURFACE_EVALS;
         sdf_forward(net, w, &x, &y, &mut sc.tapes[e]);
         for (p, (dx, dy)) in [(eps, 0.0), (-eps, 0.0), (0.0, eps), (0.0, -eps)]
             .into_iter()
@@ -705,7 +705,7 @@ fn sdf_forward_group(
             x[l] = batch.free_x[j];
             y[l] = batch.free_y[j];
         }
-        sdf_forward(net, w, &x, &y, &mut sc.tapes[spr * SIDE + f]);
+        sdf_forward(net, w, &x, &y, &mut sc.tapes[spr * SURFACE_EVALS + f]);
     }
 }
 
@@ -753,7 +753,7 @@ fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch,
         *v = z0;
     }
     for s in 0..spr {
-        let e = s * SIDE;
+        let e = s * SURFACE_EVALS;
         let mut dp = z0;
         for l in 0..m {
             let sv = sc.tapes[e].s.0[l];
@@ -789,7 +789,7 @@ fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch,
         sc.dp[s] = dp;
     }
     for f in 0..fpr {
-        let e = spr * SIDE + f;
+        let e = spr * SURFACE_EVALS + f;
         for l in 0..m {
             let (lb, dz) = bce_logits_f32(-k * sc.tapes[e].s.0[l], 0.0);
             sums.bce += lb as f64;
@@ -856,20 +856,20 @@ fn sdf_backward_group(
     let z0 = V::splat(0.0);
     let g = &mut *sc.g;
     let nx = net.geom.nx as u32;
-    let mut dfs = [[z0; D]; SIDE];
+    let mut dfs = [[z0; D]; SURFACE_EVALS];
     for s in 0..spr {
-        let e = s * SIDE;
-        for p in 1..SIDE {
+        let e = s * SURFACE_EVALS;
+        for p in 1..SURFACE_EVALS {
             dfs[p] = sdf_backward(w, &sc.tapes[e + p], sc.ds[e + p], None, g);
         }
         let demb = sc.demb[s];
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], Some(&demb), g);
         for l in 0..m {
-            scatter_lane(nx, &sc.tapes[e..e + SIDE], &dfs, l, &mut sc.grid);
+            scatter_lane(nx, &sc.tapes[e..e + SURFACE_EVALS], &dfs, l, &mut sc.grid);
         }
     }
     for f in 0..fpr {
-        let e = spr * SIDE + f;
+        let e = spr * SURFACE_EVALS + f;
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], None, g);
         for l in 0..m {
             scatter_lane(nx, &sc.tapes[e..e + 1], &dfs[..1], l, &mut sc.grid);
