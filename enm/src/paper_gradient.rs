@@ -42,6 +42,7 @@ fn bce_logits_f32(z: f32, y: f32) -> (f32, f32) {
     (loss, sig - y)
 }
 use rayon::prelude::*;
+use std::sync::Mutex;
 
 /// Lanes (rays) per vector.
 const L: usize = 8;
@@ -270,6 +271,8 @@ struct Scratch {
     dp: Vec<V>,
     tv: Vec<[f32; L]>,
     grid: SparseGrid,
+    /// Surface and free samples per ray the buffers are sized for.
+    shape: (usize, usize),
 }
 
 impl Scratch {
@@ -301,6 +304,7 @@ impl Scratch {
             dp: vec![z; spr],
             tv: vec![[0.0; L]; spr],
             grid: SparseGrid::new(PAPER_CHUNK_RAYS * ne * 4),
+            shape: (spr, fpr),
         }
     }
 }
@@ -923,12 +927,46 @@ simd_dispatch!(fn chunk_gradient_dispatched(
     sc: &mut Scratch,
 ) -> ChunkGrad<f32> => chunk_gradient);
 
+/// Per-thread scratch of the training kernel, kept from one batch to the
+/// next so that a training step allocates and clears no buffers. Holds one
+/// slot per thread of the rayon pool it was made in; its state never changes
+/// a result (every chunk starts from zeroed accumulators).
+pub(crate) struct PaperWorkspace {
+    slots: Vec<Mutex<Option<Scratch>>>,
+}
+
+impl PaperWorkspace {
+    /// One empty slot per thread of the current rayon pool.
+    pub(crate) fn new() -> Self {
+        PaperWorkspace {
+            slots: (0..rayon::current_num_threads())
+                .map(|_| Mutex::new(None))
+                .collect(),
+        }
+    }
+
+    /// Runs `f` on this thread's scratch, made (or remade) for `spr`
+    /// surface and `fpr` free samples per ray.
+    fn with_scratch<R>(&self, spr: usize, fpr: usize, f: impl FnOnce(&mut Scratch) -> R) -> R {
+        let i = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
+        // A poisoned slot only means a panic elsewhere left it; its buffers
+        // are rebuilt or cleared before use either way.
+        let mut slot = self.slots[i].lock().unwrap_or_else(|e| e.into_inner());
+        if slot.as_ref().is_none_or(|sc| sc.shape != (spr, fpr)) {
+            *slot = Some(Scratch::new(spr, fpr));
+        }
+        f(slot.as_mut().expect("scratch was just made"))
+    }
+}
+
 /// Chunk gradients of a batch in chunk order (parallel), or `None` when the
-/// network does not have the paper shape.
+/// network does not have the paper shape. `ws` is best made in the rayon
+/// pool this runs in (made elsewhere, threads may share a slot and wait).
 pub(crate) fn batch_chunks(
     net: &Network<f32>,
     batch: &Batch<f32>,
     lp: &LossParams,
+    ws: &PaperWorkspace,
 ) -> Option<Vec<ChunkGrad<f32>>> {
     if !is_paper_shape(&net.shape) || batch.n_rays == 0 {
         return None;
@@ -939,14 +977,13 @@ pub(crate) fn batch_chunks(
     Some(
         (0..n_chunks)
             .into_par_iter()
-            .map_init(
-                || Scratch::new(spr, fpr),
-                |sc, c| {
-                    let r0 = c * PAPER_CHUNK_RAYS;
-                    let r1 = (r0 + PAPER_CHUNK_RAYS).min(batch.n_rays);
+            .map(|c| {
+                let r0 = c * PAPER_CHUNK_RAYS;
+                let r1 = (r0 + PAPER_CHUNK_RAYS).min(batch.n_rays);
+                ws.with_scratch(spr, fpr, |sc| {
                     chunk_gradient_dispatched(net, &w, batch, lp, r0, r1, sc)
-                },
-            )
+                })
+            })
             .collect(),
     )
 }
@@ -959,6 +996,6 @@ pub fn loss_and_gradient_paper(
     batch: &Batch<f32>,
     lp: &LossParams,
 ) -> Option<Gradient> {
-    let chunks = batch_chunks(net, batch, lp)?;
+    let chunks = batch_chunks(net, batch, lp, &PaperWorkspace::new())?;
     Some(reduce_chunks(net, batch, lp, &chunks))
 }

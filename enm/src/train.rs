@@ -570,6 +570,7 @@ fn run_attempt(
 ) -> Option<(Network<f32>, LossTerms)> {
     init_mlp(&mut net, cfg.seed, attempt as u64);
     let mut opt = Optimizer::new(&net);
+    let workspace = crate::paper_gradient::PaperWorkspace::new();
     let mut last = LossTerms::default();
     let pel = pool.pe_len;
     let (spr, fpr) = (cfg.n_truncated + cfg.n_occupied, cfg.n_free);
@@ -586,9 +587,10 @@ fn run_attempt(
     };
     for it in 0..cfg.iterations {
         sample_batch(cfg, &pool.rays, &pool.pe, pel, it, &mut batch);
-        let chunks = crate::paper_gradient::batch_chunks(&net, &batch, lp).unwrap_or_else(|| {
-            crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, lp)
-        });
+        let chunks = crate::paper_gradient::batch_chunks(&net, &batch, lp, &workspace)
+            .unwrap_or_else(|| {
+                crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, lp)
+            });
         let (mlp_grad, [b, s, e], grid_nonzero) = opt.accumulate(&chunks);
         let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
         last = loss_terms(b, s, e, n_all, batch.surf_x.len() as f64, lp.eikonal_weight);
@@ -961,6 +963,76 @@ mod tests {
                     .all(|f| f.iter().all(|x| *x == 0.0))
             );
             assert!(got.features.iter().filter(|x| **x != 0.0).count() > got.features.len() / 3);
+        }
+    }
+
+    /// Rays from the middle of [`small_net`]'s grid, ending inside it.
+    fn small_pool(rng: &mut Pcg64Mcg, pel: usize) -> (Vec<PoolRay>, Vec<f32>) {
+        let pool: Vec<PoolRay> = (0..300)
+            .map(|_| {
+                let a = unit(rng) * std::f32::consts::TAU;
+                PoolRay {
+                    ox: 0.6,
+                    oy: 0.5,
+                    dx: a.cos(),
+                    dy: a.sin(),
+                    range: 0.3 + 0.15 * unit(rng),
+                }
+            })
+            .collect();
+        let pe = (0..pool.len() * pel).map(|_| unit(rng) - 0.5).collect();
+        (pool, pe)
+    }
+
+    #[test]
+    fn a_kept_kernel_workspace_gives_what_a_fresh_one_gives() {
+        use crate::paper_gradient::{PaperWorkspace, batch_chunks};
+        let net = small_net();
+        let pel = net.shape.pe_len();
+        let (pool, pe) = small_pool(&mut derive(4, 5, 6), pel);
+        let bits = |c: &[ChunkGrad<f32>]| {
+            let v: Vec<_> = c
+                .iter()
+                .map(|c| {
+                    let f = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    let m: Vec<_> = c.mlp.iter().map(|x| x.to_bits()).collect();
+                    let sums = [c.bce, c.sl1, c.eik].map(f64::to_bits);
+                    (sums, m, c.corner.clone(), f(&c.val))
+                })
+                .collect();
+            v
+        };
+        let kept_outside = PaperWorkspace::new();
+        for threads in [1, 3] {
+            let tp = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            tp.install(|| {
+                let kept = PaperWorkspace::new();
+                // Changing sample counts between calls, and batches that do
+                // not fill the last chunk.
+                for (it, (rays, (tr, free))) in [(200, (6, 5)), (77, (5, 2)), (130, (6, 5))]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let cfg = TrainConfig {
+                        batch_rays: rays,
+                        n_truncated: tr,
+                        n_free: free,
+                        ..TrainConfig::default()
+                    };
+                    let lp = LossParams::from(&cfg);
+                    let mut b = empty_batch(&cfg);
+                    sample_batch(&cfg, &pool, &pe, pel, it, &mut b);
+                    let fresh = batch_chunks(&net, &b, &lp, &PaperWorkspace::new()).unwrap();
+                    assert!(fresh.iter().any(|c| !c.corner.is_empty()));
+                    for ws in [&kept, &kept_outside] {
+                        let got = batch_chunks(&net, &b, &lp, ws).unwrap();
+                        assert!(bits(&got) == bits(&fresh), "{threads} threads, call {it}");
+                    }
+                }
+            });
         }
     }
 
