@@ -470,9 +470,11 @@ fn sdf_forward(net: &Network<f32>, w: &Weights, x: &[f32; L], y: &[f32; L], t: &
     let nx = geom.nx;
     let feats = &net.features;
     let z0 = V::splat(0.0);
-    let mut f = [z0; D];
     t.bw = [z0; 4];
     let (mx, my) = ((nx - 1) as f32, (geom.ny - 1) as f32);
+    // Interpolated features per lane: the four of a lane in one short
+    // vector, then turned into one vector per feature.
+    let mut qs = [[0.0f32; D]; L];
     for l in 0..L {
         // Same cell test as `GridGeom::locate`, and the same fractions and
         // fused chain as the generic path (`u - floor(u)` equals `u - ix`).
@@ -497,13 +499,15 @@ fn sdf_forward(net: &Network<f32>, w: &Weights, x: &[f32; L], y: &[f32; L], t: &
         t.bw[3].0[l] = w11;
         let r0 = &feats[c * D..(c + 2) * D];
         let r1 = &feats[(c + nx) * D..(c + nx + 2) * D];
-        for i in 0..D {
-            f[i].0[l] = w11.mul_add(
+        qs[l] = std::array::from_fn(|i| {
+            w11.mul_add(
                 r1[D + i],
                 w01.mul_add(r1[i], w10.mul_add(r0[D + i], w00 * r0[i])),
-            );
-        }
+            )
+        });
     }
+    // Lane-major to feature-major (a lane outside the grid keeps zeros).
+    let mut f: [V; D] = std::array::from_fn(|i| F32s(std::array::from_fn(|l| qs[l][i])));
     t.rstd = layer_norm(&mut f, D, net.ln_eps);
     t.z = f;
     let mut x = f;
