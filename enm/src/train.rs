@@ -984,24 +984,31 @@ mod tests {
         (pool, pe)
     }
 
+    /// Every field of every chunk gradient, as bits (per chunk: the loss
+    /// sums, the MLP gradient, then each corner with its values).
+    fn chunk_bits(chunks: &[ChunkGrad<f32>]) -> Vec<Vec<u64>> {
+        chunks
+            .iter()
+            .map(|c| {
+                let mut v: Vec<u64> = [c.bce, c.sl1, c.eik].map(f64::to_bits).to_vec();
+                v.extend(c.mlp.iter().map(|x| x.to_bits()));
+                let d = c.val.len() / c.corner.len().max(1);
+                for (q, &corner) in c.corner.iter().enumerate() {
+                    v.push(corner as u64);
+                    v.extend(c.val[q * d..(q + 1) * d].iter().map(|x| x.to_bits() as u64));
+                }
+                v.push(c.val.len() as u64);
+                v
+            })
+            .collect()
+    }
+
     #[test]
     fn a_kept_kernel_workspace_gives_what_a_fresh_one_gives() {
         use crate::paper_gradient::{PaperWorkspace, batch_chunks};
         let net = small_net();
         let pel = net.shape.pe_len();
         let (pool, pe) = small_pool(&mut derive(4, 5, 6), pel);
-        let bits = |c: &[ChunkGrad<f32>]| {
-            let v: Vec<_> = c
-                .iter()
-                .map(|c| {
-                    let f = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                    let m: Vec<_> = c.mlp.iter().map(|x| x.to_bits()).collect();
-                    let sums = [c.bce, c.sl1, c.eik].map(f64::to_bits);
-                    (sums, m, c.corner.clone(), f(&c.val))
-                })
-                .collect();
-            v
-        };
         let kept_outside = PaperWorkspace::new();
         for threads in [1, 3] {
             let tp = rayon::ThreadPoolBuilder::new()
@@ -1029,7 +1036,10 @@ mod tests {
                     assert!(fresh.iter().any(|c| !c.corner.is_empty()));
                     for ws in [&kept, &kept_outside] {
                         let got = batch_chunks(&net, &b, &lp, ws).unwrap();
-                        assert!(bits(&got) == bits(&fresh), "{threads} threads, call {it}");
+                        assert!(
+                            chunk_bits(&got) == chunk_bits(&fresh),
+                            "{threads} threads, call {it}"
+                        );
                     }
                 }
             });
