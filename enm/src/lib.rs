@@ -32,6 +32,7 @@ pub mod error;
 pub mod gradient;
 pub mod io;
 pub mod lane;
+mod lane_math;
 pub mod loss;
 pub mod net;
 pub mod paper_gradient;

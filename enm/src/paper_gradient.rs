@@ -18,7 +18,8 @@
 //! operations in a fixed order).
 
 use crate::lane::{F32s, Lane, simd_dispatch};
-use crate::loss::{Batch, ChunkGrad, Gradient, LossParams, reduce_chunks, sigmoid};
+use crate::lane_math::{exp_lanes, ln_1p_lanes};
+use crate::loss::{Batch, ChunkGrad, Gradient, LossParams, reduce_chunks};
 use crate::net::{Network, layer_norm, layer_norm_backward};
 use crate::paper_kernel::{D, NS, P, PE, W, is_paper_shape};
 
@@ -26,21 +27,76 @@ use crate::paper_kernel::{D, NS, P, PE, W, is_paper_shape};
 /// order).
 pub const PAPER_CHUNK_RAYS: usize = 64;
 
-/// BCE with logits `z` and label `y`: `(loss, dloss/dz)`, the same operations
-/// as the generic `bce_logits` with the exponential shared by the loss and
-/// the sigmoid (`exp(-|z|)` is the sigmoid's exponential on either side).
+/// BCE with logits `z` and label `y`, lane by lane: `(loss, dloss/dz)`, the
+/// same operations as the generic `bce_logits` with the exponential shared
+/// by the loss and the sigmoid (`exp(-|z|)` is the sigmoid's exponential on
+/// either side).
 #[inline(always)]
-fn bce_logits_f32(z: f32, y: f32) -> (f32, f32) {
-    let e = libm::expf(-z.abs());
-    let mz = if z >= 0.0 { z } else { 0.0 };
-    let loss = mz - z * y + libm::log1pf(e);
-    let sig = if z >= 0.0 {
-        1.0 / (1.0 + e)
-    } else {
-        e / (1.0 + e)
-    };
-    (loss, sig - y)
+fn bce_logits_lanes(z: V, y: V) -> (V, V) {
+    let e = exp_lanes(z.0.map(|v| -v.abs()));
+    let log = ln_1p_lanes(e);
+    let (mut loss, mut dz) = ([0.0f32; L], [0.0f32; L]);
+    for l in 0..L {
+        let (z, y, e) = (z.0[l], y.0[l], e[l]);
+        let mz = if z >= 0.0 { z } else { 0.0 };
+        loss[l] = mz - z * y + log[l];
+        let sig = if z >= 0.0 {
+            1.0 / (1.0 + e)
+        } else {
+            e / (1.0 + e)
+        };
+        dz[l] = sig - y;
+    }
+    (F32s(loss), F32s(dz))
 }
+
+/// The logistic function lane by lane, the operations of the generic
+/// `sigmoid` (its exponential is `exp(-|z|)` on either side).
+#[inline(always)]
+fn sigmoid_lanes(z: V) -> V {
+    let e = exp_lanes(z.0.map(|v| -v.abs()));
+    let mut out = [0.0f32; L];
+    for l in 0..L {
+        out[l] = if z.0[l] >= 0.0 {
+            1.0 / (1.0 + e[l])
+        } else {
+            e[l] / (1.0 + e[l])
+        };
+    }
+    F32s(out)
+}
+
+/// `SmoothL1(err)` with beta 1 and its derivative, lane by lane.
+#[inline(always)]
+fn smooth_l1_lanes(err: V) -> (V, V) {
+    let (mut loss, mut d) = ([0.0f32; L], [0.0f32; L]);
+    for l in 0..L {
+        let err = err.0[l];
+        (loss[l], d[l]) = if err < 1.0 && err > -1.0 {
+            (0.5 * err * err, err)
+        } else if err >= 1.0 {
+            (err - 0.5, 1.0)
+        } else {
+            (-err - 0.5, -1.0)
+        };
+    }
+    (F32s(loss), F32s(d))
+}
+
+/// `v` in lanes `< m`, `+0.0` in the others.
+#[inline(always)]
+fn first_lanes(v: V, m: usize) -> V {
+    F32s(std::array::from_fn(|l| if l < m { v.0[l] } else { 0.0 }))
+}
+
+/// Adds lanes `0 .. m` of `v` to `sum` in lane order.
+#[inline(always)]
+fn add_lanes(sum: &mut f64, v: V, m: usize) {
+    for &x in &v.0[..m] {
+        *sum += x as f64;
+    }
+}
+
 use rayon::prelude::*;
 use std::sync::Mutex;
 
@@ -630,7 +686,7 @@ fn group_gradient(
     let (pe, dir) = direction_part(w, batch, ra, m);
     sdf_forward_group(net, w, batch, lp, ra, m, sc);
     psdf_forward_group(w, &dir, batch.surf_per_ray, sc);
-    group_losses(batch, lp, m, sc, sums);
+    group_losses_dispatched(batch, lp, m, sc, sums);
     psdf_backward_group(w, &pe, batch.surf_per_ray, sc);
     sdf_backward_group(net, w, batch, m, sc);
 }
@@ -762,49 +818,56 @@ fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch,
     }
     for s in 0..spr {
         let e = s * SURFACE_EVALS;
-        let mut dp = z0;
-        for l in 0..m {
-            let sv = sc.tapes[e].s.0[l];
-            let tl = sc.tv[s][l];
-            let (lb, dz) = bce_logits_f32(-k * sv, sigmoid(-k * tl));
-            sums.bce += lb as f64;
-            sc.ds[e].0[l] = -k * dz * wbce;
-            let err = sc.p[s].0[l] - tl;
-            let (ls, dls) = if err < 1.0 && err > -1.0 {
-                (0.5 * err * err, err)
-            } else if err >= 1.0 {
-                (err - 0.5, 1.0)
-            } else {
-                (-err - 0.5, -1.0)
-            };
-            sums.sl1 += ls as f64;
-            dp.0[l] = dls * wsl1;
-            let gx = (sc.tapes[e + 1].s.0[l] - sc.tapes[e + 2].s.0[l]) * inv2eps;
-            let gy = (sc.tapes[e + 3].s.0[l] - sc.tapes[e + 4].s.0[l]) * inv2eps;
-            let gn = (gx * gx + gy * gy).sqrt();
-            let r = 1.0 - gn;
-            sums.eik += (r * r) as f64;
-            if gn > 0.0 {
-                let dg = -2.0 * r * weik;
-                let cx = dg * gx / gn * inv2eps;
-                let cy = dg * gy / gn * inv2eps;
-                sc.ds[e + 1].0[l] = cx;
-                sc.ds[e + 2].0[l] = -cx;
-                sc.ds[e + 3].0[l] = cy;
-                sc.ds[e + 4].0[l] = -cy;
-            }
-        }
-        sc.dp[s] = dp;
+        let tl = F32s(sc.tv[s]);
+        let (lb, dz) = bce_logits_lanes(
+            V::splat(-k) * sc.tapes[e].s,
+            sigmoid_lanes(V::splat(-k) * tl),
+        );
+        add_lanes(&mut sums.bce, lb, m);
+        sc.ds[e] = first_lanes(V::splat(-k) * dz * V::splat(wbce), m);
+        let (ls, dls) = smooth_l1_lanes(sc.p[s] - tl);
+        add_lanes(&mut sums.sl1, ls, m);
+        sc.dp[s] = first_lanes(dls * V::splat(wsl1), m);
+        let sp = |p: usize| sc.tapes[e + p].s;
+        let gx = (sp(1) - sp(2)) * V::splat(inv2eps);
+        let gy = (sp(3) - sp(4)) * V::splat(inv2eps);
+        let gn = (gx * gx + gy * gy).sqrt();
+        let r = V::splat(1.0) - gn;
+        add_lanes(&mut sums.eik, r * r, m);
+        let dg = V::splat(-2.0) * r * V::splat(weik);
+        let cx = dg * gx / gn * V::splat(inv2eps);
+        let cy = dg * gy / gn * V::splat(inv2eps);
+        // No gradient where the probes agree (gn = 0) or in padding lanes.
+        let keep = |v: V| {
+            F32s(std::array::from_fn(|l| {
+                if l < m && gn.0[l] > 0.0 { v.0[l] } else { 0.0 }
+            }))
+        };
+        let neg = |v: V| F32s(v.0.map(|x| -x));
+        sc.ds[e + 1] = keep(cx);
+        sc.ds[e + 2] = keep(neg(cx));
+        sc.ds[e + 3] = keep(cy);
+        sc.ds[e + 4] = keep(neg(cy));
     }
     for f in 0..fpr {
         let e = spr * SURFACE_EVALS + f;
-        for l in 0..m {
-            let (lb, dz) = bce_logits_f32(-k * sc.tapes[e].s.0[l], 0.0);
-            sums.bce += lb as f64;
-            sc.ds[e].0[l] = -k * dz * wbce;
-        }
+        let (lb, dz) = bce_logits_lanes(V::splat(-k) * sc.tapes[e].s, z0);
+        add_lanes(&mut sums.bce, lb, m);
+        sc.ds[e] = first_lanes(V::splat(-k) * dz * V::splat(wbce), m);
     }
 }
+
+simd_dispatch!(
+    /// [`group_losses`] out of line, so that its lane math does not enlarge
+    /// the kernel body around it.
+    fn group_losses_dispatched(
+        batch: &Batch<f32>,
+        lp: &LossParams,
+        m: usize,
+        sc: &mut Scratch,
+        sums: &mut Sums,
+    ) -> () => group_losses
+);
 
 /// PSDF backward: MLP gradients of the PSDF branch (the first layer's
 /// direction part per ray, from the rays' encodings `pe`) and the
