@@ -46,14 +46,21 @@ fn pick(c: bool, a: f32, b: f32) -> f32 {
     f32::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
 }
 
+/// `f` on every lane, as a loop the compiler vectorizes when `f` is
+/// branch-free and inlined (`array::map` was left as calls).
+#[inline(always)]
+fn per_lane<const N: usize>(x: [f32; N], f: impl Fn(f32) -> f32) -> [f32; N] {
+    let mut out = [0.0f32; N];
+    for l in 0..N {
+        out[l] = f(x[l]);
+    }
+    out
+}
+
 /// `e^x` lane by lane, bit-identical to `libm::expf`.
 #[inline(always)]
 pub(crate) fn exp_lanes<const N: usize>(x: [f32; N]) -> [f32; N] {
-    let mut out = [0.0f32; N];
-    for l in 0..N {
-        out[l] = exp_lane(x[l]);
-    }
-    out
+    per_lane(x, exp_lane)
 }
 
 /// One lane of [`exp_lanes`]: every route computed, one selected.
@@ -94,11 +101,7 @@ fn exp_lane(x: f32) -> f32 {
 /// is a number (NaN where it is NaN).
 #[inline(always)]
 pub(crate) fn ln_1p_lanes<const N: usize>(x: [f32; N]) -> [f32; N] {
-    let mut out = [0.0f32; N];
-    for l in 0..N {
-        out[l] = ln_1p_lane(x[l]);
-    }
-    out
+    per_lane(x, ln_1p_lane)
 }
 
 /// One lane of [`ln_1p_lanes`].
