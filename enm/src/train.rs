@@ -795,6 +795,27 @@ impl RayDraws {
     }
 }
 
+/// Rays ahead whose pool entries [`place_surface_samples`] prefetches: the
+/// pool (92 bytes a ray with the paper's encoding) is larger than the
+/// caches and the rays are random, so each ray would otherwise wait for
+/// memory.
+const PREFETCH_RAYS: usize = 8;
+
+/// Asks the CPU to bring the cache line holding `x` into the cache (no
+/// effect on results; nothing on targets without the instruction).
+#[inline(always)]
+fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch reads nothing and changes nothing; the address is
+    // that of a live reference.
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>(x as *const T as *const i8);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
 /// Places the truncated and occupied samples of `draws` and the rays'
 /// encodings in `b` (sized already).
 fn place_surface_samples(
@@ -817,6 +838,15 @@ fn place_surface_samples(
         .into_par_iter()
         .for_each(|((sx, sy, st, pe), (picks, units))| {
             for (i, &idx) in picks.iter().enumerate() {
+                if let Some(&ahead) = picks.get(i + PREFETCH_RAYS) {
+                    prefetch(&pool[ahead]);
+                    // Every 64-byte line of the encoding (the last element
+                    // too, whatever the alignment).
+                    let pe_ahead = &pool_pe[ahead * pel..(ahead + 1) * pel];
+                    for k in (0..pel).step_by(16).chain(pel.checked_sub(1)) {
+                        prefetch(&pe_ahead[k]);
+                    }
+                }
                 let r = pool[idx];
                 pe[i * pel..(i + 1) * pel].copy_from_slice(&pool_pe[idx * pel..(idx + 1) * pel]);
                 let u = &units[i * per_ray..(i + 1) * per_ray];
