@@ -22,10 +22,16 @@ use crate::lane_math::{exp_lanes, ln_1p_lanes};
 use crate::loss::{Batch, ChunkGrad, Gradient, LossParams, reduce_chunks};
 use crate::net::{Network, layer_norm, layer_norm_backward};
 use crate::paper_kernel::{D, NS, P, PE, W, is_paper_shape};
+use rayon::prelude::*;
+use std::sync::Mutex;
 
 /// Rays per parallel chunk of this kernel (fixed: it defines the reduction
 /// order).
 pub const PAPER_CHUNK_RAYS: usize = 64;
+
+/// Lanes (rays) per vector.
+const L: usize = 8;
+type V = F32s<L>;
 
 /// BCE with logits `z` and label `y`, lane by lane: `(loss, dloss/dz)`, the
 /// same operations as the generic `bce_logits` with the exponential shared
@@ -96,13 +102,6 @@ fn add_lanes(sum: &mut f64, v: V, m: usize) {
         *sum += x as f64;
     }
 }
-
-use rayon::prelude::*;
-use std::sync::Mutex;
-
-/// Lanes (rays) per vector.
-const L: usize = 8;
-type V = F32s<L>;
 
 /// Weights of a paper-size network in fixed-size arrays (plus transposes for
 /// the backward pass).
