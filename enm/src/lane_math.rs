@@ -1,6 +1,6 @@
 //! `exp` and `ln(1 + x)` on lanes of f32 that give, lane by lane, the same
 //! bits as the scalar `libm::expf` and `libm::log1pf` the rest of the crate
-//! calls, for every input.
+//! calls, for every input (NaN where they give NaN).
 //!
 //! The scalar functions reduce the argument, evaluate a short rational
 //! approximation and rescale, choosing a route by the argument's range. Here
@@ -9,8 +9,9 @@
 //! multiply-add, as Rust does not contract the scalar code either), and a
 //! select keeps the route the scalar code would have taken. A loop without
 //! branches over the lanes is what the compiler turns into vector code. The
-//! tests compare every lane with the scalar functions over a sweep of all
-//! f32 bit patterns.
+//! tests compare every lane with the scalar functions at every route
+//! threshold and over a sweep of the f32 bit patterns; an ignored test
+//! compares all 2^32 of them.
 
 /// `ln 2` in two parts for the reduction of `exp`; `k * EXP_LN2_HI` is
 /// exact for the `k` that occur.
