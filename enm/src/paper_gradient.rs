@@ -35,41 +35,45 @@ type V = F32s<L>;
 
 /// BCE with logits `z` and label `y`, lane by lane: `(loss, dloss/dz)`, the
 /// same operations as the generic `bce_logits` with the exponential shared
-/// by the loss and the sigmoid (`exp(-|z|)` is the sigmoid's exponential on
-/// either side).
+/// by the loss and the sigmoid.
 #[inline(always)]
 fn bce_logits_lanes(z: V, y: V) -> (V, V) {
-    let e = exp_lanes(z.0.map(|v| -v.abs()));
+    let e = exp_minus_abs(z);
     let log = ln_1p_lanes(e);
-    let (mut loss, mut dz) = ([0.0f32; L], [0.0f32; L]);
+    let sig = logistic_from(z, e);
+    let mut loss = [0.0f32; L];
     for l in 0..L {
-        let (z, y, e) = (z.0[l], y.0[l], e[l]);
+        let (z, y) = (z.0[l], y.0[l]);
         let mz = if z >= 0.0 { z } else { 0.0 };
         loss[l] = mz - z * y + log[l];
-        let sig = if z >= 0.0 {
-            1.0 / (1.0 + e)
-        } else {
-            e / (1.0 + e)
-        };
-        dz[l] = sig - y;
     }
-    (F32s(loss), F32s(dz))
+    (F32s(loss), sig - y)
 }
 
 /// The logistic function lane by lane, the operations of the generic
-/// `sigmoid` (its exponential is `exp(-|z|)` on either side).
+/// `sigmoid`.
 #[inline(always)]
 fn sigmoid_lanes(z: V) -> V {
-    let e = exp_lanes(z.0.map(|v| -v.abs()));
-    let mut out = [0.0f32; L];
-    for l in 0..L {
-        out[l] = if z.0[l] >= 0.0 {
+    logistic_from(z, exp_minus_abs(z))
+}
+
+/// `exp(-|z|)` lane by lane: the sigmoid's exponential on either side of 0.
+#[inline(always)]
+fn exp_minus_abs(z: V) -> [f32; L] {
+    exp_lanes(z.0.map(|v| -v.abs()))
+}
+
+/// The logistic function of `z` from `e = exp(-|z|)`: `1 / (1 + e)` where
+/// `z >= 0`, `e / (1 + e)` below.
+#[inline(always)]
+fn logistic_from(z: V, e: [f32; L]) -> V {
+    F32s(std::array::from_fn(|l| {
+        if z.0[l] >= 0.0 {
             1.0 / (1.0 + e[l])
         } else {
             e[l] / (1.0 + e[l])
-        };
-    }
-    F32s(out)
+        }
+    }))
 }
 
 /// `SmoothL1(err)` with beta 1 and its derivative, lane by lane.
