@@ -6,7 +6,8 @@
 
 use crate::lane::{Lane, Real, simd_dispatch};
 use crate::loss::{
-    Batch, ChunkGrad, Gradient, LossParams, LossTerms, bce_logits, reduce_chunks, sigmoid,
+    Batch, ChunkGrad, Gradient, LossParams, LossTerms, SampleCounts, bce_logits, is_eikonal_sample,
+    reduce_chunks, sigmoid,
 };
 use crate::net::{
     MlpGrad, Network, PsdfTape, SdfTape, psdf_backward, psdf_forward, sdf_backward, sdf_forward,
@@ -28,8 +29,7 @@ fn chunk_gradient<V: Lane>(
     r1: usize,
 ) -> ChunkGrad<V::S> {
     type S<V> = <V as Lane>::S;
-    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
-    let n_surf = batch.surf_x.len().max(1) as f64;
+    let n = SampleCounts::of(batch, lp);
     let pel = net.shape.pe_len();
     let k = S::<V>::from_f64(lp.bce_scale);
     let zero = V::S::zero();
@@ -54,12 +54,12 @@ fn chunk_gradient<V: Lane>(
     // Surface samples.
     let (s0, s1) = (r0 * batch.surf_per_ray, r1 * batch.surf_per_ray);
     let eps = S::<V>::from_f64(lp.eikonal_eps);
-    let wbce = S::<V>::from_f64(1.0 / n_all);
+    let wbce = S::<V>::from_f64(1.0 / n.all);
     let lw = LossWeights {
         k,
         wbce,
-        wsl1: S::<V>::from_f64(1.0 / n_surf),
-        weik: S::<V>::from_f64(lp.eikonal_weight / n_surf),
+        wsl1: S::<V>::from_f64(1.0 / n.surface),
+        weik: S::<V>::from_f64(lp.eikonal_weight / n.eikonal),
         inv2eps: S::<V>::from_f64(0.5 / lp.eikonal_eps),
     };
     let mut pe_buf = [V::splat(zero); crate::net::MAX_WIDTH];
@@ -81,8 +81,10 @@ fn chunk_gradient<V: Lane>(
         let mut de = [V::splat(zero); 4];
         for l in 0..m {
             let sums = [&mut out.bce, &mut out.sl1, &mut out.eik];
+            let eikonal = is_eikonal_sample((i + l) % batch.surf_per_ray, lp.eikonal_stride);
             surface_lane_losses(
                 l,
+                eikonal,
                 &tapes,
                 &ptape,
                 t.get(l),
@@ -181,12 +183,13 @@ struct LossWeights<S> {
 
 /// Losses of lane `l` of a group of surface samples (target `tl`, SDF
 /// evaluations `tapes[0]` and its four Eikonal probes `tapes[1..5]`, PSDF
-/// `ptape`): adds BCE, SmoothL1 and squared Eikonal residual to `sums`,
-/// and sets lane `l` of dL/ds (`ds0`), dL/dpsdf (`dp`) and dL/d(probe)
-/// (`de`).
+/// `ptape`): adds BCE, SmoothL1 and, if `eikonal`, the squared Eikonal
+/// residual to `sums`, and sets lane `l` of dL/ds (`ds0`), dL/dpsdf (`dp`)
+/// and dL/d(probe) (`de`, left at zero without the Eikonal term).
 #[inline(always)]
 fn surface_lane_losses<V: Lane>(
     l: usize,
+    eikonal: bool,
     tapes: &[SdfTape<V>],
     ptape: &PsdfTape<V>,
     tl: V::S,
@@ -215,6 +218,9 @@ fn surface_lane_losses<V: Lane>(
     };
     *sums[1] += ls.to_f64();
     dp.set(l, dls * lw.wsl1);
+    if !eikonal {
+        return;
+    }
     // Eikonal.
     let gx = (tapes[1].s.get(l) - tapes[2].s.get(l)) * lw.inv2eps;
     let gy = (tapes[3].s.get(l) - tapes[4].s.get(l)) * lw.inv2eps;

@@ -58,6 +58,26 @@ pub struct LossParams {
     pub eikonal_weight: f64,
     /// Eikonal central-difference step, metres.
     pub eikonal_eps: f64,
+    /// The Eikonal term is estimated on the surface samples `s` of a ray
+    /// with `s % eikonal_stride == 0` (1: on every one); see
+    /// [`is_eikonal_sample`].
+    pub eikonal_stride: usize,
+}
+
+/// Whether surface sample `s` of its ray (`0..surf_per_ray`) carries the
+/// Eikonal term at `stride`. A ray's surface samples are independent draws
+/// within each of their two groups, so every `stride`-th of them is a random
+/// subset and the mean over it estimates the mean over all of them.
+#[inline(always)]
+pub fn is_eikonal_sample(s: usize, stride: usize) -> bool {
+    s.is_multiple_of(stride.max(1))
+}
+
+/// Surface samples of a batch that carry the Eikonal term (at least 1, the
+/// divisor of the term's mean).
+pub(crate) fn eikonal_sample_count<S>(batch: &Batch<S>, stride: usize) -> f64 {
+    let per_ray = batch.surf_per_ray.div_ceil(stride.max(1));
+    (batch.n_rays * per_ray).max(1) as f64
 }
 
 /// Gradient of one chunk: loss sums, MLP gradient (flat, parameter order)
@@ -104,19 +124,33 @@ pub(crate) fn bce_logits<S: Real>(z: S, y: S) -> (S, S) {
     (loss, sigmoid(z) - y)
 }
 
-/// Loss terms from the sums of one batch: `batch_all` samples in all,
-/// `batch_surf` surface samples, Eikonal weight `w`.
-pub(crate) fn loss_terms(
-    bce: f64,
-    sl1: f64,
-    eik: f64,
-    batch_all: f64,
-    batch_surf: f64,
-    w: f64,
-) -> LossTerms {
-    let bce = bce / batch_all;
-    let smooth_l1 = sl1 / batch_surf;
-    let eikonal = eik / batch_surf;
+/// Sample counts of a batch, the divisors of the loss terms' means.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SampleCounts {
+    /// All samples (surface and free).
+    pub(crate) all: f64,
+    /// Surface samples (at least 1).
+    pub(crate) surface: f64,
+    /// Surface samples with the Eikonal term (at least 1).
+    pub(crate) eikonal: f64,
+}
+
+impl SampleCounts {
+    pub(crate) fn of<S>(batch: &Batch<S>, lp: &LossParams) -> Self {
+        SampleCounts {
+            all: (batch.surf_x.len() + batch.free_x.len()) as f64,
+            surface: batch.surf_x.len().max(1) as f64,
+            eikonal: eikonal_sample_count(batch, lp.eikonal_stride),
+        }
+    }
+}
+
+/// Loss terms from the sums of one batch with sample counts `n`, Eikonal
+/// weight `w`.
+pub(crate) fn loss_terms(bce: f64, sl1: f64, eik: f64, n: &SampleCounts, w: f64) -> LossTerms {
+    let bce = bce / n.all;
+    let smooth_l1 = sl1 / n.surface;
+    let eikonal = eik / n.eikonal;
     LossTerms {
         total: bce + smooth_l1 + w * eikonal,
         bce,
@@ -149,10 +183,8 @@ pub(crate) fn reduce_chunks<S: Real>(
             }
         }
     }
-    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
-    let n_surf = batch.surf_x.len().max(1) as f64;
     Gradient {
-        loss: loss_terms(b, s, e, n_all, n_surf, lp.eikonal_weight),
+        loss: loss_terms(b, s, e, &SampleCounts::of(batch, lp), lp.eikonal_weight),
         mlp,
         grid,
     }

@@ -19,7 +19,9 @@
 
 use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::lane_math::{exp_lanes, ln_1p_lanes};
-use crate::loss::{Batch, ChunkGrad, Gradient, LossParams, reduce_chunks};
+use crate::loss::{
+    Batch, ChunkGrad, Gradient, LossParams, SampleCounts, is_eikonal_sample, reduce_chunks,
+};
 use crate::net::{Network, layer_norm, layer_norm_backward};
 use crate::paper_kernel::{D, NS, P, PE, W, is_paper_shape};
 use rayon::prelude::*;
@@ -691,7 +693,7 @@ fn group_gradient(
     psdf_forward_group(w, &dir, batch.surf_per_ray, sc);
     group_losses_dispatched(batch, lp, m, sc, sums);
     psdf_backward_group(w, &pe, batch.surf_per_ray, sc);
-    sdf_backward_group(net, w, batch, m, sc);
+    sdf_backward_group(net, w, batch, lp, m, sc);
 }
 
 /// The positional encodings of the group's rays (lanes past `m` repeat the
@@ -719,8 +721,9 @@ fn direction_part(w: &Weights, batch: &Batch<f32>, ra: usize, m: usize) -> ([V; 
     (pe, dir)
 }
 
-/// SDF forward of every surface sample with its four Eikonal probes
-/// (`sc.tapes[5 s .. 5 s + 5]`), then of the free samples; stores the
+/// SDF forward of every surface sample, with its four Eikonal probes where
+/// it carries the Eikonal term (`sc.tapes[5 s .. 5 s + 5]`, else only
+/// `sc.tapes[5 s]`), then of the free samples; stores the
 /// surface targets in `sc.tv` and the SDF embeddings in `sc.emb`.
 #[inline(always)]
 fn sdf_forward_group(
@@ -750,6 +753,10 @@ fn sdf_forward_group(
         }
         let e = s * SURFACE_EVALS;
         sdf_forward(net, w, &x, &y, &mut sc.tapes[e]);
+        sc.emb[s] = sc.tapes[e].h[NS - 1];
+        if !is_eikonal_sample(s, lp.eikonal_stride) {
+            continue;
+        }
         for (p, (dx, dy)) in [(eps, 0.0), (-eps, 0.0), (0.0, eps), (0.0, -eps)]
             .into_iter()
             .enumerate()
@@ -762,7 +769,6 @@ fn sdf_forward_group(
             }
             sdf_forward(net, w, &px, &py, &mut sc.tapes[e + 1 + p]);
         }
-        sc.emb[s] = sc.tapes[e].h[NS - 1];
     }
     for f in 0..fpr {
         let mut x = [0.0f32; L];
@@ -809,13 +815,12 @@ fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch,
     let spr = batch.surf_per_ray;
     let fpr = batch.free_per_ray;
     let z0 = V::splat(0.0);
-    let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
-    let n_surf = batch.surf_x.len().max(1) as f64;
+    let n = SampleCounts::of(batch, lp);
     let k = lp.bce_scale as f32;
     let inv2eps = (0.5 / lp.eikonal_eps) as f32;
-    let wbce = (1.0 / n_all) as f32;
-    let wsl1 = (1.0 / n_surf) as f32;
-    let weik = (lp.eikonal_weight / n_surf) as f32;
+    let wbce = (1.0 / n.all) as f32;
+    let wsl1 = (1.0 / n.surface) as f32;
+    let weik = (lp.eikonal_weight / n.eikonal) as f32;
     for v in sc.ds.iter_mut() {
         *v = z0;
     }
@@ -831,6 +836,9 @@ fn group_losses(batch: &Batch<f32>, lp: &LossParams, m: usize, sc: &mut Scratch,
         let (ls, dls) = smooth_l1_lanes(sc.p[s] - tl);
         add_lanes(&mut sums.sl1, ls, m);
         sc.dp[s] = first_lanes(dls * V::splat(wsl1), m);
+        if !is_eikonal_sample(s, lp.eikonal_stride) {
+            continue;
+        }
         let sp = |p: usize| sc.tapes[e + p].s;
         let gx = (sp(1) - sp(2)) * V::splat(inv2eps);
         let gy = (sp(3) - sp(4)) * V::splat(inv2eps);
@@ -922,6 +930,7 @@ fn sdf_backward_group(
     net: &Network<f32>,
     w: &Weights,
     batch: &Batch<f32>,
+    lp: &LossParams,
     m: usize,
     sc: &mut Scratch,
 ) {
@@ -933,13 +942,19 @@ fn sdf_backward_group(
     let mut dfs = [[z0; D]; SURFACE_EVALS];
     for s in 0..spr {
         let e = s * SURFACE_EVALS;
-        for p in 1..SURFACE_EVALS {
+        // The probes first (if the sample has them), then the sample.
+        let evals = if is_eikonal_sample(s, lp.eikonal_stride) {
+            SURFACE_EVALS
+        } else {
+            1
+        };
+        for p in 1..evals {
             dfs[p] = sdf_backward(w, &sc.tapes[e + p], sc.ds[e + p], None, g);
         }
         let demb = sc.demb[s];
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], Some(&demb), g);
         for l in 0..m {
-            scatter_lane(nx, &sc.tapes[e..e + SURFACE_EVALS], &dfs, l, &mut sc.grid);
+            scatter_lane(nx, &sc.tapes[e..e + evals], &dfs[..evals], l, &mut sc.grid);
         }
     }
     for f in 0..fpr {

@@ -16,6 +16,13 @@
 //! - `eikonal_weight` times the mean over the surface samples of
 //!   `(1 - |grad s|)^2`, with `grad s` from central differences of step
 //!   `eikonal_eps` (differentiated through the four extra SDF evaluations).
+//!   The mean is taken over every `eikonal_stride`-th surface sample of a
+//!   ray, the first included; the paper (and the default) takes every one.
+//!   Within each of its two groups a ray's surface samples are independent
+//!   draws, so a larger stride takes a random subset, whose mean estimates
+//!   the same term the way the batch of random rays estimates the loss over
+//!   all rays. Stride 2 saves 20 of the 55 SDF evaluations of a ray (and
+//!   their backward passes); see the README for the maps it trains.
 //!
 //! During training the network is evaluated as is (unknown cells are not
 //! replaced by [`crate::UNKNOWN_DISTANCE`], so gradients can reach them).
@@ -23,7 +30,7 @@
 use crate::gradient::TRAIN_LANES;
 use crate::lane::F32s;
 use crate::loss::ChunkGrad;
-use crate::loss::{Batch, LossParams, LossTerms, loss_terms};
+use crate::loss::{Batch, LossParams, LossTerms, SampleCounts, loss_terms};
 use crate::net::{NetShape, Network, positional_encoding};
 use crate::{Enm, EnmError, ModelConfig};
 use rand::{Rng, SeedableRng};
@@ -133,6 +140,13 @@ pub struct TrainConfig {
     pub eikonal_weight: f32,
     /// Central-difference step of the Eikonal gradient, metres (paper: 0.02).
     pub eikonal_eps: f32,
+    /// The Eikonal term is estimated on every n-th surface sample of a ray,
+    /// starting with the first (paper: 1, every sample; see the module docs).
+    /// Left out of the serialized recipe at 1, so that the paper's recipe
+    /// (the cache key of a scenario's map, a model's metadata) reads as it
+    /// did before the setting existed.
+    #[serde(skip_serializing_if = "is_one")]
+    pub eikonal_stride: usize,
     /// Adam learning rate (paper: 1e-3).
     pub lr: f32,
     /// Adam beta1 (paper: 0.9).
@@ -151,6 +165,10 @@ pub struct TrainConfig {
     pub max_restarts: usize,
 }
 
+fn is_one(n: &usize) -> bool {
+    *n == 1
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
@@ -166,6 +184,7 @@ impl Default for TrainConfig {
             bce_scale: 20.0,
             eikonal_weight: 0.1,
             eikonal_eps: 0.02,
+            eikonal_stride: 1,
             lr: 1e-3,
             beta1: 0.9,
             beta2: 0.99,
@@ -178,9 +197,14 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    fn validate(&self) -> Result<(), EnmError> {
+    /// Checks every setting (what [`train`] checks first), so that a caller
+    /// can report a bad recipe before it loads the data.
+    pub fn validate(&self) -> Result<(), EnmError> {
         self.model.validate()?;
         let bad = |m: &str| Err(EnmError::InvalidConfig(m.to_string()));
+        if self.eikonal_stride == 0 {
+            return bad("eikonal_stride must be >= 1");
+        }
         if self.batch_rays == 0 {
             return bad("batch_rays must be >= 1");
         }
@@ -261,6 +285,7 @@ impl From<&TrainConfig> for LossParams {
             bce_scale: c.bce_scale as f64,
             eikonal_weight: c.eikonal_weight as f64,
             eikonal_eps: c.eikonal_eps as f64,
+            eikonal_stride: c.eikonal_stride,
         }
     }
 }
@@ -592,8 +617,7 @@ fn run_attempt(
                 crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &batch, lp)
             });
         let (mlp_grad, [b, s, e], grid_nonzero) = opt.accumulate(&chunks);
-        let n_all = (batch.surf_x.len() + batch.free_x.len()) as f64;
-        last = loss_terms(b, s, e, n_all, batch.surf_x.len() as f64, lp.eikonal_weight);
+        last = loss_terms(b, s, e, &SampleCounts::of(&batch, lp), lp.eikonal_weight);
         if it < cfg.dead_start_iterations && !grid_nonzero {
             return None;
         }

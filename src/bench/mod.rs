@@ -12,7 +12,8 @@
 //!   the localizer runs it, per update and per scan (with its update gate,
 //!   the scans it keeps up with per second);
 //! - the simulator's speed on the `inhouse` mapping route (1,081 beams);
-//! - paper-recipe training seconds.
+//! - training seconds: the paper's recipe, and the same with the Eikonal
+//!   term on every second surface sample.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -41,7 +42,7 @@ pub struct BenchOptions {
     /// A smoke run: the small `box_room` world, short runs, a 1,000-iteration
     /// training, few repetitions (figures only show that each part runs).
     pub quick: bool,
-    /// Skip the paper-recipe training figure.
+    /// Skip the training figures.
     pub skip_training: bool,
     /// ENM model for the query and filter figures (`None`: the scenario
     /// cache's model of the drive's world, trained when missing).
@@ -111,11 +112,19 @@ pub fn measure(opts: &BenchOptions) -> Result<(FmaPeak, serde_json::Value)> {
     let world = World::load(&sc.world_spec)?;
     eprintln!("simulating the {} mapping route ...", world.name);
     let (sim_fig, mapping_scans) = bench_simulation(&world, plan.mapping_s, plan.repeats)?;
-    let training = if opts.skip_training {
-        None
+    let (training, training_stride_2) = if opts.skip_training {
+        (None, None)
     } else {
-        eprintln!("training an ENM ...");
-        Some(bench_training(&mapping_scans, plan.train_iterations)?)
+        eprintln!("training an ENM, the paper's recipe ...");
+        let paper = enm::TrainConfig::default();
+        let paper = bench_training(&mapping_scans, paper, plan.train_iterations)?;
+        eprintln!("training an ENM, the Eikonal term on every second surface sample ...");
+        let stride_2 = enm::TrainConfig {
+            eikonal_stride: 2,
+            ..enm::TrainConfig::default()
+        };
+        let stride_2 = bench_training(&mapping_scans, stride_2, plan.train_iterations)?;
+        (Some(paper), Some(stride_2))
     };
     let enm = bench_model(opts, &sc, training.as_ref())?;
     eprintln!("ENM queries ...");
@@ -149,6 +158,7 @@ pub fn measure(opts: &BenchOptions) -> Result<(FmaPeak, serde_json::Value)> {
         },
         "simulation": sim_fig,
         "training": training.as_ref().map(|t| &t.figures),
+        "training_eikonal_stride_2": training_stride_2.as_ref().map(|t| &t.figures),
         "enm_queries": queries,
         "filter": filters,
         "drive": { "scenario": plan.scenario, "scans": drive.len() },
@@ -215,9 +225,12 @@ struct Training {
     model: Enm,
 }
 
-/// Paper-recipe training time (or a short recipe).
-fn bench_training(scans: &[enm::PosedScan], iterations: Option<usize>) -> Result<Training> {
-    let mut cfg = enm::TrainConfig::default();
+/// Training time of the recipe `cfg` (or of a shorter run of it).
+fn bench_training(
+    scans: &[enm::PosedScan],
+    mut cfg: enm::TrainConfig,
+    iterations: Option<usize>,
+) -> Result<Training> {
     if let Some(n) = iterations {
         cfg.iterations = n;
     }
@@ -231,7 +244,8 @@ fn bench_training(scans: &[enm::PosedScan], iterations: Option<usize>) -> Result
             "iterations": report.iterations,
             "batch_rays": cfg.batch_rays,
             "seconds": wall,
-            "paper_recipe": iterations.is_none(),
+            "eikonal_stride": cfg.eikonal_stride,
+            "full_length": iterations.is_none(),
         }),
         model,
     })

@@ -16,7 +16,8 @@ pub struct BenchArgs {
     /// JSON file for the figures.
     #[arg(long, default_value = "bench.json")]
     pub out: PathBuf,
-    /// Skip the paper-recipe training figure (about 150 s on two cores).
+    /// Skip the training figures (the paper's recipe, and with the Eikonal
+    /// term on every second surface sample; about 70 s on two cores).
     #[arg(long)]
     pub skip_training: bool,
     /// A smoke run: the small `box_room` world, short runs, a 1,000-iteration
@@ -61,12 +62,20 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
             .map_or("-".into(), |r| format!("{:.2}", r / 1e6)),
         s["runs"]
     );
-    if let Some(t) = v["training"].as_object() {
-        println!(
-            "training: {} iterations in {} s",
-            t["iterations"],
-            g(&t["seconds"])
-        );
+    for key in ["training", "training_eikonal_stride_2"] {
+        if let Some(t) = v[key].as_object() {
+            let paper = if t["eikonal_stride"] == 1 {
+                ", the paper's recipe"
+            } else {
+                ""
+            };
+            println!(
+                "training (Eikonal stride {}{paper}): {} iterations in {} s",
+                t["eikonal_stride"],
+                t["iterations"],
+                g(&t["seconds"])
+            );
+        }
     }
     let q = &v["enm_queries"];
     println!(

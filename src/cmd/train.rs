@@ -14,6 +14,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         iterations: args.iterations,
         batch_rays: args.batch_rays,
         frame_step: args.frame_step,
+        eikonal_stride: args.eikonal_stride,
         seed: args.seed,
         ..TrainConfig::default()
     };
@@ -21,6 +22,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if args.iterations == 0 {
         bail!("--iterations must be at least 1");
     }
+    cfg.validate()?;
     // Outputs are checked before the (long) training: not an input, directory writable.
     let summary_out = summary_for(&args.out);
     let mut outs = vec![args.out.as_path()];

@@ -173,6 +173,18 @@ fn enm_json_with_a_bad_angle_res_is_refused_and_odometry_is_optional() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(model.is_file());
+    let zero_stride = dir.path().join("zero_stride.safetensors");
+    let o = enmbench(&[
+        "train",
+        "--input",
+        s(&good),
+        "--out",
+        s(&zero_stride),
+        "--eikonal-stride",
+        "0",
+    ]);
+    assert_error(&o, &["eikonal_stride must be >= 1"]);
+    assert!(!zero_stride.exists());
 
     for (value, needle) in [
         (serde_json::json!(0.0), "angle_res must be > 0"),

@@ -115,19 +115,67 @@ fn gradients_match_finite_differences() {
         bce_scale: 20.0,
         eikonal_weight: 0.1,
         eikonal_eps: 0.02,
+        eikonal_stride: 1,
     };
     check(lp, 1);
 }
 
 #[test]
 fn eikonal_gradient_matches_finite_differences() {
-    // Eikonal term dominant: its path (four extra SDF evaluations) is checked.
-    let lp = LossParams {
-        bce_scale: 2.0,
-        eikonal_weight: 20.0,
-        eikonal_eps: 0.02,
-    };
-    check(lp, 2);
+    // Eikonal term dominant: its path (four extra SDF evaluations) is checked,
+    // on every surface sample and on every second and third one. (Some
+    // network seeds put a ReLU kink within the finite-difference step of a
+    // near-zero weight gradient, at any stride; these seeds do not.)
+    for (seed, stride) in [(2, 1), (7, 2), (4, 3)] {
+        let lp = LossParams {
+            bce_scale: 2.0,
+            eikonal_weight: 20.0,
+            eikonal_eps: 0.02,
+            eikonal_stride: stride,
+        };
+        check(lp, seed);
+    }
+}
+
+/// The surface samples `s` of each ray with `s % stride == 0`, as a batch of
+/// their own.
+fn every_nth_surface_sample(b: &Batch<f64>, stride: usize) -> Batch<f64> {
+    let keep: Vec<usize> = (0..b.n_rays * b.surf_per_ray)
+        .filter(|j| (j % b.surf_per_ray).is_multiple_of(stride))
+        .collect();
+    let pick = |v: &[f64]| keep.iter().map(|&j| v[j]).collect::<Vec<f64>>();
+    Batch {
+        surf_per_ray: b.surf_per_ray.div_ceil(stride),
+        surf_x: pick(&b.surf_x),
+        surf_y: pick(&b.surf_y),
+        surf_t: pick(&b.surf_t),
+        ..b.clone()
+    }
+}
+
+/// At stride n the Eikonal term is the mean over every n-th surface sample
+/// of each ray, the first included: the same value as on a batch of only
+/// those samples at stride 1. The other terms still cover every sample.
+#[test]
+fn the_eikonal_stride_takes_the_mean_over_every_nth_surface_sample() {
+    let net: Network<f64> = common::random_network(5, 12, 10, 0.0).cast();
+    for (spr, stride) in [(10, 2), (10, 3), (9, 2), (4, 5)] {
+        let b = batch_of(&net, 40 + spr as u64, 7, (spr, 5));
+        let lp = |eikonal_stride| LossParams {
+            bce_scale: 20.0,
+            eikonal_weight: 0.1,
+            eikonal_eps: 0.02,
+            eikonal_stride,
+        };
+        let strided = loss::<f64>(&net, &b, &lp(stride));
+        let subset = loss::<f64>(&net, &every_nth_surface_sample(&b, stride), &lp(1));
+        let full = loss::<f64>(&net, &b, &lp(1));
+        assert!(strided.eikonal > 0.0);
+        assert_eq!(strided.eikonal, subset.eikonal, "spr {spr} stride {stride}");
+        assert_ne!(strided.eikonal, full.eikonal, "spr {spr} stride {stride}");
+        assert_eq!(strided.bce, full.bce);
+        assert_eq!(strided.smooth_l1, full.smooth_l1);
+    }
 }
 
 fn to_f32(b: &Batch<f64>) -> Batch<f32> {
@@ -158,20 +206,22 @@ fn cast_batch<A: Copy, B>(b: &Batch<A>, f: impl Fn(A) -> B) -> Batch<B> {
 #[test]
 fn paper_training_kernel_matches_generic_f64_gradient() {
     let cases = [
-        (3u64, 3usize, 0.1, (10, 5)),
-        (4, 45, 0.1, (10, 5)),
-        (5, 70, 20.0, (10, 5)),
-        (6, 9, 0.1, (9, 3)),
-        (7, 11, 0.1, (8, 0)),
-        (8, 5, 0.1, (7, 1)),
-        (9, 4, 0.1, (6, 2)),
-        (10, 13, 0.1, (3, 4)),
+        (3u64, 3usize, 0.1, (10, 5), 1),
+        (4, 45, 0.1, (10, 5), 2),
+        (5, 70, 20.0, (10, 5), 1),
+        (15, 70, 20.0, (10, 5), 2),
+        (6, 9, 0.1, (9, 3), 2),
+        (7, 11, 0.1, (8, 0), 3),
+        (8, 5, 0.1, (7, 1), 1),
+        (9, 4, 0.1, (6, 2), 4),
+        (10, 13, 0.1, (3, 4), 2),
     ];
-    for (seed, n_rays, eik_w, samples) in cases {
+    for (seed, n_rays, eik_w, samples, stride) in cases {
         let lp = LossParams {
             bce_scale: 20.0,
             eikonal_weight: eik_w,
             eikonal_eps: 0.02,
+            eikonal_stride: stride,
         };
         let net32 = common::random_network(seed, 12, 10, 0.0);
         let net64: Network<f64> = net32.cast();

@@ -260,14 +260,78 @@ fn no_valid_scans_is_an_error() {
     bad[1].laser_pose[0] = f64::NAN;
     let err = train(&bad, &TrainConfig::default(), &mut |_| {}).unwrap_err();
     assert!(matches!(err, EnmError::BadScan { index: 1, .. }), "{err}");
-    let cfg = TrainConfig {
-        batch_rays: 0,
-        ..TrainConfig::default()
+    for cfg in [
+        TrainConfig {
+            batch_rays: 0,
+            ..TrainConfig::default()
+        },
+        TrainConfig {
+            eikonal_stride: 0,
+            ..TrainConfig::default()
+        },
+    ] {
+        assert!(matches!(
+            train(&few_scans(), &cfg, &mut |_| {}).unwrap_err(),
+            EnmError::InvalidConfig(_)
+        ));
+    }
+}
+
+/// Mean of `| |grad s| - 1 |` (central differences, 1 cm) over the lattice
+/// points within 0.25 m in front of a box-room wall.
+fn eikonal_residual(enm: &enm::Enm) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    let h = 0.01f32;
+    for i in 0..20_000 {
+        let f = i as f64;
+        let (x, y) = (
+            0.05 + (f * 0.618_034).fract() * 7.9,
+            0.05 + (f * 0.414_213).fract() * 5.9,
+        );
+        let t = common::sdf(x, y);
+        if !(t > 0.02 && t < 0.25) {
+            continue;
+        }
+        let (x, y) = (x as f32, y as f32);
+        let gx = (enm.sdf(x + h, y) - enm.sdf(x - h, y)) / (2.0 * h);
+        let gy = (enm.sdf(x, y + h) - enm.sdf(x, y - h)) / (2.0 * h);
+        sum += ((gx * gx + gy * gy).sqrt() as f64 - 1.0).abs();
+        n += 1;
+    }
+    assert!(n > 1000, "{n} points");
+    sum / n as f64
+}
+
+/// The default recipe estimates the Eikonal term on every second surface
+/// sample; it trains maps as accurate, and as close to a unit gradient, as
+/// the paper's (every sample), while the Eikonal term still acts: without
+/// it the gradient strays further from unit length.
+#[test]
+fn every_second_surface_sample_trains_maps_like_every_sample() {
+    let scans = common::box_room_scans(40, 7);
+    let fit = |eikonal_stride: usize, eikonal_weight: f32| {
+        let cfg = TrainConfig {
+            eikonal_stride,
+            eikonal_weight,
+            ..short_recipe(800, 1)
+        };
+        let (enm, _) = train(&scans, &cfg, &mut |_| {}).unwrap();
+        (near_surface_mae(&enm).0, eikonal_residual(&enm))
     };
-    assert!(matches!(
-        train(&few_scans(), &cfg, &mut |_| {}).unwrap_err(),
-        EnmError::InvalidConfig(_)
-    ));
+    let (mae1, res1) = fit(1, 0.1);
+    let (mae2, res2) = fit(2, 0.1);
+    let (_, res_off) = fit(1, 0.0);
+    eprintln!(
+        "SDF MAE {:.2} / {:.2} cm, | |grad| - 1 | {res1:.3} / {res2:.3} (every / every 2nd sample), {res_off:.3} without the term",
+        mae1 * 100.0,
+        mae2 * 100.0
+    );
+    assert!(mae1 < 0.03 && mae2 < 0.03, "{mae1} {mae2}");
+    assert!((mae2 - mae1).abs() < 0.004, "{mae1} {mae2}");
+    assert!(
+        res2 < 1.25 * res1 && res2 < res_off,
+        "{res1} {res2} {res_off}"
+    );
 }
 
 #[test]
@@ -322,4 +386,23 @@ fn other_network_sizes_train_on_the_generic_path() {
     assert_eq!(weights_bits(&a), weights_bits(&b));
     assert!(ra.final_loss.total.is_finite());
     assert!(a.network().features.iter().any(|v| *v != 0.0));
+}
+
+/// The paper's stride is left out of the serialized recipe (scenario cache
+/// keys and model metadata read as before the setting existed); any other
+/// stride is written and read back.
+#[test]
+fn the_eikonal_stride_is_serialized_only_off_the_paper() {
+    let paper = serde_json::to_string(&TrainConfig::default()).unwrap();
+    assert!(!paper.contains("eikonal_stride"), "{paper}");
+    let back: TrainConfig = serde_json::from_str(&paper).unwrap();
+    assert_eq!(back, TrainConfig::default());
+    let halved = TrainConfig {
+        eikonal_stride: 2,
+        ..TrainConfig::default()
+    };
+    let text = serde_json::to_string(&halved).unwrap();
+    assert!(text.contains("\"eikonal_stride\":2"), "{text}");
+    let back: TrainConfig = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, halved);
 }
