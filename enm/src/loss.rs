@@ -73,13 +73,6 @@ pub fn is_eikonal_sample(s: usize, stride: usize) -> bool {
     s.is_multiple_of(stride.max(1))
 }
 
-/// Surface samples of a batch that carry the Eikonal term (at least 1, the
-/// divisor of the term's mean).
-pub(crate) fn eikonal_sample_count<S>(batch: &Batch<S>, stride: usize) -> f64 {
-    let per_ray = batch.surf_per_ray.div_ceil(stride.max(1));
-    (batch.n_rays * per_ray).max(1) as f64
-}
-
 /// Gradient of one chunk: loss sums, MLP gradient (flat, parameter order)
 /// and grid-gradient entries (corner index, `feature_dim` values each).
 pub(crate) struct ChunkGrad<S> {
@@ -137,10 +130,12 @@ pub(crate) struct SampleCounts {
 
 impl SampleCounts {
     pub(crate) fn of<S>(batch: &Batch<S>, lp: &LossParams) -> Self {
+        // Samples `0, stride, 2 stride, ...` of each ray.
+        let eikonal_per_ray = batch.surf_per_ray.div_ceil(lp.eikonal_stride.max(1));
         SampleCounts {
             all: (batch.surf_x.len() + batch.free_x.len()) as f64,
             surface: batch.surf_x.len().max(1) as f64,
-            eikonal: eikonal_sample_count(batch, lp.eikonal_stride),
+            eikonal: (batch.n_rays * eikonal_per_ray).max(1) as f64,
         }
     }
 }

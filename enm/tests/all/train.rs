@@ -277,8 +277,8 @@ fn no_valid_scans_is_an_error() {
     }
 }
 
-/// Mean of `| |grad s| - 1 |` (central differences, 1 cm) over the lattice
-/// points within 0.25 m in front of a box-room wall.
+/// Mean of `| |grad s| - 1 |` (central differences, 1 cm) over quasi-random
+/// points 0.02 to 0.25 m in front of a box-room wall.
 fn eikonal_residual(enm: &enm::Enm) -> f64 {
     let (mut sum, mut n) = (0.0, 0usize);
     let h = 0.01f32;
@@ -302,10 +302,10 @@ fn eikonal_residual(enm: &enm::Enm) -> f64 {
     sum / n as f64
 }
 
-/// The default recipe estimates the Eikonal term on every second surface
-/// sample; it trains maps as accurate, and as close to a unit gradient, as
-/// the paper's (every sample), while the Eikonal term still acts: without
-/// it the gradient strays further from unit length.
+/// With the Eikonal term on every second surface sample (`eikonal_stride =
+/// 2`) training gives maps as accurate, and as close to a unit gradient, as
+/// the paper's recipe (every sample), while the term still acts: without it
+/// the gradient strays further from unit length.
 #[test]
 fn every_second_surface_sample_trains_maps_like_every_sample() {
     let scans = common::box_room_scans(40, 7);
