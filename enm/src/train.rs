@@ -419,7 +419,10 @@ pub fn train(
 ) -> Result<(Enm, TrainReport), EnmError> {
     let start = Instant::now();
     cfg.validate()?;
-    let (bb, dropped) = scan_extent(scans)?;
+    // The hash is independent of the rest of the set-up: one thread takes
+    // it while the other starts on the bounds and the pool.
+    let (hash, extent) = rayon::join(|| data_hash(scans), || scan_extent(scans));
+    let (bb, dropped) = extent?;
     let mc = &cfg.model;
     let bounds = mc.bounds.unwrap_or([
         (bb[0] - mc.grid_margin as f64) as f32,
@@ -436,7 +439,6 @@ pub fn train(
             dropped,
         });
     }
-    let hash = data_hash(scans);
     let lp = LossParams::from(cfg);
     let mut attempt = 0usize;
     let (net, last) = loop {
@@ -468,62 +470,47 @@ pub fn train(
     Ok((enm, report))
 }
 
+/// A map-frame bounding box `[min_x, min_y, max_x, max_y]`, metres.
+type Bounds = [f64; 4];
+
+/// The empty box (grows to the first point).
+const NO_BOUNDS: Bounds = [
+    f64::INFINITY,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    f64::NEG_INFINITY,
+];
+
+/// `bb` grown to hold the point `(x, y)`.
+fn grow(bb: &mut Bounds, x: f64, y: f64) {
+    bb[0] = bb[0].min(x);
+    bb[1] = bb[1].min(y);
+    bb[2] = bb[2].max(x);
+    bb[3] = bb[3].max(y);
+}
+
 /// Checks every scan's poses and angles, and returns the map-frame bounds
-/// `[min_x, min_y, max_x, max_y]` (metres) of the valid end points and the
-/// laser positions of scans with a valid return, with the number of dropped
-/// returns.
-fn scan_extent(scans: &[PosedScan]) -> Result<([f64; 4], u64), EnmError> {
-    // Validate scans, count drops, collect bounds.
-    let mut dropped = 0u64;
-    let mut bb = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    let mut grow = |x: f64, y: f64| {
-        bb[0] = bb[0].min(x);
-        bb[1] = bb[1].min(y);
-        bb[2] = bb[2].max(x);
-        bb[3] = bb[3].max(y);
-    };
-    let mut any_valid = false;
-    for (idx, s) in scans.iter().enumerate() {
-        if !s.laser_pose.iter().all(|v| v.is_finite()) {
-            return Err(EnmError::BadScan {
-                index: idx,
-                reason: format!("laser pose {:?} is not finite", s.laser_pose),
-            });
-        }
-        if let Some(end) = s.sweep_end_pose
-            && !end.iter().all(|v| v.is_finite())
-        {
-            return Err(EnmError::BadScan {
-                index: idx,
-                reason: format!("sweep end pose {end:?} is not finite"),
-            });
-        }
-        if !(s.angle_min.is_finite() && s.angle_increment.is_finite()) {
-            return Err(EnmError::BadScan {
-                index: idx,
-                reason: "angle_min / angle_increment are not finite".into(),
-            });
-        }
-        let mut has = false;
-        for i in 0..s.ranges.len() {
-            let Some([ex, ey]) = s.end_point(i) else {
-                dropped += 1;
-                continue;
-            };
-            grow(ex, ey);
-            has = true;
-        }
-        if has {
-            let [px, py, _] = s.laser_pose;
-            grow(px, py);
-            if let Some([qx, qy, _]) = s.sweep_end_pose {
-                grow(qx, qy);
-            }
+/// of the valid end points and the laser positions of scans with a valid
+/// return, with the number of dropped returns. The scans are measured in
+/// parallel and their boxes joined in scan order; the first bad scan is the
+/// error.
+fn scan_extent(scans: &[PosedScan]) -> Result<(Bounds, u64), EnmError> {
+    let per_scan: Vec<Result<(Option<Bounds>, u64), EnmError>> = scans
+        .par_iter()
+        .enumerate()
+        .map(|(idx, s)| scan_bounds(idx, s))
+        .collect();
+    let (mut bb, mut dropped, mut any_valid) = (NO_BOUNDS, 0u64, false);
+    for r in per_scan {
+        let (b, d) = r?;
+        dropped += d;
+        if let Some(b) = b {
+            bb = [
+                bb[0].min(b[0]),
+                bb[1].min(b[1]),
+                bb[2].max(b[2]),
+                bb[3].max(b[3]),
+            ];
             any_valid = true;
         }
     }
@@ -534,6 +521,42 @@ fn scan_extent(scans: &[PosedScan]) -> Result<([f64; 4], u64), EnmError> {
         });
     }
     Ok((bb, dropped))
+}
+
+/// One scan of [`scan_extent`] (`idx` its index, for the error): the
+/// bounds of its valid end points and laser positions (`None` without a
+/// valid return) and its number of dropped returns.
+fn scan_bounds(idx: usize, s: &PosedScan) -> Result<(Option<Bounds>, u64), EnmError> {
+    let bad = |reason: String| EnmError::BadScan { index: idx, reason };
+    if !s.laser_pose.iter().all(|v| v.is_finite()) {
+        return Err(bad(format!("laser pose {:?} is not finite", s.laser_pose)));
+    }
+    if let Some(end) = s.sweep_end_pose
+        && !end.iter().all(|v| v.is_finite())
+    {
+        return Err(bad(format!("sweep end pose {end:?} is not finite")));
+    }
+    if !(s.angle_min.is_finite() && s.angle_increment.is_finite()) {
+        return Err(bad("angle_min / angle_increment are not finite".into()));
+    }
+    let (mut bb, mut dropped, mut has) = (NO_BOUNDS, 0u64, false);
+    for i in 0..s.ranges.len() {
+        let Some([ex, ey]) = s.end_point(i) else {
+            dropped += 1;
+            continue;
+        };
+        grow(&mut bb, ex, ey);
+        has = true;
+    }
+    if !has {
+        return Ok((None, dropped));
+    }
+    let [px, py, _] = s.laser_pose;
+    grow(&mut bb, px, py);
+    if let Some([qx, qy, _]) = s.sweep_end_pose {
+        grow(&mut bb, qx, qy);
+    }
+    Ok((Some(bb), dropped))
 }
 
 /// The training pool: the valid rays of every `frame_step`-th scan, with the
@@ -548,36 +571,49 @@ struct RayPool {
 }
 
 impl RayPool {
+    /// The pool of every `frame_step`-th scan; the scans are read in
+    /// parallel and their rays kept in scan order.
     fn new(scans: &[PosedScan], frame_step: usize, shape: &NetShape) -> Self {
         let pel = shape.pe_len();
-        let mut pool: Vec<PoolRay> = Vec::new();
-        let mut pool_pe: Vec<f32> = Vec::new();
-        let mut scans_used = 0;
-        for s in scans.iter().step_by(frame_step) {
-            scans_used += 1;
-            for (i, &r) in s.ranges.iter().enumerate() {
-                if !valid_return(r, s) {
-                    continue;
-                }
-                let ([px, py], a) = s.beam(i);
-                pool.push(PoolRay {
-                    ox: px as f32,
-                    oy: py as f32,
-                    dx: libm::cos(a) as f32,
-                    dy: libm::sin(a) as f32,
-                    range: r,
-                });
-                let mut pe = vec![0.0f64; pel];
-                positional_encoding(a, shape.pe_bands, &mut pe);
-                pool_pe.extend(pe.iter().map(|v| *v as f32));
-            }
+        let used: Vec<&PosedScan> = scans.iter().step_by(frame_step).collect();
+        let per_scan: Vec<(Vec<PoolRay>, Vec<f32>)> =
+            used.par_iter().map(|s| Self::scan_rays(s, shape)).collect();
+        let n: usize = per_scan.iter().map(|(r, _)| r.len()).sum();
+        let mut rays = Vec::with_capacity(n);
+        let mut pe = Vec::with_capacity(n * pel);
+        for (r, p) in per_scan {
+            rays.extend(r);
+            pe.extend(p);
         }
         RayPool {
-            rays: pool,
-            pe: pool_pe,
+            rays,
+            pe,
             pe_len: pel,
-            scans_used,
+            scans_used: used.len(),
         }
+    }
+
+    /// The valid rays of one scan and their positional encodings.
+    fn scan_rays(s: &PosedScan, shape: &NetShape) -> (Vec<PoolRay>, Vec<f32>) {
+        let pel = shape.pe_len();
+        let (mut rays, mut pe_out) = (Vec::new(), Vec::new());
+        let mut pe = vec![0.0f64; pel];
+        for (i, &r) in s.ranges.iter().enumerate() {
+            if !valid_return(r, s) {
+                continue;
+            }
+            let ([px, py], a) = s.beam(i);
+            rays.push(PoolRay {
+                ox: px as f32,
+                oy: py as f32,
+                dx: libm::cos(a) as f32,
+                dy: libm::sin(a) as f32,
+                range: r,
+            });
+            positional_encoding(a, shape.pe_bands, &mut pe);
+            pe_out.extend(pe.iter().map(|v| *v as f32));
+        }
+        (rays, pe_out)
     }
 }
 
@@ -1191,5 +1227,123 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Scans of random poses (some de-skewed) with random ranges, some of
+    /// them invalid, and one scan without any valid return.
+    fn random_scans(rng: &mut Pcg64Mcg) -> Vec<PosedScan> {
+        let mut scans: Vec<PosedScan> = (0..40)
+            .map(|k| {
+                let pose = [
+                    20.0 * unit(rng) as f64 - 10.0,
+                    20.0 * unit(rng) as f64 - 10.0,
+                    7.0 * unit(rng) as f64 - 3.5,
+                ];
+                let end = [pose[0] + 0.1, pose[1] - 0.05, pose[2] + 0.2];
+                PosedScan {
+                    laser_pose: pose,
+                    sweep_end_pose: (k % 3 == 0).then_some(end),
+                    angle_min: -2.3,
+                    angle_increment: 0.01,
+                    range_min: 0.05,
+                    range_max: 30.0,
+                    ranges: (0..460)
+                        .map(|_| match (unit(rng) * 10.0) as u32 {
+                            0 => f32::NAN,
+                            1 => 40.0,
+                            _ => 29.0 * unit(rng),
+                        })
+                        .collect(),
+                }
+            })
+            .collect();
+        scans[7].ranges.iter_mut().for_each(|r| *r = 0.0);
+        scans
+    }
+
+    /// The obvious form of [`scan_extent`]: one sequential pass over every
+    /// end point and laser position.
+    fn reference_extent(scans: &[PosedScan]) -> ([f64; 4], u64) {
+        let mut bb = NO_BOUNDS;
+        let mut dropped = 0;
+        for s in scans {
+            let mut has = false;
+            for i in 0..s.ranges.len() {
+                match s.end_point(i) {
+                    Some([x, y]) => {
+                        grow(&mut bb, x, y);
+                        has = true;
+                    }
+                    None => dropped += 1,
+                }
+            }
+            if has {
+                grow(&mut bb, s.laser_pose[0], s.laser_pose[1]);
+                if let Some([x, y, _]) = s.sweep_end_pose {
+                    grow(&mut bb, x, y);
+                }
+            }
+        }
+        (bb, dropped)
+    }
+
+    #[test]
+    fn the_parallel_set_up_gives_the_sequential_bounds_pool_and_first_error() {
+        let mut rng = derive(5, 6, 7);
+        let scans = random_scans(&mut rng);
+        let shape = ModelConfig::default().shape();
+        let (want_bb, want_dropped) = reference_extent(&scans);
+        let mut want_rays = Vec::new();
+        let mut want_pe = Vec::new();
+        for s in scans.iter().step_by(3) {
+            let (r, p) = RayPool::scan_rays(s, &shape);
+            want_rays.extend(
+                r.iter()
+                    .map(|r| [r.ox, r.oy, r.dx, r.dy, r.range].map(f32::to_bits)),
+            );
+            want_pe.extend(p.iter().map(|v| v.to_bits()));
+        }
+        let mut bad = scans.clone();
+        bad[9].angle_increment = f32::INFINITY;
+        bad[31].laser_pose[2] = f64::NAN;
+        for threads in [1, 2, 3] {
+            let tp = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            tp.install(|| {
+                let (bb, dropped) = scan_extent(&scans).unwrap();
+                assert_eq!(bb.map(f64::to_bits), want_bb.map(f64::to_bits));
+                assert_eq!(dropped, want_dropped);
+                let pool = RayPool::new(&scans, 3, &shape);
+                assert_eq!(pool.scans_used, 14);
+                let rays: Vec<_> = pool
+                    .rays
+                    .iter()
+                    .map(|r| [r.ox, r.oy, r.dx, r.dy, r.range].map(f32::to_bits))
+                    .collect();
+                assert_eq!(rays, want_rays);
+                assert_eq!(
+                    pool.pe.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    want_pe
+                );
+                let err = scan_extent(&bad).unwrap_err();
+                assert!(matches!(err, EnmError::BadScan { index: 9, .. }), "{err}");
+            });
+        }
+        // The scan pool itself against the formulas it applies.
+        let s = &scans[0];
+        let (rays, pe) = RayPool::scan_rays(s, &shape);
+        let valid: Vec<usize> = (0..s.ranges.len())
+            .filter(|&i| s.is_valid_return(s.ranges[i]))
+            .collect();
+        assert_eq!(rays.len(), valid.len());
+        assert_eq!(pe.len(), valid.len() * shape.pe_len());
+        let ([x, y], a) = s.beam(valid[4]);
+        assert_eq!(rays[4].ox, x as f32);
+        assert_eq!(rays[4].oy, y as f32);
+        assert_eq!(rays[4].dx, libm::cos(a) as f32);
+        assert_eq!(rays[4].range, s.ranges[valid[4]]);
+        assert_eq!(pe[4 * shape.pe_len()], libm::cos(a) as f32);
     }
 }
