@@ -47,8 +47,8 @@ pub use observation::{BeamTerm, ObservationModel, for_each_chunk, see_through_be
 pub use particles::{MIN_LOG_WEIGHT, ParticleSet, log_sum_exp};
 pub use planar::{Pose2, wrap_angle};
 pub use resample::{
-    DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, Resampler, SystematicResampler, floored_resample,
-    floored_resample_sized, kld_sample_count,
+    DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, Resampler, SystematicResampler, fit_test_failures,
+    floored_resample, floored_resample_sized, kld_sample_count,
 };
 pub use rng::McRng;
 pub use scan::{BeamEnds, Scan};

@@ -6,6 +6,7 @@ mod config;
 mod count;
 mod health;
 mod init;
+mod refine;
 mod stats;
 mod update;
 

@@ -7,7 +7,7 @@ use super::{CountPolicy, Filter, Phase, SkipReason, Timings, UpdateOutcome, Upda
 use crate::Pose2;
 use crate::error::MclError;
 use crate::motion::apply_motion;
-use crate::particles::{MIN_LOG_WEIGHT, log_sum_exp};
+use crate::particles::log_sum_exp;
 use crate::scan::Scan;
 
 /// What weighing one scan gave (the health step corrects `w_avg` and sets
@@ -25,6 +25,8 @@ pub(super) struct Weighing {
     pub mean_q: f64,
     /// Occlusion-tolerant fit of the heaviest particle (NaN if none).
     pub best_fit: f64,
+    /// The exponent the log-likelihoods were weighed with (tempering).
+    pub beta: f64,
 }
 
 impl Filter {
@@ -73,6 +75,7 @@ impl Filter {
         // 5. Resample, with injection and the mode floor.
         stats.resampled = !self.config.selective_resampling || w.n_eff < 0.5 * w.n as f64;
         if stats.resampled {
+            self.refine_failing_modes(scan, &mount, w.beta, w.valid_beams);
             stats.injected = self.resample()?;
         }
         timings.resample = t.elapsed();
@@ -154,7 +157,7 @@ impl Filter {
     /// The model's log-likelihoods of the scan into `loglik` (the global
     /// search's likelihood during it); returns the beams used. Once a scan
     /// has weighed them, injected particles count in the estimate.
-    fn observe(&mut self, scan: &Scan, mount: &Pose2) -> usize {
+    pub(super) fn observe(&mut self, scan: &Scan, mount: &Pose2) -> usize {
         self.loglik.resize(self.particles.len(), 0.0);
         let nb = if self.search().is_some() {
             self.observation
@@ -172,7 +175,7 @@ impl Filter {
     /// Weighs the particles by the scan's log-likelihoods: NaN counts as
     /// impossible and +inf as the largest finite value; `logw += beta * l`
     /// (tempering), then normalization.
-    fn weigh(&mut self, valid_beams: usize) -> Weighing {
+    pub(super) fn weigh(&mut self, valid_beams: usize) -> Weighing {
         for l in self.loglik.iter_mut() {
             if l.is_nan() {
                 *l = f64::NEG_INFINITY;
@@ -194,6 +197,7 @@ impl Filter {
             w_avg,
             mean_q,
             best_fit: f64::NAN,
+            beta,
         }
     }
 
@@ -207,15 +211,11 @@ impl Filter {
         let weights = self.particles.weights();
         self.fit.clear();
         let prior = self.particles.logw.iter().zip(&weights);
-        for (&loglik, (&logw, &w)) in self.loglik[..n].iter().zip(prior) {
-            let q = self
-                .observation
-                .normalized_log_likelihood(loglik, valid_beams);
-            let q = if q.is_nan() {
-                MIN_LOG_WEIGHT
-            } else {
-                q.clamp(MIN_LOG_WEIGHT, 700.0)
-            };
+        let fits: Vec<f64> = self.loglik[..n]
+            .iter()
+            .map(|&l| self.fit_of(l, valid_beams))
+            .collect();
+        for (q, (&logw, &w)) in fits.into_iter().zip(prior) {
             mean_q += w * q;
             terms.push(logw + q);
             self.fit.push(q);

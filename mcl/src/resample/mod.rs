@@ -65,5 +65,6 @@ pub fn kld_sample_count(k: usize, epsilon: f64, z: f64) -> f64 {
 mod mode_floor;
 
 pub use mode_floor::{
-    DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, floored_resample, floored_resample_sized,
+    DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, fit_test_failures, floored_resample,
+    floored_resample_sized,
 };

@@ -191,6 +191,53 @@ pub fn floored_resample_sized(
     }
 }
 
+/// The bins that [`floored_resample`] would let die although they lie
+/// within the fit test's weight cap: not live, a log-weight within
+/// [`ModeFloor::fit_log_ratio`] of the heaviest bin's, and a best fit below
+/// the cut (the best fit of all minus [`ModeFloor::fit_margin`]). Each is
+/// given as the index of its best-fitting particle (the first of equal
+/// ones), in key order, with the cut. Empty (and a cut of -inf) without
+/// fits, without a fit margin or without a finite weight.
+pub fn fit_test_failures(
+    particles: &ParticleSet,
+    logw: &[f64],
+    fit: &[f64],
+    floor: &ModeFloor,
+) -> (Vec<usize>, f64) {
+    let m = particles.len().min(logw.len());
+    let clean: Vec<f64> = logw[..m]
+        .iter()
+        .map(|&l| if l.is_nan() { f64::NEG_INFINITY } else { l })
+        .collect();
+    let Some(total) = log_sum_exp(&clean) else {
+        return (Vec::new(), f64::NEG_INFINITY);
+    };
+    let lw: Vec<f64> = clean.iter().map(|&l| l - total).collect();
+    let bins = Bins::new(particles, &lw, floor);
+    let Some((per_bin, cut)) = bins.best_fits(Some(fit), floor) else {
+        return (Vec::new(), f64::NEG_INFINITY);
+    };
+    let live = bins.live(Some(fit), floor);
+    let weight_cut = bins.heaviest.1 - floor.fit_log_ratio.max(floor.log_ratio);
+    let mut out = Vec::new();
+    let mut next_live = live.iter().peekable();
+    for (b, &(s0, s1, mass)) in bins.ranges.iter().enumerate() {
+        if next_live.next_if_eq(&&b).is_some() {
+            continue;
+        }
+        if mass >= weight_cut && per_bin[b] > f64::NEG_INFINITY && per_bin[b] < cut {
+            let members = &bins.order[s0..s1];
+            let best = members
+                .iter()
+                .copied()
+                .find(|&i| fit[i] == per_bin[b])
+                .expect("the bin's best fit is one of its members'");
+            out.push(best);
+        }
+    }
+    (out, cut)
+}
+
 /// No particle has a finite weight: `n` particles in an even spread over
 /// the `m` particles, no floors, each copy with the log-weight `-ln n`.
 fn even_draw(m: usize, n: usize, resampler: &dyn Resampler, rng: &mut McRng) -> FlooredDraw {

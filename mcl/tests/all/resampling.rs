@@ -384,6 +384,63 @@ fn mode_floor_keeps_a_bin_that_fits_as_well_while_within_the_cap() {
     assert_eq!(draw(&tight, Some(&fit)).live_bins, 1);
 }
 
+/// The bins the fit test would drop are those within its weight cap that
+/// fit worse than the margin and are not live by weight: one entry each,
+/// its best-fitting particle (the first of equal ones). The floored draw
+/// gives them nothing, and each bin it keeps live is absent.
+#[test]
+fn the_fit_test_failures_are_the_capped_bins_it_drops() {
+    use mcl::{ModeFloor, fit_test_failures, floored_resample};
+    let (ps, w) = clustered_set(&[0.5, 0.5, 0.5, 0.5], 200);
+    let mut lw: Vec<f64> = w.iter().map(|v| v.ln()).collect();
+    // Bin 0 heaviest; bin 1 25 nats behind, bin 2 5 behind (live by
+    // weight), bin 3 40 behind (past the cap of 30).
+    for (c, behind) in [(1, 25.0), (2, 5.0), (3, 40.0)] {
+        for l in &mut lw[200 * c..200 * (c + 1)] {
+            *l -= behind;
+        }
+    }
+    // Bin 1's best fit is its particle 237 (and 251, equal: the first
+    // counts); bins 1 to 3 fit 1 nat per beam worse than bin 0.
+    let mut fit: Vec<f64> = (0..800)
+        .map(|i| {
+            if i < 200 {
+                -0.5
+            } else {
+                -1.6 - 0.001 * (i % 9) as f64
+            }
+        })
+        .collect();
+    fit[237] = -1.5;
+    fit[251] = -1.5;
+    let floor = ModeFloor::default();
+    let (failing, cut) = fit_test_failures(&ps, &lw, &fit, &floor);
+    assert_eq!(failing, vec![237]);
+    assert!((cut - (-0.5 - floor.fit_margin.unwrap())).abs() < 1e-12);
+    let d = floored_resample(
+        &ps,
+        &lw,
+        Some(&fit),
+        1_000,
+        &floor,
+        &SystematicResampler,
+        &mut rng_from_seed(2),
+    );
+    assert_eq!(d.live_bins, 2, "bins 0 and 2");
+    assert!(d.indices.iter().all(|&i| !(200..400).contains(&i)));
+    // Within the margin, bin 1 is live by fit and no longer failing.
+    fit[237] = -0.8;
+    assert!(fit_test_failures(&ps, &lw, &fit, &floor).0.is_empty());
+    // Without a fit margin there is no fit test to fail.
+    fit[237] = -1.5;
+    let off = ModeFloor {
+        fit_margin: None,
+        ..floor
+    };
+    let (none, cut) = fit_test_failures(&ps, &lw, &fit, &off);
+    assert!(none.is_empty() && cut == f64::NEG_INFINITY);
+}
+
 /// The sized draw lets its size follow the number of live bins: with room
 /// for full floors, each live bin gets all `min_particles` of its floor.
 #[test]
