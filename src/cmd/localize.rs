@@ -168,7 +168,8 @@ pub fn run(args: LocalizeArgs) -> Result<()> {
             Ok(())
         })?;
     }
-    let m = (!run.frames.is_empty()).then(|| metrics::compute(&run.frames, &[]));
+    let m =
+        (!run.frames.is_empty()).then(|| metrics::compute(&run.frames, &[], metrics::PAPER_SKIP_S));
     print_result(&run.rates, run.declared_s, m.as_ref());
     let summary = json!({
         "command": "localize",

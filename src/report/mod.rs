@@ -922,7 +922,9 @@ fn metrics_section(h: &mut String) {
          convergence on (before the first kidnap). Runs that never converge have no ATE.</p>\n\
          <p><b>Paper protocol and success rate.</b> As in the ENM-MCL paper's Table I: RMSE over the \
          scans after the first {skip:.0} s, no alignment; a run succeeds when this location RMSE \
-         is at most {succ:.0} cm. The success rate is the fraction of seeds that succeed.</p>\n\
+         is at most {succ:.0} cm. A scenario that allows a longer convergence \
+         (<code>converge_within_s</code>) counts the scans after that time instead. The success \
+         rate is the fraction of seeds that succeed.</p>\n\
          <p><b>Kidnap recovery time.</b> From a teleport of the robot to the next true convergence \
          (same {loc} m / {yaw:.0} deg / {hold:.0} s rule) within the segment up to the next \
          kidnap.</p>\n\

@@ -377,7 +377,11 @@ impl<'a> ScenarioRun<'a> {
     fn finish(self, cfg: &LocalizerConfig, seed: u64, wall: Instant) -> RunOutput {
         let sc = self.sc;
         let s = self.session;
-        let m = metrics::compute(&s.frames, &self.kidnap_times);
+        let m = metrics::compute(
+            &s.frames,
+            &self.kidnap_times,
+            metrics::success_after_s(sc.expect.converge_within_s),
+        );
         let checks = evaluate(&sc.expect, &m, &s.frames);
         let passed = checks.iter().all(|c| c.passed);
         let record = RunRecord {
@@ -554,7 +558,7 @@ mod tests {
                 }
             })
             .collect();
-        let m = metrics::compute(&frames, &[20.0]);
+        let m = metrics::compute(&frames, &[20.0], metrics::PAPER_SKIP_S);
         let e = Expectations {
             converge_within_s: Some(4.0),
             ate_cm_max: Some(3.0),

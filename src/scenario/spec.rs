@@ -1020,7 +1020,8 @@ impl Sections<'_> {
         Ok(slips)
     }
 
-    /// `[expect]`: bounds >= 0, a success rate in [0, 1], and
+    /// `[expect]`: bounds >= 0, a success rate in [0, 1] with frames to
+    /// score (the run lasts past the success window's start), and
     /// `recover_within_s` only when the scenario `has_kidnaps` (scripted or
     /// random).
     fn expectations(&self, e: &Expectations, has_kidnaps: bool) -> Result<(), ScenarioError> {
@@ -1046,6 +1047,18 @@ impl Sections<'_> {
             return self.cx.err(
                 key_span(text, "success_rate_min"),
                 format!("expect.success_rate_min is a fraction in [0, 1], got {r}"),
+            );
+        }
+        let after = crate::metrics::success_after_s(e.converge_within_s);
+        if e.success_rate_min.is_some_and(|r| r > 0.0) && after >= self.duration_s {
+            return self.cx.err(
+                key_span(text, "success_rate_min"),
+                format!(
+                    "expect.success_rate_min scores the frames after {} s (20 s, or \
+                     converge_within_s when longer), but the run ends at duration_s = {} s",
+                    compact(after),
+                    compact(self.duration_s)
+                ),
             );
         }
         if e.recover_within_s.is_some() && !has_kidnaps {
@@ -1370,6 +1383,25 @@ recover_within_s = 10.0
         let e = bad("recover_within_s = 10.0", "recover_within_s = -3.0");
         assert!(e.message.contains("recover_within_s"), "{e}");
         assert!(e.line.is_some());
+        // A success rate needs frames after the window's start: 20 s, or
+        // converge_within_s when longer.
+        let rate = "recover_within_s = 10.0\nsuccess_rate_min = 0.8";
+        let e = bad("recover_within_s = 10.0", rate);
+        assert!(e.message.contains("after 20 s"), "{e}");
+        assert_eq!(
+            e.line,
+            Some(line_containing(
+                &GOOD.replace("recover_within_s = 10.0", rate),
+                "success_rate_min"
+            ))
+        );
+        let longer = GOOD
+            .replace("recover_within_s = 10.0", rate)
+            .replace("duration_s = 20.0", "duration_s = 25.0");
+        parse_str(&longer).unwrap();
+        let e = parse_str(&longer.replace("converge_within_s = 8.0", "converge_within_s = 25.0"))
+            .unwrap_err();
+        assert!(e.message.contains("after 25 s"), "{e}");
         let e = bad("to = \"random\"", "to = \"anywhere\"");
         assert!(e.message.contains("random"), "{e}");
         assert!(e.to_string().starts_with("t.toml:"), "{e}");

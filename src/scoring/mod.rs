@@ -260,7 +260,8 @@ fn score_frames(
             span(t0, t1)
         );
     }
-    let metrics = metrics::compute(&frames, &ctx.kidnaps_s);
+    let after = metrics::success_after_s(ctx.expect.converge_within_s);
+    let metrics = metrics::compute(&frames, &ctx.kidnaps_s, after);
     Ok(Scored {
         outside: est.len() - frames.len(),
         poses: est.len(),

@@ -77,7 +77,26 @@ fn global_localization_passes() {
         assert_eq!(gt.lines().filter(|l| !l.starts_with('#')).count(), n_frames);
         assert!(est.lines().filter(|l| !l.starts_with('#')).count() >= n_frames);
         assert!(n_frames > 900, "{n_frames}");
+        // converge_within_s = 15: the success window is the paper's.
+        assert_eq!(m["metrics"]["success_after_s"].as_f64(), Some(20.0));
     }
+
+    // Allowing 22 s for convergence moves the success window to 22 s: the
+    // paper-protocol RMSE then covers the last 3 s (40 Hz scans).
+    let text_in = include_str!("../../scenarios/box_room_global.toml");
+    assert!(text_in.contains("converge_within_s = 15.0"));
+    let path = out.path().join("allow_22.toml");
+    std::fs::write(
+        &path,
+        text_in.replace("converge_within_s = 15.0", "converge_within_s = 22.0"),
+    )
+    .unwrap();
+    let o = run(path.to_str().unwrap(), out.path(), &["--seeds", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let m = read_json(&out.path().join("allow_22/enm/seed-0/metrics.json"));
+    assert_eq!(m["metrics"]["success_after_s"].as_f64(), Some(22.0));
+    let scored = m["metrics"]["paper"]["frames"].as_u64().unwrap();
+    assert!((115..=121).contains(&scored), "{scored}");
 }
 
 #[test]
