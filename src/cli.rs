@@ -174,8 +174,9 @@ pub struct TrainArgs {
     /// Feature-grid resolution, metres.
     #[arg(long, default_value_t = 0.1)]
     pub grid_res: f32,
-    /// The Eikonal term on every n-th surface sample of a ray: 1 (the default)
-    /// is the paper's; 2 trains 1.1x to 1.3x faster (see the README's ENM section).
+    /// The Eikonal term on every n-th surface sample of a ray: 2 (the default)
+    /// trains 1.1x to 1.3x faster than the paper's 1, maps as accurate (see
+    /// the README's ENM section).
     #[arg(long, default_value_t = enm::TrainConfig::default().eikonal_stride)]
     pub eikonal_stride: usize,
     /// Seed of initialization and ray sampling.

@@ -17,7 +17,8 @@
 //!   `(1 - |grad s|)^2`, with `grad s` from central differences of step
 //!   `eikonal_eps` (differentiated through the four extra SDF evaluations).
 //!   The mean is taken over every `eikonal_stride`-th surface sample of a
-//!   ray, the first included; the paper (and the default) takes every one.
+//!   ray, the first included; the paper takes every one, the default every
+//!   second.
 //!   Within each of its two groups a ray's surface samples are independent
 //!   draws, so a larger stride takes a random subset, whose mean estimates
 //!   the same term the way the batch of random rays estimates the loss over
@@ -112,7 +113,9 @@ impl PosedScan {
     }
 }
 
-/// Training recipe. Defaults are the paper's.
+/// Training recipe. Defaults are the paper's (DESIGN §4) except
+/// [`TrainConfig::eikonal_stride`], which is 2; [`TrainConfig::paper`] is
+/// the paper's recipe exactly.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct TrainConfig {
@@ -142,10 +145,11 @@ pub struct TrainConfig {
     pub eikonal_eps: f32,
     /// The Eikonal term is estimated on every n-th surface sample of a ray,
     /// starting with the first (paper: 1, every sample; see the module docs).
-    /// Left out of the serialized recipe at 1, so that the paper's recipe
-    /// (the cache key of a scenario's map, a model's metadata) reads as it
-    /// did before the setting existed.
-    #[serde(skip_serializing_if = "is_one")]
+    /// The default, 2, trains 1.1x to 1.3x faster and its maps measured as
+    /// accurate on every shipped world, with the same suite results (see the
+    /// README's ENM section). A recipe written without it (before the
+    /// setting existed, or a scenario file that leaves it out) reads as the
+    /// default.
     pub eikonal_stride: usize,
     /// Adam learning rate (paper: 1e-3).
     pub lr: f32,
@@ -165,10 +169,6 @@ pub struct TrainConfig {
     pub max_restarts: usize,
 }
 
-fn is_one(n: &usize) -> bool {
-    *n == 1
-}
-
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
@@ -184,7 +184,7 @@ impl Default for TrainConfig {
             bce_scale: 20.0,
             eikonal_weight: 0.1,
             eikonal_eps: 0.02,
-            eikonal_stride: 1,
+            eikonal_stride: 2,
             lr: 1e-3,
             beta1: 0.9,
             beta2: 0.99,
@@ -197,6 +197,15 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The paper's recipe (DESIGN §4): the default with the Eikonal term on
+    /// every surface sample.
+    pub fn paper() -> Self {
+        TrainConfig {
+            eikonal_stride: 1,
+            ..TrainConfig::default()
+        }
+    }
+
     /// Checks every setting (what [`train`] checks first), so that a caller
     /// can report a bad recipe before it loads the data.
     pub fn validate(&self) -> Result<(), EnmError> {

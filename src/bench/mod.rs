@@ -116,12 +116,12 @@ pub fn measure(opts: &BenchOptions) -> Result<(FmaPeak, serde_json::Value)> {
         (None, None)
     } else {
         eprintln!("training an ENM, the paper's recipe ...");
-        let paper = enm::TrainConfig::default();
+        let paper = enm::TrainConfig::paper();
         let paper = bench_training(&mapping_scans, paper, plan.train_iterations)?;
         eprintln!("training an ENM, the Eikonal term on every second surface sample ...");
         let stride_2 = enm::TrainConfig {
             eikonal_stride: 2,
-            ..enm::TrainConfig::default()
+            ..enm::TrainConfig::paper()
         };
         let stride_2 = bench_training(&mapping_scans, stride_2, plan.train_iterations)?;
         (Some(paper), Some(stride_2))

@@ -66,6 +66,8 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
         if let Some(t) = v[key].as_object() {
             let paper = if t["eikonal_stride"] == 1 {
                 ", the paper's recipe"
+            } else if t["eikonal_stride"] == enm::TrainConfig::default().eikonal_stride {
+                ", the default"
             } else {
                 ""
             };

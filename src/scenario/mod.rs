@@ -23,7 +23,7 @@
 //! route = "mapping"             #   route of the same world (default: its coverage tour)
 //! duration_s = 900.0            #   stops earlier when the route is done (default 600)
 //! seed = 0                      #   simulator seed of the mapping run
-//! [mapping.train]               #   training recipe overrides (enm TrainConfig; paper defaults)
+//! [mapping.train]               #   training recipe overrides (enm TrainConfig: the paper's, eikonal_stride 2)
 //! iterations = 5000
 //! # ... or a trained model:     model = "maps/inhouse.enm.safetensors" (relative to the file)
 //!

@@ -59,8 +59,8 @@ fn the_quick_benchmark_writes_every_figure() {
         Some(1081)
     );
     positive("/training/seconds");
-    // The paper's recipe and, in the same run, the Eikonal term on every
-    // second surface sample.
+    // The paper's recipe and, in the same run, the default: the Eikonal
+    // term on every second surface sample.
     positive("/training_eikonal_stride_2/seconds");
     for (key, stride) in [("training", 1), ("training_eikonal_stride_2", 2)] {
         assert_eq!(
@@ -73,7 +73,10 @@ fn the_quick_benchmark_writes_every_figure() {
         stdout.contains("Eikonal stride 1, the paper's recipe"),
         "{stdout}"
     );
-    assert!(stdout.contains("Eikonal stride 2)"), "{stdout}");
+    assert!(
+        stdout.contains("Eikonal stride 2, the default)"),
+        "{stdout}"
+    );
     positive("/enm_queries/network_per_s");
     positive("/enm_queries/network_truncated_1m_per_s");
     // The baked map beside the network, on the same queries.

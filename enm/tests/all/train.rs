@@ -388,21 +388,28 @@ fn other_network_sizes_train_on_the_generic_path() {
     assert!(a.network().features.iter().any(|v| *v != 0.0));
 }
 
-/// The paper's stride is left out of the serialized recipe (scenario cache
-/// keys and model metadata read as before the setting existed); any other
-/// stride is written and read back.
+/// The stride is written with the recipe (so the paper's recipe and the
+/// default have different scenario cache keys) and read back; a recipe
+/// without it reads as the default, 2, and the paper's preset is the
+/// default with stride 1.
 #[test]
-fn the_eikonal_stride_is_serialized_only_off_the_paper() {
-    let paper = serde_json::to_string(&TrainConfig::default()).unwrap();
-    assert!(!paper.contains("eikonal_stride"), "{paper}");
-    let back: TrainConfig = serde_json::from_str(&paper).unwrap();
-    assert_eq!(back, TrainConfig::default());
-    let halved = TrainConfig {
-        eikonal_stride: 2,
-        ..TrainConfig::default()
-    };
-    let text = serde_json::to_string(&halved).unwrap();
-    assert!(text.contains("\"eikonal_stride\":2"), "{text}");
-    let back: TrainConfig = serde_json::from_str(&text).unwrap();
-    assert_eq!(back, halved);
+fn the_eikonal_stride_is_serialized_and_defaults_to_two() {
+    assert_eq!(TrainConfig::default().eikonal_stride, 2);
+    let paper = TrainConfig::paper();
+    assert_eq!(
+        paper,
+        TrainConfig {
+            eikonal_stride: 1,
+            ..TrainConfig::default()
+        }
+    );
+    for cfg in [paper, TrainConfig::default()] {
+        let text = serde_json::to_string(&cfg).unwrap();
+        let field = format!("\"eikonal_stride\":{}", cfg.eikonal_stride);
+        assert!(text.contains(&field), "{text}");
+        let back: TrainConfig = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, cfg);
+    }
+    let without: TrainConfig = serde_json::from_str("{\"iterations\":10}").unwrap();
+    assert_eq!(without.eikonal_stride, 2);
 }
