@@ -163,15 +163,9 @@ pub fn floored_resample_sized(
     rng: &mut McRng,
 ) -> FlooredDraw {
     let m = particles.len().min(logw.len());
-    // Normalized log-weights (NaN counts as -inf).
-    let clean: Vec<f64> = logw[..m]
-        .iter()
-        .map(|&l| if l.is_nan() { f64::NEG_INFINITY } else { l })
-        .collect();
-    let Some(total) = log_sum_exp(&clean) else {
+    let Some(lw) = normalized(&logw[..m]) else {
         return even_draw(m, size(0), resampler, rng);
     };
-    let lw: Vec<f64> = clean.iter().map(|&l| l - total).collect();
     let bins = Bins::new(particles, &lw, floor);
     let live = bins.live(fit, floor);
     let n = size(live.len());
@@ -205,14 +199,9 @@ pub fn fit_test_failures(
     floor: &ModeFloor,
 ) -> (Vec<usize>, f64) {
     let m = particles.len().min(logw.len());
-    let clean: Vec<f64> = logw[..m]
-        .iter()
-        .map(|&l| if l.is_nan() { f64::NEG_INFINITY } else { l })
-        .collect();
-    let Some(total) = log_sum_exp(&clean) else {
+    let Some(lw) = normalized(&logw[..m]) else {
         return (Vec::new(), f64::NEG_INFINITY);
     };
-    let lw: Vec<f64> = clean.iter().map(|&l| l - total).collect();
     let bins = Bins::new(particles, &lw, floor);
     let Some((per_bin, cut)) = bins.best_fits(Some(fit), floor) else {
         return (Vec::new(), f64::NEG_INFINITY);
@@ -236,6 +225,17 @@ pub fn fit_test_failures(
         }
     }
     (out, cut)
+}
+
+/// The log-weights normalized (log-sum-exp 0; NaN counts as -inf), or
+/// `None` when none is finite.
+fn normalized(logw: &[f64]) -> Option<Vec<f64>> {
+    let clean: Vec<f64> = logw
+        .iter()
+        .map(|&l| if l.is_nan() { f64::NEG_INFINITY } else { l })
+        .collect();
+    let total = log_sum_exp(&clean)?;
+    Some(clean.iter().map(|&l| l - total).collect())
 }
 
 /// No particle has a finite weight: `n` particles in an even spread over
