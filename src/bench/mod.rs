@@ -13,7 +13,8 @@
 //!   the scans it keeps up with per second);
 //! - the simulator's speed on the `inhouse` mapping route (1,081 beams);
 //! - training seconds: the paper's recipe, and the same with the Eikonal
-//!   term on every second surface sample.
+//!   term on every second surface sample (the default), in turns, the
+//!   median of three runs each.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -61,6 +62,9 @@ struct Plan {
     steady_updates: usize,
     tracking_updates: usize,
     train_iterations: Option<usize>,
+    /// Trainings of each recipe, the recipes taking turns (the median is
+    /// the figure: one training spreads over +-30 % on a busy machine).
+    train_runs: usize,
 }
 
 impl Plan {
@@ -74,6 +78,7 @@ impl Plan {
                 steady_updates: 3,
                 tracking_updates: 20,
                 train_iterations: Some(1000),
+                train_runs: 1,
             }
         } else {
             Plan {
@@ -84,6 +89,7 @@ impl Plan {
                 steady_updates: 60,
                 tracking_updates: 300,
                 train_iterations: None,
+                train_runs: 3,
             }
         }
     }
@@ -115,15 +121,12 @@ pub fn measure(opts: &BenchOptions) -> Result<(FmaPeak, serde_json::Value)> {
     let (training, training_stride_2) = if opts.skip_training {
         (None, None)
     } else {
-        eprintln!("training an ENM, the paper's recipe ...");
-        let paper = enm::TrainConfig::paper();
-        let paper = bench_training(&mapping_scans, paper, plan.train_iterations)?;
-        eprintln!("training an ENM, the Eikonal term on every second surface sample ...");
         let stride_2 = enm::TrainConfig {
             eikonal_stride: 2,
             ..enm::TrainConfig::paper()
         };
-        let stride_2 = bench_training(&mapping_scans, stride_2, plan.train_iterations)?;
+        let [paper, stride_2] =
+            bench_trainings(&mapping_scans, [enm::TrainConfig::paper(), stride_2], &plan)?;
         (Some(paper), Some(stride_2))
     };
     let enm = bench_model(opts, &sc, training.as_ref())?;
@@ -225,30 +228,55 @@ struct Training {
     model: Enm,
 }
 
-/// Training time of the recipe `cfg` (or of a shorter run of it).
-fn bench_training(
+/// Training times of the recipes `cfgs` (or of shorter runs of them,
+/// `plan.train_iterations`): `plan.train_runs` rounds in which each recipe
+/// trains once, in turn, so that a slow spell of the machine falls on both.
+/// Each figure is the median of its recipe's runs, with every run's
+/// seconds; the model is that of its first run.
+fn bench_trainings<const N: usize>(
     scans: &[enm::PosedScan],
-    mut cfg: enm::TrainConfig,
-    iterations: Option<usize>,
-) -> Result<Training> {
-    if let Some(n) = iterations {
-        cfg.iterations = n;
+    mut cfgs: [enm::TrainConfig; N],
+    plan: &Plan,
+) -> Result<[Training; N]> {
+    for cfg in &mut cfgs {
+        if let Some(n) = plan.train_iterations {
+            cfg.iterations = n;
+        }
     }
-    let bar = crate::progress::bar(cfg.iterations as u64, "train ENM");
-    let t = Instant::now();
-    let (model, report) = enm::train(scans, &cfg, &mut |p| bar.set_position(p.iteration as u64))?;
-    let wall = t.elapsed().as_secs_f64();
-    bar.finish_and_clear();
-    Ok(Training {
-        figures: json!({
-            "iterations": report.iterations,
-            "batch_rays": cfg.batch_rays,
-            "seconds": wall,
-            "eikonal_stride": cfg.eikonal_stride,
-            "full_length": iterations.is_none(),
-        }),
-        model,
-    })
+    let mut runs: [Vec<f64>; N] = std::array::from_fn(|_| Vec::new());
+    let mut models: [Option<Enm>; N] = std::array::from_fn(|_| None);
+    for round in 0..plan.train_runs.max(1) {
+        for (k, cfg) in cfgs.iter().enumerate() {
+            eprintln!(
+                "training an ENM, Eikonal stride {} (run {} of {}) ...",
+                cfg.eikonal_stride,
+                round + 1,
+                plan.train_runs.max(1)
+            );
+            let bar = crate::progress::bar(cfg.iterations as u64, "train ENM");
+            let t = Instant::now();
+            let (model, _) = enm::train(scans, cfg, &mut |p| bar.set_position(p.iteration as u64))?;
+            runs[k].push(t.elapsed().as_secs_f64());
+            bar.finish_and_clear();
+            models[k].get_or_insert(model);
+        }
+    }
+    let mut out = Vec::with_capacity(N);
+    for ((cfg, seconds), model) in cfgs.iter().zip(runs).zip(models) {
+        out.push(Training {
+            figures: json!({
+                "iterations": cfg.iterations,
+                "batch_rays": cfg.batch_rays,
+                "seconds": median(seconds.clone()),
+                "runs_s": seconds,
+                "eikonal_stride": cfg.eikonal_stride,
+                "full_length": plan.train_iterations.is_none(),
+            }),
+            model: model.context("a training run gave no model")?,
+        });
+    }
+    out.try_into()
+        .map_err(|_| anyhow::anyhow!("one figure per training recipe"))
 }
 
 /// The model for the query and filter figures.

@@ -71,11 +71,17 @@ fn print_table(peak: &FmaPeak, v: &serde_json::Value) {
             } else {
                 ""
             };
+            let runs: Vec<String> = t["runs_s"]
+                .as_array()
+                .map(|r| r.iter().map(g).collect())
+                .unwrap_or_default();
             println!(
-                "training (Eikonal stride {}{paper}): {} iterations in {} s",
+                "training (Eikonal stride {}{paper}): {} iterations in {} s (median of {}: {})",
                 t["eikonal_stride"],
                 t["iterations"],
-                g(&t["seconds"])
+                g(&t["seconds"]),
+                runs.len(),
+                runs.join(", ")
             );
         }
     }

@@ -68,7 +68,19 @@ fn the_quick_benchmark_writes_every_figure() {
                 .and_then(|s| s.as_u64()),
             Some(stride)
         );
+        // The quick plan trains each recipe once: the figure is that run.
+        let runs = v
+            .pointer(&format!("/{key}/runs_s"))
+            .and_then(|r| r.as_array());
+        let runs: Vec<f64> = runs.unwrap().iter().map(|r| r.as_f64().unwrap()).collect();
+        assert_eq!(runs.len(), 1, "{key}");
+        assert_eq!(
+            v.pointer(&format!("/{key}/seconds"))
+                .and_then(|s| s.as_f64()),
+            Some(runs[0])
+        );
     }
+    assert!(stdout.contains("(median of 1: "), "{stdout}");
     assert!(
         stdout.contains("Eikonal stride 1, the paper's recipe"),
         "{stdout}"
