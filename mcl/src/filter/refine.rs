@@ -121,10 +121,15 @@ impl Filter {
             set.clear();
             for &k in &active {
                 let (p, [s, t]) = (best[k].0, step[k]);
-                for d in [[s, 0.0, 0.0], [-s, 0.0, 0.0], [0.0, s, 0.0], [0.0, -s, 0.0]]
-                    .into_iter()
-                    .chain([[0.0, 0.0, t], [0.0, 0.0, -t]])
-                {
+                let moves = [
+                    [s, 0.0, 0.0],
+                    [-s, 0.0, 0.0],
+                    [0.0, s, 0.0],
+                    [0.0, -s, 0.0],
+                    [0.0, 0.0, t],
+                    [0.0, 0.0, -t],
+                ];
+                for d in moves {
                     set.push(
                         Pose2::new(p.x + d[0], p.y + d[1], wrap_angle(p.yaw + d[2])),
                         0.0,
