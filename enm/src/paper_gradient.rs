@@ -234,83 +234,46 @@ struct SdfTape {
     s: V,
 }
 
-/// Sparse grid-gradient accumulator of one chunk: open addressing from
-/// corner index to entry, entries in first-touch order.
+/// Sparse grid-gradient accumulator of one chunk: a dense table from
+/// corner index to entry (one `u32` per grid corner, 0 for none), entries
+/// in first-touch order. Only the touched corners are cleared.
 struct SparseGrid {
-    keys: Vec<u32>,
+    /// Entry index + 1 of each corner of the grid, 0 where untouched.
     slot: Vec<u32>,
-    used: Vec<u32>,
     corners: Vec<u32>,
     vals: Vec<[f32; D]>,
-    mask: usize,
 }
 
 impl SparseGrid {
-    fn new(max_touches: usize) -> Self {
-        let n = (2 * max_touches).next_power_of_two().max(64);
+    fn new(n_corners: usize) -> Self {
         SparseGrid {
-            keys: vec![u32::MAX; n],
-            slot: vec![0; n],
-            used: Vec::new(),
+            slot: vec![0; n_corners],
             corners: Vec::new(),
             vals: Vec::new(),
-            mask: n - 1,
         }
     }
 
     fn clear(&mut self) {
-        for &h in &self.used {
-            self.keys[h as usize] = u32::MAX;
+        for &c in &self.corners {
+            self.slot[c as usize] = 0;
         }
-        self.used.clear();
         self.corners.clear();
         self.vals.clear();
     }
 
+    /// Adds `g` to `corner` (a corner of the grid the table was made for).
     #[inline(always)]
     fn add(&mut self, corner: u32, g: [f32; D]) {
-        let mut h = (corner.wrapping_mul(0x9E37_79B1) as usize) & self.mask;
-        loop {
-            let k = self.keys[h];
-            if k == corner {
-                let v = &mut self.vals[self.slot[h] as usize];
-                for i in 0..D {
-                    v[i] += g[i];
-                }
-                return;
+        let s = &mut self.slot[corner as usize];
+        if *s != 0 {
+            let v = &mut self.vals[*s as usize - 1];
+            for i in 0..D {
+                v[i] += g[i];
             }
-            if k == u32::MAX {
-                // Grows beyond the sizing only with inconsistent input; then
-                // fall back to a larger table.
-                if self.used.len() * 2 > self.mask {
-                    self.grow();
-                    return self.add(corner, g);
-                }
-                self.keys[h] = corner;
-                self.slot[h] = self.vals.len() as u32;
-                self.used.push(h as u32);
-                self.corners.push(corner);
-                self.vals.push(g);
-                return;
-            }
-            h = (h + 1) & self.mask;
-        }
-    }
-
-    fn grow(&mut self) {
-        let n = (self.mask + 1) * 2;
-        self.keys = vec![u32::MAX; n];
-        self.slot = vec![0; n];
-        self.mask = n - 1;
-        self.used.clear();
-        for (e, &c) in self.corners.iter().enumerate() {
-            let mut h = (c.wrapping_mul(0x9E37_79B1) as usize) & self.mask;
-            while self.keys[h] != u32::MAX {
-                h = (h + 1) & self.mask;
-            }
-            self.keys[h] = c;
-            self.slot[h] = e as u32;
-            self.used.push(h as u32);
+        } else {
+            self.corners.push(corner);
+            self.vals.push(g);
+            *s = self.corners.len() as u32;
         }
     }
 }
@@ -332,12 +295,13 @@ struct Scratch {
     dp: Vec<V>,
     tv: Vec<[f32; L]>,
     grid: SparseGrid,
-    /// Surface and free samples per ray the buffers are sized for.
-    shape: (usize, usize),
+    /// Surface and free samples per ray, and grid corners, the buffers are
+    /// sized for.
+    shape: (usize, usize, usize),
 }
 
 impl Scratch {
-    fn new(spr: usize, fpr: usize) -> Self {
+    fn new(spr: usize, fpr: usize, n_corners: usize) -> Self {
         let z = V::splat(0.0);
         let ne = spr * SURFACE_EVALS + fpr;
         let tape = SdfTape {
@@ -364,8 +328,8 @@ impl Scratch {
             p: vec![z; spr],
             dp: vec![z; spr],
             tv: vec![[0.0; L]; spr],
-            grid: SparseGrid::new(PAPER_CHUNK_RAYS * ne * 4),
-            shape: (spr, fpr),
+            grid: SparseGrid::new(n_corners),
+            shape: (spr, fpr, n_corners),
         }
     }
 }
@@ -524,14 +488,61 @@ fn acc_weight_grad<const NI: usize, const NO: usize>(
 /// (the stride of a surface sample's tapes).
 const SURFACE_EVALS: usize = 5;
 
-/// SDF forward of one evaluation (8 lanes of points).
+/// Free samples evaluated in lockstep (the paper's 5 per ray: one block).
+const FREE_BLOCK: usize = 5;
+
+/// SDF forward of `N` evaluations (8 lanes of points each, `pts[e]` is
+/// `(x, y)` of evaluation `e`) in lockstep: each layer of every evaluation
+/// before the next layer, so that the evaluations' short dependency chains
+/// overlap. Every lane of every evaluation gets exactly the operations of
+/// one evaluation alone.
 #[inline(always)]
-fn sdf_forward(net: &Network<f32>, w: &Weights, x: &[f32; L], y: &[f32; L], t: &mut SdfTape) {
+fn sdf_forward<const N: usize>(
+    net: &Network<f32>,
+    w: &Weights,
+    pts: &[([f32; L], [f32; L]); N],
+    tapes: &mut [SdfTape],
+) {
+    let t: &mut [SdfTape; N] = tapes.try_into().expect("one tape per evaluation");
+    for e in 0..N {
+        let mut f = interpolate(net, &pts[e].0, &pts[e].1, &mut t[e]);
+        t[e].rstd = layer_norm(&mut f, D, net.ln_eps);
+        t[e].z = f;
+    }
+    for k in 0..NS {
+        for o in 0..W {
+            let mut a = [V::splat(w.sb[k][o]); N];
+            for i in 0..W {
+                for e in 0..N {
+                    let x = if k == 0 { t[e].z[i] } else { t[e].h[k - 1][i] };
+                    a[e] = V::fma_s(w.sw[k][o][i], x, a[e]);
+                }
+            }
+            for e in 0..N {
+                t[e].h[k][o] = a[e].relu();
+            }
+        }
+    }
+    let mut s = [V::splat(w.shb); N];
+    for i in 0..W {
+        for e in 0..N {
+            s[e] = V::fma_s(w.shw[i], t[e].h[NS - 1][i], s[e]);
+        }
+    }
+    for e in 0..N {
+        t[e].s = s[e];
+    }
+}
+
+/// The bilinearly interpolated features of 8 lanes of points, feature-major
+/// (zero in a lane outside the grid); records the cells and corner weights
+/// in `t`.
+#[inline(always)]
+fn interpolate(net: &Network<f32>, x: &[f32; L], y: &[f32; L], t: &mut SdfTape) -> [V; D] {
     let geom = &net.geom;
     let nx = geom.nx;
     let feats = &net.features;
-    let z0 = V::splat(0.0);
-    t.bw = [z0; 4];
+    t.bw = [V::splat(0.0); 4];
     let (mx, my) = ((nx - 1) as f32, (geom.ny - 1) as f32);
     // Interpolated features per lane: the four of a lane in one short
     // vector, then turned into one vector per feature.
@@ -568,25 +579,7 @@ fn sdf_forward(net: &Network<f32>, w: &Weights, x: &[f32; L], y: &[f32; L], t: &
         });
     }
     // Lane-major to feature-major (a lane outside the grid keeps zeros).
-    let mut f: [V; D] = std::array::from_fn(|i| F32s(std::array::from_fn(|l| qs[l][i])));
-    t.rstd = layer_norm(&mut f, D, net.ln_eps);
-    t.z = f;
-    let mut x = f;
-    for k in 0..NS {
-        for o in 0..W {
-            let mut a = V::splat(w.sb[k][o]);
-            for i in 0..W {
-                a = V::fma_s(w.sw[k][o][i], x[i], a);
-            }
-            t.h[k][o] = a.relu();
-        }
-        x = t.h[k];
-    }
-    let mut s = V::splat(w.shb);
-    for i in 0..W {
-        s = V::fma_s(w.shw[i], x[i], s);
-    }
-    t.s = s;
+    std::array::from_fn(|i| F32s(std::array::from_fn(|l| qs[l][i])))
 }
 
 /// SDF backward of one evaluation: `ds` is dL/ds, `dh` (optional) adds
@@ -752,33 +745,37 @@ fn sdf_forward_group(
             tv[s][l] = batch.surf_t[j];
         }
         let e = s * SURFACE_EVALS;
-        sdf_forward(net, w, &x, &y, &mut sc.tapes[e]);
+        if is_eikonal_sample(s, lp.eikonal_stride) {
+            let probe = |dx: f32, dy: f32| (x.map(|v| v + dx), y.map(|v| v + dy));
+            let pts = [
+                (x, y),
+                probe(eps, 0.0),
+                probe(-eps, 0.0),
+                probe(0.0, eps),
+                probe(0.0, -eps),
+            ];
+            sdf_forward(net, w, &pts, &mut sc.tapes[e..e + SURFACE_EVALS]);
+        } else {
+            sdf_forward(net, w, &[(x, y)], &mut sc.tapes[e..e + 1]);
+        }
         sc.emb[s] = sc.tapes[e].h[NS - 1];
-        if !is_eikonal_sample(s, lp.eikonal_stride) {
-            continue;
-        }
-        for (p, (dx, dy)) in [(eps, 0.0), (-eps, 0.0), (0.0, eps), (0.0, -eps)]
-            .into_iter()
-            .enumerate()
-        {
-            let mut px = [0.0f32; L];
-            let mut py = [0.0f32; L];
-            for l in 0..L {
-                px[l] = x[l] + dx;
-                py[l] = y[l] + dy;
-            }
-            sdf_forward(net, w, &px, &py, &mut sc.tapes[e + 1 + p]);
-        }
     }
-    for f in 0..fpr {
-        let mut x = [0.0f32; L];
-        let mut y = [0.0f32; L];
-        for l in 0..L {
-            let j = ray(l) * fpr + f;
-            x[l] = batch.free_x[j];
-            y[l] = batch.free_y[j];
-        }
-        sdf_forward(net, w, &x, &y, &mut sc.tapes[spr * SURFACE_EVALS + f]);
+    let free = |f: usize| {
+        let j = |l: usize| ray(l) * fpr + f;
+        (
+            std::array::from_fn(|l| batch.free_x[j(l)]),
+            std::array::from_fn(|l| batch.free_y[j(l)]),
+        )
+    };
+    let e0 = spr * SURFACE_EVALS;
+    let mut f = 0;
+    while f + FREE_BLOCK <= fpr {
+        let pts: [_; FREE_BLOCK] = std::array::from_fn(|k| free(f + k));
+        sdf_forward(net, w, &pts, &mut sc.tapes[e0 + f..e0 + f + FREE_BLOCK]);
+        f += FREE_BLOCK;
+    }
+    for f in f..fpr {
+        sdf_forward(net, w, &[free(f)], &mut sc.tapes[e0 + f..e0 + f + 1]);
     }
 }
 
@@ -1030,15 +1027,20 @@ impl PaperWorkspace {
         }
     }
 
-    /// Runs `f` on this thread's scratch, made (or remade) for `spr`
-    /// surface and `fpr` free samples per ray.
-    fn with_scratch<R>(&self, spr: usize, fpr: usize, f: impl FnOnce(&mut Scratch) -> R) -> R {
+    /// Runs `f` on this thread's scratch, made (or remade) for `shape`:
+    /// surface and free samples per ray, and grid corners.
+    fn with_scratch<R>(
+        &self,
+        shape: (usize, usize, usize),
+        f: impl FnOnce(&mut Scratch) -> R,
+    ) -> R {
         let i = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
         // A poisoned slot only means a panic elsewhere left it; its buffers
         // are rebuilt or cleared before use either way.
         let mut slot = self.slots[i].lock().unwrap_or_else(|e| e.into_inner());
-        if slot.as_ref().is_none_or(|sc| sc.shape != (spr, fpr)) {
-            *slot = Some(Scratch::new(spr, fpr));
+        if slot.as_ref().is_none_or(|sc| sc.shape != shape) {
+            let (spr, fpr, n_corners) = shape;
+            *slot = Some(Scratch::new(spr, fpr, n_corners));
         }
         f(slot.as_mut().expect("scratch was just made"))
     }
@@ -1057,7 +1059,11 @@ pub(crate) fn batch_chunks(
         return None;
     }
     let w = Weights::new(net);
-    let (spr, fpr) = (batch.surf_per_ray, batch.free_per_ray);
+    let shape = (
+        batch.surf_per_ray,
+        batch.free_per_ray,
+        net.geom.nx * net.geom.ny,
+    );
     let n_chunks = batch.n_rays.div_ceil(PAPER_CHUNK_RAYS);
     Some(
         (0..n_chunks)
@@ -1065,7 +1071,7 @@ pub(crate) fn batch_chunks(
             .map(|c| {
                 let r0 = c * PAPER_CHUNK_RAYS;
                 let r1 = (r0 + PAPER_CHUNK_RAYS).min(batch.n_rays);
-                ws.with_scratch(spr, fpr, |sc| {
+                ws.with_scratch(shape, |sc| {
                     chunk_gradient_dispatched(net, &w, batch, lp, r0, r1, sc)
                 })
             })
