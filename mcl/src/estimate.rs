@@ -1,12 +1,9 @@
 //! Pose estimates from the particle set: AMCL-like clustering (default) or
 //! the paper's "mean of the best 80 %".
 
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
-
 use nalgebra::{Matrix3, Vector3};
-use rayon::prelude::*;
 
+use crate::bins::{BinKey, BinMap, rank_keys};
 use crate::grid::floor_i64;
 use crate::particles::{ParticleSet, map_index};
 use crate::{Pose2, wrap_angle};
@@ -113,9 +110,7 @@ pub fn cluster_labels(p: &ParticleSet, bin_xy: f64, bin_yaw: f64) -> (Vec<usize>
 /// [`bin_keys`], with `n_yaw` yaw bins).
 fn labels_of_bins(keys: &[BinKey], n_yaw: i64) -> (Vec<usize>, usize) {
     // The distinct bins in ascending key order, and each one's slot.
-    let mut bins = keys.to_vec();
-    bins.par_sort_unstable();
-    bins.dedup();
+    let (bins, rank) = rank_keys(keys);
     let slot: BinMap = bins
         .iter()
         .enumerate()
@@ -156,18 +151,9 @@ fn labels_of_bins(keys: &[BinKey], n_yaw: i64) -> (Vec<usize>, usize) {
         }
         *label = label_of_root[r];
     }
-    let labels = map_index(keys.len(), |i| {
-        bin_label[slot.get(&keys[i]).copied().unwrap_or(0) as usize]
-    });
+    let labels = map_index(keys.len(), |i| bin_label[rank[i] as usize]);
     (labels, n)
 }
-
-/// An (x, y, yaw) bin.
-type BinKey = (i64, i64, i64);
-
-/// Bin -> slot lookups (a fast hash: the keys are small integers, and no
-/// result depends on the map's iteration order).
-type BinMap = HashMap<BinKey, u32, BuildHasherDefault<BinHasher>>;
 
 /// The offsets `(dx, dy, dt)` in {-1, 0, 1}^3 that come after (0, 0, 0) in
 /// lexicographic order: one of each pair of opposite neighbours.
@@ -182,27 +168,6 @@ const FORWARD_NEIGHBOURS: [(i64, i64, i64); 13] = {
     }
     out
 };
-
-/// Multiply-rotate hasher for integer keys.
-#[derive(Default)]
-struct BinHasher(u64);
-
-impl Hasher for BinHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.write_u64(*b as u64);
-        }
-    }
-    fn write_i64(&mut self, v: i64) {
-        self.write_u64(v as u64);
-    }
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(23) ^ v).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    }
-}
 
 /// Weighted mean (circular for yaw) and covariance of the particles `idx`
 /// with linear weights `w`. Returns (mean, covariance, total weight).

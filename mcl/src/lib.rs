@@ -14,6 +14,7 @@
 //!
 //! This crate never imports the simulator: it runs on any robot's logs.
 
+mod bins;
 mod enm_model;
 mod error;
 pub mod estimate;

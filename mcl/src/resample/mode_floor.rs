@@ -5,10 +5,10 @@
 use std::f64::consts::{PI, TAU};
 
 use super::Resampler;
+use crate::bins::{group_by_rank, rank_keys};
 use crate::particles::{ParticleSet, log_sum_exp, map_each, map_index};
 use crate::rng::{McRng, gaussian};
 use crate::wrap_angle;
-use rayon::prelude::*;
 
 /// Mode-preserving resampling during global search.
 ///
@@ -282,22 +282,19 @@ impl Bins {
             )
         };
         let keys: Vec<(i64, i64, i64)> = map_index(m, key);
-        let mut order: Vec<usize> = (0..m).collect();
-        // Every sort key is distinct (the index breaks ties), so any sort
-        // gives this one order.
-        order.par_sort_unstable_by_key(|&i| (keys[i], i));
-        let mut ranges: Vec<(usize, usize, f64)> = Vec::new();
-        let mut start = 0;
+        // In key order, then index order within a bin.
+        let (distinct, rank) = rank_keys(&keys);
+        let (order, start) = group_by_rank(&rank, distinct.len());
         let mut scratch = Vec::new();
-        for k in 1..=m {
-            if k == m || keys[order[k]] != keys[order[start]] {
+        let ranges: Vec<(usize, usize, f64)> = start
+            .windows(2)
+            .map(|s| {
                 scratch.clear();
-                scratch.extend(order[start..k].iter().map(|&i| lw[i]));
+                scratch.extend(order[s[0]..s[1]].iter().map(|&i| lw[i]));
                 let mass = log_sum_exp(&scratch).unwrap_or(f64::NEG_INFINITY);
-                ranges.push((start, k, mass));
-                start = k;
-            }
-        }
+                (s[0], s[1], mass)
+            })
+            .collect();
         let heaviest = ranges
             .iter()
             .enumerate()
@@ -400,7 +397,7 @@ impl Bins {
             for &b in live {
                 let (s0, s1, mass) = self.ranges[b];
                 let members = &self.order[s0..s1];
-                let w: Vec<f64> = members.iter().map(|&i| libm::exp(lw[i] - mass)).collect();
+                let w = map_index(members.len(), |j| libm::exp(lw[members[j]] - mass));
                 let ln_sum = log_sum_exp(&[ln_rest, ln_k - mass]).unwrap_or(f64::NEG_INFINITY);
                 for &i in members {
                     ln_per_weight[i] = ln_sum;
