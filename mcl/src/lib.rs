@@ -19,6 +19,7 @@ mod enm_model;
 mod error;
 pub mod estimate;
 mod exact;
+mod exp;
 mod filter;
 mod free_space;
 pub mod grid;

@@ -1,7 +1,9 @@
 //! Particles in structure-of-arrays layout with f64 log-weights.
 
-use crate::{Pose2, wrap_angle};
 use rayon::prelude::*;
+
+use crate::exp::exp_in_place;
+use crate::{Pose2, wrap_angle};
 
 /// Floor for normalized log-weights. A particle that some model rules out
 /// (log-likelihood -inf or NaN) ends at this value instead of -inf, so every
@@ -107,12 +109,12 @@ impl ParticleSet {
     /// Normalized linear weights (exp of the log-weights). Assumes the set is
     /// normalized.
     pub fn weights(&self) -> Vec<f64> {
-        map_each(&self.logw, libm::exp)
+        exp_each(self.len(), |i| self.logw[i])
     }
 
     /// Effective sample size 1 / sum(w_i^2) of the normalized weights.
     pub fn n_eff(&self) -> f64 {
-        let s: f64 = map_each(&self.logw, |w| libm::exp(2.0 * w)).iter().sum();
+        let s: f64 = exp_each(self.len(), |i| 2.0 * self.logw[i]).iter().sum();
         if s > 0.0 { 1.0 / s } else { 0.0 }
     }
 
@@ -179,7 +181,7 @@ pub fn log_sum_exp(v: &[f64]) -> Option<f64> {
     if !m.is_finite() {
         return None;
     }
-    let e = map_each(v, |w| libm::exp(w - m));
+    let e = exp_each(v.len(), |i| v[i] - m);
     let s: f64 = v
         .iter()
         .zip(&e)
@@ -189,19 +191,36 @@ pub fn log_sum_exp(v: &[f64]) -> Option<f64> {
     Some(m + libm::log(s))
 }
 
-/// Entries from which [`map_each`] runs in parallel.
+/// Entries from which [`map_index`] runs in parallel.
 const PARALLEL_FROM: usize = 8192;
 
-/// `f` of every entry of `v`, in order: in parallel for a large set (an
-/// 80,000-particle search), on this thread for a small one. Each entry is
-/// computed on its own, so the values are the same bits either way; sums
-/// over them stay sequential, in index order.
-pub(crate) fn map_each(v: &[f64], f: impl Fn(f64) -> f64 + Sync + Send) -> Vec<f64> {
-    map_index(v.len(), |i| f(v[i]))
+/// `libm::exp(arg(i))` for every index `i < n`, in order, as [`map_index`]
+/// (the exponentials four at a time where the CPU allows, with the same
+/// bits: [`crate::exp`]).
+pub(crate) fn exp_each(n: usize, arg: impl Fn(usize) -> f64 + Sync + Send) -> Vec<f64> {
+    let fill = |start: usize, out: &mut [f64]| {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = arg(start + j);
+        }
+        exp_in_place(out);
+    };
+    let mut v = vec![0.0; n];
+    if n < PARALLEL_FROM {
+        fill(0, &mut v);
+    } else {
+        let chunk = PARALLEL_FROM / 2;
+        v.par_chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(c, out)| fill(c * chunk, out));
+    }
+    v
 }
 
-/// `f(i)` for every index `i < n`, in order, as [`map_each`]: in parallel
-/// from [`PARALLEL_FROM`] entries, each entry on its own.
+/// `f(i)` for every index `i < n`, in order: in parallel for a large set
+/// (from [`PARALLEL_FROM`] entries, an 80,000-particle search), on this
+/// thread for a small one. Each entry is computed on its own, so the values
+/// are the same bits either way; sums over them stay sequential, in index
+/// order.
 pub(crate) fn map_index<U: Send>(n: usize, f: impl Fn(usize) -> U + Sync + Send) -> Vec<U> {
     if n < PARALLEL_FROM {
         (0..n).map(f).collect()
@@ -219,7 +238,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn map_each_and_the_sums_over_it_are_the_same_bits_at_any_thread_count() {
+    fn exp_each_and_the_sums_over_it_are_the_same_bits_at_any_thread_count() {
         // Log-weights of a large set (the parallel path) and of a small one.
         for n in [100, 50_000] {
             let v: Vec<f64> = (0..n)
@@ -235,7 +254,7 @@ mod tests {
                     .num_threads(threads)
                     .build()
                     .unwrap();
-                let (got, sum) = pool.install(|| (map_each(&v, libm::exp), log_sum_exp(&v)));
+                let (got, sum) = pool.install(|| (exp_each(v.len(), |i| v[i]), log_sum_exp(&v)));
                 let got: Vec<u64> = got.iter().map(|x| x.to_bits()).collect();
                 assert_eq!(got, seq, "n {n}, {threads} threads");
                 assert_eq!(sum.unwrap().to_bits(), lse(&v).to_bits());

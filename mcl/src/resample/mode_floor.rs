@@ -6,7 +6,7 @@ use std::f64::consts::{PI, TAU};
 
 use super::Resampler;
 use crate::bins::{group_by_rank, rank_keys};
-use crate::particles::{ParticleSet, log_sum_exp, map_each, map_index};
+use crate::particles::{ParticleSet, exp_each, log_sum_exp, map_index};
 use crate::rng::{McRng, gaussian};
 use crate::wrap_angle;
 
@@ -384,7 +384,7 @@ impl Bins {
         resampler: &dyn Resampler,
         rng: &mut McRng,
     ) -> (Vec<usize>, Vec<f64>) {
-        let weights = map_each(lw, libm::exp);
+        let weights = exp_each(lw.len(), |i| lw[i]);
         let ln_rest = if rest > 0 {
             libm::log(rest as f64)
         } else {
@@ -397,7 +397,7 @@ impl Bins {
             for &b in live {
                 let (s0, s1, mass) = self.ranges[b];
                 let members = &self.order[s0..s1];
-                let w = map_index(members.len(), |j| libm::exp(lw[members[j]] - mass));
+                let w = exp_each(members.len(), |j| lw[members[j]] - mass);
                 let ln_sum = log_sum_exp(&[ln_rest, ln_k - mass]).unwrap_or(f64::NEG_INFINITY);
                 for &i in members {
                     ln_per_weight[i] = ln_sum;
