@@ -5,7 +5,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::Resampler;
-use crate::bins::{group_by_rank, rank_keys};
+use crate::bins::{BinKey, group_by_rank, rank_keys};
 use crate::particles::{ParticleSet, exp_each, log_sum_exp, map_index};
 use crate::rng::{McRng, gaussian};
 use crate::wrap_angle;
@@ -255,9 +255,9 @@ fn even_draw(m: usize, n: usize, resampler: &dyn Resampler, rng: &mut McRng) -> 
 /// The particles binned by [`ModeFloor::cell`] (metres) in x and y and by
 /// [`ModeFloor::yaw_bin`] (radians) in yaw, with each bin's log-weight.
 struct Bins {
-    /// Each particle's bin key: x cell, y cell, yaw bin (of the yaw wrapped
-    /// to (-pi, pi] and shifted by pi).
-    keys: Vec<(i64, i64, i64)>,
+    /// Each bin's key, in ascending order: x cell, y cell, yaw bin (of the
+    /// yaw wrapped to (-pi, pi] and shifted by pi).
+    keys: Vec<BinKey>,
     /// Particle indices sorted by key, then by index.
     order: Vec<usize>,
     /// Each bin as the range `start..end` of `order`, with its log-weight
@@ -273,7 +273,7 @@ impl Bins {
     /// `lw`.
     fn new(particles: &ParticleSet, lw: &[f64], floor: &ModeFloor) -> Bins {
         let m = lw.len();
-        let key = |i: usize| -> (i64, i64, i64) {
+        let key = |i: usize| -> BinKey {
             let yaw = wrap_angle(particles.yaw[i]) + PI;
             (
                 libm::floor(particles.x[i] / floor.cell) as i64,
@@ -281,10 +281,9 @@ impl Bins {
                 libm::floor(yaw / floor.yaw_bin) as i64,
             )
         };
-        let keys: Vec<(i64, i64, i64)> = map_index(m, key);
         // In key order, then index order within a bin.
-        let (distinct, rank) = rank_keys(&keys);
-        let (order, start) = group_by_rank(&rank, distinct.len());
+        let (keys, rank) = rank_keys(&map_index(m, key));
+        let (order, start) = group_by_rank(&rank, keys.len());
         let mut scratch = Vec::new();
         let ranges: Vec<(usize, usize, f64)> = start
             .windows(2)
@@ -310,8 +309,8 @@ impl Bins {
     }
 
     /// The key of bin `b`.
-    fn key(&self, b: usize) -> (i64, i64, i64) {
-        self.keys[self.order[self.ranges[b].0]]
+    fn key(&self, b: usize) -> BinKey {
+        self.keys[b]
     }
 
     /// The live bins, in key order: a finite log-weight within
@@ -339,7 +338,7 @@ impl Bins {
     /// best fit of all minus the margin.
     fn best_fits(&self, fit: Option<&[f64]>, floor: &ModeFloor) -> Option<(Vec<f64>, f64)> {
         match (fit, floor.fit_margin) {
-            (Some(f), Some(margin)) if f.len() >= self.keys.len() => {
+            (Some(f), Some(margin)) if f.len() >= self.order.len() => {
                 let per_bin: Vec<f64> = self
                     .ranges
                     .iter()
