@@ -37,8 +37,11 @@ use crate::{Enm, UNKNOWN_DISTANCE};
 /// Lattice and table size of a [`BakedEnm`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BakeConfig {
-    /// Lattice cells per feature-grid cell along each axis (1 puts nodes
-    /// on the grid corners only; 2 gives 5 cm at the paper's 0.1 m grid).
+    /// Lattice cells per feature-grid cell along each axis, a power of two
+    /// (1 puts nodes on the grid corners only; 2 gives 5 cm at the paper's
+    /// 0.1 m grid). A power of two keeps the lattice coordinates exact
+    /// multiples of the grid's, so that a query's lattice cell always lies
+    /// in its feature cell.
     pub subdivision: usize,
     /// Tabulated ray directions over the full turn.
     pub directions: usize,
@@ -90,15 +93,16 @@ const CHUNK: usize = 4096;
 
 impl BakedEnm {
     /// Tabulates `enm` (about `nodes * (directions + 1)` network queries,
-    /// only at the nodes of known cells). Fails for a zero subdivision or
-    /// direction count, or when the table would exceed `max_bytes`.
+    /// only at the nodes of known cells). Fails for a subdivision that is
+    /// not a power of two, a zero direction count, or when the table would
+    /// exceed `max_bytes`.
     pub fn bake(enm: &Enm, config: BakeConfig) -> Result<Self, EnmError> {
         let g = enm.net.geom;
         let (sub, nd) = (config.subdivision, config.directions);
-        if sub == 0 || nd == 0 {
+        if !sub.is_power_of_two() || nd == 0 {
             return Err(EnmError::InvalidConfig(format!(
-                "a baked map needs a subdivision and a direction count of at least 1 \
-                 (got {sub} and {nd})"
+                "a baked map needs a subdivision that is a power of two (1, 2, 4, ...) \
+                 and a direction count of at least 1 (got {sub} and {nd})"
             )));
         }
         let nodes_x = (g.nx.max(1) - 1).saturating_mul(sub).saturating_add(1);
@@ -497,16 +501,13 @@ fn lattice_cell(t: &BakedEnm, x: f32, y: f32, a: f32) -> Option<(usize, [f32; 4]
     if t.known[cv * t.nx + cu] == 0 {
         return None;
     }
-    // Within the feature cell: the lattice cell `k` and the fraction.
-    let sub = t.config.subdivision;
-    let subf = sub as f32;
-    let split = |r: f32, f: f32| {
-        let r = ((r - f) * subf).clamp(0.0, subf);
-        let k = (r.floor() as usize).min(sub - 1);
-        (k, r - k as f32)
-    };
-    let ((ku, tx), (kv, ty)) = (split(u, fu), split(v, fv));
-    let node = (cv * sub + kv) * t.nodes_x + cu * sub + ku;
+    // Lattice coordinates: exact, since the subdivision is a power of two,
+    // so the lattice cell lies in the feature cell `(cu, cv)`.
+    let subf = t.config.subdivision as f32;
+    let (lu, lv) = (u * subf, v * subf);
+    let (flu, flv) = (lu.floor(), lv.floor());
+    let node = flv as usize * t.nodes_x + flu as usize;
+    let (tx, ty) = (lu - flu, lv - flv);
     let (gx, gy) = (1.0 - tx, 1.0 - ty);
     Some((node, [gx * gy, tx * gy, gx * ty, tx * ty]))
 }
@@ -553,12 +554,26 @@ fn lookup_chunk_dispatched(
 mod avx2 {
     //! [`super::lookup_chunk`] eight queries at a time, in one pass: the
     //! lattice cell and the SDF of all eight, then the PSDF of the lanes
-    //! that need it (masked gathers; none when no lane does). The same f32
-    //! operations in the same order per query (no fused multiply-adds), the
-    //! table reads as gathers: the SDF of a row's two nodes as one 64-bit
-    //! element (half the elements of one gather per node; in turns within
-    //! one run of the steady global search, about 4 % off the update). The last `n % 8` queries take the portable
-    //! loop. Measured against the former two passes (the PSDF lanes
+    //! that need it (none when no lane does). The same f32 operations in
+    //! the same order per query (no fused multiply-adds), the table reads
+    //! as gathers: the SDF of a row's two nodes as one 64-bit element (half
+    //! the elements of one gather per node; in turns within one run of the
+    //! steady global search, about 4 % off the update). The last `n % 8`
+    //! queries take the portable loop.
+    //!
+    //! The loop is bound by the latency of its chain of gathers, not by
+    //! their throughput (on a Zen 3 core, the same queries at one point
+    //! took 8 % less time than at their own points, and scalar loads in
+    //! place of the PSDF gathers 6 % more). So no gather waits for another
+    //! one it need not: the SDF gathers do not wait for the known test,
+    //! and the PSDF gathers read every lane inside the grid (its table is
+    //! padded for them) instead of waiting for the SDF to tell which lanes
+    //! need them. Both run their sums in the lane order the gathers give
+    //! ([`swap_middle`]). Measured single-threaded on one core, on 983,040
+    //! queries recorded from the bench's steady global search: 7.65 ns per
+    //! query before, 6.90 ns with the gathers decoupled, 6.72 with the
+    //! lattice cell from one multiply ([`super::BakeConfig::subdivision`]),
+    //! 6.58 in the gathers' lane order; the same bits. Measured against the former two passes (the PSDF lanes
     //! compacted, then gathered again): `inhouse_seq4` global 16.2 against
     //! 11.6 Hz and tracking 612 against 429 Hz; 15 s of
     //! `long_corridor_global` 35 against 42 s (two runs each, in turn).
@@ -594,22 +609,26 @@ mod avx2 {
                     _mm256_loadu_ps(angles.as_ptr().add(q)),
                 )
             };
-            let (known, nd00, ws) = lattice_cell(t, x, y, a);
+            let (inside, known, nd00, ws) = lattice_cell(t, x, y, a);
             // SAFETY: node + offset is within the padded table for every
             // node of the lattice (and for node 0).
             let rows = [0, 1].map(|r| unsafe {
                 node_pairs(st, _mm256_add_epi32(nd00, _mm256_set1_epi32(offs[2 * r])))
             });
-            let s = bilinear(&ws, |k| rows[k / 2][k % 2]);
+            // The gathers give their lanes in the order of `swap_middle`:
+            // the sums run in that order, and only their result is put
+            // back.
+            let wp = ws.map(|w| swap_middle(w));
+            let s = swap_middle(bilinear(&wp, |k| rows[k / 2][k % 2]));
             let needs = _mm256_and_ps(
                 known,
                 _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(s, abs), _mm256_set1_ps(tau)),
             );
             let mut p = _mm256_blendv_ps(unknown, _mm256_set1_ps(f32::NAN), known);
             if _mm256_movemask_ps(needs) != 0 {
-                // SAFETY: the lanes of `needs` are known queries with
-                // finite angles; the others read nothing.
-                let v = unsafe { psdf_x8(t, a, nd00, ws, needs) };
+                // SAFETY: the lanes of `inside` have finite angles and a
+                // cell inside the grid; the others read nothing.
+                let v = unsafe { psdf_x8(t, a, nd00, wp, inside) };
                 p = _mm256_blendv_ps(p, v, needs);
             }
             unsafe {
@@ -646,19 +665,25 @@ mod avx2 {
         };
         let (lo, hi) = (_mm256_castsi256_ps(lo), _mm256_castsi256_ps(hi));
         // Per 128-bit half: lanes (0, 1, 4, 5), then (2, 3, 6, 7).
-        let first = _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi);
-        let second = _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi);
-        let order = |v: __m256| {
-            _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)))
-        };
-        [order(first), order(second)]
+        [
+            _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi),
+            _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi),
+        ]
+    }
+
+    /// Swaps the middle two 64-bit quarters of `v`: lanes in the order
+    /// (0, 1, 4, 5, 2, 3, 6, 7), the order in which [`node_pairs`] and
+    /// [`psdf_x8`] split their gathers. Its own inverse.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    fn swap_middle(v: __m256) -> __m256 {
+        _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)))
     }
 
     /// The PSDF of the lanes `mask` of eight located queries (angles `a`,
-    /// radians; node `nd00` and weights `w` of [`lattice_cell`]): linear in
-    /// angle at the four nodes, then bilinear; other lanes give garbage.
-    /// Safety: AVX2 and F16C; the lanes of `mask` are known queries with
-    /// finite angles.
+    /// radians; node `nd00` of [`lattice_cell`], its weights `w` in the
+    /// lane order of [`swap_middle`]): linear in angle at the four nodes,
+    /// then bilinear; other lanes give garbage. Safety: AVX2 and F16C; the
+    /// lanes of `mask` have finite angles and a cell inside the grid.
     #[target_feature(enable = "avx2,fma,f16c")]
     unsafe fn psdf_x8(
         t: &BakedEnm,
@@ -669,13 +694,13 @@ mod avx2 {
     ) -> __m256 {
         let nd = t.config.directions as i32;
         let (k0, ta) = direction_interval(a, nd);
-        let ga = _mm256_sub_ps(_mm256_set1_ps(1.0), ta);
+        let ga = swap_middle(_mm256_sub_ps(_mm256_set1_ps(1.0), ta));
+        let ta = swap_middle(ta);
         let stride = nd + 1;
         let base = _mm256_add_epi32(_mm256_mullo_epi32(nd00, _mm256_set1_epi32(stride)), k0);
         let pt = t.psdf.as_ptr() as *const i32;
         let nx = t.nodes_x as i32;
         let offs = [0, stride, nx * stride, (nx + 1) * stride];
-        let low = _mm256_set1_epi32(0xffff);
         let mask = _mm256_castps_si256(mask);
         // SAFETY: for the lanes of `mask`, every node of the query and its
         // direction entries k and k + 1 lie inside the padded table (a
@@ -684,30 +709,29 @@ mod avx2 {
         let at = |k: usize| unsafe {
             let idx = _mm256_add_epi32(base, _mm256_set1_epi32(offs[k]));
             let pair = _mm256_mask_i32gather_epi32::<2>(_mm256_setzero_si256(), pt, idx, mask);
-            let halves = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(
-                _mm256_and_si256(pair, low),
-                _mm256_srli_epi32::<16>(pair),
-            ));
-            let p0 = _mm256_cvtph_ps(_mm256_castsi256_si128(halves));
-            let p1 = _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(halves));
+            // Lanes 0-3, then 4-7, each as (direction k, k + 1).
+            let lo = _mm256_cvtph_ps(_mm256_castsi256_si128(pair));
+            let hi = _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(pair));
+            let p0 = _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi);
+            let p1 = _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi);
             _mm256_add_ps(_mm256_mul_ps(ga, p0), _mm256_mul_ps(ta, p1))
         };
-        bilinear(&w, at)
+        swap_middle(bilinear(&w, at))
     }
 
     /// The known test and the lattice cell of eight queries (map-frame
-    /// points `x`, `y`, metres; angles `a`, radians): the mask of the known
-    /// ones, their node `(i, j)` (0 for the others) and the bilinear weights
-    /// of its four nodes, as the portable pass computes them.
+    /// points `x`, `y`, metres; angles `a`, radians): the mask of the ones
+    /// with a finite angle in a cell of the grid, the mask of the known ones,
+    /// their node `(i, j)` (0 for those outside the grid) and the bilinear
+    /// weights of its four nodes, as the portable pass computes them.
     #[target_feature(enable = "avx2,fma,f16c")]
     fn lattice_cell(
         t: &BakedEnm,
         x: __m256,
         y: __m256,
         a: __m256,
-    ) -> (__m256, __m256i, [__m256; 4]) {
-        let sub = t.config.subdivision as i32;
-        let subf = _mm256_set1_ps(sub as f32);
+    ) -> (__m256, __m256, __m256i, [__m256; 4]) {
+        let subf = _mm256_set1_ps(t.config.subdivision as f32);
         let zero = _mm256_setzero_ps();
         let one = _mm256_set1_ps(1.0);
         let ir = _mm256_set1_ps(t.inv_res);
@@ -739,25 +763,17 @@ mod avx2 {
             )
         };
         let known = _mm256_and_ps(_mm256_castsi256_ps(known), inside);
-        // Within the feature cell: the lattice cell `k` and the fraction.
-        let top = _mm256_set1_epi32(sub - 1);
-        let split = |r: __m256, f: __m256| {
-            let r = _mm256_max_ps(
-                _mm256_min_ps(_mm256_mul_ps(_mm256_sub_ps(r, f), subf), subf),
-                zero,
-            );
-            let k = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_floor_ps(r)), top);
-            (k, _mm256_sub_ps(r, _mm256_cvtepi32_ps(k)))
-        };
-        let ((ku, tx), (kv, ty)) = (split(u, fu), split(v, fv));
-        let sv = _mm256_set1_epi32(sub);
-        let row = _mm256_add_epi32(_mm256_mullo_epi32(cv, sv), kv);
-        let col = _mm256_add_epi32(_mm256_mullo_epi32(cu, sv), ku);
+        // Lattice coordinates (exact, see the portable pass), node (0, 0)
+        // outside.
+        let (lu, lv) = (_mm256_mul_ps(u, subf), _mm256_mul_ps(v, subf));
+        let (flu, flv) = (_mm256_floor_ps(lu), _mm256_floor_ps(lv));
+        let (tx, ty) = (_mm256_sub_ps(lu, flu), _mm256_sub_ps(lv, flv));
+        let col = _mm256_cvttps_epi32(_mm256_and_ps(flu, inside));
+        let row = _mm256_cvttps_epi32(_mm256_and_ps(flv, inside));
         let nd00 = _mm256_add_epi32(
             _mm256_mullo_epi32(row, _mm256_set1_epi32(t.nodes_x as i32)),
             col,
         );
-        let nd00 = _mm256_and_si256(nd00, _mm256_castps_si256(known));
         let (gx, gy) = (_mm256_sub_ps(one, tx), _mm256_sub_ps(one, ty));
         let ws = [
             _mm256_mul_ps(gx, gy),
@@ -765,7 +781,7 @@ mod avx2 {
             _mm256_mul_ps(gx, ty),
             _mm256_mul_ps(tx, ty),
         ];
-        (known, nd00, ws)
+        (inside, known, nd00, ws)
     }
 
     /// `((w0 v0 + w1 v1) + w2 v2) + w3 v3` per lane, the portable order,

@@ -171,7 +171,7 @@ fn reference(b: &BakedEnm, x: f32, y: f32, a: f32) -> (f64, f64) {
 #[test]
 fn interpolation_matches_a_plain_reference() {
     let enm = model();
-    for (sub, nd) in [(1, 8), (2, 16), (3, 32)] {
+    for (sub, nd) in [(1, 8), (2, 16), (4, 32)] {
         let b = baked(&enm, sub, nd);
         let q = queries(20_000, 3);
         let (s, p) = query(&b, &q);
@@ -256,7 +256,7 @@ fn a_table_beyond_its_limit_is_an_error_not_an_allocation() {
     let e = BakedEnm::bake(&enm, cfg).unwrap_err();
     assert!(matches!(e, EnmError::InvalidConfig(_)), "{e}");
     assert!(e.to_string().contains("MiB"), "{e}");
-    for (sub, nd) in [(0, 8), (2, 0)] {
+    for (sub, nd) in [(0, 8), (3, 8), (6, 8), (2, 0)] {
         let cfg = BakeConfig {
             subdivision: sub,
             directions: nd,
@@ -266,7 +266,7 @@ fn a_table_beyond_its_limit_is_an_error_not_an_allocation() {
     }
     // A huge subdivision saturates instead of overflowing.
     let cfg = BakeConfig {
-        subdivision: usize::MAX / 2,
+        subdivision: 1 << (usize::BITS - 2),
         directions: 8,
         ..BakeConfig::default()
     };
