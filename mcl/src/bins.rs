@@ -46,6 +46,16 @@ impl Hasher for BinHasher {
 /// The distinct entries of `keys` in ascending order, and the rank of each
 /// entry's key among them (`distinct[rank[i]] == keys[i]`).
 pub(crate) fn rank_keys(keys: &[BinKey]) -> (Vec<BinKey>, Vec<u32>) {
+    rank_few_keys(keys, usize::MAX).expect("no bound on the distinct keys")
+}
+
+/// [`rank_keys`] while `keys` hold at most `max_distinct` distinct keys;
+/// `None` (found out early, after at most `max_distinct + 1` of them) for
+/// more, where a sort of all entries is cheaper.
+pub(crate) fn rank_few_keys(
+    keys: &[BinKey],
+    max_distinct: usize,
+) -> Option<(Vec<BinKey>, Vec<u32>)> {
     // Each key's id in order of first appearance. Copies of one particle
     // sit side by side after a resampling, so the previous key is checked
     // before the map.
@@ -60,6 +70,9 @@ pub(crate) fn rank_keys(keys: &[BinKey]) -> (Vec<BinKey>, Vec<u32>) {
                 let next = seen.len() as u32;
                 let i = *first_seen.entry(k).or_insert(next);
                 if i == next {
+                    if seen.len() == max_distinct {
+                        return None;
+                    }
                     seen.push(k);
                 }
                 last = Some((k, i));
@@ -76,7 +89,7 @@ pub(crate) fn rank_keys(keys: &[BinKey]) -> (Vec<BinKey>, Vec<u32>) {
     }
     let distinct = by_key.iter().map(|&i| seen[i as usize]).collect();
     let rank = map_index(id.len(), |j| rank_of_id[id[j] as usize]);
-    (distinct, rank)
+    Some((distinct, rank))
 }
 
 /// The entries `0..rank.len()` grouped by rank (`bins` ranks in all), in
@@ -162,6 +175,16 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_bound_on_the_distinct_keys_gives_up_past_it() {
+        let keys = random_keys(5_000, 3, true, 9);
+        let full = rank_keys(&keys);
+        let distinct = full.0.len();
+        assert_eq!(rank_few_keys(&keys, distinct), Some(full));
+        assert_eq!(rank_few_keys(&keys, distinct - 1), None);
+        assert_eq!(rank_few_keys(&[], 0), Some((Vec::new(), Vec::new())));
     }
 
     #[test]

@@ -50,8 +50,9 @@ use rayon::prelude::*;
 use std::f64::consts::{PI, TAU};
 
 use crate::Pose2;
+use crate::bins::{group_by_rank, rank_few_keys};
 use crate::observation::{BeamTerm, ObservationModel, see_through_beams};
-use crate::particles::ParticleSet;
+use crate::particles::{ParticleSet, map_index};
 use crate::scan::{BeamEnds, Scan};
 
 /// Particles per ENM batch query inside one parallel chunk (keeps the
@@ -693,21 +694,42 @@ fn query_order(particles: &ParticleSet) -> Vec<u32> {
     }
     // Saturating float-to-int conversions: NaN gives 0, a huge value the
     // largest bucket; any key is valid.
-    let field = |v: f64, lo: f64, bits: u32| -> u64 {
-        (((v - lo) / ORDER_CELL) as u64).min((1 << bits) - 1)
-    };
-    let mut keyed: Vec<(u64, u32)> = (0..n)
-        .map(|i| {
-            let yb = (((particles.yaw[i] + PI) * (YAW_BUCKETS / TAU)) as u64)
-                .min(YAW_BUCKETS as u64 - 1);
-            let key =
-                yb << 40 | field(particles.x[i], x0, 20) << 20 | field(particles.y[i], y0, 20);
-            (key, i as u32)
+    let field = |v: f64, lo: f64| -> i64 { (((v - lo) / ORDER_CELL) as i64).min((1 << 20) - 1) };
+    let keys = map_index(n, |i| {
+        let yb =
+            (((particles.yaw[i] + PI) * (YAW_BUCKETS / TAU)) as u64).min(YAW_BUCKETS as u64 - 1);
+        (
+            yb as i64,
+            field(particles.x[i], x0),
+            field(particles.y[i], y0),
+        )
+    });
+    // Few distinct keys (a search whose modes have formed): by rank;
+    // else (a spread set) by a parallel sort of the packed keys.
+    if let Some((distinct, rank)) = rank_few_keys(&keys, n / FEW_KEYS) {
+        let (order, _) = group_by_rank(&rank, distinct.len());
+        return order.into_iter().map(|i| i as u32).collect();
+    }
+    let mut keyed: Vec<(u64, u32)> = keys
+        .iter()
+        .enumerate()
+        .map(|(i, &(yb, x, y))| {
+            (
+                ((yb as u64) << 40) | ((x as u64) << 20) | y as u64,
+                i as u32,
+            )
         })
         .collect();
     keyed.par_sort_unstable();
     keyed.into_iter().map(|(_, i)| i).collect()
 }
+
+/// [`query_order`] groups by rank while there are fewer than one distinct
+/// key per this many particles. In the bench's steady global search
+/// (80,000 particles in a few modes) that took 1.3 ms against 2.1 ms for
+/// the sort; with one distinct key per eight particles (an early update of
+/// a search) the hash map took 4.6 ms, twice the sort.
+const FEW_KEYS: usize = 64;
 
 impl EnmObservation {
     /// The log-likelihoods of all particles, during a global search
@@ -957,6 +979,50 @@ mod tests {
                 want.to_bits(),
                 "angle {a:e}: {got:e} vs {want:e}"
             );
+        }
+    }
+
+    /// The slow, obvious [`query_order`]: every particle's key, then a sort
+    /// by (key, index).
+    fn query_order_by_sort(p: &ParticleSet) -> Vec<u32> {
+        let x0 = p.x.iter().copied().fold(f64::INFINITY, f64::min);
+        let y0 = p.y.iter().copied().fold(f64::INFINITY, f64::min);
+        let cell = |v: f64, lo: f64| (((v - lo) / ORDER_CELL).floor() as u64).min((1 << 20) - 1);
+        let mut idx: Vec<u32> = (0..p.len() as u32).collect();
+        idx.sort_by_key(|&i| {
+            let i = i as usize;
+            let yb = (((p.yaw[i] + PI) / TAU * YAW_BUCKETS).floor() as u64).min(511);
+            ((yb, cell(p.x[i], x0), cell(p.y[i], y0)), i)
+        });
+        idx
+    }
+
+    #[test]
+    fn query_order_is_a_sort_by_key_then_index() {
+        let mut rng = crate::rng::rng_from_seed(3);
+        // A spread set (a sort of all particles) and one in three tight
+        // modes, copies side by side (grouped by rank).
+        let mut spread = ParticleSet::default();
+        let mut modes = ParticleSet::default();
+        for i in 0..20_000 {
+            let u = |r: &mut crate::rng::McRng| crate::rng::uniform(r);
+            spread.push(
+                Pose2::new(
+                    30.0 * u(&mut rng),
+                    20.0 * u(&mut rng),
+                    PI * (2.0 * u(&mut rng) - 1.0),
+                ),
+                0.0,
+            );
+            let m = ((i / 7) % 3) as f64;
+            let jitter = 0.3 * u(&mut rng);
+            modes.push(
+                Pose2::new(5.0 * m + jitter, 2.0 - m + jitter, m - 1.0 + 0.05 * jitter),
+                0.0,
+            );
+        }
+        for p in [&spread, &modes] {
+            assert_eq!(query_order(p), query_order_by_sort(p));
         }
     }
 
