@@ -6,8 +6,13 @@
 //! node `(i, j)` at `origin + (i, j) * h`, so every feature-grid corner is a
 //! node and each feature cell holds `subdivision^2` lattice cells. The PSDF
 //! is tabulated at `directions` map-frame ray angles `-pi + k * 2 pi /
-//! directions`, stored direction-innermost (`[node][k]`), so the two angles
-//! a query needs sit side by side.
+//! directions`, stored direction-major (`[k][node]`) as pairs: entry `(k,
+//! node)` holds directions `k` and `k + 1`, so one 8-byte read gives the
+//! two directions a query needs at two nodes side by side in a row. That
+//! stores each value twice (4 bytes per node and direction against 2): on
+//! recorded steady-search queries, one thread, it took 6.1 ns per query
+//! against 6.6 ns for one 4-byte read per node in a node-major table,
+//! since a gather costs per element.
 //!
 //! A query:
 //! - is *unknown* exactly where the network's is (the same cell arithmetic
@@ -81,11 +86,13 @@ pub struct BakedEnm {
     /// of padding (so that every query's four nodes can be read, also where
     /// the lattice has a single row).
     sdf: Vec<f32>,
-    /// PSDF at each node and direction, metres, as IEEE half-precision
-    /// bits, `[j][i][k]` with `directions + 1` entries per node (the last
-    /// repeats the first, so the two directions of a query always sit side
-    /// by side), padded as `sdf`.
-    psdf: Vec<u16>,
+    /// PSDF at each direction and node, metres, as pairs of IEEE
+    /// half-precision bits, direction-major `[k][j][i]`, each direction's
+    /// plane padded as `sdf`: entry `(k, node)` holds the PSDF at `k` in
+    /// its low 16 bits and at `k + 1` (wrapping) in its high 16 bits. So
+    /// one 64-bit read gives a query's two directions at two nodes side by
+    /// side in a row (see [`psdf_entry`]).
+    psdf: Vec<u32>,
 }
 
 /// Queries per parallel task.
@@ -110,19 +117,20 @@ impl BakedEnm {
         let slots = nodes_x
             .saturating_mul(nodes_y.saturating_add(1))
             .saturating_add(1);
-        // Half-precision PSDF entries, then the f32 SDF (and the known mask).
-        let entries = slots.saturating_mul(nd.saturating_add(1));
+        // Pairs of half-precision PSDF values, then the f32 SDF (and the
+        // known mask).
+        let entries = slots.saturating_mul(nd);
         let bytes = entries
-            .saturating_mul(2)
+            .saturating_mul(4)
             .saturating_add(slots.saturating_mul(4));
         // Table indices are i32 (the gathers'), whatever the limit says.
         if bytes > config.max_bytes || entries > i32::MAX as usize {
             return Err(EnmError::InvalidConfig(format!(
-                "the baked map would take {:.1} MiB ({nodes_x} x {nodes_y} nodes x {} values), \
+                "the baked map would take {:.1} MiB ({nodes_x} x {nodes_y} nodes x {} pairs), \
                  more than its limit of {:.1} MiB: use fewer directions or a coarser \
                  subdivision, or query the network",
                 bytes as f64 / (1 << 20) as f64,
-                nd + 1,
+                nd,
                 config.max_bytes as f64 / (1 << 20) as f64
             )));
         }
@@ -136,7 +144,7 @@ impl BakedEnm {
             nodes_x,
             nodes_y,
             sdf: vec![UNKNOWN_DISTANCE; slots],
-            psdf: vec![f16::from_f32(UNKNOWN_DISTANCE).to_bits(); slots * (nd + 1)],
+            psdf: vec![half_pair(UNKNOWN_DISTANCE, UNKNOWN_DISTANCE); slots * nd],
         };
         baked.fill(enm);
         Ok(baked)
@@ -179,12 +187,13 @@ impl BakedEnm {
             }
             let k = qx.len();
             enm.query_batch(&qx, &qy, &qa, &mut s[..k], &mut p[..k]);
+            let slots = self.sdf.len();
             for (q, &id) in ids[start..end].iter().enumerate() {
                 // The SDF does not depend on the direction.
                 self.sdf[id] = s[q * nd];
-                let row = &mut self.psdf[id * (nd + 1)..(id + 1) * (nd + 1)];
-                for (k, v) in row.iter_mut().enumerate() {
-                    *v = f16::from_f32(p[q * nd + k % nd]).to_bits();
+                for k in 0..nd {
+                    let (lo, hi) = (p[q * nd + k], p[q * nd + (k + 1) % nd]);
+                    self.psdf[k * slots + id] = half_pair(lo, hi);
                 }
             }
         }
@@ -267,11 +276,9 @@ impl BakedEnm {
             i < self.nodes_x && j < self.nodes_y,
             "node ({i}, {j}) outside the lattice"
         );
-        let nd = self.config.directions;
         let n = j * self.nodes_x + i;
-        self.psdf[n * (nd + 1)..n * (nd + 1) + nd]
-            .iter()
-            .map(|&h| half_to_f32(h))
+        (0..self.config.directions)
+            .map(|k| half_to_f32(self.psdf[psdf_entry(self, k, n)] as u16))
             .collect()
     }
 
@@ -341,7 +348,7 @@ impl BakedEnm {
     /// Size of the tables, bytes.
     pub fn bytes(&self) -> usize {
         self.sdf.len() * std::mem::size_of::<f32>()
-            + self.psdf.len() * std::mem::size_of::<u16>()
+            + self.psdf.len() * std::mem::size_of::<u32>()
             + self.known.len() * std::mem::size_of::<i32>()
     }
 
@@ -518,11 +525,9 @@ fn lattice_cell(t: &BakedEnm, x: f32, y: f32, a: f32) -> Option<(usize, [f32; 4]
 #[inline(always)]
 fn psdf_at(t: &BakedEnm, a: f32, node: usize, w: [f32; 4]) -> f32 {
     let (k, ta) = t.direction_interval(a);
-    let stride = t.config.directions + 1;
-    let pt = &t.psdf;
     let at = |node: usize| -> f32 {
-        let i = node * stride + k;
-        (1.0 - ta) * half_to_f32(pt[i]) + ta * half_to_f32(pt[i + 1])
+        let pair = t.psdf[psdf_entry(t, k, node)];
+        (1.0 - ta) * half_to_f32(pair as u16) + ta * half_to_f32((pair >> 16) as u16)
     };
     let nx = t.nodes_x;
     w[0] * at(node) + w[1] * at(node + 1) + w[2] * at(node + nx) + w[3] * at(node + nx + 1)
@@ -573,7 +578,8 @@ mod avx2 {
     //! queries recorded from the bench's steady global search: 7.65 ns per
     //! query before, 6.90 ns with the gathers decoupled, 6.72 with the
     //! lattice cell from one multiply ([`super::BakeConfig::subdivision`]),
-    //! 6.58 in the gathers' lane order; the same bits. Measured against the former two passes (the PSDF lanes
+    //! 6.58 in the gathers' lane order; the same bits. Measured against
+    //! the former two passes (the PSDF lanes
     //! compacted, then gathered again): `inhouse_seq4` global 16.2 against
     //! 11.6 Hz and tracking 612 against 429 Hz; 15 s of
     //! `long_corridor_global` 35 against 42 s (two runs each, in turn).
@@ -628,7 +634,7 @@ mod avx2 {
             if _mm256_movemask_ps(needs) != 0 {
                 // SAFETY: the lanes of `inside` have finite angles and a
                 // cell inside the grid; the others read nothing.
-                let v = unsafe { psdf_x8(t, a, nd00, wp, inside) };
+                let v = unsafe { psdf_x8(t, a, nd00, ws.map(|w| odd_lanes_last(w)), inside) };
                 p = _mm256_blendv_ps(p, v, needs);
             }
             unsafe {
@@ -681,9 +687,11 @@ mod avx2 {
 
     /// The PSDF of the lanes `mask` of eight located queries (angles `a`,
     /// radians; node `nd00` of [`lattice_cell`], its weights `w` in the
-    /// lane order of [`swap_middle`]): linear in angle at the four nodes,
-    /// then bilinear; other lanes give garbage. Safety: AVX2 and F16C; the
-    /// lanes of `mask` have finite angles and a cell inside the grid.
+    /// lane order of [`odd_lanes_last`]): linear in angle at the four nodes,
+    /// then bilinear; other lanes give garbage. Each row's two nodes come
+    /// from one 64-bit gather per lane (both directions at both nodes).
+    /// Safety: AVX2 and F16C; the lanes of `mask` have finite angles and a
+    /// cell inside the grid.
     #[target_feature(enable = "avx2,fma,f16c")]
     unsafe fn psdf_x8(
         t: &BakedEnm,
@@ -692,31 +700,76 @@ mod avx2 {
         w: [__m256; 4],
         mask: __m256,
     ) -> __m256 {
-        let nd = t.config.directions as i32;
-        let (k0, ta) = direction_interval(a, nd);
-        let ga = swap_middle(_mm256_sub_ps(_mm256_set1_ps(1.0), ta));
-        let ta = swap_middle(ta);
-        let stride = nd + 1;
-        let base = _mm256_add_epi32(_mm256_mullo_epi32(nd00, _mm256_set1_epi32(stride)), k0);
-        let pt = t.psdf.as_ptr() as *const i32;
-        let nx = t.nodes_x as i32;
-        let offs = [0, stride, nx * stride, (nx + 1) * stride];
+        let (k0, ta) = direction_interval(a, t.config.directions as i32);
+        let ta = odd_lanes_last(ta);
+        let ga = _mm256_sub_ps(_mm256_set1_ps(1.0), ta);
+        let plane = _mm256_set1_epi32(t.sdf.len() as i32);
+        let base = _mm256_add_epi32(_mm256_mullo_epi32(k0, plane), nd00);
+        let pt = t.psdf.as_ptr() as *const i64;
         let mask = _mm256_castps_si256(mask);
-        // SAFETY: for the lanes of `mask`, every node of the query and its
-        // direction entries k and k + 1 lie inside the padded table (a
-        // 4-byte gather at the 2-byte index i reads entries i and i + 1);
-        // the other lanes are not read.
-        let at = |k: usize| unsafe {
-            let idx = _mm256_add_epi32(base, _mm256_set1_epi32(offs[k]));
-            let pair = _mm256_mask_i32gather_epi32::<2>(_mm256_setzero_si256(), pt, idx, mask);
-            // Lanes 0-3, then 4-7, each as (direction k, k + 1).
-            let lo = _mm256_cvtph_ps(_mm256_castsi256_si128(pair));
-            let hi = _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(pair));
-            let p0 = _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi);
-            let p1 = _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi);
-            _mm256_add_ps(_mm256_mul_ps(ga, p0), _mm256_mul_ps(ta, p1))
+        let masks = [
+            _mm256_cvtepi32_epi64(_mm256_castsi256_si128(mask)),
+            _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(mask)),
+        ];
+        let interp =
+            |p0: __m256, p1: __m256| _mm256_add_ps(_mm256_mul_ps(ga, p0), _mm256_mul_ps(ta, p1));
+        // SAFETY: for the lanes of `mask`, both nodes of each row of the
+        // query lie inside its direction's padded plane (an 8-byte gather
+        // at entry i reads entries i and i + 1); the other lanes are not
+        // read.
+        let row = |offset: i32| unsafe {
+            let idx = _mm256_add_epi32(base, _mm256_set1_epi32(offset));
+            let zero = _mm256_setzero_si256();
+            let g0 =
+                _mm256_mask_i32gather_epi64::<4>(zero, pt, _mm256_castsi256_si128(idx), masks[0]);
+            let g1 = _mm256_mask_i32gather_epi64::<4>(
+                zero,
+                pt,
+                _mm256_extracti128_si256::<1>(idx),
+                masks[1],
+            );
+            // Per lane (i, k), (i, k + 1), (i + 1, k), (i + 1, k + 1):
+            // queries 0 | 1, 2 | 3, 4 | 5 and 6 | 7 by 128-bit half.
+            let f = [
+                _mm256_cvtph_ps(_mm256_castsi256_si128(g0)),
+                _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(g0)),
+                _mm256_cvtph_ps(_mm256_castsi256_si128(g1)),
+                _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(g1)),
+            ];
+            let (t0, t1) = (
+                _mm256_unpacklo_ps(f[0], f[1]),
+                _mm256_unpacklo_ps(f[2], f[3]),
+            );
+            let (t2, t3) = (
+                _mm256_unpackhi_ps(f[0], f[1]),
+                _mm256_unpackhi_ps(f[2], f[3]),
+            );
+            [
+                interp(
+                    _mm256_shuffle_ps::<0x44>(t0, t1),
+                    _mm256_shuffle_ps::<0xee>(t0, t1),
+                ),
+                interp(
+                    _mm256_shuffle_ps::<0x44>(t2, t3),
+                    _mm256_shuffle_ps::<0xee>(t2, t3),
+                ),
+            ]
         };
-        swap_middle(bilinear(&w, at))
+        let rows = [row(0), row(t.nodes_x as i32)];
+        odd_lanes_back(bilinear(&w, |k| rows[k / 2][k % 2]))
+    }
+
+    /// Lanes `(0, 2, 4, 6, 1, 3, 5, 7)` of `v`: the order in which
+    /// [`psdf_x8`] transposes its gathers.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    fn odd_lanes_last(v: __m256) -> __m256 {
+        _mm256_permutevar8x32_ps(v, _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7))
+    }
+
+    /// The inverse of [`odd_lanes_last`].
+    #[target_feature(enable = "avx2,fma,f16c")]
+    fn odd_lanes_back(v: __m256) -> __m256 {
+        _mm256_permutevar8x32_ps(v, _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7))
     }
 
     /// The known test and the lattice cell of eight queries (map-frame
@@ -819,6 +872,18 @@ mod avx2 {
         );
         (k, ta)
     }
+}
+
+/// Index into [`BakedEnm::psdf`] of direction `k` at node `node`.
+#[inline(always)]
+fn psdf_entry(t: &BakedEnm, k: usize, node: usize) -> usize {
+    k * t.sdf.len() + node
+}
+
+/// Two PSDF values, metres, rounded to half precision: `lo` in the low 16
+/// bits, `hi` in the high 16.
+fn half_pair(lo: f32, hi: f32) -> u32 {
+    f16::from_f32(lo).to_bits() as u32 | (f16::from_f32(hi).to_bits() as u32) << 16
 }
 
 /// The f32 value of half-precision bits (exact).
