@@ -3,12 +3,17 @@
 
 use crate::error::MclError;
 
-/// Floor of a finite f64 as i64 (saturating for huge values), without the
-/// slow software `floor` of the baseline x86-64 target.
+/// Floor of an f64 as i64, without the slow software `floor` of the
+/// baseline x86-64 target: `libm::floor(v) as i64` for every `v`
+/// (saturating beyond the i64 range, 0 for NaN).
 #[inline]
 pub(crate) fn floor_i64(v: f64) -> i64 {
     let t = v as i64;
-    if (t as f64) > v { t - 1 } else { t }
+    if (t as f64) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
 }
 
 /// Cell values at or above this count as occupied (map_server's
@@ -274,5 +279,42 @@ fn lower_envelope(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
         }
         let p = v[k] as f64;
         *dq = (qf - p) * (qf - p) + f[v[k]];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::floor_i64;
+
+    #[test]
+    fn floor_i64_is_libm_floor_cast_for_every_input() {
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            1e300,
+            -1e300,
+            i64::MAX as f64,
+            i64::MIN as f64,
+            -1e19,
+            1e19,
+        ];
+        for k in -40..=40 {
+            let c = k as f64 * 0.25;
+            values.push(c);
+            values.push(f64::from_bits(c.to_bits() + 1));
+            values.push(f64::from_bits(c.to_bits().wrapping_sub(1)));
+        }
+        for v in values {
+            assert_eq!(floor_i64(v), libm::floor(v) as i64, "{v:e}");
+        }
     }
 }

@@ -7,12 +7,16 @@ use super::{CountPolicy, Filter, KldConfig};
 use crate::error::MclError;
 use crate::estimate::bin_keys;
 use crate::free_space::sample_free_space;
-use crate::resample::{ModeFloor, floored_resample_sized, kld_sample_count};
+use crate::resample::{
+    BinnedSet, ModeFloor, floored_resample_binned, floored_resample_sized, kld_sample_count,
+};
 use crate::rng::{index_below, uniform};
 
 impl Filter {
-    /// Resamples the normalized set; returns the number of injected particles.
-    pub(super) fn resample(&mut self) -> Result<usize, MclError> {
+    /// Resamples the normalized set; returns the number of injected
+    /// particles. `binned`: the set binned by the mode floor as it is now
+    /// (from the refinement), if it is.
+    pub(super) fn resample(&mut self, binned: Option<BinnedSet>) -> Result<usize, MclError> {
         if let CountPolicy::Kld(k) = &self.config.count {
             let k = k.clone();
             return self.resample_kld(&self.particles.weights(), &k);
@@ -30,7 +34,7 @@ impl Filter {
         self.modes_apart = false;
         self.live_bins = 0;
         if let Some(floor) = self.search().and_then(|s| s.mode_floor) {
-            return self.resample_floored(&floor, kld);
+            return self.resample_floored(&floor, kld, binned);
         }
         let n_out = kld.map_or(self.particles.len(), |k| k.0);
         let n_inj = self.injection_count(n_out);
@@ -46,13 +50,15 @@ impl Filter {
     }
 
     /// The global search's resampling with a [`ModeFloor`] (from the
-    /// log-weights), sized by `kld` = (proportional draw, min, max) when the
+    /// log-weights, or from `binned` when given), sized by `kld` =
+    /// (proportional draw, min, max) when the
     /// count is KLD-bounded; the copies are roughened, and injected
     /// particles get the mean weight. Returns the number injected.
     fn resample_floored(
         &mut self,
         floor: &ModeFloor,
         kld: Option<(usize, usize, usize)>,
+        binned: Option<BinnedSet>,
     ) -> Result<usize, MclError> {
         // Random injection is sized on the set before the draw.
         let fixed = self.particles.len();
@@ -70,15 +76,19 @@ impl Filter {
             };
             total.saturating_sub(n_inj)
         };
-        let d = floored_resample_sized(
-            &self.particles,
-            &self.particles.logw,
-            fit,
-            size,
-            floor,
-            self.resampler.as_ref(),
-            &mut self.rng,
-        );
+        let resampler = self.resampler.as_ref();
+        let d = match &binned {
+            Some(b) => floored_resample_binned(b, fit, size, floor, resampler, &mut self.rng),
+            None => floored_resample_sized(
+                &self.particles,
+                &self.particles.logw,
+                fit,
+                size,
+                floor,
+                resampler,
+                &mut self.rng,
+            ),
+        };
         let n_out = d.indices.len() + n_inj;
         self.modes_apart = d.modes_apart;
         self.live_bins = d.live_bins;

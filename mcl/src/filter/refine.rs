@@ -19,7 +19,7 @@
 use super::Filter;
 use crate::Pose2;
 use crate::particles::{MIN_LOG_WEIGHT, ParticleSet};
-use crate::resample::{ModeFloor, fit_test_failures};
+use crate::resample::{BinnedSet, ModeFloor, fit_test_failures_binned};
 use crate::scan::Scan;
 use crate::wrap_angle;
 
@@ -36,25 +36,25 @@ impl Filter {
     /// global search's [`ModeFloor`] would drop (best fits first, as many
     /// as the budget holds), with `beta` the tempering of this update's
     /// weights and `valid_beams` the beams the scan used. Nothing happens
-    /// without a mode floor with a fit margin.
+    /// without a mode floor with a fit margin. When no particle needs it,
+    /// returns the set as the fit test binned it, which stays valid until
+    /// the particles or their weights change (the resampling's first step).
     pub(super) fn refine_failing_modes(
         &mut self,
         scan: &Scan,
         mount: &Pose2,
         beta: f64,
         valid_beams: usize,
-    ) {
-        let Some(floor) = self.search().and_then(|s| s.mode_floor) else {
-            return;
-        };
+    ) -> Option<BinnedSet> {
+        let floor = self.search().and_then(|s| s.mode_floor)?;
         if floor.fit_margin.is_none() || self.fit.len() != self.particles.len() {
-            return;
+            return None;
         }
-        let (mut picks, _) =
-            fit_test_failures(&self.particles, &self.particles.logw, &self.fit, &floor);
+        let binned = BinnedSet::new(&self.particles, &self.particles.logw, &floor)?;
+        let (mut picks, _) = fit_test_failures_binned(&binned, &self.fit, &floor);
         picks.retain(|&i| self.loglik[i].is_finite());
         if picks.is_empty() {
-            return;
+            return Some(binned);
         }
         // Best fits first; the index breaks ties, so the choice is one order.
         picks.sort_by(|&a, &b| self.fit[b].total_cmp(&self.fit[a]).then(a.cmp(&b)));
@@ -76,6 +76,7 @@ impl Filter {
             }
         }
         self.particles.normalize();
+        None
     }
 
     /// The normalized log-likelihood of `loglik` as the fit test reads it
@@ -164,6 +165,7 @@ mod tests {
     use std::sync::Arc;
 
     use super::*;
+    use crate::resample::fit_test_failures;
     use crate::{ExactObservation, FilterConfig, FnFreeSpace, GlobalSearch};
 
     /// Two empty 4 m x 3 m rooms, x in [0, 4] and [5, 9]: every pose has an
@@ -259,7 +261,10 @@ mod tests {
         assert!(i < 40 && f.fit[i] < cut, "{i} fit {} cut {cut}", f.fit[i]);
         let (lead, loglik) = (f.particles.logw[i] - f.particles.logw[40], f.loglik[i]);
 
-        f.refine_failing_modes(&s, &mount, w.beta, beams);
+        assert!(
+            f.refine_failing_modes(&s, &mount, w.beta, beams).is_none(),
+            "particles moved: their bins are stale"
+        );
         let p = f.particles.pose(i);
         let (dx, dyaw) = (
             (p.x - truth.x).hypot(p.y - truth.y),
@@ -279,5 +284,32 @@ mod tests {
         );
         let (failing, _) = fit_test_failures(&f.particles, &f.particles.logw, &f.fit, &floor);
         assert!(failing.is_empty(), "{failing:?}");
+        // Nothing left to refine: the fit test's bins come back, and the
+        // resampling draws from them what it draws binning afresh.
+        let before = (f.particles.clone(), f.fit.clone());
+        let binned = f
+            .refine_failing_modes(&s, &mount, w.beta, beams)
+            .expect("the bins of an unchanged set");
+        assert_eq!((f.particles.clone(), f.fit.clone()), before);
+        let fit = Some(f.fit.as_slice());
+        let draw = |binned: Option<&BinnedSet>| {
+            let mut rng = crate::rng::rng_from_seed(7);
+            let r = &crate::SystematicResampler;
+            match binned {
+                Some(b) => {
+                    crate::resample::floored_resample_binned(b, fit, |_| 60, &floor, r, &mut rng)
+                }
+                None => crate::resample::floored_resample_sized(
+                    &f.particles,
+                    &f.particles.logw,
+                    fit,
+                    |_| 60,
+                    &floor,
+                    r,
+                    &mut rng,
+                ),
+            }
+        };
+        assert_eq!(draw(Some(&binned)), draw(None));
     }
 }

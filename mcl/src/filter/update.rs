@@ -75,8 +75,8 @@ impl Filter {
         // 5. Resample, with injection and the mode floor.
         stats.resampled = !self.config.selective_resampling || w.n_eff < 0.5 * w.n as f64;
         if stats.resampled {
-            self.refine_failing_modes(scan, &mount, w.beta, w.valid_beams);
-            stats.injected = self.resample()?;
+            let binned = self.refine_failing_modes(scan, &mount, w.beta, w.valid_beams);
+            stats.injected = self.resample(binned)?;
         }
         timings.resample = t.elapsed();
         // 3b. Health: the lost test (the averages restart after a shrink).

@@ -64,6 +64,7 @@ pub fn kld_sample_count(k: usize, epsilon: f64, z: f64) -> f64 {
 
 mod mode_floor;
 
+pub(crate) use mode_floor::{BinnedSet, fit_test_failures_binned, floored_resample_binned};
 pub use mode_floor::{
     DEFAULT_FIT_MARGIN, FlooredDraw, ModeFloor, fit_test_failures, floored_resample,
     floored_resample_sized,

@@ -6,6 +6,7 @@ use std::f64::consts::{PI, TAU};
 
 use super::Resampler;
 use crate::bins::{BinKey, group_by_rank, rank_keys};
+use crate::grid::floor_i64;
 use crate::particles::{ParticleSet, exp_each, log_sum_exp, map_index};
 use crate::rng::{McRng, gaussian};
 use crate::wrap_angle;
@@ -162,11 +163,61 @@ pub fn floored_resample_sized(
     resampler: &dyn Resampler,
     rng: &mut McRng,
 ) -> FlooredDraw {
-    let m = particles.len().min(logw.len());
-    let Some(lw) = normalized(&logw[..m]) else {
-        return even_draw(m, size(0), resampler, rng);
-    };
-    let bins = Bins::new(particles, &lw, floor);
+    match BinnedSet::new(particles, logw, floor) {
+        Some(binned) => floored_resample_binned(&binned, fit, size, floor, resampler, rng),
+        None => {
+            let m = particles.len().min(logw.len());
+            even_draw(m, size(0), resampler, rng)
+        }
+    }
+}
+
+/// A particle set's normalized log-weights and its bins of a
+/// [`ModeFloor`]: the first step of both [`floored_resample_sized`] and
+/// [`fit_test_failures`], which a filter update runs one after the other.
+/// When nothing moves the particles or changes their weights in between,
+/// the second can start from the first's (the same bits, a binning less).
+pub(crate) struct BinnedSet {
+    lw: Vec<f64>,
+    bins: Bins,
+    /// The bin size it was made with (x and y metres, yaw radians).
+    cell: (f64, f64),
+}
+
+impl BinnedSet {
+    /// The particles `0..min(len, logw.len())` binned by `floor`, with the
+    /// log-weights `logw` normalized; `None` when none is finite.
+    pub(crate) fn new(particles: &ParticleSet, logw: &[f64], floor: &ModeFloor) -> Option<Self> {
+        let m = particles.len().min(logw.len());
+        let lw = normalized(&logw[..m])?;
+        let bins = Bins::new(particles, &lw, floor);
+        Some(BinnedSet {
+            lw,
+            bins,
+            cell: (floor.cell, floor.yaw_bin),
+        })
+    }
+
+    /// The bins, checked to be `floor`'s.
+    fn bins_of(&self, floor: &ModeFloor) -> &Bins {
+        debug_assert!(
+            self.cell == (floor.cell, floor.yaw_bin),
+            "a binned set used with another mode floor's bins"
+        );
+        &self.bins
+    }
+}
+
+/// [`floored_resample_sized`] from the set as `binned` holds it.
+pub(crate) fn floored_resample_binned(
+    binned: &BinnedSet,
+    fit: Option<&[f64]>,
+    size: impl Fn(usize) -> usize,
+    floor: &ModeFloor,
+    resampler: &dyn Resampler,
+    rng: &mut McRng,
+) -> FlooredDraw {
+    let (lw, bins) = (&binned.lw, binned.bins_of(floor));
     let live = bins.live(fit, floor);
     let n = size(live.len());
     let per_bin = if live.is_empty() {
@@ -176,7 +227,7 @@ pub fn floored_resample_sized(
     };
     let modes_apart = per_bin > 0 && bins.any_apart_from_heaviest(&live, floor);
     let rest = n - per_bin * live.len();
-    let (indices, logw) = bins.draw(&lw, &live, rest, per_bin, resampler, rng);
+    let (indices, logw) = bins.draw(lw, &live, rest, per_bin, resampler, rng);
     FlooredDraw {
         indices,
         logw,
@@ -198,11 +249,19 @@ pub fn fit_test_failures(
     fit: &[f64],
     floor: &ModeFloor,
 ) -> (Vec<usize>, f64) {
-    let m = particles.len().min(logw.len());
-    let Some(lw) = normalized(&logw[..m]) else {
-        return (Vec::new(), f64::NEG_INFINITY);
-    };
-    let bins = Bins::new(particles, &lw, floor);
+    match BinnedSet::new(particles, logw, floor) {
+        Some(binned) => fit_test_failures_binned(&binned, fit, floor),
+        None => (Vec::new(), f64::NEG_INFINITY),
+    }
+}
+
+/// [`fit_test_failures`] of the set as `binned` holds it.
+pub(crate) fn fit_test_failures_binned(
+    binned: &BinnedSet,
+    fit: &[f64],
+    floor: &ModeFloor,
+) -> (Vec<usize>, f64) {
+    let bins = binned.bins_of(floor);
     let Some((per_bin, cut)) = bins.best_fits(Some(fit), floor) else {
         return (Vec::new(), f64::NEG_INFINITY);
     };
@@ -276,9 +335,9 @@ impl Bins {
         let key = |i: usize| -> BinKey {
             let yaw = wrap_angle(particles.yaw[i]) + PI;
             (
-                libm::floor(particles.x[i] / floor.cell) as i64,
-                libm::floor(particles.y[i] / floor.cell) as i64,
-                libm::floor(yaw / floor.yaw_bin) as i64,
+                floor_i64(particles.x[i] / floor.cell),
+                floor_i64(particles.y[i] / floor.cell),
+                floor_i64(yaw / floor.yaw_bin),
             )
         };
         // In key order, then index order within a bin.
