@@ -54,6 +54,7 @@ use crate::bins::{group_by_rank, rank_few_keys};
 use crate::observation::{BeamTerm, ObservationModel, see_through_beams};
 use crate::particles::{ParticleSet, map_index};
 use crate::scan::{BeamEnds, Scan};
+use crate::trig::sin_cos_each;
 
 /// Particles per ENM batch query inside one parallel chunk (keeps the
 /// query buffers in cache; does not change results).
@@ -407,12 +408,22 @@ fn pose_rows(particles: &ParticleSet, ids: &[u32], xycs: [&mut [f32]; 4], yaw: &
     let [x, y, c, s] = xycs;
     for (k, &id) in ids.iter().enumerate() {
         let i = id as usize;
-        let a = particles.yaw[i];
         x[k] = particles.x[i] as f32;
         y[k] = particles.y[i] as f32;
-        c[k] = libm::cos(a) as f32;
-        s[k] = libm::sin(a) as f32;
-        yaw[k] = a;
+        yaw[k] = particles.yaw[i];
+    }
+    // The sines and cosines a block at a time (libm's bits, four lanes
+    // wide where the CPU has AVX2).
+    const BLOCK: usize = 256;
+    let (mut sin, mut cos) = ([0.0f64; BLOCK], [0.0f64; BLOCK]);
+    for (b, yaws) in yaw.chunks(BLOCK).enumerate() {
+        let m = yaws.len();
+        sin_cos_each(yaws, &mut sin[..m], &mut cos[..m]);
+        let o = b * BLOCK;
+        for k in 0..m {
+            c[o + k] = cos[k] as f32;
+            s[o + k] = sin[k] as f32;
+        }
     }
 }
 

@@ -6,6 +6,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::bins::{BinKey, BinMap, rank_keys};
 use crate::grid::floor_i64;
 use crate::particles::{ParticleSet, map_index};
+use crate::trig::sin_cos_each_par;
 use crate::{Pose2, wrap_angle};
 
 /// How the estimate is formed.
@@ -173,12 +174,9 @@ const FORWARD_NEIGHBOURS: [(i64, i64, i64); 13] = {
 /// with linear weights `w`. Returns (mean, covariance, total weight).
 pub fn weighted_stats(p: &ParticleSet, idx: &[usize], w: &[f64]) -> (Pose2, Matrix3<f64>, f64) {
     // The per-particle functions in parallel, every sum in index order.
-    let (sin, cos): (Vec<f64>, Vec<f64>) = map_index(idx.len(), |k| {
-        let yaw = p.yaw[idx[k]];
-        (libm::sin(yaw), libm::cos(yaw))
-    })
-    .into_iter()
-    .unzip();
+    let yaws = map_index(idx.len(), |k| p.yaw[idx[k]]);
+    let (mut sin, mut cos) = (vec![0.0; idx.len()], vec![0.0; idx.len()]);
+    sin_cos_each_par(&yaws, &mut sin, &mut cos);
     let total: f64 = idx.iter().map(|&i| w[i]).sum();
     let uniform = !(total.is_finite() && total > 0.0);
     let wt = |i: usize| {

@@ -30,6 +30,7 @@ mod particles;
 pub mod resample;
 pub mod rng;
 mod scan;
+mod trig;
 
 pub use enm_model::{DEFAULT_MAX_COST, EnmObservation, OPEN_SPACE_FRACTION, Screening};
 pub use error::MclError;
