@@ -9,6 +9,7 @@ use rayon::prelude::*;
 
 use crate::particles::ParticleSet;
 use crate::rng::{CHUNK, McRng, chunk_rng, gaussian};
+use crate::trig::sin_cos_each;
 use crate::{Pose2, wrap_angle};
 use rand::Rng;
 
@@ -17,6 +18,26 @@ pub trait MotionModel: Send + Sync {
     /// Returns a sample of the particle's new map-frame pose after the robot
     /// moved by `u` (relative odometry, `base_link` frame of the old pose).
     fn sample(&self, u: &Pose2, pose: &Pose2, rng: &mut McRng) -> Pose2;
+
+    /// [`MotionModel::sample`] of every particle of a chunk in order (map
+    /// frame: x and y metres, yaw radians), in place, with the same draws
+    /// and the same result. A model may override it to share work across
+    /// the chunk.
+    fn sample_chunk(
+        &self,
+        u: &Pose2,
+        xs: &mut [f64],
+        ys: &mut [f64],
+        yaws: &mut [f64],
+        rng: &mut McRng,
+    ) {
+        for i in 0..xs.len() {
+            let p = self.sample(u, &Pose2::new(xs[i], ys[i], yaws[i]), rng);
+            xs[i] = p.x;
+            ys[i] = p.y;
+            yaws[i] = p.yaw;
+        }
+    }
 }
 
 /// Applies `model` to every particle. The work runs in parallel over fixed
@@ -37,12 +58,7 @@ pub fn apply_motion(
         .enumerate()
         .for_each(|(ci, ((xs, ys), yaws))| {
             let mut r = chunk_rng(base, ci);
-            for i in 0..xs.len() {
-                let p = model.sample(u, &Pose2::new(xs[i], ys[i], yaws[i]), &mut r);
-                xs[i] = p.x;
-                ys[i] = p.y;
-                yaws[i] = p.yaw;
-            }
+            model.sample_chunk(u, xs, ys, yaws, &mut r);
         });
 }
 
@@ -95,6 +111,38 @@ impl MotionModel for PaperMotionModel {
             u.yaw + s[2] * gaussian(rng),
         );
         pose.compose(&noisy)
+    }
+
+    /// The draws of every particle first (in particle order, as
+    /// [`MotionModel::sample`] makes them), then [`Pose2::compose`] written
+    /// out with the sines and cosines four at a time: the same bits.
+    fn sample_chunk(
+        &self,
+        u: &Pose2,
+        xs: &mut [f64],
+        ys: &mut [f64],
+        yaws: &mut [f64],
+        rng: &mut McRng,
+    ) {
+        let n = xs.len();
+        let s = self.std_dev(u);
+        let mut noisy = Vec::with_capacity(n);
+        for _ in 0..n {
+            noisy.push([
+                u.x + s[0] * gaussian(rng),
+                u.y + s[1] * gaussian(rng),
+                u.yaw + s[2] * gaussian(rng),
+            ]);
+        }
+        let (mut sin, mut cos) = (vec![0.0; n], vec![0.0; n]);
+        sin_cos_each(&yaws[..n], &mut sin, &mut cos);
+        for (i, d) in noisy.iter().enumerate() {
+            let (sn, c) = (sin[i], cos[i]);
+            // `Pose2::compose`'s sums, left to right.
+            xs[i] = xs[i] + c * d[0] - sn * d[1];
+            ys[i] = ys[i] + sn * d[0] + c * d[1];
+            yaws[i] = wrap_angle(yaws[i] + d[2]);
+        }
     }
 }
 

@@ -183,3 +183,34 @@ fn odometry_model_sample_covariance_matches() {
         );
     }
 }
+
+/// A model whose chunks take the trait's default: one `sample` per particle.
+struct OneByOne(PaperMotionModel);
+
+impl MotionModel for OneByOne {
+    fn sample(&self, u: &Pose2, pose: &Pose2, rng: &mut mcl::rng::McRng) -> Pose2 {
+        self.0.sample(u, pose, rng)
+    }
+}
+
+#[test]
+fn the_paper_models_chunks_are_its_samples_bit_for_bit() {
+    // Yaws over several turns and at the wrap, so that some groups of four
+    // take the scalar sines.
+    let mut poses = start_poses();
+    poses.extend([0.0, 1e-30, 3.0, -3.2, 7.5, -20.0].map(|yaw| Pose2::new(1.0, 2.0, yaw)));
+    let u = Pose2::new(0.21, -0.03, 0.07);
+    let moved = |model: &dyn MotionModel| {
+        let mut p = set_of(&poses);
+        apply_motion(model, &u, &mut p, &mut rng_from_seed(4));
+        (p.x, p.y, p.yaw)
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let (a, b) = (
+        moved(&PaperMotionModel::default()),
+        moved(&OneByOne(PaperMotionModel::default())),
+    );
+    assert_eq!(bits(&a.0), bits(&b.0));
+    assert_eq!(bits(&a.1), bits(&b.1));
+    assert_eq!(bits(&a.2), bits(&b.2));
+}
