@@ -303,7 +303,7 @@ impl EnmObservation {
                     Some(b) => b.query_batch_truncated(qx, qy, qa, cut, sdf, psdf),
                     None => self.enm.query_batch_truncated(qx, qy, qa, cut, sdf, psdf),
                 }
-                truncated_costs(sdf, psdf, [t32, cut], t, costs);
+                truncated_costs(sdf, psdf, [t32, cut, f32_at_or_above(t)], costs);
             }
             _ => {
                 match &self.baked {
@@ -493,16 +493,24 @@ fn end_points_body(p: &Poses, beams: [&[f64]; 3], shift_ok: bool, q: [&mut [f32]
 
 wide! {
     /// [`truncated_cost`] of every query: `costs[q]` from `sdf[q]` and
-    /// `psdf[q]`, with `cuts = [tau32, cut]`.
-    fn truncated_costs(sdf: &[f32], psdf: &[f32], cuts: [f32; 2], tau: f64, costs: &mut [f32])
+    /// `psdf[q]`, with `cuts = [tau32, cut, f32_at_or_above(tau)]`.
+    fn truncated_costs(sdf: &[f32], psdf: &[f32], cuts: [f32; 3], costs: &mut [f32])
         => truncated_costs_body
 }
 
 #[inline(always)]
-fn truncated_costs_body(sdf: &[f32], psdf: &[f32], cuts: [f32; 2], tau: f64, costs: &mut [f32]) {
+fn truncated_costs_body(sdf: &[f32], psdf: &[f32], cuts: [f32; 3], costs: &mut [f32]) {
     for ((c, &s), &p) in costs.iter_mut().zip(sdf).zip(psdf) {
-        *c = truncated_cost(s, p, tau, cuts[0], cuts[1]);
+        *c = truncated_cost(s, p, cuts[2], cuts[0], cuts[1]);
     }
+}
+
+/// The smallest f32 at or above `t` (+inf above the f32 range, NaN for
+/// NaN): for every f32 `c`, `c < f32_at_or_above(t)` exactly when
+/// `(c as f64) < t`, since no f32 lies between `t` and it.
+fn f32_at_or_above(t: f64) -> f32 {
+    let r = t as f32;
+    if (r as f64) < t { r.next_up() } else { r }
 }
 
 wide! {
@@ -889,8 +897,15 @@ fn survivor_sums_body(c: [&[f32]; 2], np: usize, js: &[usize], stride: usize, su
     for k in 0..n1 + n2 {
         if k % stride == 0 {
             let row = &c1[ia * np..ia * np + np];
-            for (sum, &j) in sums.iter_mut().zip(js) {
-                *sum += row[j] as f64;
+            if ns == np {
+                // Every particle survived (`js` is `0..np`): the row as is.
+                for (sum, &v) in sums.iter_mut().zip(row) {
+                    *sum += v as f64;
+                }
+            } else {
+                for (sum, &j) in sums.iter_mut().zip(js) {
+                    *sum += row[j] as f64;
+                }
             }
             ia += 1;
         } else {
@@ -928,14 +943,15 @@ fn sums_in_beam_order_body(c: &[f32], out: &mut [f64]) {
 /// Per-beam truncated cost (metres): `tau` when `|s| >= cut` (`cut <= tau`,
 /// the test the truncated query uses, in f32), else
 /// `min((|s| + |p|) / 2, tau)`. A NaN SDF or PSDF gives NaN (the filter then
-/// rules the particle out).
+/// rules the particle out). `below` is [`f32_at_or_above`] of `tau`, so the
+/// comparison with the f64 `tau` runs in f32.
 #[inline(always)]
-fn truncated_cost(s: f32, p: f32, tau: f64, tau32: f32, cut: f32) -> f32 {
+fn truncated_cost(s: f32, p: f32, below: f32, tau32: f32, cut: f32) -> f32 {
     // Written as selects, without early returns, so the loop vectorizes. A
     // NaN SDF fails `>= cut` and makes `c` NaN, which is kept.
     let sa = s.abs();
     let c = 0.5 * (sa + p.abs());
-    let keep = c.is_nan() | ((c as f64) < tau);
+    let keep = c.is_nan() | (c < below);
     let c = if keep { c } else { tau32 };
     if sa >= cut { tau32 } else { c }
 }
@@ -1035,6 +1051,41 @@ mod tests {
         for p in [&spread, &modes] {
             assert_eq!(query_order(p), query_order_by_sort(p));
         }
+    }
+
+    #[test]
+    fn the_f32_at_or_above_a_cut_compares_as_the_f64_cut() {
+        let f32s = |c: f32| {
+            let mut v = vec![
+                c,
+                c.next_up(),
+                c.next_down(),
+                -c,
+                0.0,
+                f32::INFINITY,
+                f32::NAN,
+            ];
+            v.push(c.next_up().next_up());
+            v
+        };
+        for t in [
+            1.0,
+            0.3,
+            0.1 + 1e-12,
+            1e-50,
+            1e300,
+            f64::INFINITY,
+            1e-40,
+            0.0,
+            2.5e38,
+        ] {
+            let at = f32_at_or_above(t);
+            assert!(at as f64 >= t, "{t:e}: {at:e}");
+            for c in f32s(t as f32).into_iter().chain(f32s(at)) {
+                assert_eq!(c < at, (c as f64) < t, "{t:e}, {c:e}");
+            }
+        }
+        assert!(f32_at_or_above(f64::NAN).is_nan());
     }
 
     #[test]

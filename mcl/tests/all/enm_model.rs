@@ -339,6 +339,32 @@ fn enm_screening_is_exact_for_survivors() {
     assert!(ta.iter().zip(&tb).all(|(x, y)| x.to_bits() == y.to_bits()));
 }
 
+/// A screened set in which every particle survives stage 1 (a search whose
+/// modes have formed) gets exactly the unscreened log-likelihoods.
+#[test]
+fn enm_screening_of_a_set_that_all_survives_is_exact() {
+    let (truth, scan, _) = scan_and_free_poses(1, 12);
+    let enm = model();
+    let mut p = ParticleSet::default();
+    for k in 0..6000 {
+        let d = 0.01 * ((k % 37) as f64 / 37.0 - 0.5);
+        let e = 0.01 * ((k % 11) as f64 / 11.0 - 0.5);
+        p.push(Pose2::new(truth.x + d, truth.y + e, truth.yaw + d - e), 0.0);
+    }
+    assert!(p.len() >= mcl::Screening::default().min_particles);
+    let screened = EnmObservation::new(enm.clone());
+    let full = EnmObservation::new(enm).with_screening(None);
+    let (mut a, mut b) = (vec![0.0; p.len()], vec![0.0; p.len()]);
+    screened.log_likelihoods_global(&p, &scan, &MOUNT, &mut a);
+    full.log_likelihoods_global(&p, &scan, &MOUNT, &mut b);
+    let best = b.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        b.iter().all(|&v| v > best - 20.0 * 0.1),
+        "a particle far from the best"
+    );
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+}
+
 /// A particle's log-likelihood does not depend on the other particles of the
 /// set or on their order (the model evaluates them in its own order and
 /// writes each result back to its particle): the same bits alone, in the
