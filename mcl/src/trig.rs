@@ -115,13 +115,24 @@ mod avx2 {
     /// code (see the module docs).
     #[target_feature(enable = "avx2")]
     fn sin_cos4(x: __m256d) -> Option<(__m256d, __m256d)> {
-        let bits = _mm256_castpd_si256(x);
         let hx = _mm256_and_si256(
-            _mm256_srli_epi64::<32>(bits),
+            _mm256_srli_epi64::<32>(_mm256_castpd_si256(x)),
             _mm256_set1_epi64x(0x7fff_ffff),
         );
+        if takes_scalar(hx) {
+            return None;
+        }
+        let r = Reduction::of(x, hx);
+        let (ks, kc) = (k_sin(r.y0, r.y1, r.reduced), k_cos(r.y0, r.y1));
+        Some(r.by_quadrant(ks, kc))
+    }
+
+    /// Whether a lane of high words `hx` (of `|x|`) is outside the range
+    /// of the vector path: beyond `5 pi / 4`, tiny, or at the scalar
+    /// reduction's special cases.
+    #[target_feature(enable = "avx2")]
+    fn takes_scalar(hx: __m256i) -> bool {
         let above = |limit: i64| _mm256_cmpgt_epi64(hx, _mm256_set1_epi64x(limit));
-        let reduced = above(HX_QUARTER);
         let near_pi = _mm256_cmpeq_epi64(
             _mm256_and_si256(hx, _mm256_set1_epi64x(0xfffff)),
             _mm256_set1_epi64x(HX_NEAR_PI),
@@ -131,62 +142,63 @@ mod avx2 {
                 above(HX_FIVE_EIGHTHS),
                 _mm256_cmpgt_epi64(_mm256_set1_epi64x(HX_TINY), hx),
             ),
-            _mm256_and_si256(near_pi, reduced),
+            _mm256_and_si256(near_pi, above(HX_QUARTER)),
         );
-        if _mm256_movemask_pd(_mm256_castsi256_pd(scalar)) != 0 {
-            return None;
+        _mm256_movemask_pd(_mm256_castsi256_pd(scalar)) != 0
+    }
+
+    /// `x = n pi / 2 + y0 + y1` for four lanes within `5 pi / 4`: no
+    /// reduction (`n = 0`) up to `pi / 4`, else `n = +-1` up to `3 pi / 4`
+    /// and `+-2` beyond (the sign of `x`), as the scalar code reduces.
+    struct Reduction {
+        y0: __m256d,
+        y1: __m256d,
+        /// Lane masks: `n != 0`, `|n| = 2`, `x < 0`.
+        reduced: __m256d,
+        two: __m256d,
+        negative: __m256d,
+    }
+
+    impl Reduction {
+        #[target_feature(enable = "avx2")]
+        fn of(x: __m256d, hx: __m256i) -> Reduction {
+            let mask =
+                |limit: i64| _mm256_castsi256_pd(_mm256_cmpgt_epi64(hx, _mm256_set1_epi64x(limit)));
+            let (reduced, two) = (mask(HX_QUARTER), mask(HX_THREE_EIGHTHS));
+            let negative = _mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_setzero_pd());
+            // -n pi / 2 in two parts: x - p for a positive x, x + p for a
+            // negative one, as `x + (-p)` (the same bits).
+            let part = |one: f64| {
+                let p = _mm256_blendv_pd(_mm256_set1_pd(-one), _mm256_set1_pd(-2.0 * one), two);
+                _mm256_blendv_pd(p, _mm256_xor_pd(p, _mm256_set1_pd(-0.0)), negative)
+            };
+            let (p1, p1t) = (part(PIO2_1), part(PIO2_1T));
+            let z = _mm256_add_pd(x, p1);
+            let y0 = _mm256_add_pd(z, p1t);
+            let y1 = _mm256_add_pd(_mm256_sub_pd(z, y0), p1t);
+            Reduction {
+                y0: _mm256_blendv_pd(x, y0, reduced),
+                y1: _mm256_blendv_pd(_mm256_setzero_pd(), y1, reduced),
+                reduced,
+                two,
+                negative,
+            }
         }
-        // The reduction by n quarter turns, n = +-1 below 3 pi / 4 and +-2
-        // above (the sign of x): y0 + y1 = x - n pi / 2.
-        let negative = _mm256_castpd_si256(_mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_setzero_pd()));
-        let two = above(HX_THREE_EIGHTHS);
-        let pick = |one: f64, two_q: f64, sel: __m256i| {
-            _mm256_blendv_pd(
-                _mm256_set1_pd(one),
-                _mm256_set1_pd(two_q),
-                _mm256_castsi256_pd(sel),
-            )
-        };
-        let (p1, p1t) = (
-            pick(PIO2_1, 2.0 * PIO2_1, two),
-            pick(PIO2_1T, 2.0 * PIO2_1T, two),
-        );
-        let flip = |v: __m256d| {
-            _mm256_blendv_pd(
-                v,
-                _mm256_xor_pd(v, _mm256_set1_pd(-0.0)),
-                _mm256_castsi256_pd(negative),
-            )
-        };
-        // x - p (positive x) or x + p (negative x), as `x + flip(-p)`:
-        // subtracting p is adding -p, bit for bit.
-        let (mp1, mp1t) = (
-            flip(_mm256_sub_pd(_mm256_setzero_pd(), p1)),
-            flip(_mm256_sub_pd(_mm256_setzero_pd(), p1t)),
-        );
-        let z = _mm256_add_pd(x, mp1);
-        let y0r = _mm256_add_pd(z, mp1t);
-        let y1r = _mm256_add_pd(_mm256_sub_pd(z, y0r), mp1t);
-        let sel = _mm256_castsi256_pd(reduced);
-        let y0 = _mm256_blendv_pd(x, y0r, sel);
-        let y1 = _mm256_blendv_pd(_mm256_setzero_pd(), y1r, sel);
-        let (ks, kc) = (k_sin(y0, y1, sel), k_cos(y0, y1));
-        // Quadrant n & 3: 0 for unreduced lanes, 1 (x > 0) or 3 (x < 0)
-        // for one quarter turn, 2 for two.
-        let neg = |v: __m256d| _mm256_xor_pd(v, _mm256_set1_pd(-0.0));
-        let (one, two) = (
-            _mm256_castsi256_pd(_mm256_andnot_si256(two, reduced)),
-            _mm256_castsi256_pd(two),
-        );
-        let negative = _mm256_castsi256_pd(negative);
-        // Quadrant 0: (ks, kc); 1: (kc, -ks); 2: (-ks, -kc); 3: (-kc, ks).
-        let q13 = (
-            _mm256_blendv_pd(kc, neg(kc), negative),
-            _mm256_blendv_pd(neg(ks), ks, negative),
-        );
-        let s = _mm256_blendv_pd(_mm256_blendv_pd(ks, q13.0, one), neg(ks), two);
-        let c = _mm256_blendv_pd(_mm256_blendv_pd(kc, q13.1, one), neg(kc), two);
-        Some((s, c))
+
+        /// Sine and cosine from the polynomials of the reduced argument by
+        /// quadrant `n & 3`: 0 (`ks`, `kc`), 1 (`kc`, `-ks`), 2 (`-ks`,
+        /// `-kc`), 3 (`-kc`, `ks`); `n = 1` for a positive `x` reduced by
+        /// one quarter turn, 3 for a negative one, 2 for two.
+        #[target_feature(enable = "avx2")]
+        fn by_quadrant(&self, ks: __m256d, kc: __m256d) -> (__m256d, __m256d) {
+            let neg = |v: __m256d| _mm256_xor_pd(v, _mm256_set1_pd(-0.0));
+            let one = _mm256_andnot_pd(self.two, self.reduced);
+            let odd_s = _mm256_blendv_pd(kc, neg(kc), self.negative);
+            let odd_c = _mm256_blendv_pd(neg(ks), ks, self.negative);
+            let s = _mm256_blendv_pd(_mm256_blendv_pd(ks, odd_s, one), neg(ks), self.two);
+            let c = _mm256_blendv_pd(_mm256_blendv_pd(kc, odd_c, one), neg(kc), self.two);
+            (s, c)
+        }
     }
 
     /// The sine polynomial of `x + y` (`|x| <= pi / 4`, `y` the tail of the
