@@ -561,7 +561,8 @@ mod avx2 {
     //! lattice cell and the SDF of all eight, then the PSDF of the lanes
     //! that need it (none when no lane does). The same f32 operations in
     //! the same order per query (no fused multiply-adds), the table reads
-    //! as gathers: the SDF of a row's two nodes as one 64-bit element (half
+    //! as gathers: the SDF of a row's two nodes as one 64-bit element, as is
+    //! the PSDF of a row's two nodes at both directions (for the SDF half
     //! the elements of one gather per node; in turns within one run of the
     //! steady global search, about 4 % off the update). The last `n % 8`
     //! queries take the portable loop.
@@ -573,13 +574,15 @@ mod avx2 {
     //! one it need not: the SDF gathers do not wait for the known test,
     //! and the PSDF gathers read every lane inside the grid (its table is
     //! padded for them) instead of waiting for the SDF to tell which lanes
-    //! need them. Both run their sums in the lane order the gathers give
-    //! ([`swap_middle`]). Measured single-threaded on one core, on 983,040
+    //! need them. Both run their sums in the lane order their gathers give
+    //! (the SDF's [`swap_middle`], the PSDF's [`odd_lanes_last`]). Measured single-threaded on one core, on 983,040
     //! queries recorded from the bench's steady global search: 7.65 ns per
     //! query before, 6.90 ns with the gathers decoupled, 6.72 with the
     //! lattice cell from one multiply ([`super::BakeConfig::subdivision`]),
-    //! 6.58 in the gathers' lane order; the same bits. Measured against
-    //! the former two passes (the PSDF lanes
+    //! 6.58 in the gathers' lane order; the same bits. Past that, locating
+    //! a block of 16 to 128 queries before gathering for any of them gained
+    //! nothing (6.5 to 6.7 ns). Measured against the former two passes (the
+    //! PSDF lanes
     //! compacted, then gathered again): `inhouse_seq4` global 16.2 against
     //! 11.6 Hz and tracking 612 against 429 Hz; 15 s of
     //! `long_corridor_global` 35 against 42 s (two runs each, in turn).
@@ -678,8 +681,8 @@ mod avx2 {
     }
 
     /// Swaps the middle two 64-bit quarters of `v`: lanes in the order
-    /// (0, 1, 4, 5, 2, 3, 6, 7), the order in which [`node_pairs`] and
-    /// [`psdf_x8`] split their gathers. Its own inverse.
+    /// (0, 1, 4, 5, 2, 3, 6, 7), the order in which [`node_pairs`] splits
+    /// its gathers. Its own inverse.
     #[target_feature(enable = "avx2,fma,f16c")]
     fn swap_middle(v: __m256) -> __m256 {
         _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)))
