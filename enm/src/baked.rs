@@ -99,7 +99,7 @@ pub struct BakedEnm {
 const CHUNK: usize = 4096;
 
 impl BakedEnm {
-    /// Tabulates `enm` (about `nodes * (directions + 1)` network queries,
+    /// Tabulates `enm` (`directions` network queries per node,
     /// only at the nodes of known cells). Fails for a subdivision that is
     /// not a power of two, a zero direction count, or when the table would
     /// exceed `max_bytes`.
