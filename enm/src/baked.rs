@@ -731,35 +731,41 @@ mod avx2 {
                 _mm256_extracti128_si256::<1>(idx),
                 masks[1],
             );
-            // Per lane (i, k), (i, k + 1), (i + 1, k), (i + 1, k + 1):
-            // queries 0 | 1, 2 | 3, 4 | 5 and 6 | 7 by 128-bit half.
-            let f = [
-                _mm256_cvtph_ps(_mm256_castsi256_si128(g0)),
-                _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(g0)),
-                _mm256_cvtph_ps(_mm256_castsi256_si128(g1)),
-                _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(g1)),
-            ];
-            let (t0, t1) = (
-                _mm256_unpacklo_ps(f[0], f[1]),
-                _mm256_unpacklo_ps(f[2], f[3]),
-            );
-            let (t2, t3) = (
-                _mm256_unpackhi_ps(f[0], f[1]),
-                _mm256_unpackhi_ps(f[2], f[3]),
-            );
-            [
-                interp(
-                    _mm256_shuffle_ps::<0x44>(t0, t1),
-                    _mm256_shuffle_ps::<0xee>(t0, t1),
-                ),
-                interp(
-                    _mm256_shuffle_ps::<0x44>(t2, t3),
-                    _mm256_shuffle_ps::<0xee>(t2, t3),
-                ),
-            ]
+            let [a, b, c, d] = transpose_pairs(g0, g1);
+            [interp(a, b), interp(c, d)]
         };
         let rows = [row(0), row(t.nodes_x as i32)];
         odd_lanes_back(bilinear(&w, |k| rows[k / 2][k % 2]))
+    }
+
+    /// The PSDF entries of one row for eight queries, gathered as 8 bytes
+    /// per lane (queries 0-3 in `g0`, 4-7 in `g1`), as f32 vectors of
+    /// node `i` at directions `k` and `k + 1`, then node `i + 1` at both,
+    /// in the lane order of [`odd_lanes_last`].
+    #[target_feature(enable = "avx2,fma,f16c")]
+    fn transpose_pairs(g0: __m256i, g1: __m256i) -> [__m256; 4] {
+        // Queries 0 | 1, 2 | 3, 4 | 5 and 6 | 7 by 128-bit half, each as
+        // (i, k), (i, k + 1), (i + 1, k), (i + 1, k + 1).
+        let f = [
+            _mm256_cvtph_ps(_mm256_castsi256_si128(g0)),
+            _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(g0)),
+            _mm256_cvtph_ps(_mm256_castsi256_si128(g1)),
+            _mm256_cvtph_ps(_mm256_extracti128_si256::<1>(g1)),
+        ];
+        let (t0, t1) = (
+            _mm256_unpacklo_ps(f[0], f[1]),
+            _mm256_unpacklo_ps(f[2], f[3]),
+        );
+        let (t2, t3) = (
+            _mm256_unpackhi_ps(f[0], f[1]),
+            _mm256_unpackhi_ps(f[2], f[3]),
+        );
+        [
+            _mm256_shuffle_ps::<0x44>(t0, t1),
+            _mm256_shuffle_ps::<0xee>(t0, t1),
+            _mm256_shuffle_ps::<0x44>(t2, t3),
+            _mm256_shuffle_ps::<0xee>(t2, t3),
+        ]
     }
 
     /// Lanes `(0, 2, 4, 6, 1, 3, 5, 7)` of `v`: the order in which

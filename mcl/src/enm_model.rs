@@ -1056,17 +1056,16 @@ mod tests {
     #[test]
     fn the_f32_at_or_above_a_cut_compares_as_the_f64_cut() {
         let f32s = |c: f32| {
-            let mut v = vec![
+            [
                 c,
                 c.next_up(),
+                c.next_up().next_up(),
                 c.next_down(),
                 -c,
                 0.0,
                 f32::INFINITY,
                 f32::NAN,
-            ];
-            v.push(c.next_up().next_up());
-            v
+            ]
         };
         for t in [
             1.0,

@@ -284,8 +284,32 @@ mod tests {
         );
         let (failing, _) = fit_test_failures(&f.particles, &f.particles.logw, &f.fit, &floor);
         assert!(failing.is_empty(), "{failing:?}");
-        // Nothing left to refine: the fit test's bins come back, and the
-        // resampling draws from them what it draws binning afresh.
+        assert!(
+            f.refine_failing_modes(&s, &mount, w.beta, beams).is_some(),
+            "nothing left to refine: the fit test's bins come back"
+        );
+    }
+
+    /// With nothing to refine (the truth's room and its twin equally
+    /// weighted, both fitting the scan), the refinement leaves the set as it
+    /// is and hands back the fit test's bins, from which the resampling
+    /// draws what it draws binning afresh.
+    #[test]
+    fn an_unrefined_set_hands_its_bins_to_the_resampling() {
+        let mut f = filter();
+        let truth = Pose2::new(1.5, 1.4, 0.1);
+        f.particles.clear();
+        for k in 0..40 {
+            let e = 0.002 * k as f64;
+            f.particles.push(Pose2::new(1.5 + e, 1.4 - e, 0.1 + e), 0.0);
+            f.particles.push(Pose2::new(6.5 + e, 1.4 - e, 0.1 + e), 0.0);
+        }
+        f.particles.normalize();
+        let s = scan(&truth);
+        let mount = Pose2::identity();
+        let beams = f.observe(&s, &mount);
+        let w = f.weigh(beams);
+        let floor = ModeFloor::default();
         let before = (f.particles.clone(), f.fit.clone());
         let binned = f
             .refine_failing_modes(&s, &mount, w.beta, beams)
