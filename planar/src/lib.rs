@@ -13,6 +13,6 @@ mod pose;
 mod scan;
 
 pub use angle::{wrap_angle, wrap_angle_shifted};
-pub use normal::standard_normal;
+pub use normal::{standard_normal, standard_normals_into};
 pub use pose::Pose2;
 pub use scan::{LaserScan, beam_stamp_ns};

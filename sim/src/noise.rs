@@ -79,6 +79,14 @@ impl NoiseRng {
         planar::standard_normal(|| self.rng.next_u64())
     }
 
+    /// `n` standard normal samples: the same as `n` calls of
+    /// [`NoiseRng::standard_normal`], drawn in one loop.
+    pub fn standard_normals(&mut self, n: usize) -> Vec<f64> {
+        let mut out = vec![0.0; n];
+        self.rng = planar::standard_normals_into(&mut out, self.rng.clone(), |r| r.next_u64());
+        out
+    }
+
     /// A normal sample with mean 0 and standard deviation `sigma`.
     #[inline]
     pub fn gaussian(&mut self, sigma: f64) -> f64 {
