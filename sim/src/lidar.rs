@@ -330,12 +330,8 @@ pub fn compose(a: &Pose2, b: &Pose2) -> Pose2 {
 /// for |x| < 0.05: the first omitted terms are below 1e-24), libm otherwise.
 #[inline]
 fn cos_sin_small(x: f64) -> (f64, f64) {
-    if x.abs() < 0.01 {
-        // Omitted terms below 3e-21.
-        let x2 = x * x;
-        let c = 1.0 - x2 * (1.0 / 2.0 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0)));
-        let s = x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5_040.0))));
-        (c, s)
+    if x.abs() < TINY_TURN {
+        cos_sin_tiny(x)
     } else if x.abs() < 0.05 {
         let x2 = x * x;
         let c = 1.0
@@ -352,6 +348,19 @@ fn cos_sin_small(x: f64) -> (f64, f64) {
     } else {
         (libm::cos(x), libm::sin(x))
     }
+}
+
+/// Below this |x| (radians), [`cos_sin_small`] takes [`cos_sin_tiny`].
+const TINY_TURN: f64 = 0.01;
+
+/// (cos x, sin x) for |x| < [`TINY_TURN`] by Taylor series (omitted terms
+/// below 3e-21); branch-free, so loops of it vectorize.
+#[inline(always)]
+fn cos_sin_tiny(x: f64) -> (f64, f64) {
+    let x2 = x * x;
+    let c = 1.0 - x2 * (1.0 / 2.0 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0)));
+    let s = x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5_040.0))));
+    (c, s)
 }
 
 #[inline]
@@ -786,8 +795,30 @@ fn cast_disc_into(
 struct SweepCaster {
     cfg: LidarConfig,
     caster: ScanCaster,
+    fan: BeamFan,
+}
+
+/// The beams of a scan in the order they are taken.
+#[derive(Debug)]
+struct BeamFan {
     /// (cos, sin) of each beam's angle in `base_link` (mount yaw included).
-    beam_dirs: Vec<(f64, f64)>,
+    dirs: Vec<(f64, f64)>,
+    /// Each beam's time after the first (seconds): `i * time_increment`.
+    offsets: Vec<f64>,
+}
+
+impl BeamFan {
+    fn new(cfg: &LidarConfig) -> Self {
+        let n = cfg.num_beams();
+        let dirs = (0..n)
+            .map(|i| {
+                let a = cfg.mount_yaw + cfg.angle_min + i as f64 * cfg.angle_increment;
+                (libm::cos(a), libm::sin(a))
+            })
+            .collect();
+        let offsets = (0..n).map(|i| i as f64 * cfg.time_increment()).collect();
+        Self { dirs, offsets }
+    }
 }
 
 /// The simulated LiDAR: configuration, caster, noise streams and buffers.
@@ -803,17 +834,10 @@ impl Lidar {
     /// A LiDAR over `geometry` with noise streams from `seed`. The config
     /// must be valid ([`LidarConfig::validate`]).
     pub fn new(cfg: LidarConfig, geometry: &StaticGeometry, seed: u64) -> Self {
-        let n = cfg.num_beams();
-        let beam_dirs = (0..n)
-            .map(|i| {
-                let a = cfg.mount_yaw + cfg.angle_min + i as f64 * cfg.angle_increment;
-                (libm::cos(a), libm::sin(a))
-            })
-            .collect();
         Self {
             sweeps: Arc::new(SweepCaster {
                 caster: ScanCaster::new(geometry),
-                beam_dirs,
+                fan: BeamFan::new(&cfg),
                 cfg,
             }),
             range_rng: NoiseRng::new(seed, Stream::LidarRange),
@@ -907,11 +931,7 @@ impl Sweep {
 
     /// [`Sweep::cast`] with the buffers `s`.
     fn cast_with(&self, people: &[Person], s: &mut ScanScratch) -> Option<LaserScan> {
-        let SweepCaster {
-            cfg,
-            caster,
-            beam_dirs,
-        } = &*self.sweeps;
+        let SweepCaster { cfg, caster, fan } = &*self.sweeps;
         let n = cfg.num_beams();
         let t0 = self.stamp_ns as f64 * 1e-9;
         s.origins.clear();
@@ -919,7 +939,7 @@ impl Sweep {
         s.times.clear();
         s.best.clear();
         s.best.resize(n, cfg.range_max);
-        let (yaw0, dmin, dmax) = beam_poses(cfg, beam_dirs, &self.history, t0, s)?;
+        let (yaw0, dmin, dmax) = beam_poses(cfg, fan, &self.history, t0, s)?;
         let sb = sweep_bounds(cfg, &s.origins, yaw0, dmin, dmax);
         caster.cast_sweep(&sb, s, cfg.range_max);
         cast_people(
@@ -962,7 +982,7 @@ impl BeamNoise {
     /// `beams` draws from each stream.
     fn draw(beams: usize, range_rng: &mut NoiseRng, dropout_rng: &mut NoiseRng) -> Self {
         Self {
-            normal: (0..beams).map(|_| range_rng.standard_normal()).collect(),
+            normal: range_rng.standard_normals(beams),
             uniform: (0..beams).map(|_| dropout_rng.uniform()).collect(),
         }
     }
@@ -986,7 +1006,7 @@ impl BeamNoise {
 /// (radians), or `None` if the history does not cover the sweep.
 fn beam_poses(
     cfg: &LidarConfig,
-    beam_dirs: &[(f64, f64)],
+    fan: &BeamFan,
     history: &PoseHistory,
     t0: f64,
     s: &mut ScanScratch,
@@ -1043,23 +1063,28 @@ fn beam_poses(
         } else {
             i + 1
         };
-        let a_yaw = a.yaw;
-        for (j, ((o, d), (tm, &(bc, bs)))) in s.origins[i..end]
-            .iter_mut()
-            .zip(s.dirs[i..end].iter_mut())
-            .zip(s.times[i..end].iter_mut().zip(&beam_dirs[i..end]))
-            .enumerate()
-        {
-            let t = beam_t(i + j);
-            let f = (t - a.t) * inv;
-            let rot = dyaw * f;
-            let (x, y) = (a.x + dx * f, a.y + dy * f);
-            let (dc, ds) = cos_sin_small(rot);
-            let (c, sn) = (ca * dc - sa * ds, sa * dc + ca * ds);
-            *o = DVec2::new(x + c * mx - sn * my, y + sn * mx + c * my);
-            *d = DVec2::new(c * bc - sn * bs, sn * bc + c * bs);
-            *tm = t;
-            let dev = a_yaw + rot - yaw0;
+        let motion = LinearMotion {
+            t0,
+            start: a,
+            inv,
+            dx,
+            dy,
+            dyaw,
+            cos_sin: (ca, sa),
+            mount: (mx, my),
+        };
+        let span = i..end;
+        let rots = motion.fill(
+            &fan.offsets[span.clone()],
+            &fan.dirs[span.clone()],
+            &mut s.origins[span.clone()],
+            &mut s.dirs[span.clone()],
+            &mut s.times[span],
+        );
+        // The yaw change grows monotonically over the interval, so its
+        // extremes are at the ends.
+        for rot in rots.into_iter().flatten() {
+            let dev = a.yaw + rot - yaw0;
             dmin = dmin.min(dev);
             dmax = dmax.max(dev);
         }
@@ -1069,6 +1094,141 @@ fn beam_poses(
         }
     }
     Some((yaw0, dmin, dmax))
+}
+
+/// The body's motion between two physics samples, linear in time, as the
+/// beams of that interval see it.
+struct LinearMotion {
+    /// Time of the sweep's first beam (seconds).
+    t0: f64,
+    /// The body pose (`map` frame) at the interval's start.
+    start: PoseSample,
+    /// 1 / the interval's length (1/seconds); 0 when the body stands.
+    inv: f64,
+    /// Change of x, y (metres) and yaw (radians) over the interval.
+    dx: f64,
+    dy: f64,
+    dyaw: f64,
+    /// (cos, sin) of the start yaw.
+    cos_sin: (f64, f64),
+    /// The laser's mount position on `base_link` (metres).
+    mount: (f64, f64),
+}
+
+impl LinearMotion {
+    /// The beams at `offsets` (seconds after `t0`) with `base_link`
+    /// directions `fan`: their `map`-frame origins, unit directions and
+    /// times. Returns the yaw changes (radians) since the interval's start
+    /// at the first and the last beam, between which all the others lie
+    /// (`None` for no beams).
+    fn fill(
+        &self,
+        offsets: &[f64],
+        fan: &[(f64, f64)],
+        origins: &mut [DVec2],
+        dirs: &mut [DVec2],
+        times: &mut [f64],
+    ) -> Option<[f64; 2]> {
+        let (&first, &last) = (offsets.first()?, offsets.last()?);
+        let rots = [self.rotation(first), self.rotation(last)];
+        // Time moves forward in the interval, so |rotation| is largest at
+        // the last beam: below TINY_TURN there, every beam takes the
+        // polynomial that `cos_sin_small` would pick.
+        if rots[1].abs() < TINY_TURN {
+            fill_tiny_turns(self, offsets, fan, origins, dirs, times);
+        } else {
+            fill_beams(self, offsets, fan, origins, dirs, times, cos_sin_small);
+        }
+        Some(rots)
+    }
+
+    /// The yaw change (radians) since the interval's start at `offset`
+    /// seconds after `t0`.
+    #[inline(always)]
+    fn rotation(&self, offset: f64) -> f64 {
+        self.dyaw * self.fraction(self.t0 + offset)
+    }
+
+    /// The fraction of the interval elapsed at time `t` (seconds).
+    #[inline(always)]
+    fn fraction(&self, t: f64) -> f64 {
+        (t - self.start.t) * self.inv
+    }
+
+    /// One beam at `offset` seconds after `t0`, direction `(bc, bs)` in
+    /// `base_link`: its origin, unit direction (`map` frame) and time.
+    #[inline(always)]
+    fn beam(
+        &self,
+        offset: f64,
+        (bc, bs): (f64, f64),
+        cos_sin: impl Fn(f64) -> (f64, f64),
+    ) -> (DVec2, DVec2, f64) {
+        let t = self.t0 + offset;
+        let f = self.fraction(t);
+        let rot = self.dyaw * f;
+        let a = &self.start;
+        let (x, y) = (a.x + self.dx * f, a.y + self.dy * f);
+        let (dc, ds) = cos_sin(rot);
+        let (ca, sa) = self.cos_sin;
+        let (c, sn) = (ca * dc - sa * ds, sa * dc + ca * ds);
+        let (mx, my) = self.mount;
+        (
+            DVec2::new(x + c * mx - sn * my, y + sn * mx + c * my),
+            DVec2::new(c * bc - sn * bs, sn * bc + c * bs),
+            t,
+        )
+    }
+}
+
+/// [`LinearMotion::beam`] for every beam of an interval.
+#[inline(always)]
+fn fill_beams(
+    motion: &LinearMotion,
+    offsets: &[f64],
+    fan: &[(f64, f64)],
+    origins: &mut [DVec2],
+    dirs: &mut [DVec2],
+    times: &mut [f64],
+    cos_sin: impl Fn(f64) -> (f64, f64) + Copy,
+) {
+    for ((o, d), (tm, (&off, &dir))) in origins
+        .iter_mut()
+        .zip(dirs.iter_mut())
+        .zip(times.iter_mut().zip(offsets.iter().zip(fan)))
+    {
+        (*o, *d, *tm) = motion.beam(off, dir, cos_sin);
+    }
+}
+
+/// [`fill_beams`] with [`cos_sin_tiny`]: a branch-free loop, compiled for
+/// AVX2 where the CPU has it (four beams at a time; the same operations,
+/// unfused, so the same bits).
+fn fill_tiny_turns(
+    motion: &LinearMotion,
+    offsets: &[f64],
+    fan: &[(f64, f64)],
+    origins: &mut [DVec2],
+    dirs: &mut [DVec2],
+    times: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        fn avx2(
+            motion: &LinearMotion,
+            offsets: &[f64],
+            fan: &[(f64, f64)],
+            origins: &mut [DVec2],
+            dirs: &mut [DVec2],
+            times: &mut [f64],
+        ) {
+            fill_beams(motion, offsets, fan, origins, dirs, times, cos_sin_tiny);
+        }
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2(motion, offsets, fan, origins, dirs, times) };
+    }
+    fill_beams(motion, offsets, fan, origins, dirs, times, cos_sin_tiny);
 }
 
 /// Bounds of a sweep whose beams start at `origins` (map frame, metres):
@@ -1191,6 +1351,74 @@ mod tests {
             assert!((c - libm::cos(x)).abs() < 2e-16, "{x}");
             assert!((s - libm::sin(x)).abs() < 2e-16, "{x}");
         }
+    }
+
+    /// A physics interval of 5 ms turning by `dyaw` radians, and a fan of
+    /// 1081 beams over it.
+    fn motion_and_fan(dyaw: f64) -> (LinearMotion, BeamFan) {
+        let cfg = LidarConfig::default();
+        let motion = LinearMotion {
+            t0: 12.0,
+            start: PoseSample {
+                t: 12.0 - 1e-4,
+                x: 3.25,
+                y: -1.5,
+                yaw: 2.0,
+                epoch: 0,
+            },
+            inv: 1.0 / 0.005,
+            dx: 0.004,
+            dy: -0.002,
+            dyaw,
+            cos_sin: (libm::cos(2.0), libm::sin(2.0)),
+            mount: (0.2, 0.01),
+        };
+        (motion, BeamFan::new(&cfg))
+    }
+
+    /// The interval fill (the vectorized loop for small turns) gives the bits
+    /// of the plain per-beam loop with `cos_sin_small`, and its yaw changes
+    /// at the ends bound every beam's.
+    #[test]
+    fn interval_fill_matches_the_per_beam_loop() {
+        // Small turns, one at the polynomial's limit, and a large turn.
+        for dyaw in [0.0, 1e-3, -4e-3, 0.0099, 0.5, -2.0] {
+            let (motion, fan) = motion_and_fan(dyaw);
+            // The beams within 5 ms of the interval's start.
+            let n = 280;
+            let mut got = (vec![DVec2::ZERO; n], vec![DVec2::ZERO; n], vec![0.0; n]);
+            let [lo, hi] = motion
+                .fill(
+                    &fan.offsets[..n],
+                    &fan.dirs[..n],
+                    &mut got.0,
+                    &mut got.1,
+                    &mut got.2,
+                )
+                .expect("beams");
+            for i in 0..n {
+                let (o, d, t) = motion.beam(fan.offsets[i], fan.dirs[i], cos_sin_small);
+                let same = |a: DVec2, b: DVec2| {
+                    a.x.to_bits() == b.x.to_bits() && a.y.to_bits() == b.y.to_bits()
+                };
+                assert!(
+                    same(got.0[i], o) && same(got.1[i], d),
+                    "beam {i}, turn {dyaw}"
+                );
+                assert_eq!(got.2[i].to_bits(), t.to_bits());
+                let rot = motion.rotation(fan.offsets[i]);
+                assert!(
+                    lo.min(hi) <= rot && rot <= lo.max(hi),
+                    "beam {i}, turn {dyaw}"
+                );
+            }
+        }
+        assert_eq!(
+            motion_and_fan(0.0)
+                .0
+                .fill(&[], &[], &mut [], &mut [], &mut []),
+            None
+        );
     }
 
     #[test]
