@@ -8,7 +8,7 @@
 use rayon::prelude::*;
 
 use crate::particles::ParticleSet;
-use crate::rng::{CHUNK, McRng, chunk_rng, gaussian};
+use crate::rng::{CHUNK, McRng, chunk_rng, gaussian, gaussians};
 use crate::trig::sin_cos_each;
 use crate::{Pose2, wrap_angle};
 use rand::Rng;
@@ -126,14 +126,12 @@ impl MotionModel for PaperMotionModel {
     ) {
         let n = xs.len();
         let s = self.std_dev(u);
-        let mut noisy = Vec::with_capacity(n);
-        for _ in 0..n {
-            noisy.push([
-                u.x + s[0] * gaussian(rng),
-                u.y + s[1] * gaussian(rng),
-                u.yaw + s[2] * gaussian(rng),
-            ]);
-        }
+        let mut z = vec![0.0; 3 * n];
+        gaussians(rng, &mut z);
+        let noisy: Vec<[f64; 3]> = z
+            .chunks_exact(3)
+            .map(|z| [u.x + s[0] * z[0], u.y + s[1] * z[1], u.yaw + s[2] * z[2]])
+            .collect();
         let (mut sin, mut cos) = (vec![0.0; n], vec![0.0; n]);
         sin_cos_each(&yaws[..n], &mut sin, &mut cos);
         for (i, d) in noisy.iter().enumerate() {

@@ -49,10 +49,40 @@ pub fn gaussian(rng: &mut McRng) -> f64 {
     planar::standard_normal(|| rng.next_u64())
 }
 
+/// Fills `out` with standard normal draws: the same as one [`gaussian`]
+/// call per entry, in order, with the generator in registers (see
+/// [`planar::standard_normals_into`]).
+pub fn gaussians(rng: &mut McRng, out: &mut [f64]) {
+    *rng = planar::standard_normals_into(out, rng.clone(), |r| r.next_u64());
+}
+
 /// Uniform integer in [0, n) for n > 0 (multiply-shift; the bias is below
 /// 2^-32 for any n that fits a particle set).
 pub fn index_below(rng: &mut McRng, n: usize) -> usize {
     debug_assert!(n > 0);
     let r = rng.next_u64() as u128;
     ((r * n as u128) >> 64) as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A filled slice holds the draws of one `gaussian` call per entry, and
+    /// leaves the generator where those calls would.
+    #[test]
+    fn filled_gaussians_equal_single_draws() {
+        let mut one = chunk_rng(3, 5);
+        let mut many = one.clone();
+        let single: Vec<f64> = (0..10_000).map(|_| gaussian(&mut one)).collect();
+        let mut filled = vec![0.0; 10_000];
+        gaussians(&mut many, &mut filled);
+        assert!(
+            single
+                .iter()
+                .zip(&filled)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        assert_eq!(one.next_u64(), many.next_u64());
+    }
 }

@@ -8,7 +8,7 @@ use super::Resampler;
 use crate::bins::{BinKey, group_by_rank, rank_keys};
 use crate::grid::floor_i64;
 use crate::particles::{ParticleSet, exp_each, log_sum_exp, map_index};
-use crate::rng::{McRng, gaussian};
+use crate::rng::{McRng, gaussians};
 use crate::wrap_angle;
 
 /// Mode-preserving resampling during global search.
@@ -100,10 +100,19 @@ impl ModeFloor {
     pub fn roughen_particles(&self, particles: &mut ParticleSet, rng: &mut McRng) {
         let [sxy, syaw] = self.roughen;
         if sxy > 0.0 || syaw > 0.0 {
-            for k in 0..particles.len() {
-                particles.x[k] += sxy * gaussian(rng);
-                particles.y[k] += sxy * gaussian(rng);
-                particles.yaw[k] = wrap_angle(particles.yaw[k] + syaw * gaussian(rng));
+            // The draws in blocks of particles (the same stream at any
+            // block size).
+            const BLOCK: usize = 1024;
+            let mut z = [0.0; 3 * BLOCK];
+            for k0 in (0..particles.len()).step_by(BLOCK) {
+                let k1 = (k0 + BLOCK).min(particles.len());
+                let z = &mut z[..3 * (k1 - k0)];
+                gaussians(rng, z);
+                for (k, z) in (k0..k1).zip(z.chunks_exact(3)) {
+                    particles.x[k] += sxy * z[0];
+                    particles.y[k] += sxy * z[1];
+                    particles.yaw[k] = wrap_angle(particles.yaw[k] + syaw * z[2]);
+                }
             }
         }
     }
