@@ -38,6 +38,8 @@ use std::collections::VecDeque;
 use std::f64::consts::PI;
 use std::sync::Arc;
 
+mod edge_beams;
+
 /// LiDAR parameters. Defaults: Hokuyo UTM-30LX.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -691,15 +693,14 @@ impl ScanCaster {
                     (aa + 0.5 * diff, 0.5 * diff.abs() + widen + 1e-9)
                 };
                 sb.for_beam_ranges(m, h, |lo, hi| {
-                    for i in lo..=hi {
-                        if best[i] > lower
-                            && let Some(t) = ray_edge(origins[i], dirs[i], e)
-                            && t < best[i]
-                            && e.returns(dirs[i])
-                        {
-                            best[i] = t;
-                        }
-                    }
+                    let beams = lo..hi + 1;
+                    edge_beams::lower_to_edge(
+                        e,
+                        lower,
+                        &origins[beams.clone()],
+                        &dirs[beams.clone()],
+                        &mut best[beams],
+                    );
                 });
             }
             for dc in &self.discs[cl.discs.clone()] {
