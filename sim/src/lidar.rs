@@ -1075,13 +1075,13 @@ fn beam_poses(
             mount: (mx, my),
         };
         let span = i..end;
-        let rots = motion.fill(
-            &fan.offsets[span.clone()],
-            &fan.dirs[span.clone()],
-            &mut s.origins[span.clone()],
-            &mut s.dirs[span.clone()],
-            &mut s.times[span],
-        );
+        let rots = motion.fill(BeamSpan {
+            offsets: &fan.offsets[span.clone()],
+            fan: &fan.dirs[span.clone()],
+            origins: &mut s.origins[span.clone()],
+            dirs: &mut s.dirs[span.clone()],
+            times: &mut s.times[span],
+        });
         // The yaw change grows monotonically over the interval, so its
         // extremes are at the ends.
         for rot in rots.into_iter().flatten() {
@@ -1095,6 +1095,18 @@ fn beam_poses(
         }
     }
     Some((yaw0, dmin, dmax))
+}
+
+/// Beams of a sweep to fill: their times after the first beam (seconds)
+/// and `base_link` directions (cos, sin), and the slots for their
+/// `map`-frame origins (metres), unit directions and times (seconds). The
+/// slices have the same length.
+struct BeamSpan<'a> {
+    offsets: &'a [f64],
+    fan: &'a [(f64, f64)],
+    origins: &'a mut [DVec2],
+    dirs: &'a mut [DVec2],
+    times: &'a mut [f64],
 }
 
 /// The body's motion between two physics samples, linear in time, as the
@@ -1117,28 +1129,20 @@ struct LinearMotion {
 }
 
 impl LinearMotion {
-    /// The beams at `offsets` (seconds after `t0`) with `base_link`
-    /// directions `fan`: their `map`-frame origins, unit directions and
-    /// times. Returns the yaw changes (radians) since the interval's start
-    /// at the first and the last beam, between which all the others lie
-    /// (`None` for no beams).
-    fn fill(
-        &self,
-        offsets: &[f64],
-        fan: &[(f64, f64)],
-        origins: &mut [DVec2],
-        dirs: &mut [DVec2],
-        times: &mut [f64],
-    ) -> Option<[f64; 2]> {
-        let (&first, &last) = (offsets.first()?, offsets.last()?);
+    /// Fills the beams of `span` (offsets counted from `t0`). Returns the
+    /// yaw changes (radians) since the interval's start at the first and
+    /// the last beam, between which all the others lie (`None` for no
+    /// beams).
+    fn fill(&self, span: BeamSpan) -> Option<[f64; 2]> {
+        let (&first, &last) = (span.offsets.first()?, span.offsets.last()?);
         let rots = [self.rotation(first), self.rotation(last)];
         // Time moves forward in the interval, so |rotation| is largest at
         // the last beam: below TINY_TURN there, every beam takes the
         // polynomial that `cos_sin_small` would pick.
         if rots[1].abs() < TINY_TURN {
-            fill_tiny_turns(self, offsets, fan, origins, dirs, times);
+            fill_tiny_turns(self, span);
         } else {
-            fill_beams(self, offsets, fan, origins, dirs, times, cos_sin_small);
+            fill_beams(self, span, cos_sin_small);
         }
         Some(rots)
     }
@@ -1184,15 +1188,14 @@ impl LinearMotion {
 
 /// [`LinearMotion::beam`] for every beam of an interval.
 #[inline(always)]
-fn fill_beams(
-    motion: &LinearMotion,
-    offsets: &[f64],
-    fan: &[(f64, f64)],
-    origins: &mut [DVec2],
-    dirs: &mut [DVec2],
-    times: &mut [f64],
-    cos_sin: impl Fn(f64) -> (f64, f64) + Copy,
-) {
+fn fill_beams(motion: &LinearMotion, span: BeamSpan, cos_sin: impl Fn(f64) -> (f64, f64) + Copy) {
+    let BeamSpan {
+        offsets,
+        fan,
+        origins,
+        dirs,
+        times,
+    } = span;
     for ((o, d), (tm, (&off, &dir))) in origins
         .iter_mut()
         .zip(dirs.iter_mut())
@@ -1205,31 +1208,17 @@ fn fill_beams(
 /// [`fill_beams`] with [`cos_sin_tiny`]: a branch-free loop, compiled for
 /// AVX2 where the CPU has it (four beams at a time; the same operations,
 /// unfused, so the same bits).
-fn fill_tiny_turns(
-    motion: &LinearMotion,
-    offsets: &[f64],
-    fan: &[(f64, f64)],
-    origins: &mut [DVec2],
-    dirs: &mut [DVec2],
-    times: &mut [f64],
-) {
+fn fill_tiny_turns(motion: &LinearMotion, span: BeamSpan) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         #[target_feature(enable = "avx2")]
-        fn avx2(
-            motion: &LinearMotion,
-            offsets: &[f64],
-            fan: &[(f64, f64)],
-            origins: &mut [DVec2],
-            dirs: &mut [DVec2],
-            times: &mut [f64],
-        ) {
-            fill_beams(motion, offsets, fan, origins, dirs, times, cos_sin_tiny);
+        fn avx2(motion: &LinearMotion, span: BeamSpan) {
+            fill_beams(motion, span, cos_sin_tiny);
         }
         // SAFETY: the CPU has AVX2.
-        return unsafe { avx2(motion, offsets, fan, origins, dirs, times) };
+        return unsafe { avx2(motion, span) };
     }
-    fill_beams(motion, offsets, fan, origins, dirs, times, cos_sin_tiny);
+    fill_beams(motion, span, cos_sin_tiny);
 }
 
 /// Bounds of a sweep whose beams start at `origins` (map frame, metres):
@@ -1389,13 +1378,13 @@ mod tests {
             let n = 280;
             let mut got = (vec![DVec2::ZERO; n], vec![DVec2::ZERO; n], vec![0.0; n]);
             let [lo, hi] = motion
-                .fill(
-                    &fan.offsets[..n],
-                    &fan.dirs[..n],
-                    &mut got.0,
-                    &mut got.1,
-                    &mut got.2,
-                )
+                .fill(BeamSpan {
+                    offsets: &fan.offsets[..n],
+                    fan: &fan.dirs[..n],
+                    origins: &mut got.0,
+                    dirs: &mut got.1,
+                    times: &mut got.2,
+                })
                 .expect("beams");
             for i in 0..n {
                 let (o, d, t) = motion.beam(fan.offsets[i], fan.dirs[i], cos_sin_small);
@@ -1414,12 +1403,14 @@ mod tests {
                 );
             }
         }
-        assert_eq!(
-            motion_and_fan(0.0)
-                .0
-                .fill(&[], &[], &mut [], &mut [], &mut []),
-            None
-        );
+        let empty = BeamSpan {
+            offsets: &[],
+            fan: &[],
+            origins: &mut [],
+            dirs: &mut [],
+            times: &mut [],
+        };
+        assert_eq!(motion_and_fan(0.0).0.fill(empty), None);
     }
 
     #[test]
