@@ -128,13 +128,10 @@ impl MotionModel for PaperMotionModel {
         let s = self.std_dev(u);
         let mut z = vec![0.0; 3 * n];
         gaussians(rng, &mut z);
-        let noisy: Vec<[f64; 3]> = z
-            .chunks_exact(3)
-            .map(|z| [u.x + s[0] * z[0], u.y + s[1] * z[1], u.yaw + s[2] * z[2]])
-            .collect();
         let (mut sin, mut cos) = (vec![0.0; n], vec![0.0; n]);
         sin_cos_each(&yaws[..n], &mut sin, &mut cos);
-        for (i, d) in noisy.iter().enumerate() {
+        for (i, z) in z.chunks_exact(3).enumerate() {
+            let d = [u.x + s[0] * z[0], u.y + s[1] * z[1], u.yaw + s[2] * z[2]];
             let (sn, c) = (sin[i], cos[i]);
             // `Pose2::compose`'s sums, left to right.
             xs[i] = xs[i] + c * d[0] - sn * d[1];
