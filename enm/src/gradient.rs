@@ -6,8 +6,8 @@
 
 use crate::lane::{Lane, Real, simd_dispatch};
 use crate::loss::{
-    Batch, ChunkGrad, Gradient, LossParams, LossTerms, SampleCounts, bce_logits, is_eikonal_sample,
-    reduce_chunks, sigmoid,
+    Batch, ChunkGrad, GRID_BLOCK_SHIFT, Gradient, LossParams, LossTerms, SampleCounts, bce_logits,
+    is_eikonal_sample, reduce_chunks, sigmoid,
 };
 use crate::net::{
     MlpGrad, Network, PsdfTape, SdfTape, psdf_backward, psdf_forward, sdf_backward, sdf_forward,
@@ -41,6 +41,7 @@ fn chunk_gradient<V: Lane>(
         mlp: vec![0.0; net.mlp_param_count()],
         corner: Vec::new(),
         val: Vec::new(),
+        block_start: Vec::new(),
     };
     let mut tapes: Vec<SdfTape<V>> = (0..5).map(|_| SdfTape::new(net.sdf.len())).collect();
     let mut ptape = PsdfTape::<V>::new(net.psdf.len());
@@ -119,6 +120,8 @@ fn chunk_gradient<V: Lane>(
         &mut out.bce,
     );
     g.add_to(&mut out.mlp);
+    let corners = net.geom.nx * net.geom.ny;
+    out.group_by_block(net.shape.feature_dim, GRID_BLOCK_SHIFT, corners);
     out
 }
 

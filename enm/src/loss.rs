@@ -73,8 +73,19 @@ pub fn is_eikonal_sample(s: usize, stride: usize) -> bool {
     s.is_multiple_of(stride.max(1))
 }
 
+/// Grid corners per block of a chunk's grid entries: `1 << GRID_BLOCK_SHIFT`.
+/// Training steps the grid block by block; with the paper's 4 features a
+/// block's 4,096 corners take 256 KiB of features, Adam moments and
+/// gradient, which stay in a core's L2 cache while the block's gradient is
+/// merged and stepped.
+pub(crate) const GRID_BLOCK_SHIFT: u32 = 12;
+
 /// Gradient of one chunk: loss sums, MLP gradient (flat, parameter order)
 /// and grid-gradient entries (corner index, `feature_dim` values each).
+///
+/// The entries are grouped by block of corners (`corner >> shift`, blocks in
+/// ascending order); within a block they keep the order the kernel made
+/// them in. Block `b`'s entries are `block_start[b] .. block_start[b + 1]`.
 pub(crate) struct ChunkGrad<S> {
     pub(crate) bce: f64,
     pub(crate) sl1: f64,
@@ -82,6 +93,78 @@ pub(crate) struct ChunkGrad<S> {
     pub(crate) mlp: Vec<f64>,
     pub(crate) corner: Vec<u32>,
     pub(crate) val: Vec<S>,
+    pub(crate) block_start: Vec<u32>,
+}
+
+/// Grid entries (`corner`, `d` values each in `val`, in any order) grouped
+/// by block of `1 << shift` corners for a grid of `n_corners`, as
+/// [`ChunkGrad`] holds them: corners, values and block starts. A stable
+/// counting sort: the entries of one block, and of one corner, keep their
+/// order.
+pub(crate) fn group_by_block<S: Real>(
+    corner: &[u32],
+    val: &[S],
+    d: usize,
+    shift: u32,
+    n_corners: usize,
+) -> (Vec<u32>, Vec<S>, Vec<u32>) {
+    match d {
+        // The paper's feature count, as a constant: a 16-byte move per
+        // entry rather than a call to copy `d` values.
+        4 => group_by_block_d::<S, 4>(corner, val, 4, shift, n_corners),
+        _ => group_by_block_d::<S, 0>(corner, val, d, shift, n_corners),
+    }
+}
+
+/// [`group_by_block`] with `d = D` when `D > 0`.
+#[inline(always)]
+fn group_by_block_d<S: Real, const D: usize>(
+    corner: &[u32],
+    val: &[S],
+    d: usize,
+    shift: u32,
+    n_corners: usize,
+) -> (Vec<u32>, Vec<S>, Vec<u32>) {
+    let d = if D > 0 { D } else { d };
+    let n_blocks = n_corners.div_ceil(1 << shift);
+    let block = |c: u32| (c >> shift) as usize;
+    let mut start = vec![0u32; n_blocks + 1];
+    for &c in corner {
+        start[block(c) + 1] += 1;
+    }
+    for b in 0..n_blocks {
+        start[b + 1] += start[b];
+    }
+    let mut next = start.clone();
+    let mut out_corner = vec![0u32; corner.len()];
+    let mut out_val = vec![S::zero(); corner.len() * d];
+    for (q, &c) in corner.iter().enumerate() {
+        let to = next[block(c)] as usize;
+        next[block(c)] += 1;
+        out_corner[to] = c;
+        for i in 0..d {
+            out_val[to * d + i] = val[q * d + i];
+        }
+    }
+    (out_corner, out_val, start)
+}
+
+impl<S: Real> ChunkGrad<S> {
+    /// Groups the entries, in any order, by block of `1 << shift` corners
+    /// (see [`group_by_block`]).
+    pub(crate) fn group_by_block(&mut self, d: usize, shift: u32, n_corners: usize) {
+        (self.corner, self.val, self.block_start) =
+            group_by_block(&self.corner, &self.val, d, shift, n_corners);
+    }
+
+    /// The corners of block `b` and their values (`d` each).
+    pub(crate) fn block(&self, b: usize, d: usize) -> (&[u32], &[S]) {
+        let (lo, hi) = (
+            self.block_start[b] as usize,
+            self.block_start[b + 1] as usize,
+        );
+        (&self.corner[lo..hi], &self.val[lo * d..hi * d])
+    }
 }
 
 /// Full gradient of a batch: loss terms, MLP gradient (parameter order of

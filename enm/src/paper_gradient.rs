@@ -20,7 +20,8 @@
 use crate::lane::{F32s, Lane, simd_dispatch};
 use crate::lane_math::{exp_lanes, ln_1p_lanes};
 use crate::loss::{
-    Batch, ChunkGrad, Gradient, LossParams, SampleCounts, is_eikonal_sample, reduce_chunks,
+    Batch, ChunkGrad, GRID_BLOCK_SHIFT, Gradient, LossParams, SampleCounts, group_by_block,
+    is_eikonal_sample, reduce_chunks,
 };
 use crate::net::{Network, layer_norm, layer_norm_backward};
 use crate::paper_kernel::{D, NS, P, PE, W, is_paper_shape};
@@ -259,6 +260,13 @@ impl SparseGrid {
         }
         self.corners.clear();
         self.vals.clear();
+    }
+
+    /// The entries grouped by block of corners, as [`ChunkGrad`] holds them
+    /// (corners, values, block starts), straight from first-touch order.
+    fn grouped(&self) -> (Vec<u32>, Vec<f32>, Vec<u32>) {
+        let vals = self.vals.as_flattened();
+        group_by_block(&self.corners, vals, D, GRID_BLOCK_SHIFT, self.slot.len())
     }
 
     /// Adds `g` to `corner` (a corner of the grid the table was made for).
@@ -985,17 +993,15 @@ fn chunk_gradient(
     }
     let mut mlp = Vec::with_capacity(net.mlp_param_count());
     sc.g.flatten(&mut mlp);
-    let mut val = Vec::with_capacity(sc.grid.vals.len() * D);
-    for v in &sc.grid.vals {
-        val.extend_from_slice(v);
-    }
+    let (corner, val, block_start) = sc.grid.grouped();
     ChunkGrad {
         bce: sums.bce,
         sl1: sums.sl1,
         eik: sums.eik,
         mlp,
-        corner: sc.grid.corners.clone(),
+        corner,
         val,
+        block_start,
     }
 }
 

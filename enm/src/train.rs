@@ -29,9 +29,9 @@
 //! replaced by [`crate::UNKNOWN_DISTANCE`], so gradients can reach them).
 
 use crate::gradient::TRAIN_LANES;
-use crate::lane::F32s;
-use crate::loss::ChunkGrad;
+use crate::lane::{F32s, simd_dispatch};
 use crate::loss::{Batch, LossParams, LossTerms, SampleCounts, loss_terms};
+use crate::loss::{ChunkGrad, GRID_BLOCK_SHIFT};
 use crate::net::{NetShape, Network, positional_encoding};
 use crate::{Enm, EnmError, ModelConfig};
 use rand::{Rng, SeedableRng};
@@ -666,7 +666,7 @@ fn run_attempt(
         if it < cfg.dead_start_iterations && !grid_nonzero {
             return None;
         }
-        opt.step(&mut net, &mlp_grad, &AdamStep::new(cfg, it + 1));
+        opt.step(&mut net, &mlp_grad, &chunks, &AdamStep::new(cfg, it + 1));
         progress(&TrainProgress {
             iteration: it + 1,
             iterations: cfg.iterations,
@@ -683,35 +683,43 @@ struct Optimizer {
     adam_mlp: Adam,
     adam_grid: Adam,
     grid_grad: Vec<f32>,
+    /// Per block of grid corners, whether any of its corners ever received
+    /// a gradient entry. A corner that never did has zero moments and a
+    /// zero gradient, and Adam leaves it exactly as it is, so the step skips
+    /// the blocks that are not live.
+    live: Vec<bool>,
+    /// Grid corners per block: `1 << block_shift` ([`GRID_BLOCK_SHIFT`], as
+    /// the chunks group their entries).
+    block_shift: u32,
     /// The MLP parameters, flat (parameter order of [`Network::layers`]).
     flat: Vec<f32>,
     feature_dim: usize,
 }
 
-/// Grid elements per parallel task of the dense Adam step.
-const ADAM_TASK: usize = 1 << 14;
-
 impl Optimizer {
     fn new(net: &Network<f32>) -> Self {
+        Self::with_blocks(net, GRID_BLOCK_SHIFT)
+    }
+
+    /// An optimizer for chunks whose entries are grouped by blocks of
+    /// `1 << block_shift` corners.
+    fn with_blocks(net: &Network<f32>, block_shift: u32) -> Self {
         let n_mlp = net.mlp_param_count();
+        let corners = net.geom.nx * net.geom.ny;
         Optimizer {
             adam_mlp: Adam::new(n_mlp),
             adam_grid: Adam::new(net.features.len()),
             grid_grad: vec![0.0f32; net.features.len()],
+            live: vec![false; corners.div_ceil(1 << block_shift)],
+            block_shift,
             flat: vec![0.0f32; n_mlp],
             feature_dim: net.shape.feature_dim,
         }
     }
 
-    /// Fixed-order (chunk order) reduction: the MLP gradient, the loss sums
-    /// (BCE, SmoothL1, Eikonal) and whether any grid gradient arrived; the
-    /// grid gradient goes to `grid_grad`.
-    ///
-    /// The grid is cut into one band of corners per thread; every band
-    /// walks the chunks in order and adds the corners it holds, so each
-    /// element gets its terms in chunk order whatever the thread count.
-    fn accumulate(&mut self, chunks: &[ChunkGrad<f32>]) -> (Vec<f64>, [f64; 3], bool) {
-        let d = self.feature_dim;
+    /// Fixed-order (chunk order) reduction of the MLP gradient and the loss
+    /// sums (BCE, SmoothL1, Eikonal), and whether any grid gradient arrived.
+    fn accumulate(&self, chunks: &[ChunkGrad<f32>]) -> (Vec<f64>, [f64; 3], bool) {
         let mut mlp_grad = vec![0.0f64; self.flat.len()];
         let (mut b, mut s, mut e) = (0.0, 0.0, 0.0);
         for c in chunks {
@@ -723,33 +731,55 @@ impl Optimizer {
             }
         }
         let grid_nonzero = chunks.iter().any(|c| !c.corner.is_empty());
-        let corners = self.grid_grad.len() / d.max(1);
-        let band = corners.div_ceil(rayon::current_num_threads()).max(1);
-        self.grid_grad
-            .par_chunks_mut(band * d)
-            .enumerate()
-            .for_each(|(k, grad)| {
-                let lo = (k * band) as u32;
-                let hi = lo + (grad.len() / d) as u32;
-                for c in chunks {
-                    for (q, &corner) in c.corner.iter().enumerate() {
-                        if (lo..hi).contains(&corner) {
-                            let o = (corner - lo) as usize * d;
-                            for (g, v) in grad[o..o + d].iter_mut().zip(&c.val[q * d..q * d + d]) {
-                                *g += v;
-                            }
-                        }
-                    }
-                }
-            });
         (mlp_grad, [b, s, e], grid_nonzero)
     }
 
-    /// One Adam step of every parameter (PyTorch semantics); clears the grid
-    /// gradient. The grid step is dense: a parameter that never received a
-    /// gradient has zero moments, and the step leaves it exactly as it is
-    /// (`p - step * (0 / eps)` is `p`), so visiting it changes nothing.
-    fn step(&mut self, net: &mut Network<f32>, mlp_grad: &[f64], step: &AdamStep) {
+    /// One Adam step of every parameter (PyTorch semantics), with the grid
+    /// gradient merged from `chunks` (grouped by this optimizer's blocks).
+    ///
+    /// The grid goes block by block of corners, in parallel: a block walks
+    /// the chunks in order and adds their entries in it, so each element
+    /// gets its terms in chunk order whatever the thread count; then Adam
+    /// steps the block densely (a corner without a gradient this step still
+    /// decays its moments) and clears its gradient.
+    fn step(
+        &mut self,
+        net: &mut Network<f32>,
+        mlp_grad: &[f64],
+        chunks: &[ChunkGrad<f32>],
+        step: &AdamStep,
+    ) {
+        self.step_mlp(net, mlp_grad, step);
+        let d = self.feature_dim;
+        let bc = 1usize << self.block_shift;
+        let len = bc * d;
+        net.features
+            .par_chunks_mut(len)
+            .zip(self.adam_grid.m.par_chunks_mut(len))
+            .zip(self.adam_grid.v.par_chunks_mut(len))
+            .zip(self.grid_grad.par_chunks_mut(len))
+            .zip(self.live.par_iter_mut())
+            .enumerate()
+            .for_each(|(b, ((((p, m), v), g), live))| {
+                let lo = b * bc;
+                for c in chunks {
+                    let (corners, vals) = c.block(b, d);
+                    *live |= !corners.is_empty();
+                    for (&k, v) in corners.iter().zip(vals.chunks_exact(d)) {
+                        let o = (k as usize - lo) * d;
+                        for (g, v) in g[o..o + d].iter_mut().zip(v) {
+                            *g += v;
+                        }
+                    }
+                }
+                if *live {
+                    adam_block(p, m, v, g, step);
+                }
+            });
+    }
+
+    /// The Adam step of the MLP parameters.
+    fn step_mlp(&mut self, net: &mut Network<f32>, mlp_grad: &[f64], step: &AdamStep) {
         let flat = &mut self.flat;
         let mut k = 0;
         for layer in net.layers() {
@@ -774,19 +804,24 @@ impl Optimizer {
                 k += 1;
             }
         }
-        net.features
-            .par_chunks_mut(ADAM_TASK)
-            .zip(self.adam_grid.m.par_chunks_mut(ADAM_TASK))
-            .zip(self.adam_grid.v.par_chunks_mut(ADAM_TASK))
-            .zip(self.grid_grad.par_chunks_mut(ADAM_TASK))
-            .for_each(|(((p, m), v), g)| {
-                for (((p, m), v), g) in p.iter_mut().zip(m).zip(v).zip(g) {
-                    adam_elem(p, m, v, *g, step);
-                    *g = 0.0;
-                }
-            });
     }
 }
+
+/// Adam on every element of a block (parameters `p`, moments `m` and `v`,
+/// gradient `g`), clearing the gradient.
+#[inline(always)]
+fn adam_block_lanes(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &mut [f32], step: &AdamStep) {
+    for (((p, m), v), g) in p.iter_mut().zip(m).zip(v).zip(g) {
+        adam_elem(p, m, v, *g, step);
+        *g = 0.0;
+    }
+}
+
+simd_dispatch!(
+    /// [`adam_block_lanes`] compiled for AVX2 where the CPU has it (the same
+    /// exactly rounded operations in 8 lanes, so the same bits).
+    fn adam_block(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &mut [f32], step: &AdamStep) -> () => adam_block_lanes
+);
 
 /// Rays per parallel task of [`sample_batch`].
 const SAMPLE_TASK_RAYS: usize = 128;
@@ -972,20 +1007,28 @@ mod tests {
         net
     }
 
-    /// Random chunk gradients touching random corners (unique within a
-    /// chunk, as the kernels produce them), leaving some corners untouched.
-    fn chunks(net: &Network<f32>, rng: &mut Pcg64Mcg) -> Vec<ChunkGrad<f32>> {
+    /// Random chunk gradients touching random corners in random order
+    /// (first-touch order, as the kernels make them; some corners twice, as
+    /// the generic kernel may), leaving some corners untouched, grouped by
+    /// blocks of `1 << shift` corners.
+    fn chunks(net: &Network<f32>, rng: &mut Pcg64Mcg, shift: u32) -> Vec<ChunkGrad<f32>> {
         let (d, n) = (net.shape.feature_dim, net.geom.nx * net.geom.ny);
         (0..12)
             .map(|_| {
-                let mut corner: Vec<u32> = (0..n as u32).filter(|_| unit(rng) < 0.8).collect();
-                corner.retain(|c| c % 7 != 0);
+                let mut corner: Vec<u32> = (0..n as u32).filter(|_| unit(rng) < 0.1).collect();
+                corner.retain(|c| c % 7 != 0 && !(40..80).contains(c));
+                let twice: Vec<u32> = corner.iter().copied().filter(|_| unit(rng) < 0.1).collect();
+                corner.extend(twice);
+                for i in (1..corner.len()).rev() {
+                    let j = ((unit(rng) * (i + 1) as f32) as usize).min(i);
+                    corner.swap(i, j);
+                }
                 // Magnitudes over six decades, so that the order of the sums
                 // shows in the bits.
                 let val = (0..corner.len() * d)
                     .map(|_| (unit(rng) - 0.5) * 10f32.powi((unit(rng) * 6.0) as i32 - 3))
                     .collect();
-                ChunkGrad {
+                let mut c = ChunkGrad {
                     bce: unit(rng) as f64,
                     sl1: unit(rng) as f64,
                     eik: unit(rng) as f64,
@@ -994,7 +1037,10 @@ mod tests {
                         .collect(),
                     corner,
                     val,
-                }
+                    block_start: Vec::new(),
+                };
+                c.group_by_block(d, shift, n);
+                c
             })
             .collect()
     }
@@ -1008,7 +1054,7 @@ mod tests {
         let mut touched = vec![false; net.features.len() / d];
         let mut rng = derive(seed, 1, 2);
         for t in 1..=4 {
-            let cs = chunks(net, &mut rng);
+            let cs = chunks(net, &mut rng, 0);
             let mut grad = vec![0.0f32; net.features.len()];
             for c in &cs {
                 for (q, &corner) in c.corner.iter().enumerate() {
@@ -1028,31 +1074,36 @@ mod tests {
     }
 
     #[test]
-    fn banded_scatter_and_dense_adam_match_the_sparse_reference_at_any_thread_count() {
+    fn blocked_merge_and_adam_match_the_sparse_reference_at_any_thread_count() {
         let cfg = TrainConfig::default();
         let mut want = small_net();
         reference_steps(&mut want, &cfg, 9);
-        for threads in [1, 2, 3] {
+        let corners = want.geom.nx * want.geom.ny;
+        // One block; blocks of 16 and 4 corners, some of which (corners 40
+        // to 80) never get an entry; one corner per block.
+        for (threads, shift) in [(1, GRID_BLOCK_SHIFT), (2, 4), (3, 2), (2, 0)] {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
                 .unwrap();
-            let got = pool.install(|| {
+            let (got, live) = pool.install(|| {
                 let mut net = small_net();
-                let mut opt = Optimizer::new(&net);
+                let mut opt = Optimizer::with_blocks(&net, shift);
                 let mut rng = derive(9, 1, 2);
                 for t in 1..=4 {
-                    let cs = chunks(&net, &mut rng);
+                    let cs = chunks(&net, &mut rng, shift);
                     let (mlp, _, nonzero) = opt.accumulate(&cs);
                     assert!(nonzero);
-                    opt.step(&mut net, &mlp, &AdamStep::new(&cfg, t));
+                    opt.step(&mut net, &mlp, &cs, &AdamStep::new(&cfg, t));
                 }
                 assert!(opt.grid_grad.iter().all(|g| *g == 0.0));
-                net
+                (net, opt.live)
             });
             let bits =
                 |n: &Network<f32>| n.features.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&got), bits(&want), "{threads} threads");
+            assert_eq!(bits(&got), bits(&want), "{threads} threads, shift {shift}");
+            assert_eq!(live.len(), corners.div_ceil(1 << shift));
+            assert_eq!(live.iter().any(|l| !l), shift <= 4, "shift {shift}");
             // Untouched corners (every 7th) stayed at zero; touched ones moved.
             let d = got.shape.feature_dim;
             assert!(
@@ -1061,8 +1112,95 @@ mod tests {
                     .step_by(7)
                     .all(|f| f.iter().all(|x| *x == 0.0))
             );
-            assert!(got.features.iter().filter(|x| **x != 0.0).count() > got.features.len() / 3);
+            assert!(got.features.iter().filter(|x| **x != 0.0).count() > got.features.len() / 4);
         }
+    }
+
+    /// Every entry of `c` lies in the block it is listed under, and the
+    /// blocks cover every entry.
+    fn assert_grouped(c: &ChunkGrad<f32>, d: usize, shift: u32, n_corners: usize) {
+        let n_blocks = n_corners.div_ceil(1 << shift);
+        assert_eq!(c.block_start.len(), n_blocks + 1);
+        assert_eq!(*c.block_start.last().unwrap() as usize, c.corner.len());
+        for b in 0..n_blocks {
+            let (corners, vals) = c.block(b, d);
+            assert_eq!(vals.len(), corners.len() * d);
+            assert!(corners.iter().all(|&k| (k >> shift) as usize == b));
+        }
+    }
+
+    #[test]
+    fn both_kernels_group_their_entries_by_block() {
+        // A 9.6 x 8.1 m grid: two blocks of 4,096 corners.
+        let mc = ModelConfig::default();
+        let geom = mc.geometry_for([0.0, 0.0, 9.6, 8.1]).unwrap();
+        let mut net = Network::<f32>::zeros(mc.shape(), geom, mc.layer_norm_eps as f64);
+        init_mlp(&mut net, 3, 0);
+        let n_corners = net.geom.nx * net.geom.ny;
+        assert!(n_corners > 1 << GRID_BLOCK_SHIFT, "{n_corners}");
+        let pel = net.shape.pe_len();
+        let mut rng = derive(2, 3, 4);
+        let pool: Vec<PoolRay> = (0..400)
+            .map(|_| {
+                let a = unit(&mut rng) * std::f32::consts::TAU;
+                PoolRay {
+                    ox: 1.0 + 7.6 * unit(&mut rng),
+                    oy: 1.0 + 6.1 * unit(&mut rng),
+                    dx: a.cos(),
+                    dy: a.sin(),
+                    range: 0.3 + 0.5 * unit(&mut rng),
+                }
+            })
+            .collect();
+        let pe: Vec<f32> = (0..pool.len() * pel)
+            .map(|_| unit(&mut rng) - 0.5)
+            .collect();
+        let cfg = TrainConfig {
+            batch_rays: 300,
+            ..TrainConfig::default()
+        };
+        let lp = LossParams::from(&cfg);
+        let mut b = empty_batch(&cfg);
+        sample_batch(&cfg, &pool, &pe, pel, 0, &mut b);
+        let ws = crate::paper_gradient::PaperWorkspace::new();
+        let paper = crate::paper_gradient::batch_chunks(&net, &b, &lp, &ws).unwrap();
+        let generic = crate::gradient::batch_chunks::<F32s<TRAIN_LANES>>(&net, &b, &lp);
+        let d = net.shape.feature_dim;
+        for c in paper.iter().chain(&generic) {
+            assert_grouped(c, d, GRID_BLOCK_SHIFT, n_corners);
+        }
+        let in_block = |cs: &[ChunkGrad<f32>], blk: usize| {
+            cs.iter().map(|c| c.block(blk, d).0.len()).sum::<usize>()
+        };
+        assert!(in_block(&paper, 0) > 0 && in_block(&paper, 1) > 0);
+    }
+
+    #[test]
+    fn grouping_by_block_keeps_each_blocks_entries_in_order() {
+        let corner = vec![9u32, 0, 17, 3, 16, 8, 1, 31, 2, 9];
+        let val: Vec<f32> = corner
+            .iter()
+            .enumerate()
+            .flat_map(|(q, &c)| [c as f32, q as f32])
+            .collect();
+        let mut c = ChunkGrad {
+            bce: 0.0,
+            sl1: 0.0,
+            eik: 0.0,
+            mlp: Vec::new(),
+            corner,
+            val,
+            block_start: Vec::new(),
+        };
+        c.group_by_block(2, 3, 32);
+        assert_eq!(c.block_start, [0, 4, 7, 9, 10]);
+        // Corner 9 twice, in its first order (entry 0, then entry 9).
+        assert_eq!(
+            c.block(1, 2),
+            (&[9u32, 8, 9][..], &[9.0, 0.0, 8.0, 5.0, 9.0, 9.0][..])
+        );
+        assert_eq!(c.block(0, 2).0, [0, 3, 1, 2]);
+        assert_eq!(c.block(3, 2).0, [31]);
     }
 
     /// Rays from the middle of [`small_net`]'s grid, ending inside it.
