@@ -108,45 +108,46 @@ pub(crate) fn group_by_block<S: Real>(
     shift: u32,
     n_corners: usize,
 ) -> (Vec<u32>, Vec<S>, Vec<u32>) {
-    match d {
-        // The paper's feature count, as a constant: a 16-byte move per
-        // entry rather than a call to copy `d` values.
-        4 => group_by_block_d::<S, 4>(corner, val, 4, shift, n_corners),
-        _ => group_by_block_d::<S, 0>(corner, val, d, shift, n_corners),
-    }
-}
-
-/// [`group_by_block`] with `d = D` when `D > 0`.
-#[inline(always)]
-fn group_by_block_d<S: Real, const D: usize>(
-    corner: &[u32],
-    val: &[S],
-    d: usize,
-    shift: u32,
-    n_corners: usize,
-) -> (Vec<u32>, Vec<S>, Vec<u32>) {
-    let d = if D > 0 { D } else { d };
     let n_blocks = n_corners.div_ceil(1 << shift);
-    let block = |c: u32| (c >> shift) as usize;
     let mut start = vec![0u32; n_blocks + 1];
     for &c in corner {
-        start[block(c) + 1] += 1;
+        start[(c >> shift) as usize + 1] += 1;
     }
     for b in 0..n_blocks {
         start[b + 1] += start[b];
     }
+    let mut out = (vec![0u32; corner.len()], vec![S::zero(); corner.len() * d]);
     let mut next = start.clone();
-    let mut out_corner = vec![0u32; corner.len()];
-    let mut out_val = vec![S::zero(); corner.len() * d];
-    for (q, &c) in corner.iter().enumerate() {
-        let to = next[block(c)] as usize;
-        next[block(c)] += 1;
-        out_corner[to] = c;
+    let entries = (corner, val);
+    match d {
+        // The paper's feature count, as a constant: a 16-byte move per
+        // entry rather than a call to copy `d` values.
+        4 => place_entries::<S, 4>(entries, 4, shift, &mut next, &mut out),
+        _ => place_entries::<S, 0>(entries, d, shift, &mut next, &mut out),
+    }
+    (out.0, out.1, start)
+}
+
+/// Moves each entry of `from` (corners, `d` values each; `d = D` when
+/// `D > 0`) to the next free slot of its block in `to`.
+#[inline(always)]
+fn place_entries<S: Real, const D: usize>(
+    from: (&[u32], &[S]),
+    d: usize,
+    shift: u32,
+    next: &mut [u32],
+    to: &mut (Vec<u32>, Vec<S>),
+) {
+    let d = if D > 0 { D } else { d };
+    for (q, &c) in from.0.iter().enumerate() {
+        let slot = &mut next[(c >> shift) as usize];
+        let k = *slot as usize;
+        *slot += 1;
+        to.0[k] = c;
         for i in 0..d {
-            out_val[to * d + i] = val[q * d + i];
+            to.1[k * d + i] = from.1[q * d + i];
         }
     }
-    (out_corner, out_val, start)
 }
 
 impl<S: Real> ChunkGrad<S> {
