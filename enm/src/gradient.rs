@@ -120,8 +120,6 @@ fn chunk_gradient<V: Lane>(
         &mut out.bce,
     );
     g.add_to(&mut out.mlp);
-    let corners = net.geom.nx * net.geom.ny;
-    out.group_by_block(net.shape.feature_dim, GRID_BLOCK_SHIFT, corners);
     out
 }
 
@@ -289,7 +287,8 @@ simd_dispatch!(fn chunk_gradient_dispatched<V: Lane>(
     r1: usize,
 ) -> ChunkGrad<V::S> => chunk_gradient::<V>);
 
-/// Chunk gradients of a batch in chunk order (parallel).
+/// Chunk gradients of a batch in chunk order (parallel), each chunk's grid
+/// entries grouped by block of [`GRID_BLOCK_SHIFT`] (see [`ChunkGrad`]).
 pub(crate) fn batch_chunks<V: Lane>(
     net: &Network<V::S>,
     batch: &Batch<V::S>,
@@ -301,7 +300,10 @@ pub(crate) fn batch_chunks<V: Lane>(
         .map(|c| {
             let r0 = c * CHUNK_RAYS;
             let r1 = (r0 + CHUNK_RAYS).min(batch.n_rays);
-            chunk_gradient_dispatched::<V>(net, batch, lp, r0, r1)
+            let mut c = chunk_gradient_dispatched::<V>(net, batch, lp, r0, r1);
+            let corners = net.geom.nx * net.geom.ny;
+            c.group_by_block(net.shape.feature_dim, GRID_BLOCK_SHIFT, corners);
+            c
         })
         .collect()
 }
