@@ -288,7 +288,8 @@ simd_dispatch!(fn chunk_gradient_dispatched<V: Lane>(
 ) -> ChunkGrad<V::S> => chunk_gradient::<V>);
 
 /// Chunk gradients of a batch in chunk order (parallel), each chunk's grid
-/// entries grouped by block of [`GRID_BLOCK_SHIFT`] (see [`ChunkGrad`]).
+/// entries grouped by blocks of `1 << GRID_BLOCK_SHIFT` corners (see
+/// [`ChunkGrad`]).
 pub(crate) fn batch_chunks<V: Lane>(
     net: &Network<V::S>,
     batch: &Batch<V::S>,

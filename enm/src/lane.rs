@@ -253,17 +253,23 @@ impl<const L: usize> Lane for F32s<L> {
     }
     #[inline(always)]
     fn relu(self) -> Self {
+        // A bit mask rather than a select: the same results (+0.0 for a
+        // negative, zero or NaN input), and in the training kernel LLVM
+        // turns the select into partly scalar code.
         let mut r = [0.0f32; L];
         for i in 0..L {
-            r[i] = if self.0[i] > 0.0 { self.0[i] } else { 0.0 };
+            let keep = if self.0[i] > 0.0 { u32::MAX } else { 0 };
+            r[i] = f32::from_bits(self.0[i].to_bits() & keep);
         }
         F32s(r)
     }
     #[inline(always)]
     fn mask_pos(self, pre: Self) -> Self {
+        // A bit mask, as in `relu`.
         let mut r = [0.0f32; L];
         for i in 0..L {
-            r[i] = if pre.0[i] > 0.0 { self.0[i] } else { 0.0 };
+            let keep = if pre.0[i] > 0.0 { u32::MAX } else { 0 };
+            r[i] = f32::from_bits(self.0[i].to_bits() & keep);
         }
         F32s(r)
     }
@@ -416,5 +422,41 @@ pub fn simd_level() -> SimdLevel {
         0 => SimdLevel::Portable,
         1 => SimdLevel::Avx2Fma,
         _ => SimdLevel::Avx512,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Inputs of every class: signed zeros, subnormals, normals,
+    /// infinities and NaNs.
+    const CLASSES: [f32; 12] = [
+        0.0,
+        -0.0,
+        1.0e-40,
+        -1.0e-40,
+        1.5,
+        -1.5,
+        f32::MAX,
+        f32::MIN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+        -f32::NAN,
+    ];
+
+    #[test]
+    fn relu_and_mask_pos_give_the_selects_bits() {
+        let select = |pre: f32, x: f32| if pre > 0.0 { x } else { 0.0 };
+        for &a in &CLASSES {
+            let r = F32s::<8>::splat(a).relu();
+            assert_eq!(r.0[3].to_bits(), select(a, a).to_bits(), "relu({a})");
+            for &pre in &CLASSES {
+                let m = F32s::<8>::splat(a).mask_pos(F32s::splat(pre));
+                let want = select(pre, a).to_bits();
+                assert_eq!(m.0[5].to_bits(), want, "mask_pos({a}, {pre})");
+            }
+        }
     }
 }

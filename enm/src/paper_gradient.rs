@@ -354,6 +354,12 @@ fn dense_block<const NI: usize, const NO: usize, const BB: usize>(
     relu: bool,
 ) {
     let bv = |o: usize| V::splat(bias.map_or(0.0, |b| b[o]));
+    // The block's rows (the caller keeps `b0 + BB` within both), checked
+    // once here rather than at every load and store in the loops.
+    let x: &[[V; NI]; BB] = x[b0..b0 + BB].try_into().expect("a block of BB rows");
+    let y: &mut [[V; NO]; BB] = (&mut y[b0..b0 + BB])
+        .try_into()
+        .expect("a block of BB rows");
     let mut o = 0;
     while o + 2 <= NO {
         let mut a0 = [bv(o); BB];
@@ -361,14 +367,14 @@ fn dense_block<const NI: usize, const NO: usize, const BB: usize>(
         for i in 0..NI {
             let (w0, w1) = (w[o][i], w[o + 1][i]);
             for k in 0..BB {
-                let xv = x[b0 + k][i];
+                let xv = x[k][i];
                 a0[k] = V::fma_s(w0, xv, a0[k]);
                 a1[k] = V::fma_s(w1, xv, a1[k]);
             }
         }
         for k in 0..BB {
-            y[b0 + k][o] = if relu { a0[k].relu() } else { a0[k] };
-            y[b0 + k][o + 1] = if relu { a1[k].relu() } else { a1[k] };
+            y[k][o] = if relu { a0[k].relu() } else { a0[k] };
+            y[k][o + 1] = if relu { a1[k].relu() } else { a1[k] };
         }
         o += 2;
     }
@@ -376,11 +382,11 @@ fn dense_block<const NI: usize, const NO: usize, const BB: usize>(
         let mut a0 = [bv(o); BB];
         for i in 0..NI {
             for k in 0..BB {
-                a0[k] = V::fma_s(w[o][i], x[b0 + k][i], a0[k]);
+                a0[k] = V::fma_s(w[o][i], x[k][i], a0[k]);
             }
         }
         for k in 0..BB {
-            y[b0 + k][o] = if relu { a0[k].relu() } else { a0[k] };
+            y[k][o] = if relu { a0[k].relu() } else { a0[k] };
         }
     }
 }
@@ -422,6 +428,8 @@ fn acc_weight_grad<const NI: usize, const NO: usize>(
     x: &[[V; NI]],
 ) {
     let nb = dy.len();
+    // As long as `dy`, so that the loops over samples need no bounds checks.
+    let x = &x[..nb];
     let mut o = 0;
     while o + 2 <= NO {
         let mut i = 0;
@@ -628,17 +636,46 @@ fn sdf_backward(w: &Weights, t: &SdfTape, ds: V, dh: Option<&[V; W]>, g: &mut Gr
     layer_norm_backward(&d, &t.z, t.rstd, D)
 }
 
-/// Adds the grid gradient of lane `l` of the evaluations `tapes` (LN-input
-/// gradients `dfs`) to `grid`. Evaluations in the same cell (a sample and its
-/// Eikonal probes, usually) are summed first, in evaluation order.
+/// The scatter inputs of up to [`SURFACE_EVALS`] evaluations in lane-major
+/// order: per evaluation and lane, the cell, the four corner weights and the
+/// four LN-input gradients, each lane's values side by side.
+struct LaneMajor {
+    cell: [[u32; L]; SURFACE_EVALS],
+    bw: [[[f32; 4]; L]; SURFACE_EVALS],
+    df: [[[f32; D]; L]; SURFACE_EVALS],
+    evals: usize,
+}
+
+impl LaneMajor {
+    /// Transposes the evaluations `tapes` and their gradients `dfs`.
+    #[inline(always)]
+    fn of(tapes: &[SdfTape], dfs: &[[V; D]]) -> Self {
+        let mut out = LaneMajor {
+            cell: [[u32::MAX; L]; SURFACE_EVALS],
+            bw: [[[0.0; 4]; L]; SURFACE_EVALS],
+            df: [[[0.0; D]; L]; SURFACE_EVALS],
+            evals: tapes.len(),
+        };
+        for (p, (t, df)) in tapes.iter().zip(dfs).enumerate() {
+            out.cell[p] = t.cell;
+            out.bw[p] = std::array::from_fn(|l| std::array::from_fn(|k| t.bw[k].0[l]));
+            out.df[p] = std::array::from_fn(|l| std::array::from_fn(|i| df[i].0[l]));
+        }
+        out
+    }
+}
+
+/// Adds the grid gradient of lane `l` of the evaluations in `ev` to `grid`.
+/// Evaluations in the same cell (a sample and its Eikonal probes, usually)
+/// are summed first, in evaluation order.
 #[inline(always)]
-fn scatter_lane(nx: u32, tapes: &[SdfTape], dfs: &[[V; D]], l: usize, grid: &mut SparseGrid) {
-    const MAXC: usize = 5;
+fn scatter_lane(nx: u32, ev: &LaneMajor, l: usize, grid: &mut SparseGrid) {
+    const MAXC: usize = SURFACE_EVALS;
     let mut cells = [u32::MAX; MAXC];
     let mut acc = [[[0.0f32; D]; 4]; MAXC];
     let mut nc = 0;
-    for (t, df) in tapes.iter().zip(dfs) {
-        let c = t.cell[l];
+    for p in 0..ev.evals {
+        let c = ev.cell[p][l];
         if c == u32::MAX {
             continue;
         }
@@ -650,17 +687,20 @@ fn scatter_lane(nx: u32, tapes: &[SdfTape], dfs: &[[V; D]], l: usize, grid: &mut
                 nc - 1
             }
         };
+        let (bw, df) = (&ev.bw[p][l], &ev.df[p][l]);
         for k in 0..4 {
-            let wk = t.bw[k].0[l];
             for i in 0..D {
-                acc[j][k][i] += wk * df[i].0[l];
+                acc[j][k][i] += bw[k] * df[i];
             }
         }
     }
     for j in 0..nc {
         let c = cells[j];
         for (k, corner) in [c, c + 1, c + nx, c + nx + 1].into_iter().enumerate() {
-            if acc[j][k].iter().any(|x| *x != 0.0) {
+            let a = &acc[j][k];
+            // Every element tested (no early exit), so that the test is one
+            // vector compare.
+            if (a[0] != 0.0) | (a[1] != 0.0) | (a[2] != 0.0) | (a[3] != 0.0) {
                 grid.add(corner, acc[j][k]);
             }
         }
@@ -892,13 +932,22 @@ simd_dispatch!(
 fn psdf_backward_group(w: &Weights, pe: &[V; PE], spr: usize, sc: &mut Scratch) {
     let z0 = V::splat(0.0);
     let g = &mut *sc.g;
+    // Here and below, each sum over the samples is the innermost loop (the
+    // samples in ascending order, as before). A loop over the 22 units that
+    // carries no sum from one unit to the next is vectorized by LLVM across
+    // the units, with 8 x 8 transposes in and out that cost more than the
+    // arithmetic.
     for s in 0..spr {
-        let dp = sc.dp[s];
-        g.phb = g.phb + dp;
-        for i in 0..P {
-            g.phw[i] = V::fma(dp, sc.h3[s][i], g.phw[i]);
+        g.phb = g.phb + sc.dp[s];
+    }
+    for i in 0..P {
+        let mut a = g.phw[i];
+        for s in 0..spr {
+            let dp = sc.dp[s];
+            a = V::fma(dp, sc.h3[s][i], a);
             sc.d3[s][i] = V::fma_s(w.phw[i], dp, z0).mask_pos(sc.h3[s][i]);
         }
+        g.phw[i] = a;
     }
     acc_weight_grad(&mut g.pw[1], &mut g.pb[1], &sc.d3, &sc.h2);
     dense(&w.pwt[1], None, &sc.d3, &mut sc.d2, false);
@@ -910,11 +959,14 @@ fn psdf_backward_group(w: &Weights, pe: &[V; PE], spr: usize, sc: &mut Scratch) 
     acc_weight_grad(&mut g.pw[0], &mut g.pb[0], &sc.d2, &sc.h1);
     dense(&w.pwt[0], None, &sc.d2, &mut sc.d1, false);
     let mut dsum = [z0; P];
-    for s in 0..spr {
-        for o in 0..P {
-            sc.d1[s][o] = sc.d1[s][o].mask_pos(sc.h1[s][o]);
-            dsum[o] = dsum[o] + sc.d1[s][o];
+    for o in 0..P {
+        let mut a = z0;
+        for s in 0..spr {
+            let d = sc.d1[s][o].mask_pos(sc.h1[s][o]);
+            sc.d1[s][o] = d;
+            a = a + d;
         }
+        dsum[o] = a;
     }
     // First layer: embedding part per sample, direction part per ray.
     let mut unused = [z0; P];
@@ -958,15 +1010,17 @@ fn sdf_backward_group(
         }
         let demb = sc.demb[s];
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], Some(&demb), g);
+        let ev = LaneMajor::of(&sc.tapes[e..e + evals], &dfs[..evals]);
         for l in 0..m {
-            scatter_lane(nx, &sc.tapes[e..e + evals], &dfs[..evals], l, &mut sc.grid);
+            scatter_lane(nx, &ev, l, &mut sc.grid);
         }
     }
     for f in 0..fpr {
         let e = spr * SURFACE_EVALS + f;
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], None, g);
+        let ev = LaneMajor::of(&sc.tapes[e..e + 1], &dfs[..1]);
         for l in 0..m {
-            scatter_lane(nx, &sc.tapes[e..e + 1], &dfs[..1], l, &mut sc.grid);
+            scatter_lane(nx, &ev, l, &mut sc.grid);
         }
     }
 }
