@@ -23,7 +23,7 @@ use crate::loss::{
     Batch, ChunkGrad, GRID_BLOCK_SHIFT, Gradient, LossParams, SampleCounts, group_by_block,
     is_eikonal_sample, reduce_chunks,
 };
-use crate::net::{Network, layer_norm, layer_norm_backward};
+use crate::net::{GridGeom, Network, layer_norm, layer_norm_backward};
 use crate::paper_kernel::{D, NS, P, PE, W, is_paper_shape};
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -513,7 +513,7 @@ const FREE_BLOCK: usize = 5;
 /// overlap. Every lane of every evaluation gets exactly the operations of
 /// one evaluation alone.
 #[inline(always)]
-fn sdf_forward<const N: usize>(
+fn sdf_forward<const ISA: u8, const N: usize>(
     net: &Network<f32>,
     w: &Weights,
     pts: &[([f32; L], [f32; L]); N],
@@ -521,7 +521,7 @@ fn sdf_forward<const N: usize>(
 ) {
     let t: &mut [SdfTape; N] = tapes.try_into().expect("one tape per evaluation");
     for e in 0..N {
-        let mut f = interpolate(net, &pts[e].0, &pts[e].1, &mut t[e]);
+        let mut f = interpolate::<ISA>(net, &pts[e].0, &pts[e].1, &mut t[e]);
         t[e].rstd = layer_norm(&mut f, D, net.ln_eps);
         t[e].z = f;
     }
@@ -554,37 +554,25 @@ fn sdf_forward<const N: usize>(
 /// (zero in a lane outside the grid); records the cells and corner weights
 /// in `t`.
 #[inline(always)]
-fn interpolate(net: &Network<f32>, x: &[f32; L], y: &[f32; L], t: &mut SdfTape) -> [V; D] {
+fn interpolate<const ISA: u8>(
+    net: &Network<f32>,
+    x: &[f32; L],
+    y: &[f32; L],
+    t: &mut SdfTape,
+) -> [V; D] {
     let geom = &net.geom;
     let nx = geom.nx;
     let feats = &net.features;
-    t.bw = [V::splat(0.0); 4];
-    let (mx, my) = ((nx - 1) as f32, (geom.ny - 1) as f32);
+    locate_lanes::<ISA>(geom, x, y, t);
     // Interpolated features per lane: the four of a lane in one short
     // vector, then turned into one vector per feature.
     let mut qs = [[0.0f32; D]; L];
     for l in 0..L {
-        // Same cell test as `GridGeom::locate`, and the same fractions and
-        // fused chain as the generic path (`u - floor(u)` equals `u - ix`).
-        let u = (x[l] - geom.origin[0]) * geom.inv_res;
-        let v = (y[l] - geom.origin[1]) * geom.inv_res;
-        let (fu, fv) = (u.floor(), v.floor());
-        if !(u >= 0.0 && v >= 0.0 && fu < mx && fv < my) {
-            t.cell[l] = u32::MAX;
+        if t.cell[l] == u32::MAX {
             continue;
         }
-        let c = fv as usize * nx + fu as usize;
-        let fx = u - fu;
-        let fy = v - fv;
-        t.cell[l] = c as u32;
-        let w00 = (1.0 - fx) * (1.0 - fy);
-        let w10 = fx * (1.0 - fy);
-        let w01 = (1.0 - fx) * fy;
-        let w11 = fx * fy;
-        t.bw[0].0[l] = w00;
-        t.bw[1].0[l] = w10;
-        t.bw[2].0[l] = w01;
-        t.bw[3].0[l] = w11;
+        let c = t.cell[l] as usize;
+        let [w00, w10, w01, w11] = t.bw.map(|w| w.0[l]);
         let r0 = &feats[c * D..(c + 2) * D];
         let r1 = &feats[(c + nx) * D..(c + nx + 2) * D];
         qs[l] = std::array::from_fn(|i| {
@@ -596,6 +584,98 @@ fn interpolate(net: &Network<f32>, x: &[f32; L], y: &[f32; L], t: &mut SdfTape) 
     }
     // Lane-major to feature-major (a lane outside the grid keeps zeros).
     std::array::from_fn(|i| F32s(std::array::from_fn(|l| qs[l][i])))
+}
+
+/// The cells (`u32::MAX` outside the grid) and corner weights (zero
+/// outside) of 8 lanes of points, into `t`: in AVX2 from level AVX2 of
+/// [`isa`](crate::lane::isa) up (where the grid's corner indices fit an
+/// `i32`), lane by lane otherwise. Both give the same bits: the same cell
+/// test as `GridGeom::locate`, and the same fractions as the generic path
+/// (`u - floor(u)` equals `u - ix`).
+#[inline(always)]
+fn locate_lanes<const ISA: u8>(geom: &GridGeom, x: &[f32; L], y: &[f32; L], t: &mut SdfTape) {
+    #[cfg(target_arch = "x86_64")]
+    if ISA >= crate::lane::isa::AVX2 && geom.nx * geom.ny <= i32::MAX as usize {
+        // SAFETY: levels from AVX2 up run only where the CPU has AVX2 and
+        // FMA (see `simd_dispatch`).
+        unsafe { locate_lanes_avx2(geom, x, y, t) };
+        return;
+    }
+    let nx = geom.nx;
+    let (mx, my) = ((nx - 1) as f32, (geom.ny - 1) as f32);
+    t.bw = [V::splat(0.0); 4];
+    for l in 0..L {
+        let u = (x[l] - geom.origin[0]) * geom.inv_res;
+        let v = (y[l] - geom.origin[1]) * geom.inv_res;
+        let (fu, fv) = (u.floor(), v.floor());
+        if !(u >= 0.0 && v >= 0.0 && fu < mx && fv < my) {
+            t.cell[l] = u32::MAX;
+            continue;
+        }
+        t.cell[l] = (fv as usize * nx + fu as usize) as u32;
+        let (fx, fy) = (u - fu, v - fv);
+        t.bw[0].0[l] = (1.0 - fx) * (1.0 - fy);
+        t.bw[1].0[l] = fx * (1.0 - fy);
+        t.bw[2].0[l] = (1.0 - fx) * fy;
+        t.bw[3].0[l] = fx * fy;
+    }
+}
+
+/// [`locate_lanes`] in AVX2: the same operations on all 8 lanes at once.
+/// Needs `nx * ny <= i32::MAX`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn locate_lanes_avx2(geom: &GridGeom, x: &[f32; L], y: &[f32; L], t: &mut SdfTape) {
+    use std::arch::x86_64::*;
+    let splat = _mm256_set1_ps;
+    // SAFETY (whole body): the loads and stores are of 8 f32 or u32 arrays
+    // (`F32s` is `[f32; 8]`); the caller has AVX2.
+    unsafe {
+        let inv_res = splat(geom.inv_res);
+        let u = _mm256_mul_ps(
+            _mm256_sub_ps(_mm256_loadu_ps(x.as_ptr()), splat(geom.origin[0])),
+            inv_res,
+        );
+        let v = _mm256_mul_ps(
+            _mm256_sub_ps(_mm256_loadu_ps(y.as_ptr()), splat(geom.origin[1])),
+            inv_res,
+        );
+        let (fu, fv) = (_mm256_floor_ps(u), _mm256_floor_ps(v));
+        let zero = _mm256_setzero_ps();
+        let (mx, my) = (splat((geom.nx - 1) as f32), splat((geom.ny - 1) as f32));
+        // Ordered comparisons: a NaN lane is outside, as in the scalar test.
+        let inside = _mm256_and_ps(
+            _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GE_OQ>(u, zero),
+                _mm256_cmp_ps::<_CMP_GE_OQ>(v, zero),
+            ),
+            _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_LT_OQ>(fu, mx),
+                _mm256_cmp_ps::<_CMP_LT_OQ>(fv, my),
+            ),
+        );
+        let (fx, fy) = (_mm256_sub_ps(u, fu), _mm256_sub_ps(v, fv));
+        let one = splat(1.0);
+        let (gx, gy) = (_mm256_sub_ps(one, fx), _mm256_sub_ps(one, fy));
+        let weights = [
+            _mm256_mul_ps(gx, gy),
+            _mm256_mul_ps(fx, gy),
+            _mm256_mul_ps(gx, fy),
+            _mm256_mul_ps(fx, fy),
+        ];
+        for (b, w) in t.bw.iter_mut().zip(weights) {
+            _mm256_storeu_ps(b.0.as_mut_ptr(), _mm256_and_ps(inside, w));
+        }
+        // Inside the grid `fu` and `fv` are whole numbers below `nx`, `ny`,
+        // and the index fits an i32 (checked by the caller).
+        let cell = _mm256_add_epi32(
+            _mm256_mullo_epi32(_mm256_cvttps_epi32(fv), _mm256_set1_epi32(geom.nx as i32)),
+            _mm256_cvttps_epi32(fu),
+        );
+        let cell = _mm256_blendv_epi8(_mm256_set1_epi32(-1), cell, _mm256_castps_si256(inside));
+        _mm256_storeu_si256(t.cell.as_mut_ptr().cast(), cell);
+    }
 }
 
 /// SDF backward of one evaluation: `ds` is dL/ds, `dh` (optional) adds
@@ -719,7 +799,7 @@ struct Sums {
 /// PSDF forward passes, the losses, then the backward passes; MLP gradients
 /// go to `sc.g`, grid gradients to `sc.grid`, loss sums to `sums`.
 #[inline(always)]
-fn group_gradient(
+fn group_gradient<const ISA: u8>(
     net: &Network<f32>,
     w: &Weights,
     batch: &Batch<f32>,
@@ -730,7 +810,7 @@ fn group_gradient(
     sums: &mut Sums,
 ) {
     let (pe, dir) = direction_part(w, batch, ra, m);
-    sdf_forward_group(net, w, batch, lp, ra, m, sc);
+    sdf_forward_group::<ISA>(net, w, batch, lp, ra, m, sc);
     psdf_forward_group(w, &dir, batch.surf_per_ray, sc);
     group_losses_dispatched(batch, lp, m, sc, sums);
     psdf_backward_group(w, &pe, batch.surf_per_ray, sc);
@@ -767,7 +847,7 @@ fn direction_part(w: &Weights, batch: &Batch<f32>, ra: usize, m: usize) -> ([V; 
 /// `sc.tapes[5 s]`), then of the free samples; stores the
 /// surface targets in `sc.tv` and the SDF embeddings in `sc.emb`.
 #[inline(always)]
-fn sdf_forward_group(
+fn sdf_forward_group<const ISA: u8>(
     net: &Network<f32>,
     w: &Weights,
     batch: &Batch<f32>,
@@ -802,9 +882,9 @@ fn sdf_forward_group(
                 probe(0.0, eps),
                 probe(0.0, -eps),
             ];
-            sdf_forward(net, w, &pts, &mut sc.tapes[e..e + SURFACE_EVALS]);
+            sdf_forward::<ISA, SURFACE_EVALS>(net, w, &pts, &mut sc.tapes[e..e + SURFACE_EVALS]);
         } else {
-            sdf_forward(net, w, &[(x, y)], &mut sc.tapes[e..e + 1]);
+            sdf_forward::<ISA, 1>(net, w, &[(x, y)], &mut sc.tapes[e..e + 1]);
         }
         sc.emb[s] = sc.tapes[e].h[NS - 1];
     }
@@ -819,11 +899,11 @@ fn sdf_forward_group(
     let mut f = 0;
     while f + FREE_BLOCK <= fpr {
         let pts: [_; FREE_BLOCK] = std::array::from_fn(|k| free(f + k));
-        sdf_forward(net, w, &pts, &mut sc.tapes[e0 + f..e0 + f + FREE_BLOCK]);
+        sdf_forward::<ISA, FREE_BLOCK>(net, w, &pts, &mut sc.tapes[e0 + f..e0 + f + FREE_BLOCK]);
         f += FREE_BLOCK;
     }
     for f in f..fpr {
-        sdf_forward(net, w, &[free(f)], &mut sc.tapes[e0 + f..e0 + f + 1]);
+        sdf_forward::<ISA, 1>(net, w, &[free(f)], &mut sc.tapes[e0 + f..e0 + f + 1]);
     }
 }
 
@@ -1027,7 +1107,7 @@ fn sdf_backward_group(
 
 /// Gradient of rays `r0..r1` (one chunk).
 #[inline(always)]
-fn chunk_gradient(
+fn chunk_gradient<const ISA: u8>(
     net: &Network<f32>,
     w: &Weights,
     batch: &Batch<f32>,
@@ -1042,7 +1122,7 @@ fn chunk_gradient(
     let mut ra = r0;
     while ra < r1 {
         let m = (r1 - ra).min(L);
-        group_gradient(net, w, batch, lp, ra, m, sc, &mut sums);
+        group_gradient::<ISA>(net, w, batch, lp, ra, m, sc, &mut sums);
         ra += L;
     }
     let mut mlp = Vec::with_capacity(net.mlp_param_count());
@@ -1067,7 +1147,7 @@ simd_dispatch!(fn chunk_gradient_dispatched(
     r0: usize,
     r1: usize,
     sc: &mut Scratch,
-) -> ChunkGrad<f32> => chunk_gradient);
+) -> ChunkGrad<f32> => chunk_gradient::<ISA>);
 
 /// Per-thread scratch of the training kernel, kept from one batch to the
 /// next so that a training step allocates and clears no buffers. Holds one
@@ -1149,4 +1229,67 @@ pub fn loss_and_gradient_paper(
 ) -> Option<Gradient> {
     let chunks = batch_chunks(net, batch, lp, &PaperWorkspace::new())?;
     Some(reduce_chunks(net, batch, lp, &chunks))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lane::isa;
+
+    fn located<const ISA: u8>(
+        geom: &GridGeom,
+        x: &[f32; L],
+        y: &[f32; L],
+    ) -> ([u32; L], [u32; 32]) {
+        let z = V::splat(-1.0);
+        let mut t = SdfTape {
+            cell: [7; L],
+            bw: [z; 4],
+            z: [z; D],
+            rstd: z,
+            h: [[z; W]; NS],
+            s: z,
+        };
+        locate_lanes::<ISA>(geom, x, y, &mut t);
+        let bits = std::array::from_fn(|i| t.bw[i / L].0[i % L].to_bits());
+        (t.cell, bits)
+    }
+
+    #[test]
+    fn both_cell_paths_give_the_same_bits_inside_on_and_outside_the_grid() {
+        if crate::lane::detected_simd_level() < crate::lane::SimdLevel::Avx2Fma {
+            return;
+        }
+        let geom = GridGeom::new([-1.1, -0.7], 0.1, 31, 17);
+        // Edges, corners, just outside, far outside, NaN and infinities,
+        // then a sweep across the grid and past its far edges.
+        let special = [
+            -1.1,
+            -0.7,
+            -1.2,
+            1.9,
+            2.0,
+            0.9,
+            1.0,
+            -1.0e30,
+            1.0e30,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            -0.0,
+            0.0,
+        ];
+        let mut xs: Vec<f32> = special.to_vec();
+        xs.extend((0..400).map(|k| -1.3 + 0.00937 * k as f32));
+        let mut checked = 0;
+        for i in 0..xs.len() {
+            let x: [f32; L] = std::array::from_fn(|l| xs[(i + 3 * l) % xs.len()]);
+            let y: [f32; L] = std::array::from_fn(|l| xs[(5 * i + 7 * l + 1) % xs.len()]);
+            let fast = located::<{ isa::AVX2 }>(&geom, &x, &y);
+            let reference = located::<{ isa::PORTABLE }>(&geom, &x, &y);
+            assert_eq!(fast, reference, "points x {x:?} y {y:?}");
+            checked += fast.0.iter().filter(|&&c| c != u32::MAX).count();
+        }
+        assert!(checked > 1000, "only {checked} lanes inside the grid");
+    }
 }
