@@ -1105,7 +1105,9 @@ fn sdf_backward_group(
     }
 }
 
-/// Gradient of rays `r0..r1` (one chunk).
+/// Gradient of rays `r0..r1` (one chunk), at the instruction-set level
+/// `ISA` (a level of [`isa`](crate::lane::isa); it picks the path of
+/// [`locate_lanes`], every level giving the same bits).
 #[inline(always)]
 fn chunk_gradient<const ISA: u8>(
     net: &Network<f32>,
