@@ -716,32 +716,44 @@ fn sdf_backward(w: &Weights, t: &SdfTape, ds: V, dh: Option<&[V; W]>, g: &mut Gr
     layer_norm_backward(&d, &t.z, t.rstd, D)
 }
 
-/// The scatter inputs of up to [`SURFACE_EVALS`] evaluations in lane-major
-/// order: per evaluation and lane, the cell, the four corner weights and the
-/// four LN-input gradients, each lane's values side by side.
-struct LaneMajor {
-    cell: [[u32; L]; SURFACE_EVALS],
-    bw: [[[f32; 4]; L]; SURFACE_EVALS],
-    df: [[[f32; D]; L]; SURFACE_EVALS],
-    evals: usize,
+/// The scatter inputs of `E` evaluations in lane-major order: per
+/// evaluation and lane, the four corner weights and the four LN-input
+/// gradients, each lane's values side by side.
+struct LaneMajor<'a, const E: usize> {
+    tapes: &'a [SdfTape; E],
+    bw: [[[f32; 4]; L]; E],
+    df: [[[f32; D]; L]; E],
 }
 
-impl LaneMajor {
-    /// Transposes the evaluations `tapes` and their gradients `dfs`.
+impl<'a, const E: usize> LaneMajor<'a, E> {
+    /// Transposes the weights of the evaluations `tapes` and their
+    /// gradients `dfs`.
     #[inline(always)]
-    fn of(tapes: &[SdfTape], dfs: &[[V; D]]) -> Self {
-        let mut out = LaneMajor {
-            cell: [[u32::MAX; L]; SURFACE_EVALS],
-            bw: [[[0.0; 4]; L]; SURFACE_EVALS],
-            df: [[[0.0; D]; L]; SURFACE_EVALS],
-            evals: tapes.len(),
-        };
-        for (p, (t, df)) in tapes.iter().zip(dfs).enumerate() {
-            out.cell[p] = t.cell;
-            out.bw[p] = std::array::from_fn(|l| std::array::from_fn(|k| t.bw[k].0[l]));
-            out.df[p] = std::array::from_fn(|l| std::array::from_fn(|i| df[i].0[l]));
+    fn of(tapes: &'a [SdfTape; E], dfs: &[[V; D]; E]) -> Self {
+        let lanes = |v: &[V; 4]| std::array::from_fn(|l| std::array::from_fn(|k| v[k].0[l]));
+        LaneMajor {
+            tapes,
+            bw: std::array::from_fn(|p| lanes(&tapes[p].bw)),
+            df: std::array::from_fn(|p| lanes(&dfs[p])),
         }
-        out
+    }
+}
+
+/// Adds the grid gradients of lanes `0..m` of the `E` evaluations `tapes`
+/// (LN-input gradients `dfs`) to `grid`, lane by lane.
+#[inline(always)]
+fn scatter<const E: usize>(
+    nx: u32,
+    tapes: &[SdfTape],
+    dfs: &[[V; D]],
+    m: usize,
+    grid: &mut SparseGrid,
+) {
+    let tapes: &[SdfTape; E] = tapes.try_into().expect("E tapes");
+    let dfs: &[[V; D]; E] = dfs.try_into().expect("E gradients");
+    let ev = LaneMajor::of(tapes, dfs);
+    for l in 0..m {
+        scatter_lane(nx, &ev, l, grid);
     }
 }
 
@@ -749,13 +761,12 @@ impl LaneMajor {
 /// Evaluations in the same cell (a sample and its Eikonal probes, usually)
 /// are summed first, in evaluation order.
 #[inline(always)]
-fn scatter_lane(nx: u32, ev: &LaneMajor, l: usize, grid: &mut SparseGrid) {
-    const MAXC: usize = SURFACE_EVALS;
-    let mut cells = [u32::MAX; MAXC];
-    let mut acc = [[[0.0f32; D]; 4]; MAXC];
+fn scatter_lane<const E: usize>(nx: u32, ev: &LaneMajor<E>, l: usize, grid: &mut SparseGrid) {
+    let mut cells = [u32::MAX; E];
+    let mut acc = [[[0.0f32; D]; 4]; E];
     let mut nc = 0;
-    for p in 0..ev.evals {
-        let c = ev.cell[p][l];
+    for p in 0..E {
+        let c = ev.tapes[p].cell[l];
         if c == u32::MAX {
             continue;
         }
@@ -1038,16 +1049,15 @@ fn psdf_backward_group(w: &Weights, pe: &[V; PE], spr: usize, sc: &mut Scratch) 
     }
     acc_weight_grad(&mut g.pw[0], &mut g.pb[0], &sc.d2, &sc.h1);
     dense(&w.pwt[0], None, &sc.d2, &mut sc.d1, false);
-    let mut dsum = [z0; P];
-    for o in 0..P {
+    let dsum: [V; P] = std::array::from_fn(|o| {
         let mut a = z0;
         for s in 0..spr {
             let d = sc.d1[s][o].mask_pos(sc.h1[s][o]);
             sc.d1[s][o] = d;
             a = a + d;
         }
-        dsum[o] = a;
-    }
+        a
+    });
     // First layer: embedding part per sample, direction part per ray.
     let mut unused = [z0; P];
     acc_weight_grad(&mut g.w1e, &mut unused, &sc.d1, &sc.emb);
@@ -1090,18 +1100,17 @@ fn sdf_backward_group(
         }
         let demb = sc.demb[s];
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], Some(&demb), g);
-        let ev = LaneMajor::of(&sc.tapes[e..e + evals], &dfs[..evals]);
-        for l in 0..m {
-            scatter_lane(nx, &ev, l, &mut sc.grid);
+        let (tapes, dfs) = (&sc.tapes[e..e + evals], &dfs[..evals]);
+        if evals == SURFACE_EVALS {
+            scatter::<SURFACE_EVALS>(nx, tapes, dfs, m, &mut sc.grid);
+        } else {
+            scatter::<1>(nx, tapes, dfs, m, &mut sc.grid);
         }
     }
     for f in 0..fpr {
         let e = spr * SURFACE_EVALS + f;
         dfs[0] = sdf_backward(w, &sc.tapes[e], sc.ds[e], None, g);
-        let ev = LaneMajor::of(&sc.tapes[e..e + 1], &dfs[..1]);
-        for l in 0..m {
-            scatter_lane(nx, &ev, l, &mut sc.grid);
-        }
+        scatter::<1>(nx, &sc.tapes[e..e + 1], &dfs[..1], m, &mut sc.grid);
     }
 }
 
